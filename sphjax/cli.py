@@ -1,0 +1,160 @@
+"""Command line: ``sphjax run | validate ...`` (``sphjax VERB --help`` lists every option)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.02}
+
+
+def _vessel_scene(args):
+    from sphjax import scenes
+
+    kw = {"re": args.re}
+    if args.quick:
+        kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
+    if args.dx is not None:
+        kw["dx"] = args.dx
+    if args.dt is not None:
+        kw["dt"] = args.dt
+    if args.no_platelets:
+        kw["platelet_fraction"] = None
+    if args.force:
+        kw["force"] = True
+    return scenes.vessel(**kw)
+
+
+def _other_scene(args):
+    from sphjax import scenes
+
+    kw = {}
+    if args.resolution:
+        kw["resolution"] = args.resolution
+    if args.dt is not None:
+        kw["dt"] = args.dt
+    if args.force:
+        kw["force"] = True
+    return scenes.SCENES[args.scene](**kw)
+
+
+def cmd_run(args) -> int:
+    from sphjax import plot, runner
+
+    scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
+    t_end = args.t_end if args.t_end is not None else (QUICK["t_end"] if args.quick else 0.2)
+    out = Path(args.out)
+    result = runner.simulate(
+        scene,
+        t_end,
+        out=out,
+        every=args.every or t_end / 10,
+        progress=not args.quiet,
+        restart=args.restart,
+    )
+    plot.snapshot(
+        result.state,
+        result.sim.layout,
+        out / "snapshot_final.png",
+        title=f"{scene.name}, t = {float(result.state.t):.4g} s",
+    )
+    if scene.platelets is not None:
+        plot.series(
+            result.observables,
+            "height",
+            out / "thrombus_height.png",
+            "thrombus height (µm)",
+            scale=1e6,
+        )
+    last = result.observables[-1]
+    print(json.dumps({"out": str(out), "wall_s": round(result.wall_s, 2), **last}))
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from sphjax.validate import plot_profiles, validate
+
+    result = validate(args.case, args.resolution)
+    summary = {k: v for k, v in result.items() if k != "profiles"}
+    print(json.dumps(summary, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=1))
+    png = args.png or (Path(args.json).with_suffix(".png") if args.json else None)
+    if png:
+        plot_profiles(result, png)
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sphjax", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    sub = p.add_subparsers(dest="verb", required=True)
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+
+    r = sub.add_parser("run", help="run a scene and write its outputs", formatter_class=fmt)
+    r.add_argument("scene", choices=["vessel", "poiseuille", "couette", "taylor-green"])
+    r.add_argument(
+        "--re",
+        type=float,
+        default=0.01,
+        help="Reynolds number on inlet velocity and width (vessel)",
+    )
+    r.add_argument(
+        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.02)"
+    )
+    r.add_argument("--out", default="runs/latest", help="output directory")
+    r.add_argument(
+        "--every", type=float, default=None, help="output interval, s (default t_end/10)"
+    )
+    r.add_argument(
+        "--dx", type=float, default=None, help="particle spacing, m (vessel default 1e-6)"
+    )
+    r.add_argument(
+        "--dt", type=float, default=None, help="time step, s (default: the scene's; vessel 5e-7)"
+    )
+    r.add_argument(
+        "--resolution", type=int, default=None, help="particles across (validation scenes)"
+    )
+    r.add_argument(
+        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
+    )
+    r.add_argument("--no-platelets", action="store_true", help="plasma only")
+    r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
+    r.add_argument(
+        "--restart", action="store_true", help="continue from the newest snapshot in --out"
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser(
+        "validate", help="compare a case with its analytic solution", formatter_class=fmt
+    )
+    v.add_argument("case", choices=["poiseuille", "couette", "taylor-green"])
+    v.add_argument(
+        "--resolution",
+        type=int,
+        default=None,
+        help="particles across the channel (Taylor-Green: along the side); default 20 / 32",
+    )
+    v.add_argument("--json", default=None, help="write the result JSON here (and a PNG beside it)")
+    v.add_argument("--png", default=None, help="write the profile figure here")
+    v.set_defaults(func=cmd_validate)
+    return p
+
+
+def main(argv=None) -> int:
+    from sphjax.scene import SceneError
+
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SceneError as err:
+        print(f"sphjax: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

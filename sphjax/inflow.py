@@ -1,0 +1,64 @@
+"""Uniform-velocity inlet and zero-pressure outlet with a fixed particle count.
+
+The vessel is flanked by two buffers one kernel support deep (Federico et al. 2012;
+Tafuni et al. 2018), and beyond the outlet buffer lies a park of reserve particles:
+
+- inlet buffer particles move rigidly with the inlet velocity U and take the pressure
+  extrapolated from the fluid; one that crosses the inlet plane becomes fluid, and the
+  lattice slot it leaves (one buffer depth upstream) is refilled from the park;
+- a fluid particle that crosses the outlet plane joins the outlet buffer, where p = 0 and
+  the velocity is the kernel average of its fluid and outlet neighbours (zero gradient);
+- an outlet particle that leaves the buffer is parked: zero mass in every sum, frozen.
+
+The park is far from the inlet, so nothing interacts across the outlet/inlet seam; the
+buffer lattice is always full, so inflowing particles never overlap; every particle keeps
+its index and its platelet identity, and a recycled platelet re-enters non-activated.
+If the park runs dry the step raises the ``starved`` flag (the runner stops with advice).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from sphjax.state import FLUID, INLET, OUTLET, RESERVE
+
+Array = jnp.ndarray
+
+
+class Recycled(NamedTuple):
+    x: Array
+    v: Array
+    rho: Array
+    kind: Array
+    activation: Array
+    starved: Array  # () bool
+
+
+def recycle(x, v, rho, kind, activation, x_in, x_out, depth, u_in, rho0) -> Recycled:
+    """Apply the kind transitions of one step (after the drift)."""
+    n = x.shape[0]
+    enter = (kind == INLET) & (x[:, 0] >= x_in)
+    to_outlet = (kind == FLUID) & (x[:, 0] >= x_out)
+    leave = (kind == OUTLET) & (x[:, 0] >= x_out + depth)
+    kind = jnp.where(enter, FLUID, kind)
+    kind = jnp.where(to_outlet, OUTLET, kind)
+    kind = jnp.where(leave, RESERVE, kind)
+    activation = jnp.where(leave, 0.0, activation)
+    v = jnp.where(leave[:, None], 0.0, v)
+    rho = jnp.where(leave, rho0, rho)
+    # the k-th entering particle's slot is refilled by the k-th parked particle
+    parked = kind == RESERVE
+    n_enter = jnp.sum(enter)
+    starved = n_enter > jnp.sum(parked)
+    order = jnp.cumsum(enter) - 1
+    donors = jnp.nonzero(parked, size=n, fill_value=n)[0]
+    target = jnp.where(enter, donors[jnp.clip(order, 0, n - 1)], n)
+    slot = x - jnp.array([depth, 0.0], x.dtype)
+    x = x.at[target].set(slot, mode="drop")
+    v = v.at[target].set(jnp.stack([u_in, 0.0 * u_in]).astype(v.dtype), mode="drop")
+    rho = rho.at[target].set(rho0, mode="drop")
+    kind = kind.at[target].set(INLET, mode="drop")
+    activation = activation.at[target].set(0.0, mode="drop")
+    return Recycled(x, v, rho, kind, activation, starved)

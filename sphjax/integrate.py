@@ -1,0 +1,184 @@
+"""The time step, assembled from only the terms a scene needs.
+
+Two integrators, each with one pair pass per step:
+
+- ``euler``, the paper's explicit scheme (Eqs. 3-5):
+      v^{n+1} = v^n + a^n dt,  x^{n+1} = x^n + v^{n+1} dt,  rho^{n+1} = rho^n + (D rho/Dt)^n dt
+  (the paper writes div v^{n+1} in Eq. 5; evaluating it would need a second pass over all
+  pairs, and the difference is O(dt^2));
+- ``kdk``, kick-drift-kick leapfrog (velocity Verlet), second order:
+      v^{1/2} = v^n + a^n dt/2,  x^{n+1} = x^n + v^{1/2} dt,  rho^{1/2} = rho^n + rho'^n dt/2,
+      a^{n+1}, rho'^{n+1} from (x^{n+1}, v^{1/2}, rho^{1/2}),
+      v^{n+1} = v^{1/2} + a^{n+1} dt/2,  rho^{n+1} = rho^{1/2} + rho'^{n+1} dt/2.
+
+Only fluid particles are integrated; walls, buffers and parked particles follow their
+prescribed motion (``walls``, ``inflow``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from sphjax import fluid, inflow, kernels, neighbors, platelets, walls
+from sphjax.lattice import Layout
+from sphjax.scene import Scene
+from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
+
+Array = jnp.ndarray
+
+
+class Carry(NamedTuple):
+    """What the scan carries: the state, its pair lists and sticky error flags."""
+
+    state: State
+    pairs: neighbors.Pairs
+    platelet_pairs: neighbors.Pairs | None
+    starved: Array  # () bool: the inflow park ran dry
+
+
+class Parts(NamedTuple):
+    """The assembled pieces of a scene's step, for the runner and the tests."""
+
+    step: Callable[[Carry, Params], Carry]
+    prime: Callable[[State, neighbors.Pairs, neighbors.Pairs | None, Params], State]
+    pair_fns: neighbors.PairListFns
+    platelet_fns: platelets.PlateletFns | None
+
+
+def make_step(scene: Scene, lay: Layout) -> Parts:
+    """Build the pure ``step(carry, params) -> carry`` for a scene and its layout."""
+    num, g, fl = scene.numerics, scene.geometry, scene.fluid
+    dt, h, dx = scene.dt, num.h, num.dx
+    dtype = jnp.float64 if num.dtype == "float64" else jnp.float32
+    kern = kernels.get(num.kernel, scene.dim)
+    eos = fluid.equation_of_state(fl.rho0, scene.c0, fl.gamma)
+    periodic = g.periodic
+    extent = jnp.asarray(lay.extent, dtype)
+    has_walls = g.wall_layers > 0
+    boundaries = has_walls or g.inflow
+    m0 = scene.particle_mass
+    wall_side = jnp.asarray(lay.wall_side)
+    is_wall = jnp.asarray(lay.kind == WALL)
+    pair_fns = neighbors.pair_list(
+        lay.extent, periodic, scene.cutoff, num.skin * dx, exclude=lay.kind == WALL
+    )
+    rates = fluid.pair_pass(kern, h, fl.nu, extent, periodic, boundaries=boundaries)
+    pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
+
+    def prescribed(state: State, kind, params: Params, ex: walls.Extrapolated) -> Array:
+        """Velocity of the particles that are not integrated."""
+        v = state.v
+        if has_walls:
+            v = jnp.where(is_wall[:, None], walls.wall_velocity(wall_side, params.wall_velocity), v)
+        if g.inflow:
+            u_in = jnp.stack([params.inlet_velocity, 0.0 * params.inlet_velocity])
+            v = jnp.where((kind == INLET)[:, None], u_in, v)
+            v = jnp.where((kind == OUTLET)[:, None], ex.v_mean, v)
+            v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
+        return v
+
+    def pass_input(state: State, params: Params) -> fluid.PassInput:
+        kind = state.kind
+        is_fluid = kind == FLUID
+        m = jnp.where(kind == RESERVE, 0.0, m0).astype(dtype)
+        p = eos.pressure(state.rho)
+        source = is_fluid | (kind == OUTLET)
+        wall_dist = wall = None
+        if boundaries:
+            ex = walls.extrapolate(state.bsum, jnp.asarray(params.body_force, dtype), state.v)
+            p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, ex.p))
+        if has_walls:
+            y = state.x[:, 1]
+            height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
+            wall_dist = jnp.maximum(jnp.abs(height), 0.05 * dx)
+            wall = is_wall.astype(dtype)
+        rho = jnp.where(is_fluid, state.rho, eos.density(p))
+        corr = fluid.correction(state.moment, is_fluid) if num.correction else None
+        return fluid.PassInput(
+            state.x, state.v, rho, p, m, source.astype(dtype), corr, wall_dist, wall
+        )
+
+    def evaluate(state: State, pairs, ppairs, params: Params) -> State:
+        """One pass: rates at the current state; boundary particles take their values."""
+        inp = pass_input(state, params)
+        r = rates(inp, pairs.i, pairs.j)
+        is_fluid = state.kind == FLUID
+        acc = r.acc + jnp.asarray(params.body_force, dtype)
+        activation = state.activation
+        if pfns is not None:
+            a_pl, activation = pfns.forces(state, ppairs, params)
+            acc = acc + a_pl
+        acc = jnp.where(is_fluid[:, None], acc, 0.0)
+        drho = jnp.where(is_fluid, r.drho, 0.0)
+        rho = jnp.where(is_fluid, state.rho, inp.rho)
+        ex = walls.extrapolate(r.bsum, jnp.asarray(params.body_force, dtype), state.v)
+        v = prescribed(state, state.kind, params, ex)
+        v = jnp.where(is_fluid[:, None], state.v, v)
+        return state._replace(
+            v=v, rho=rho, acc=acc, drho=drho, bsum=r.bsum, moment=r.moment, activation=activation
+        )
+
+    def wrap_positions(x):
+        return jnp.where(jnp.asarray(periodic), jnp.mod(x, extent), x)
+
+    def transitions(state: State, params: Params, starved):
+        if not g.inflow:
+            return state, starved
+        rc = inflow.recycle(
+            state.x,
+            state.v,
+            state.rho,
+            state.kind,
+            state.activation,
+            lay.x_in,
+            lay.x_out,
+            g.buffer_layers * dx,
+            jnp.asarray(params.inlet_velocity, dtype),
+            fl.rho0,
+        )
+        state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
+        return state, starved | rc.starved
+
+    def update_pairs(state, pairs, ppairs):
+        pairs = pair_fns.update(state.x, pairs)
+        if pfns is not None:
+            ppairs = pfns.update(state.x, ppairs)
+        return pairs, ppairs
+
+    def step_kdk(carry: Carry, params: Params) -> Carry:
+        s = carry.state
+        is_fluid = s.kind == FLUID
+        v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
+        x = wrap_positions(s.x + dt * v_half)
+        rho = s.rho + 0.5 * dt * s.drho
+        s = s._replace(x=x, v=v_half, rho=rho)
+        s, starved = transitions(s, params, carry.starved)
+        pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
+        s = evaluate(s, pairs, ppairs, params)
+        s = s._replace(
+            v=s.v + 0.5 * dt * s.acc,
+            rho=s.rho + 0.5 * dt * s.drho,
+            t=s.t + dt,
+            step=s.step + 1,
+        )
+        return Carry(s, pairs, ppairs, starved)
+
+    def step_euler(carry: Carry, params: Params) -> Carry:
+        s = carry.state
+        pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
+        s = evaluate(s, pairs, ppairs, params)
+        v = s.v + dt * s.acc
+        x = wrap_positions(s.x + dt * v)
+        s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
+        s, starved = transitions(s, params, carry.starved)
+        return Carry(s, pairs, ppairs, starved)
+
+    def prime(state: State, pairs, ppairs, params: Params) -> State:
+        """Fill the lagged sums and the first rates (two passes at t = 0)."""
+        return evaluate(evaluate(state, pairs, ppairs, params), pairs, ppairs, params)
+
+    step = step_kdk if num.integrator == "kdk" else step_euler
+    return Parts(step, prime, pair_fns, pfns)

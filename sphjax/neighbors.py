@@ -1,0 +1,119 @@
+"""Pair lists on jax-md neighbour lists: each interacting pair once, i < j.
+
+jax-md's Dense list (cell list, distance-pruned, with a skin) is the source of truth; at
+each rebuild it is compacted into flat ordered pair arrays ``(i, j)`` of a fixed capacity,
+padded with ``N`` (an index past the last particle: gathers fill, scatters drop). Pairs the
+scene never needs (wall-wall) are masked before they cost anything. Overflow of the jax-md
+list, of its cell list, or of the compacted capacity is sticky: the runner re-allocates and
+re-runs the chunk, so no pair is ever dropped silently.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition, space
+
+Array = jnp.ndarray
+
+
+class Pairs(NamedTuple):
+    """Ordered pairs within cutoff + skin of the reference positions."""
+
+    i: Array  # (P,) int32, padded with N
+    j: Array  # (P,) int32, padded with N
+    nbrs: partition.NeighborList
+    overflow: Array  # () bool, sticky
+    rebuilds: Array  # () int32, number of rebuilds since allocation
+
+
+def wrap(dr: Array, period: Array, periodic: tuple[bool, ...]) -> Array:
+    """Minimum-image displacement along the periodic axes only."""
+    mask = jnp.asarray(periodic)
+    return jnp.where(mask, dr - period * jnp.round(dr / period), dr)
+
+
+def padded_box(extent, periodic, cutoff: float) -> np.ndarray:
+    """The jax-md box: the periodic extent, or the extent plus room for a non-periodic axis."""
+    extent = np.asarray(extent, dtype=float)
+    pad = np.where(periodic, 0.0, 3.0 * cutoff)
+    return np.maximum(extent + pad, 3.2 * cutoff * np.ones_like(extent))
+
+
+class PairListFns(NamedTuple):
+    allocate: Callable[..., Pairs]
+    needs_rebuild: Callable[[Array, Pairs], Array]
+    rebuild: Callable[[Array, Pairs], Pairs]
+    update: Callable[[Array, Pairs], Pairs]
+
+
+def pair_list(
+    extent,
+    periodic: tuple[bool, ...],
+    cutoff: float,
+    skin: float,
+    exclude: np.ndarray | None = None,
+    capacity_multiplier: float = 1.25,
+) -> PairListFns:
+    """Functions to allocate and update ordered pair lists (jax-md style).
+
+    ``extent``: the period along periodic axes. ``exclude``: a static bool mask; pairs whose
+    two particles are both excluded (e.g. wall-wall) are never listed.
+    """
+    box = padded_box(extent, periodic, cutoff + skin)
+    period = jnp.asarray(np.where(periodic, extent, box))
+    displacement, _ = space.periodic(jnp.asarray(box))
+    mask_fn = None
+    if exclude is not None:
+        excl = jnp.asarray(exclude, dtype=bool)
+        n = excl.shape[0]
+
+        def mask_fn(idx):
+            both = excl[:, None] & jnp.concatenate([excl, jnp.zeros(1, bool)])[idx]
+            return jnp.where(both, n, idx)
+
+    neighbor_fn = partition.neighbor_list(
+        displacement,
+        jnp.asarray(box),
+        cutoff,
+        dr_threshold=skin,
+        capacity_multiplier=capacity_multiplier,
+        custom_mask_function=mask_fn,
+        format=partition.Dense,
+    )
+
+    def compact(idx: Array, capacity: int):
+        n = idx.shape[0]
+        rows = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], idx.shape)
+        keep = (idx < n) & (idx > rows)
+        count = jnp.sum(keep)
+        slot = jnp.where(keep, jnp.cumsum(keep.ravel()).reshape(idx.shape) - 1, capacity)
+        i = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(rows.ravel(), mode="drop")
+        j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
+        return i, j, count
+
+    def allocate(x: Array, extra_capacity: int = 0) -> Pairs:
+        nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
+        _, _, count = compact(nbrs.idx, 1)
+        capacity = int(int(count) * capacity_multiplier) + 16 + extra_capacity * x.shape[0]
+        i, j, _ = compact(nbrs.idx, capacity)
+        return Pairs(i, j, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0))
+
+    def needs_rebuild(x: Array, pairs: Pairs) -> Array:
+        dr = wrap(x - pairs.nbrs.reference_position, period, periodic)
+        return jnp.max(jnp.sum(dr**2, axis=-1)) > (0.5 * skin) ** 2
+
+    def rebuild(x: Array, pairs: Pairs) -> Pairs:
+        nbrs = neighbor_fn.update(x, pairs.nbrs)
+        i, j, count = compact(nbrs.idx, pairs.i.shape[0])
+        over = pairs.overflow | nbrs.did_buffer_overflow | (count > pairs.i.shape[0])
+        return Pairs(i, j, nbrs, over, pairs.rebuilds + 1)
+
+    def update(x: Array, pairs: Pairs) -> Pairs:
+        return jax.lax.cond(needs_rebuild(x, pairs), rebuild, lambda _, p: p, x, pairs)
+
+    return PairListFns(allocate, needs_rebuild, rebuild, update)

@@ -1,0 +1,129 @@
+"""``simulate``: run a scene to ``t_end`` with outputs, observables, progress and restart."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sphjax import fluid, io, observables
+from sphjax.integrate import Carry
+from sphjax.scene import Scene
+from sphjax.simulation import Simulation, build
+from sphjax.state import Params
+
+
+@dataclass
+class Result:
+    """What a run produced: the final carry, the observables at each output, timings."""
+
+    sim: Simulation
+    carry: Carry
+    params: Params
+    observables: list = field(default_factory=list)
+    wall_s: float = 0.0
+    out: Path | None = None
+
+    @property
+    def state(self):
+        return self.carry.state
+
+
+def pressure(sim: Simulation, state):
+    """Pressure of the fluid by the equation of state (buffers and walls: extrapolated)."""
+    fl = sim.scene.fluid
+    return fluid.equation_of_state(fl.rho0, sim.scene.c0, fl.gamma).pressure(state.rho)
+
+
+def observe(sim: Simulation, state, params) -> dict:
+    row = {"t": float(state.t), "step": int(state.step)}
+    if sim.scene.platelets is not None:
+        row.update(observables.thrombus(state, sim.layout, params))
+    return row
+
+
+def simulate(
+    scene: Scene,
+    t_end: float,
+    out=None,
+    every: float | None = None,
+    params: Params | None = None,
+    progress: bool = True,
+    restart: bool = False,
+) -> Result:
+    """Run ``scene`` to ``t_end`` (s), writing a snapshot every ``every`` s to ``out``.
+
+    With ``restart``, continue from the newest snapshot in ``out``; the continued run
+    repeats the uninterrupted one bit for bit.
+    """
+    sim = build(scene)
+    params = sim.params() if params is None else params
+    dt = scene.dt
+    n_total = max(round(t_end / dt), 1)
+    n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
+    out = Path(out) if out is not None else None
+    state = io.last_state(out) if (restart and out is not None) else None
+    carry = sim.init(params, state)
+    rows = []
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "scene.json").write_text(io.scene_json(scene))
+        if state is None:
+            io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
+        else:
+            series = out / "observables.json"
+            if series.exists():
+                done = int(carry.state.step)
+                rows = [r for r in json.loads(series.read_text()) if r["step"] <= done]
+    if not rows:
+        rows.append(observe(sim, carry.state, params))
+    bar = _progress(n_total, int(carry.state.step), progress, scene.name)
+    start = time.perf_counter()
+    try:
+        while int(carry.state.step) < n_total:
+            step = int(carry.state.step)
+            n = min(n_every - step % n_every, n_total - step)
+            carry = sim.advance(carry, params, n)
+            carry = sim.refresh(carry)
+            rows.append(observe(sim, carry.state, params))
+            if out is not None:
+                io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
+                (out / "observables.json").write_text(json.dumps(rows, indent=1))
+            bar.update(n)
+    finally:
+        bar.close()
+        if out is not None and io.snapshot_files(out):
+            io.write_trajectory(out)
+    return Result(sim, carry, params, rows, time.perf_counter() - start, out)
+
+
+def _progress(total: int, initial: int, enabled: bool, name: str):
+    import sys
+
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="step",
+        desc=name,
+        disable=not enabled or not sys.stderr.isatty(),
+        smoothing=0.1,
+    )
+
+
+def final_profile(result: Result, bins: int | None = None):
+    """Velocity profile over the injured span (vessel) or the whole channel."""
+    lay, scene = result.sim.layout, result.sim.scene
+    g = scene.geometry
+    if g.injury is not None:
+        x0 = lay.x_in + g.injury[0]
+        x_range = (x0, x0 + g.injury[1])
+    else:
+        x_range = (-np.inf, np.inf)
+    return observables.velocity_profile(
+        result.state, lay, x_range, bins or round(g.width / scene.numerics.dx)
+    )

@@ -1,0 +1,261 @@
+"""Frozen, hashable scene descriptions, validated on construction.
+
+A ``Scene`` says what is simulated (geometry, fluid, platelets, numerics and the default
+``Params``); ``sphjax.build`` turns it into a state and a step. Every check here raises a
+``SceneError`` that names the offending value and says what to change.
+
+Coordinates: the lower-left corner of the whole particle set is the origin. In a channel
+the lower wall occupies 0 <= y < W (W = wall_layers dx), the fluid W <= y < W + width, and
+with inflow the inlet buffer occupies 0 <= x < B, the vessel B <= x < B + length, the
+outlet buffer beyond it (B = buffer_layers dx).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from sphjax import kernels
+from sphjax.state import Params
+
+
+class SceneError(ValueError):
+    """A scene that cannot be simulated as given; the message says what to change."""
+
+
+@dataclass(frozen=True)
+class Fluid:
+    """Fluid properties and the weakly compressible equation of state.
+
+    p = rho0 c0^2 / gamma [(rho / rho0)^gamma - 1] (Tait; gamma = 1 is linear).
+    c0 = None picks the sound speed from the flow scales so that the density varies by
+    about ``delta`` (Morris, Fox & Zhu 1997): see ``sound_speed``.
+    """
+
+    rho0: float = 1000.0  # kg/m^3
+    nu: float = 1.0e-6  # m^2/s
+    c0: float | None = None  # m/s
+    gamma: float = 1.0
+    delta: float = 0.01
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Discretisation. dt = None uses the largest dt the limits allow (``limits``)."""
+
+    dx: float  # m, initial particle spacing
+    h_ratio: float = 1.3  # smoothing length h / dx; kernel support is 2h
+    kernel: str = "cubic"
+    integrator: str = "kdk"  # "kdk" (symplectic, 2nd order) or "euler" (the paper's Eqs. 3-5)
+    dt: float | None = None  # s
+    correction: bool = True  # Bonet-Kulasegaram gradient (and Laplacian) correction
+    skin: float = 0.5  # neighbour-list skin, in units of dx
+    dtype: str = "float64"
+    force: bool = False  # run even if dt exceeds a stability limit
+
+    @property
+    def h(self) -> float:
+        return self.h_ratio * self.dx
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """A rectangle of fluid ``length`` x ``width`` with optional walls above and below.
+
+    ``wall_layers`` = 0 means no walls (periodic in y); ``inflow`` replaces periodicity in x
+    by a uniform-velocity inlet and a zero-pressure outlet with buffers ``buffer_layers``
+    deep. ``injury`` = (start, length) of the injured segment of the lower wall, measured
+    from the inlet.
+    """
+
+    length: float
+    width: float
+    wall_layers: int = 4
+    inflow: bool = False
+    buffer_layers: int = 4
+    reserve_columns: int = 3
+    injury: tuple[float, float] | None = None
+
+    @property
+    def periodic(self) -> tuple[bool, bool]:
+        return (not self.inflow, self.wall_layers == 0)
+
+
+@dataclass(frozen=True)
+class Platelets:
+    """Platelets among the fluid particles (paper Sec. 3): a ``fraction`` of the plasma."""
+
+    fraction: float = 0.088
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Reference scales of the flow that set the sound speed and the force limit."""
+
+    velocity: float  # m/s, largest expected speed
+    length: float  # m, e.g. the channel width
+    pressure: float = 0.0  # Pa, largest pressure difference the flow needs
+    acceleration: float = 0.0  # m/s^2, largest body force
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A complete, hashable description of a simulation."""
+
+    name: str
+    geometry: Geometry
+    numerics: Numerics
+    scales: Scales
+    fluid: Fluid = field(default_factory=Fluid)
+    params: Params = field(default_factory=Params)
+    platelets: Platelets | None = None
+    initial: str = "rest"  # "rest", "taylor_green" or "poiseuille" (developed, mean inlet U)
+
+    def __post_init__(self):
+        validate(self)
+
+    def replace(self, **changes) -> Scene:
+        """A copy with top-level fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def dim(self) -> int:
+        return 2
+
+    @property
+    def c0(self) -> float:
+        return sound_speed(self)
+
+    @property
+    def dt(self) -> float:
+        return self.numerics.dt if self.numerics.dt is not None else min(limits(self).values())
+
+    @property
+    def cutoff(self) -> float:
+        return kernels.get(self.numerics.kernel).support * self.numerics.h
+
+    @property
+    def particle_mass(self) -> float:
+        return self.fluid.rho0 * self.numerics.dx**self.dim
+
+
+def sound_speed(scene: Scene) -> float:
+    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho) / delta."""
+    f, s = scene.fluid, scene.scales
+    if f.c0 is not None:
+        return f.c0
+    c2 = max(
+        s.velocity**2,
+        f.nu * s.velocity / s.length,
+        s.acceleration * s.length,
+        s.pressure / f.rho0,
+    )
+    return math.sqrt(c2 / f.delta)
+
+
+def limits(scene: Scene) -> dict[str, float]:
+    """The explicit time-step limits (reference/physics.md Sec. 2), in seconds.
+
+    acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
+    spring 0.25 / sqrt(K_max) (omega dt well below 2, with room for several bonds).
+    """
+    h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
+    out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
+    p = scene.params
+    f_max = scene.scales.acceleration
+    if scene.platelets is not None:
+        k = max(float(p.K_ad), float(p.K_ag))
+        f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
+        if k > 0:
+            out["spring"] = 0.25 / math.sqrt(k)
+    if f_max > 0:
+        out["force"] = 0.25 * math.sqrt(h / f_max)
+    return out
+
+
+def _positive(name: str, value) -> None:
+    if value is None or not (value > 0) or not math.isfinite(value):
+        raise SceneError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _tiles(name: str, extent: float, dx: float) -> None:
+    n = extent / dx
+    if abs(n - round(n)) > 1e-6 * max(n, 1.0) or round(n) < 1:
+        raise SceneError(
+            f"{name} = {extent:g} m is not a whole number of spacings dx = {dx:g} m "
+            f"({n:.4f}); choose dx = {extent / max(round(n), 1):g} m or a {name} that is "
+            f"a multiple of dx"
+        )
+
+
+def validate(scene: Scene) -> None:
+    """Raise SceneError for anything that cannot be simulated as given."""
+    g, n, f = scene.geometry, scene.numerics, scene.fluid
+    _positive("dx", n.dx)
+    _positive("h_ratio", n.h_ratio)
+    _positive("rho0", f.rho0)
+    _positive("nu (kinematic viscosity)", f.nu)
+    _positive("gamma", f.gamma)
+    _positive("delta", f.delta)
+    _positive("skin", n.skin)
+    _positive("length", g.length)
+    _positive("width", g.width)
+    if f.c0 is not None:
+        _positive("c0 (sound speed)", f.c0)
+    if n.dt is not None:
+        _positive("dt", n.dt)
+    if n.kernel not in kernels.KERNELS:
+        raise SceneError(f"kernel {n.kernel!r} is unknown: choose one of {sorted(kernels.KERNELS)}")
+    if n.integrator not in ("kdk", "euler"):
+        raise SceneError(f"integrator {n.integrator!r} is unknown: choose 'kdk' or 'euler'")
+    if n.dtype not in ("float64", "float32"):
+        raise SceneError(f"dtype {n.dtype!r} is unknown: choose 'float64' or 'float32'")
+    if scene.initial not in ("rest", "taylor_green", "poiseuille"):
+        raise SceneError(
+            f"initial {scene.initial!r} is unknown: choose 'rest', 'taylor_green' or 'poiseuille'"
+        )
+    _tiles("length", g.length, n.dx)
+    _tiles("width", g.width, n.dx)
+    layers_needed = math.ceil(scene.cutoff / n.dx - 1e-9)
+    if g.wall_layers and g.wall_layers < layers_needed:
+        raise SceneError(
+            f"wall_layers = {g.wall_layers} is thinner than the kernel support "
+            f"({scene.cutoff / n.dx:g} dx): use wall_layers >= {layers_needed} or a smaller h_ratio"
+        )
+    if g.inflow and g.buffer_layers < layers_needed:
+        raise SceneError(
+            f"buffer_layers = {g.buffer_layers} is thinner than the kernel support: "
+            f"use buffer_layers >= {layers_needed}"
+        )
+    if g.inflow and g.wall_layers == 0:
+        raise SceneError("an inflow channel needs walls: set wall_layers > 0")
+    if g.injury is not None:
+        start, length = g.injury
+        if not (0.0 <= start and length > 0 and start + length <= g.length + 1e-12):
+            raise SceneError(
+                f"injury (start={start:g}, length={length:g}) must lie on the wall, "
+                f"inside 0..{g.length:g} m"
+            )
+        if g.wall_layers == 0:
+            raise SceneError("an injury needs a wall: set wall_layers > 0")
+    if scene.platelets is not None:
+        pf = scene.platelets.fraction
+        if not (0.0 <= pf <= 1.0):
+            raise SceneError(f"platelet fraction must lie in [0, 1], got {pf!r}")
+    p = scene.params
+    for name in ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing"):
+        value = float(getattr(p, name))
+        if value < 0 or not math.isfinite(value):
+            raise SceneError(f"{name} must be finite and >= 0, got {value!r}")
+    if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
+        raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
+    if n.dt is not None and not n.force:
+        for name, limit in limits(scene).items():
+            if n.dt > limit * (1 + 1e-9):
+                raise SceneError(
+                    f"dt = {n.dt:g} s exceeds the {name} stability limit {limit:g} s "
+                    f"(reference/physics.md Sec. 2): use dt <= {limit:g} s, leave dt unset to "
+                    f"use the largest stable one, or force the run (force=True / --force)"
+                )

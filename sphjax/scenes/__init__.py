@@ -1,0 +1,13 @@
+"""Ready-made scenes: the paper's vessel and the analytic validation cases."""
+
+from sphjax.scenes.channels import couette, poiseuille, taylor_green
+from sphjax.scenes.vessel import vessel
+
+SCENES = {
+    "vessel": vessel,
+    "poiseuille": poiseuille,
+    "couette": couette,
+    "taylor-green": taylor_green,
+}
+
+__all__ = ["SCENES", "couette", "poiseuille", "taylor_green", "vessel"]

@@ -1,0 +1,74 @@
+"""Validation scenes with analytic solutions (Morris, Fox & Zhu 1997; Taylor & Green 1937).
+
+Defaults are the usual benchmark: plates 1 mm apart, nu = 1e-6 m^2/s, rho = 1000 kg/m^3,
+Re = 0.0125 (Poiseuille body force F = 1e-4 m/s^2, u_max = 1.25e-5 m/s; Couette plate speed
+V0 = 1.25e-5 m/s).
+"""
+
+from __future__ import annotations
+
+import math
+
+from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene
+from sphjax.state import Params
+
+
+def _channel_length(resolution: int, h_ratio: float) -> int:
+    """Periodic length in spacings: enough for a cell list (3 cells of cutoff + skin)."""
+    return max(math.ceil(3.2 * (2 * h_ratio + 0.5)) + 1, 8)
+
+
+def poiseuille(
+    resolution: int = 20,
+    width: float = 1e-3,
+    body_force: float = 1e-4,
+    nu: float = 1e-6,
+    **numerics,
+) -> Scene:
+    """Plane Poiseuille flow driven by a body force, periodic in x, from rest."""
+    dx = width / resolution
+    num = Numerics(dx=dx, **numerics)
+    u_max = body_force * width**2 / (8 * nu)
+    return Scene(
+        name="poiseuille",
+        geometry=Geometry(length=_channel_length(resolution, num.h_ratio) * dx, width=width),
+        numerics=num,
+        scales=Scales(velocity=u_max, length=width, acceleration=body_force),
+        fluid=Fluid(nu=nu),
+        params=Params(body_force=(body_force, 0.0)),
+    )
+
+
+def couette(
+    resolution: int = 20,
+    width: float = 1e-3,
+    velocity: float = 1.25e-5,
+    nu: float = 1e-6,
+    **numerics,
+) -> Scene:
+    """Plane Couette flow: the upper plate moves at ``velocity`` from t = 0."""
+    dx = width / resolution
+    num = Numerics(dx=dx, **numerics)
+    return Scene(
+        name="couette",
+        geometry=Geometry(length=_channel_length(resolution, num.h_ratio) * dx, width=width),
+        numerics=num,
+        scales=Scales(velocity=velocity, length=width),
+        fluid=Fluid(nu=nu),
+        params=Params(wall_velocity=velocity),
+    )
+
+
+def taylor_green(
+    resolution: int = 32, side: float = 1e-3, velocity: float = 1e-3, nu: float = 1e-6, **numerics
+) -> Scene:
+    """Decaying Taylor-Green vortex in a periodic square (Re = U side / nu = 1 by default)."""
+    dx = side / resolution
+    return Scene(
+        name="taylor-green",
+        geometry=Geometry(length=side, width=side, wall_layers=0),
+        numerics=Numerics(dx=dx, **numerics),
+        scales=Scales(velocity=velocity, length=side, pressure=0.5 * 1000.0 * velocity**2),
+        fluid=Fluid(nu=nu),
+        initial="taylor_green",
+    )

@@ -1,0 +1,64 @@
+"""The paper's vessel: a straight 2D channel with an injured segment of the lower wall.
+
+Defaults (paper Sec. 4): 130 um x 20 um, dx = 1 um, 4 layers of dummy wall particles,
+injury 30 um long starting 40 um from the inlet, rho = 1000 kg/m^3, nu = 1e-6 m^2/s,
+Re = U D / nu on the inlet velocity, dt = 5e-7 s, platelets 8.8 % of the plasma particles,
+K_ad = 9.0e9, K_ag = 4.5e9 (1/s^2, per unit mass), d_ad = d_ag = 3 um, r0 = 2 um.
+"""
+
+from __future__ import annotations
+
+from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene
+from sphjax.state import Params
+
+
+def vessel(
+    re: float = 0.01,
+    length: float = 130e-6,
+    width: float = 20e-6,
+    injury_start: float = 40e-6,
+    injury_length: float = 30e-6,
+    dx: float = 1e-6,
+    dt: float | None = 5e-7,
+    nu: float = 1e-6,
+    rho0: float = 1000.0,
+    platelet_fraction: float | None = 0.088,
+    seed: int = 0,
+    K_ad: float = 9.0e9,
+    K_ag: float = 4.5e9,
+    d_ad: float = 3e-6,
+    d_ag: float = 3e-6,
+    r0: float = 2e-6,
+    smoothing: float = 0.0,
+    wall_layers: int = 4,
+    kernel: str = "wendland",
+    h_ratio: float = 2.0,
+    **numerics,
+) -> Scene:
+    """The thrombus scene; ``platelet_fraction=None`` gives plain plasma.
+
+    The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
+    h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
+    """
+    u = re * nu / width
+    platelets = None if platelet_fraction is None else Platelets(platelet_fraction, seed)
+    pressure_drop = 12.0 * rho0 * nu * u * length / width**2  # plane Poiseuille, mean U
+    return Scene(
+        name="vessel",
+        geometry=Geometry(
+            length=length,
+            width=width,
+            wall_layers=wall_layers,
+            inflow=True,
+            buffer_layers=wall_layers,
+            injury=(injury_start, injury_length),
+        ),
+        numerics=Numerics(dx=dx, dt=dt, kernel=kernel, h_ratio=h_ratio, **numerics),
+        scales=Scales(velocity=1.5 * u, length=width, pressure=pressure_drop),
+        fluid=Fluid(rho0=rho0, nu=nu),
+        params=Params(
+            inlet_velocity=u, K_ad=K_ad, K_ag=K_ag, d_ad=d_ad, d_ag=d_ag, r0=r0, smoothing=smoothing
+        ),
+        platelets=platelets,
+        initial="poiseuille",
+    )

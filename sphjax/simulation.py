@@ -1,0 +1,212 @@
+"""``build(scene)``: the initial state, the jitted step and a chunked runner.
+
+The runner advances with a jitted ``lax.fori_loop`` over a chunk of steps. Between chunks
+it checks the sticky flags: a neighbour list that overflowed invalidates the chunk, which
+is re-run from its start with a larger list (never a silently dropped pair); a park that
+ran dry, or a state that became non-finite, stops the run with an error that says where
+and what to change. Pair lists are rebuilt at every output, so a run restarted from a
+snapshot repeats the uninterrupted trajectory bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sphjax import fluid
+from sphjax.integrate import Carry, Parts, make_step
+from sphjax.lattice import Layout, layout
+from sphjax.scene import Scene
+from sphjax.state import FLUID, INLET, KIND_NAMES, OUTLET, Params, State
+
+
+class NonFiniteError(FloatingPointError):
+    """The state became NaN or Inf; the message names step, time, particle and quantity."""
+
+    def __init__(self, step: int, t: float, particle: int, kind: str, quantity: str):
+        self.step, self.t, self.particle, self.kind, self.quantity = (
+            step,
+            t,
+            particle,
+            kind,
+            quantity,
+        )
+        super().__init__(
+            f"non-finite {quantity} at step {step} (t = {t:.6g} s), particle {particle} "
+            f"({kind}): the run is unstable; reduce dt (see sphjax.scene.limits) or check "
+            f"the parameters. Output written before this point is intact."
+        )
+
+
+class StarvedError(RuntimeError):
+    pass
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A built scene: the layout, the step and its runner."""
+
+    scene: Scene
+    layout: Layout
+    parts: Parts
+    _jit: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def dtype(self):
+        return jnp.float64 if self.scene.numerics.dtype == "float64" else jnp.float32
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.layout.x)
+
+    def params(self, **changes) -> Params:
+        """The scene's parameters as arrays, with optional changes."""
+        return self.scene.params._replace(**changes).asarrays(self.dtype)
+
+    def initial_state(self, params: Params | None = None) -> State:
+        """The state at t = 0 before the first pass (rates and lagged sums are zero)."""
+        params = self.params() if params is None else params
+        return initial_state(self.scene, self.layout, params, self.dtype)
+
+    def allocate(self, state: State, extra: int = 0):
+        pairs = self.parts.pair_fns.allocate(state.x, extra)
+        pp = None
+        if self.parts.platelet_fns is not None:
+            pp = self.parts.platelet_fns.allocate(state.x)
+        return pairs, pp
+
+    def init(self, params: Params | None = None, state: State | None = None) -> Carry:
+        """A carry ready to step: pair lists allocated and the first pass taken."""
+        params = self.params() if params is None else params
+        state = self.initial_state(params) if state is None else state
+        pairs, pp = self.allocate(state)
+        if state.step == 0 and not np.any(np.asarray(state.bsum)):
+            state = jax.jit(self.parts.prime)(state, pairs, pp, params)
+        return Carry(state, pairs, pp, jnp.asarray(False))
+
+    def _advance(self):
+        if "advance" not in self._jit:
+            step = self.parts.step
+
+            def advance(carry, params, n):
+                return jax.lax.fori_loop(0, n, lambda _, c: step(c, params), carry)
+
+            self._jit["advance"] = jax.jit(advance)
+            self._jit["step"] = jax.jit(step)
+        return self._jit["advance"]
+
+    def refresh(self, carry: Carry) -> Carry:
+        """Rebuild the pair lists at the current positions (done at every output)."""
+        parts, s = self.parts, carry.state
+        pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs)
+        pp = carry.platelet_pairs
+        if parts.platelet_fns is not None:
+            pp = jax.jit(parts.platelet_fns.rebuild)(s.x, pp)
+        return carry._replace(pairs=pairs, platelet_pairs=pp)
+
+    def advance(self, carry: Carry, params: Params, n: int) -> Carry:
+        """n steps, re-run with larger lists on overflow, guarded against non-finite state."""
+        advance = self._advance()
+        extra = 0
+        while True:
+            new = advance(carry, params, n)
+            over = bool(new.pairs.overflow) or (
+                new.platelet_pairs is not None and bool(new.platelet_pairs.overflow)
+            )
+            if not over:
+                break
+            extra += 4
+            pairs, pp = self.allocate(carry.state, extra)
+            carry = carry._replace(pairs=pairs, platelet_pairs=pp)
+        if bool(new.starved):
+            raise StarvedError(
+                f"the inflow park ran out of reserve particles before t = {float(new.state.t):g} s: "
+                f"increase Geometry.reserve_columns (now {self.scene.geometry.reserve_columns})"
+            )
+        if not finite(new.state):
+            raise self._locate_nonfinite(carry, params, n)
+        return new
+
+    def _locate_nonfinite(self, carry: Carry, params: Params, n: int) -> NonFiniteError:
+        step = self._jit["step"]
+        for _ in range(n):
+            nxt = step(carry, params)
+            if not finite(nxt.state):
+                return nonfinite_error(nxt.state)
+            carry = nxt
+        return nonfinite_error(carry.state)
+
+
+def finite(state: State) -> bool:
+    return bool(
+        jnp.all(jnp.isfinite(state.x))
+        & jnp.all(jnp.isfinite(state.v))
+        & jnp.all(jnp.isfinite(state.rho))
+    )
+
+
+def nonfinite_error(state: State) -> NonFiniteError:
+    for name in ("x", "v", "rho"):
+        a = np.asarray(getattr(state, name)).reshape(len(state.kind), -1)
+        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+        if len(bad):
+            k = int(bad[0])
+            quantity = {"x": "position", "v": "velocity", "rho": "density"}[name]
+            kind = KIND_NAMES[int(state.kind[k])]
+            return NonFiniteError(int(state.step), float(state.t), k, kind, quantity)
+    return NonFiniteError(int(state.step), float(state.t), -1, "?", "state")
+
+
+def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
+    """Particles at rest, or in the scene's initial flow (Taylor-Green, Poiseuille)."""
+    x = jnp.asarray(lay.x, dtype)
+    n = len(lay.x)
+    kind = jnp.asarray(lay.kind)
+    fl = scene.fluid
+    eos = fluid.equation_of_state(fl.rho0, scene.c0, fl.gamma)
+    v = jnp.zeros((n, 2), dtype)
+    p = jnp.zeros(n, dtype)
+    moving = (kind == FLUID) | (kind == OUTLET)
+    if scene.initial == "taylor_green":
+        u0, side = scene.scales.velocity, scene.geometry.length
+        k = 2 * math.pi / side
+        vx = -u0 * jnp.cos(k * x[:, 0]) * jnp.sin(k * x[:, 1])
+        vy = u0 * jnp.sin(k * x[:, 0]) * jnp.cos(k * x[:, 1])
+        v = jnp.stack([vx, vy], -1)
+        p = 0.25 * fl.rho0 * u0**2 * (jnp.cos(2 * k * x[:, 0]) + jnp.cos(2 * k * x[:, 1]))
+    elif scene.initial == "poiseuille":
+        u = jnp.asarray(params.inlet_velocity, dtype)
+        s = (x[:, 1] - lay.y_lo) / (lay.y_hi - lay.y_lo)
+        vx = jnp.where(moving, 6.0 * u * s * (1 - s), 0.0)
+        v = jnp.stack([vx, jnp.zeros_like(vx)], -1)
+        grad_p = 12.0 * fl.rho0 * fl.nu * u / (lay.y_hi - lay.y_lo) ** 2
+        p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
+    if scene.geometry.inflow:
+        u_in = jnp.asarray(params.inlet_velocity, dtype)
+        v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in]), v)
+    rho = eos.density(p).astype(dtype)
+    zeros = jnp.zeros(n, dtype)
+    return State(
+        x=x,
+        v=v.astype(dtype),
+        rho=rho,
+        acc=jnp.zeros((n, 2), dtype),
+        drho=zeros,
+        bsum=jnp.zeros((n, 6), dtype),
+        moment=jnp.zeros((n, 3), dtype),
+        kind=kind,
+        platelet=jnp.asarray(lay.platelet),
+        activation=zeros,
+        t=jnp.asarray(0.0, dtype),
+        step=jnp.asarray(0, jnp.int32),
+    )
+
+
+def build(scene: Scene) -> Simulation:
+    """The simulation of a scene: layout, step and runner."""
+    lay = layout(scene)
+    return Simulation(scene, lay, make_step(scene, lay))

@@ -1,0 +1,65 @@
+"""The two pytrees a simulation is made of: the evolving State and the fitted Params.
+
+Everything a user may differentiate or sweep over lives in ``Params``; the step closes over
+nothing that a user would want to change between runs of the same compiled program.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+Array = jnp.ndarray
+
+# Particle kinds. A particle keeps its index for the whole run; inflow recycling changes kind.
+FLUID, WALL, INLET, OUTLET, RESERVE = 0, 1, 2, 3, 4
+KIND_NAMES = {FLUID: "fluid", WALL: "wall", INLET: "inlet", OUTLET: "outlet", RESERVE: "reserve"}
+
+
+class Params(NamedTuple):
+    """Physical parameters that a user may fit, sweep or differentiate.
+
+    K_ad and K_ag are spring stiffnesses per unit particle mass (1/s^2): the spring
+    acceleration is K (|r| - r0) n (paper Eqs. 6-7). This is the only reading of the
+    paper's 9.0e9 and 4.5e9 under which its dt = 5e-7 s is stable (omega = sqrt(K)).
+    ``smoothing`` (m) turns the hard cutoffs |r| <= d into logistic steps of that width;
+    0 gives the paper's hard rules.
+    """
+
+    body_force: tuple | Array = (0.0, 0.0)  # m/s^2, acts on fluid particles
+    inlet_velocity: float | Array = 0.0  # m/s, uniform inflow
+    wall_velocity: float | Array = 0.0  # m/s, x velocity of the upper wall (Couette)
+    K_ad: float | Array = 9.0e9  # 1/s^2
+    K_ag: float | Array = 4.5e9  # 1/s^2
+    d_ad: float | Array = 3.0e-6  # m
+    d_ag: float | Array = 3.0e-6  # m
+    r0: float | Array = 2.0e-6  # m
+    smoothing: float | Array = 0.0  # m
+
+    def asarrays(self, dtype=None) -> Params:
+        """The same parameters as JAX arrays (what the step consumes)."""
+        return Params(*(jnp.asarray(p, dtype=dtype) for p in self))
+
+
+class State(NamedTuple):
+    """Everything that evolves. Shapes: N particles, dimension 2.
+
+    ``bsum`` and ``moment`` are pair sums taken in the previous step's pass and used in
+    this one (boundary extrapolation and the Bonet-Kulasegaram matrix): positions move by
+    ~1e-4 of a spacing per step, so the lag is far below the discretisation error and saves
+    a second pass over all pairs.
+    """
+
+    x: Array  # (N, 2) positions, m
+    v: Array  # (N, 2) velocities, m/s
+    rho: Array  # (N,) density, kg/m^3
+    acc: Array  # (N, 2) acceleration of the last pass, m/s^2
+    drho: Array  # (N,) density rate of the last pass, kg/m^3/s
+    bsum: Array  # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours
+    moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
+    kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
+    platelet: Array  # (N,) bool
+    activation: Array  # (N,) in [0, 1]; 1 = activated platelet
+    t: Array  # () simulated time, s
+    step: Array  # () int, steps taken
