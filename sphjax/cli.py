@@ -13,7 +13,7 @@ QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.02}
 def _vessel_scene(args):
     from sphjax import scenes
 
-    kw = {"re": args.re}
+    kw = {"re": 0.01 if args.re is None else args.re}
     if args.quick:
         kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
     if args.dx is not None:
@@ -40,17 +40,43 @@ def _other_scene(args):
     return scenes.SCENES[args.scene](**kw)
 
 
+SHAPING = ("re", "dx", "dt", "resolution", "quick", "no_platelets", "force")
+
+
+def _config_scene(args):
+    """The scene and [run] settings of ``--config FILE``; scene options would be ambiguous."""
+    from sphjax import config
+    from sphjax.scene import SceneError
+
+    given = [f"--{k.replace('_', '-')}" for k in SHAPING if getattr(args, k) not in (None, False)]
+    if args.scene is not None or given:
+        extra = " ".join(([args.scene] if args.scene else []) + given)
+        raise SceneError(
+            f"--config gives the whole scene: drop {extra} (edit {args.config} instead)"
+        )
+    return config.load(args.config), config.run_settings(args.config)
+
+
 def cmd_run(args) -> int:
     from sphjax import plot, runner
+    from sphjax.scene import SceneError
 
-    scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
-    t_end = args.t_end if args.t_end is not None else (QUICK["t_end"] if args.quick else 0.2)
+    run = {}
+    if args.config:
+        scene, run = _config_scene(args)
+    elif args.scene is None:
+        raise SceneError(
+            "name a scene (vessel, poiseuille, couette, taylor-green) or --config FILE"
+        )
+    else:
+        scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
+    t_end = args.t_end or run.get("t_end") or (QUICK["t_end"] if args.quick else 0.2)
     out = Path(args.out)
     result = runner.simulate(
         scene,
         t_end,
         out=out,
-        every=args.every or t_end / 10,
+        every=args.every or run.get("every") or t_end / 10,
         progress=not args.quiet,
         restart=args.restart,
     )
@@ -95,12 +121,25 @@ def parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
 
     r = sub.add_parser("run", help="run a scene and write its outputs", formatter_class=fmt)
-    r.add_argument("scene", choices=["vessel", "poiseuille", "couette", "taylor-green"])
+    r.add_argument(
+        "scene",
+        nargs="?",
+        choices=["vessel", "poiseuille", "couette", "taylor-green"],
+        help="the scene to run (or give --config FILE)",
+    )
+    r.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="run the scene in a TOML file (e.g. a run's scene.toml); its [run] table sets "
+        "t_end and every unless given here",
+    )
     r.add_argument(
         "--re",
         type=float,
-        default=0.01,
-        help="Reynolds number on inlet velocity and width (vessel)",
+        default=None,
+        help="Reynolds number U D / nu on the mean inlet velocity and width, vessel only "
+        "(default 0.01)",
     )
     r.add_argument(
         "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.02)"

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 import matplotlib
 
-matplotlib.use("Agg")
+if "MPLBACKEND" not in os.environ and "matplotlib.pyplot" not in sys.modules:
+    matplotlib.use("Agg")  # headless by default; a backend already chosen (Jupyter's) is kept
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 

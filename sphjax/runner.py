@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import fluid, io, observables
+from sphjax import config, fluid, io, observables
 from sphjax.integrate import Carry
 from sphjax.scene import Scene
 from sphjax.simulation import Simulation, build
@@ -71,6 +71,7 @@ def simulate(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "scene.json").write_text(io.scene_json(scene))
+        config.save(out / "scene.toml", scene, params, {"t_end": t_end, "every": n_every * dt})
         if state is None:
             io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
         else:
