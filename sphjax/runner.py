@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, fluid, io, observables
+from sphjax import config, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
 from sphjax.scene import Scene
 from sphjax.simulation import Simulation, build
@@ -97,7 +97,7 @@ def simulate(
     finally:
         bar.close()
         if out is not None and io.snapshot_files(out):
-            io.write_trajectory(out)
+            xdmf.write(io.write_trajectory(out))
     return Result(sim, carry, params, rows, time.perf_counter() - start, out)
 
 

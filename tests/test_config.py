@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sphjax import cli, config, io, scenes
+from sphjax import cli, config, io, runner, scenes
 from sphjax.runner import simulate
 from sphjax.scene import SceneError
 
@@ -62,14 +62,36 @@ def test_bad_files_say_what_to_change(text, match):
         config.loads(text)
 
 
-def test_run_directory_remakes_the_run(tmp_path):
+def _short_run(directory):
     scene = scenes.poiseuille(10)
-    t_end = 40 * scene.dt
-    first = simulate(scene, t_end, out=tmp_path / "a", every=20 * scene.dt, progress=False)
+    dt = scene.dt
+    return scene, simulate(scene, 4 * dt, out=directory, every=2 * dt, progress=False)
+
+
+def test_run_directory_holds_its_scene(tmp_path, monkeypatch):
+    scene, first = _short_run(tmp_path / "a")
     toml = tmp_path / "a" / "scene.toml"
     assert config.load(toml) == scene
-    assert config.run_settings(toml)["t_end"] == t_end
+    assert config.run_settings(toml) == {"t_end": 4 * scene.dt, "every": 2 * scene.dt}
+    assert (tmp_path / "a" / "trajectory.xdmf").exists()
+    calls = []
+
+    def fake(scene, t_end, **kw):
+        calls.append((scene, t_end, kw))
+        kw["out"].mkdir()
+        return first
+
+    monkeypatch.setattr(runner, "simulate", fake)
     assert cli.main(["run", "--config", str(toml), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    ((again, t_end, kw),) = calls
+    assert again == scene and t_end == 4 * scene.dt and kw["every"] == 2 * scene.dt
+
+
+@pytest.mark.slow
+def test_run_directory_remakes_the_run(tmp_path):
+    scene, first = _short_run(tmp_path / "a")
+    toml = str(tmp_path / "a" / "scene.toml")
+    assert cli.main(["run", "--config", toml, "--out", str(tmp_path / "b"), "--quiet"]) == 0
     with h5py.File(tmp_path / "b" / "trajectory.h5") as f:
         last = f["snapshots"][sorted(f["snapshots"])[-1]]
         # same scene, same steps, same program: the rerun repeats the run bit for bit
