@@ -1,4 +1,4 @@
-"""Command line: ``sphjax run | validate ...`` (``sphjax VERB --help`` lists every option)."""
+"""Command line of sphjax: ``sphjax VERB --help`` lists each verb's options with unit and default."""
 
 from __future__ import annotations
 
@@ -102,7 +102,7 @@ def cmd_run(args) -> int:
 def cmd_validate(args) -> int:
     from sphjax.validate import plot_profiles, validate
 
-    result = validate(args.case, args.resolution)
+    result = validate(args.case, args.resolution, progress=not args.quiet)
     summary = {k: v for k, v in result.items() if k != "profiles"}
     print(json.dumps(summary, indent=1))
     if args.json:
@@ -113,12 +113,34 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_animate(args) -> int:
+    from sphjax.animate import AnimationError, animate
+
+    source = Path(args.source)
+    out = args.out or (source if source.is_dir() else source.parent) / "animation.gif"
+    try:
+        path = animate(source, out, fps=args.fps, dpi=args.dpi, progress=not args.quiet)
+    except (AnimationError, FileNotFoundError) as err:
+        print(f"sphjax animate: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps({"out": str(path)}))
+    return 0
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` except where there is none (None, a flag) or the help gives it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="sphjax", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    p = argparse.ArgumentParser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="verb", required=True)
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
 
     r = sub.add_parser("run", help="run a scene and write its outputs", formatter_class=fmt)
     r.add_argument(
@@ -132,7 +154,7 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FILE",
         help="run the scene in a TOML file (e.g. a run's scene.toml); its [run] table sets "
-        "t_end and every unless given here",
+        "t_end and every unless given here (default: none; name a scene instead)",
     )
     r.add_argument(
         "--re",
@@ -149,18 +171,28 @@ def parser() -> argparse.ArgumentParser:
         "--every", type=float, default=None, help="output interval, s (default t_end/10)"
     )
     r.add_argument(
-        "--dx", type=float, default=None, help="particle spacing, m (vessel default 1e-6)"
+        "--dx",
+        type=float,
+        default=None,
+        help="particle spacing, m, vessel (default 1e-6; --quick: 2e-6)",
     )
     r.add_argument(
-        "--dt", type=float, default=None, help="time step, s (default: the scene's; vessel 5e-7)"
+        "--dt",
+        type=float,
+        default=None,
+        help="time step, s (default: vessel 5e-7, --quick and validation scenes the largest "
+        "stable one)",
     )
     r.add_argument(
-        "--resolution", type=int, default=None, help="particles across (validation scenes)"
+        "--resolution",
+        type=int,
+        default=None,
+        help="particles across the channel, validation scenes (default 20; Taylor-Green 32)",
     )
     r.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )
-    r.add_argument("--no-platelets", action="store_true", help="plasma only")
+    r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
@@ -171,16 +203,41 @@ def parser() -> argparse.ArgumentParser:
     v = sub.add_parser(
         "validate", help="compare a case with its analytic solution", formatter_class=fmt
     )
-    v.add_argument("case", choices=["poiseuille", "couette", "taylor-green"])
+    v.add_argument(
+        "case", choices=["poiseuille", "couette", "taylor-green"], help="the analytic case"
+    )
     v.add_argument(
         "--resolution",
         type=int,
         default=None,
         help="particles across the channel (Taylor-Green: along the side); default 20 / 32",
     )
-    v.add_argument("--json", default=None, help="write the result JSON here (and a PNG beside it)")
-    v.add_argument("--png", default=None, help="write the profile figure here")
+    v.add_argument(
+        "--json",
+        default=None,
+        help="write the result JSON here and the profile PNG beside it (default: print only)",
+    )
+    v.add_argument(
+        "--png", default=None, help="write the profile figure here (default: beside --json)"
+    )
+    v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_validate)
+
+    a = sub.add_parser(
+        "animate",
+        help="animate a run, one frame per snapshot (.gif, or .mp4 with ffmpeg)",
+        formatter_class=fmt,
+    )
+    a.add_argument("source", help="a run directory or its trajectory.h5")
+    a.add_argument(
+        "--out",
+        default=None,
+        help="the animation to write, .gif or .mp4 (default: SOURCE's directory/animation.gif)",
+    )
+    a.add_argument("--fps", type=float, default=8.0, help="frames (snapshots) per second")
+    a.add_argument("--dpi", type=int, default=100, help="resolution of the frames, dots per inch")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=cmd_animate)
     return p
 
 

@@ -81,7 +81,7 @@ def simulate(
                 rows = [r for r in json.loads(series.read_text()) if r["step"] <= done]
     if not rows:
         rows.append(observe(sim, carry.state, params))
-    bar = _progress(n_total, int(carry.state.step), progress, scene.name)
+    bar = progress_bar(n_total, int(carry.state.step), progress, scene.name)
     start = time.perf_counter()
     try:
         while int(carry.state.step) < n_total:
@@ -101,7 +101,8 @@ def simulate(
     return Result(sim, carry, params, rows, time.perf_counter() - start, out)
 
 
-def _progress(total: int, initial: int, enabled: bool, name: str):
+def progress_bar(total: int, initial: int, enabled: bool, name: str):
+    """A tqdm bar in steps, shown only when enabled and stderr is a terminal."""
     import sys
 
     from tqdm.auto import tqdm

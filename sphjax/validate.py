@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from sphjax import analytic, scenes
+from sphjax import analytic, runner, scenes
 from sphjax.simulation import build
 from sphjax.state import FLUID
 
@@ -21,8 +21,10 @@ def _profile(sim, carry):
     return y, np.asarray(s.v[:, 0])[fluid], float(s.t)
 
 
-def validate(case: str, resolution: int | None = None, times=None, **numerics) -> dict:
-    """Run a case and compare with its analytic solution.
+def validate(
+    case: str, resolution: int | None = None, times=None, progress: bool = False, **numerics
+) -> dict:
+    """Run a case and compare with its analytic solution (``progress``: a bar on a terminal).
 
     Returns {"case", "resolution", "particles", "steps", "dt", "wall_s", "compile_s",
     "errors": [{"t", "l2_rel"}], "profiles": [...]} (Taylor-Green: decay-rate error instead).
@@ -46,10 +48,12 @@ def validate(case: str, resolution: int | None = None, times=None, **numerics) -
         ts, ke = [float(carry.state.t)], [float(np.sum(np.asarray(carry.state.v) ** 2))]
     else:
         times = times or POISEUILLE_TIMES
+    bar = runner.progress_bar(round(times[-1] / dt), done, progress, case)
     for t in times:
         n = max(round(t / dt) - done, 0)
         carry = sim.advance(carry, params, n)
         done += n
+        bar.update(n)
         if case == "taylor-green":
             ts.append(float(carry.state.t))
             ke.append(float(np.sum(np.asarray(carry.state.v) ** 2)))
@@ -65,6 +69,7 @@ def validate(case: str, resolution: int | None = None, times=None, **numerics) -
                 y, t_sim, g.width, float(scene.params.wall_velocity), scene.fluid.nu
             )
         out.append({"t": t_sim, "l2_rel": analytic.l2_rel(u, exact), "y": y, "u": u})
+    bar.close()
     wall_s = time.perf_counter() - start
     result = {
         "case": case,

@@ -1,0 +1,78 @@
+"""``animate``: a GIF or MP4 of a run, one frame per snapshot, drawn like ``plot.snapshot``.
+
+GIFs use matplotlib's Pillow writer (always available); MP4 needs the ``ffmpeg`` program.
+The scene stored in the trajectory is rebuilt to know which wall particles are injured.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from sphjax import config, io, plot
+from sphjax.lattice import layout
+from sphjax.state import RESERVE
+
+
+class AnimationError(RuntimeError):
+    """An animation that cannot be written as asked; the message says what to change."""
+
+
+def _writer(out: Path, fps: float):
+    from matplotlib import animation
+
+    suffix = out.suffix.lower()
+    if suffix == ".gif":
+        return animation.PillowWriter(fps=fps)
+    if suffix == ".mp4":
+        if not animation.FFMpegWriter.isAvailable():
+            raise AnimationError(
+                "writing .mp4 needs the ffmpeg program, which is not on PATH: install it "
+                "(apt install ffmpeg, brew install ffmpeg or conda install ffmpeg) or write "
+                "a .gif instead"
+            )
+        return animation.FFMpegWriter(fps=fps)
+    raise AnimationError(f"cannot write {out.name!r}: the file name must end in .gif or .mp4")
+
+
+def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True) -> Path:
+    """Write an animation of the run in ``source`` (a run directory or its trajectory.h5)
+    to ``out`` (.gif or .mp4) at ``fps`` frames (snapshots) per second; returns ``out``."""
+    import matplotlib.pyplot as plt
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    writer = _writer(out, fps)
+    traj = io.load(source)
+    lay = layout(config.from_dict(traj["scene"]))
+    shown = lay.kind != RESERVE
+    lo = lay.x[shown].min(0) * 1e6 - 1.0
+    hi = lay.x[shown].max(0) * 1e6 + 1.0
+    extent = hi - lo
+    fig, ax = plt.subplots(figsize=(10, 10 * extent[1] / extent[0] + 0.8))
+    frames = tqdm(
+        traj["snapshots"],
+        desc=f"animate {out.name}",
+        unit="frame",
+        disable=not progress or not sys.stderr.isatty(),
+    )
+    try:
+        with writer.saving(fig, str(out), dpi):
+            for k, snap in enumerate(frames):
+                ax.clear()
+                state = SimpleNamespace(
+                    **{k: snap[k] for k in ("x", "kind", "platelet", "activation")},
+                    t=np.float64(snap["t"]),
+                )
+                plot.snapshot(state, lay, ax=ax)
+                ax.set_xlim(lo[0], hi[0])
+                ax.set_ylim(lo[1], hi[1])
+                if k == 0:
+                    fig.tight_layout()
+                writer.grab_frame()
+    finally:
+        plt.close(fig)
+    return out

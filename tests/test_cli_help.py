@@ -1,0 +1,30 @@
+"""Every verb's help gives each option a description and its default."""
+
+import argparse
+
+import pytest
+
+from sphjax import cli
+
+VERBS = cli.parser()._subparsers._group_actions[0].choices
+
+
+@pytest.mark.parametrize("verb", sorted(VERBS))
+def test_every_option_says_its_default(verb):
+    sub = VERBS[verb]
+    formatter = sub._get_formatter()
+    for action in sub._actions:
+        if isinstance(action, argparse._HelpAction):
+            continue
+        assert action.help, f"sphjax {verb} {action.dest}: no help text"
+        text = formatter._get_help_string(action) % {"default": action.default}
+        flag = isinstance(action, argparse._StoreTrueAction)
+        positional = not action.option_strings
+        assert flag or positional or "default" in text, f"sphjax {verb} {action.dest}: {text}"
+
+
+def test_main_help_lists_verbs(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    assert all(verb in out for verb in VERBS)
