@@ -40,12 +40,13 @@ class Carry(NamedTuple):
 
 
 class Parts(NamedTuple):
-    """The assembled pieces of a scene's step, for the runner and the tests."""
+    """The assembled pieces of a scene's step, for the runner, the tests and the benchmarks."""
 
     step: Callable[[Carry, Params], Carry]
     prime: Callable[[State, neighbors.Pairs, neighbors.Pairs | None, Params], State]
     pair_fns: neighbors.PairListFns
     platelet_fns: platelets.PlateletFns | None
+    fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
 
 
 def make_step(scene: Scene, lay: Layout) -> Parts:
@@ -103,14 +104,20 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
 
     def evaluate(state: State, pairs, ppairs, params: Params) -> State:
         """One pass: rates at the current state; boundary particles take their values."""
+        if pfns is None:
+            return fluid_pass(state, pairs, params)
+        a_pl, activation = pfns.forces(state, ppairs, params)
+        return fluid_pass(state, pairs, params, a_pl, activation)
+
+    def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None):
+        """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added."""
         inp = pass_input(state, params)
         r = rates(inp, pairs.i, pairs.j)
         is_fluid = state.kind == FLUID
         acc = r.acc + jnp.asarray(params.body_force, dtype)
-        activation = state.activation
-        if pfns is not None:
-            a_pl, activation = pfns.forces(state, ppairs, params)
-            acc = acc + a_pl
+        if extra_acc is not None:
+            acc = acc + extra_acc
+        activation = state.activation if activation is None else activation
         acc = jnp.where(is_fluid[:, None], acc, 0.0)
         drho = jnp.where(is_fluid, r.drho, 0.0)
         rho = jnp.where(is_fluid, state.rho, inp.rho)
@@ -181,4 +188,4 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
         return evaluate(evaluate(state, pairs, ppairs, params), pairs, ppairs, params)
 
     step = step_kdk if num.integrator == "kdk" else step_euler
-    return Parts(step, prime, pair_fns, pfns)
+    return Parts(step, prime, pair_fns, pfns, fluid_pass)

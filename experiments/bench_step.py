@@ -1,0 +1,173 @@
+"""Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
+
+    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green]
+
+ms/step is the difference of a long and a short run divided by the difference in steps, so
+compilation and the per-call overhead cancel; each run is repeated and the fastest kept
+(the machine is shared, and the fastest repeat is the least disturbed). ``cpu`` columns are
+the process CPU time over the same runs (XLA may use both cores).
+
+The split times each piece jitted on its own, on the same state, as a loop of that piece
+alone: the fluid pair pass (with its boundary values), the platelet spring pass, the
+per-step neighbour check (no rebuild) and one rebuild of each list. ``other`` is what the
+step costs beyond those (the kicks, the drift, inflow recycling), amortising rebuilds at
+the measured rate. Writes results/bench_step.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import sphjax
+from sphjax import scenes
+
+
+def _timed(fn, *args):
+    """(wall s, cpu s, result) of one blocking call."""
+    w, c = time.perf_counter(), time.process_time()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - w, time.process_time() - c, out
+
+
+def per_iteration(fn, n_short: int, n_long: int, repeats: int):
+    """Seconds per iteration of ``fn(n)`` (a loop of n iterations): the fastest repeat of
+    the long run minus the fastest of the short one, over the difference in iterations."""
+    jax.block_until_ready(fn(n_short))  # compile
+    short = [_timed(fn, n_short)[:2] for _ in range(repeats)]
+    long_ = [_timed(fn, n_long)[:2] for _ in range(repeats)]
+    dn = n_long - n_short
+    wall = (min(w for w, _ in long_) - min(w for w, _ in short)) / dn
+    cpu = (min(c for _, c in long_) - min(c for _, c in short)) / dn
+    return wall, cpu
+
+
+def loop(body, init):
+    """jit(n -> n iterations of body starting from init); n is traced (one compile)."""
+    return jax.jit(lambda n: jax.lax.fori_loop(0, n, lambda _, c: body(c), init))
+
+
+def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> dict:
+    sim = sphjax.build(scene)
+    params = sim.params()
+    carry = sim.advance(sim.init(params), params, 2)
+    n = sim.n_particles
+    pairs = carry.pairs
+    parts = sim.parts
+
+    # the whole step, through the runner (overflow and finiteness checks included)
+    counts = {}
+
+    def run(k):
+        out = sim.advance(carry, params, k)
+        counts[k] = int(out.pairs.rebuilds) - int(carry.pairs.rebuilds)
+        return out.state.x
+
+    step_wall, step_cpu = per_iteration(run, n_short, n_long, repeats)
+    rebuild_rate = counts[n_long] / n_long  # rebuilds per step over the long run
+
+    # the pieces, each alone on the same state
+    s0, pp = carry.state, carry.platelet_pairs
+    split = {}
+    fluid = loop(lambda s: parts.fluid_pass(s, pairs, params), s0)
+    split["fluid_pass"] = per_iteration(fluid, 20, 20 + n_long // 2, repeats)[0]
+    check = loop(lambda p: parts.pair_fns.update(s0.x, p), pairs)
+    split["neighbor_check"] = per_iteration(check, 20, 20 + n_long // 2, repeats)[0]
+    rebuild = loop(lambda p: parts.pair_fns.rebuild(s0.x, p), pairs)
+    split["rebuild"] = per_iteration(rebuild, 2, 2 + max(n_long // 20, 4), repeats)[0]
+    amortised = split["neighbor_check"] + rebuild_rate * split["rebuild"]
+    if parts.platelet_fns is not None:
+        pf = parts.platelet_fns
+
+        def springs(c):
+            acc, act = c
+            a, act = pf.forces(s0._replace(activation=act), pp, params)
+            return acc + a, act
+
+        plate = loop(springs, (0.0 * s0.acc, s0.activation))
+        split["platelet_pass"] = per_iteration(plate, 20, 20 + n_long // 2, repeats)[0]
+        pcheck = loop(lambda p: pf.update(s0.x, p), pp)
+        split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)[0]
+        prebuild = loop(lambda p: pf.rebuild(s0.x, p), pp)
+        split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)[
+            0
+        ]
+        amortised += split["platelet_check"] + rebuild_rate * split["platelet_rebuild"]
+    passes = split["fluid_pass"] + split.get("platelet_pass", 0.0) + amortised
+    split["other"] = step_wall - passes
+    real_pairs = int(np.sum(np.asarray(pairs.i) < n))
+    row = {
+        "case": label,
+        "particles": n,
+        "pairs": real_pairs,
+        "pair_capacity": int(pairs.i.shape[0]),
+        "kernel": scene.numerics.kernel,
+        "h_ratio": scene.numerics.h_ratio,
+        "skin_dx": scene.numerics.skin,
+        "dt": scene.dt,
+        "ms_per_step": 1e3 * step_wall,
+        "us_per_particle_step": 1e6 * step_wall / n,
+        "cpu_ms_per_step": 1e3 * step_cpu,
+        "steps_per_rebuild": (1.0 / rebuild_rate) if rebuild_rate > 0 else None,
+        "split_ms": {k: 1e3 * v for k, v in split.items()},
+        "split_fraction": {k: v / step_wall for k, v in split.items()},
+    }
+    print(
+        f"{label:28s} N={n:6d} {row['ms_per_step']:8.3f} ms/step "
+        f"{row['us_per_particle_step']:6.3f} us/particle-step  cpu {row['cpu_ms_per_step']:.3f} ms  "
+        f"rebuild every {row['steps_per_rebuild'] or float('inf'):.0f} steps",
+        flush=True,
+    )
+    print("    split ms: " + ", ".join(f"{k} {v:.3f}" for k, v in row["split_ms"].items()))
+    return row
+
+
+def cases(which: set[str]):
+    out = []
+    if "vessel" in which:
+        out += [
+            ("vessel dx=1um, platelets", scenes.vessel(re=0.02), 40, 240),
+            ("vessel dx=1um, no platelets", scenes.vessel(re=0.02, platelet_fraction=None), 40, 240),
+        ]
+    if "poiseuille" in which:
+        out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
+    if "taylor-green" in which:
+        out += [(f"taylor-green {r}x{r}", scenes.taylor_green(r), 30, 200) for r in (32, 64, 128)]
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green")
+    ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default="results/bench_step.json")
+    a = ap.parse_args()
+    rows = []
+    for label, scene, n_short, n_long in cases(set(a.cases.split(","))):
+        if a.quick:
+            n_short, n_long = 5, 25
+        rows.append(bench_scene(label, scene, n_short, n_long, 1 if a.quick else a.repeats))
+    meta = {
+        "jax": jax.__version__,
+        "device": jax.devices()[0].device_kind,
+        "cpu_count": os.cpu_count(),
+        "machine": platform.processor() or platform.machine(),
+        "load_average_1min": os.getloadavg()[0],
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "method": "difference of a long and a short run, fastest of repeats; compile excluded",
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
