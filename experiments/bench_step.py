@@ -96,9 +96,7 @@ def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> d
         pcheck = loop(lambda p: pf.update(s0.x, p), pp)
         split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)[0]
         prebuild = loop(lambda p: pf.rebuild(s0.x, p), pp)
-        split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)[
-            0
-        ]
+        split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)[0]
         amortised += split["platelet_check"] + rebuild_rate * split["platelet_rebuild"]
     passes = split["fluid_pass"] + split.get("platelet_pass", 0.0) + amortised
     split["other"] = step_wall - passes
@@ -134,7 +132,12 @@ def cases(which: set[str]):
     if "vessel" in which:
         out += [
             ("vessel dx=1um, platelets", scenes.vessel(re=0.02), 40, 240),
-            ("vessel dx=1um, no platelets", scenes.vessel(re=0.02, platelet_fraction=None), 40, 240),
+            (
+                "vessel dx=1um, no platelets",
+                scenes.vessel(re=0.02, platelet_fraction=None),
+                40,
+                240,
+            ),
         ]
     if "poiseuille" in which:
         out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
