@@ -243,6 +243,7 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     from sphjax.scene import SceneError
+    from sphjax.simulation import NonFiniteError, StarvedError
 
     args = parser().parse_args(argv)
     try:
@@ -250,6 +251,9 @@ def main(argv=None) -> int:
     except SceneError as err:
         print(f"sphjax: {err}", file=sys.stderr)
         return 2
+    except (NonFiniteError, StarvedError) as err:
+        print(f"sphjax: {err}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

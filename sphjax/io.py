@@ -1,8 +1,10 @@
 """HDF5 output that cannot be left half-written, and restart files.
 
 A run directory holds ``snapshots/NNNNNNNNN.h5``, one complete file per output (written
-under a temporary name, then renamed: a crash never leaves a corrupt snapshot), and at the
-end ``trajectory.h5`` with every snapshot as ``/snapshots/NNNNNNNNN``. Each snapshot has
+under a temporary name, flushed to disk, then renamed: a crash or a kill never leaves a
+corrupt snapshot, at worst a stray ``.tmp`` that restart removes), and at the end
+``trajectory.h5`` with every snapshot as ``/snapshots/NNNNNNNNN``. The small JSON files
+(scene, observables, error) are replaced the same way. Each snapshot has
 the full state (positions, velocities, density, pressure, kind, platelet flags, activation
 and the lagged pass sums), its time and step as attributes, and the scene as a JSON
 attribute at the root. Everything is readable with plain h5py.
@@ -47,12 +49,24 @@ def _write_state(group: h5py.Group, state: State, pressure=None) -> None:
             group.create_dataset(name, data=value)
     if pressure is not None:
         group.create_dataset("p", data=np.asarray(pressure))
-    group.attrs["t"] = float(state.t)
+    group.attrs["t"] = np.asarray(state.t)  # keeps its dtype: a float32 run restarts exactly
     group.attrs["step"] = int(state.step)
 
 
+def _durable_replace(tmp: Path, path: Path) -> None:
+    """fsync ``tmp``, rename it onto ``path`` and fsync the directory (POSIX atomic rename)."""
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def atomic_h5(path: Path):
-    """Open ``path`` for writing under a temporary name; rename on success."""
+    """Open ``path`` for writing under a temporary name; close, sync and rename on success."""
 
     class _Atomic:
         def __enter__(self):
@@ -63,11 +77,29 @@ def atomic_h5(path: Path):
         def __exit__(self, exc_type, exc, tb):
             self.f.close()
             if exc_type is None:
-                os.replace(self.tmp, path)
+                _durable_replace(self.tmp, Path(path))
             else:
                 self.tmp.unlink(missing_ok=True)
 
     return _Atomic()
+
+
+def write_text(path, text: str) -> Path:
+    """Replace a text file atomically (a reader sees the old or the new file, never a part)."""
+    path = Path(path)
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(text)
+    _durable_replace(tmp, path)
+    return path
+
+
+def remove_partial(directory) -> list[Path]:
+    """Delete the ``.tmp`` files a killed run left in a run directory; return them."""
+    directory = Path(directory)
+    stray = sorted(directory.glob("*.tmp")) + sorted((directory / "snapshots").glob("*.tmp"))
+    for p in stray:
+        p.unlink()
+    return stray
 
 
 def write_snapshot(directory, state: State, scene, pressure=None) -> Path:
@@ -79,6 +111,14 @@ def write_snapshot(directory, state: State, scene, pressure=None) -> Path:
         f.attrs["scene"] = scene_json(scene)
         _write_state(f, state, pressure)
     return path
+
+
+def clear_run(directory) -> None:
+    """Remove the snapshots and trajectory of an earlier run (a fresh run replaces them)."""
+    directory = Path(directory)
+    for p in snapshot_files(directory) + [directory / "trajectory.h5"]:
+        p.unlink(missing_ok=True)
+    remove_partial(directory)
 
 
 def snapshot_files(directory) -> list[Path]:
@@ -98,9 +138,19 @@ def read_state(path, group: str = "/") -> State:
 
 
 def last_state(directory) -> State | None:
-    """The state of the newest complete snapshot in a run directory, or None."""
-    files = snapshot_files(directory)
-    return read_state(files[-1]) if files else None
+    """The state of the newest readable snapshot in a run directory, or None.
+
+    Snapshots are renamed into place only when complete, so the newest is readable unless
+    the disk itself failed; then the one before it is used (with a warning).
+    """
+    import warnings
+
+    for path in reversed(snapshot_files(directory)):
+        try:
+            return read_state(path)
+        except (OSError, KeyError) as err:
+            warnings.warn(f"skipping unreadable snapshot {path}: {err}", stacklevel=2)
+    return None
 
 
 def write_trajectory(directory) -> Path:

@@ -11,8 +11,8 @@ import numpy as np
 
 from sphjax import config, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
-from sphjax.scene import Scene
-from sphjax.simulation import Simulation, build
+from sphjax.scene import Scene, SceneError
+from sphjax.simulation import NonFiniteError, Simulation, build
 from sphjax.state import Params
 
 
@@ -56,8 +56,11 @@ def simulate(
 ) -> Result:
     """Run ``scene`` to ``t_end`` (s), writing a snapshot every ``every`` s to ``out``.
 
-    With ``restart``, continue from the newest snapshot in ``out``; the continued run
-    repeats the uninterrupted one bit for bit.
+    With ``restart``, continue from the newest snapshot in ``out`` (after a crash or a
+    kill; stray temporary files are removed). Pair lists are rebuilt at every output, so
+    with the same ``every`` the continued run repeats the uninterrupted one bit for bit. A
+    run that becomes non-finite raises ``NonFiniteError``; what was written stays readable,
+    ``trajectory.h5`` is assembled and the error is recorded in ``error.json``.
     """
     sim = build(scene)
     params = sim.params() if params is None else params
@@ -65,22 +68,23 @@ def simulate(
     n_total = max(round(t_end / dt), 1)
     n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
     out = Path(out) if out is not None else None
-    state = io.last_state(out) if (restart and out is not None) else None
+    state = _restart_state(out, scene) if (restart and out is not None) else None
     carry = sim.init(params, state)
     rows = []
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "scene.json").write_text(io.scene_json(scene))
+        io.write_text(out / "scene.json", io.scene_json(scene))
         config.save(out / "scene.toml", scene, params, {"t_end": t_end, "every": n_every * dt})
+        (out / "error.json").unlink(missing_ok=True)
         if state is None:
+            io.clear_run(out)
             io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
         else:
             series = out / "observables.json"
             if series.exists():
                 done = int(carry.state.step)
-                rows = [r for r in json.loads(series.read_text()) if r["step"] <= done]
-    if not rows:
-        rows.append(observe(sim, carry.state, params))
+                rows = [r for r in json.loads(series.read_text()) if r["step"] < done]
+    rows.append(observe(sim, carry.state, params))
     bar = progress_bar(n_total, int(carry.state.step), progress, scene.name)
     start = time.perf_counter()
     try:
@@ -92,13 +96,33 @@ def simulate(
             rows.append(observe(sim, carry.state, params))
             if out is not None:
                 io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
-                (out / "observables.json").write_text(json.dumps(rows, indent=1))
+                io.write_text(out / "observables.json", json.dumps(rows, indent=1))
             bar.update(n)
+    except NonFiniteError as err:
+        if out is not None:
+            record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
+            record.update(kind=err.kind, quantity=err.quantity)
+            io.write_text(out / "error.json", json.dumps(record, indent=1))
+        raise
     finally:
         bar.close()
         if out is not None and io.snapshot_files(out):
             xdmf.write(io.write_trajectory(out))
     return Result(sim, carry, params, rows, time.perf_counter() - start, out)
+
+
+def _restart_state(out: Path, scene: Scene):
+    """The newest snapshot of ``out`` if it was written by this scene (else SceneError)."""
+    if not out.exists():
+        return None
+    io.remove_partial(out)
+    stored = out / "scene.json"
+    if stored.exists() and json.loads(stored.read_text()) != json.loads(io.scene_json(scene)):
+        raise SceneError(
+            f"{out} holds a run of a different scene: restart with the same scene, or write "
+            f"to another output directory"
+        )
+    return io.last_state(out)
 
 
 def progress_bar(total: int, initial: int, enabled: bool, name: str):

@@ -1,15 +1,17 @@
 """``build(scene)``: the initial state, the jitted step and a chunked runner.
 
 The runner advances with a jitted ``lax.fori_loop`` over a chunk of steps. Between chunks
-it checks the sticky flags: a neighbour list that overflowed invalidates the chunk, which
-is re-run from its start with a larger list (never a silently dropped pair); a park that
-ran dry, or a state that became non-finite, stops the run with an error that says where
-and what to change. Pair lists are rebuilt at every output, so a run restarted from a
-snapshot repeats the uninterrupted trajectory bit for bit.
+it checks the state and the sticky flags: a state that became non-finite or faster than
+sound stops the run with an error naming the first bad step, particle and quantity; a
+neighbour list that overflowed invalidates the chunk, which is re-run from its start with a
+larger list (never a silently dropped pair); a park that ran dry stops the run with advice.
+Pair lists are rebuilt at every output, so a run restarted from a snapshot repeats the
+uninterrupted trajectory bit for bit.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -25,20 +27,26 @@ from sphjax.state import FLUID, INLET, KIND_NAMES, OUTLET, Params, State
 
 
 class NonFiniteError(FloatingPointError):
-    """The state became NaN or Inf; the message names step, time, particle and quantity."""
+    """The state became NaN or Inf, or faster than sound; names step, time, particle, quantity.
 
-    def __init__(self, step: int, t: float, particle: int, kind: str, quantity: str):
-        self.step, self.t, self.particle, self.kind, self.quantity = (
-            step,
-            t,
-            particle,
-            kind,
-            quantity,
-        )
+    A weakly compressible scheme is meant for Mach numbers well below 1 (0.1 at the Morris
+    sound speed): a particle faster than c0 means the run has blown up even while every
+    value is still finite (particles flung out of each other's support stay finite for
+    ever). ``last_state`` is the last sound state, one step earlier, when it was found.
+    """
+
+    last_state: State | None = None
+
+    def __init__(
+        self, step: int, t: float, particle: int, kind: str, quantity: str, problem: str = ""
+    ):
+        self.step, self.t, self.particle, self.kind = step, t, particle, kind
+        self.quantity = quantity
+        problem = problem or f"non-finite {quantity}"
         super().__init__(
-            f"non-finite {quantity} at step {step} (t = {t:.6g} s), particle {particle} "
-            f"({kind}): the run is unstable; reduce dt (see sphjax.scene.limits) or check "
-            f"the parameters. Output written before this point is intact."
+            f"{problem} at step {step} (t = {t:.6g} s), particle {particle} ({kind}): the run "
+            f"is unstable; reduce dt (see sphjax.scene.limits) or check the parameters. "
+            f"Output written before this point is intact."
         )
 
 
@@ -96,7 +104,6 @@ class Simulation:
                 return jax.lax.fori_loop(0, n, lambda _, c: step(c, params), carry)
 
             self._jit["advance"] = jax.jit(advance)
-            self._jit["step"] = jax.jit(step)
         return self._jit["advance"]
 
     def refresh(self, carry: Carry) -> Carry:
@@ -109,56 +116,91 @@ class Simulation:
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
-        """n steps, re-run with larger lists on overflow, guarded against non-finite state."""
-        advance = self._advance()
-        extra = 0
+        """n steps, re-run with larger lists on overflow, guarded against an unsound state.
+
+        A chunk that ends unsound (non-finite, or a speed above c0: ``sound``) is replayed
+        one step at a time with the same compiled loop, so the same arithmetic, up to the
+        first unsound step, which raises ``NonFiniteError``. The state is checked before
+        the overflow flags because an exploding state can overflow any list.
+        """
+        run, extra = self._advance(), 0
         while True:
-            new = advance(carry, params, n)
-            over = bool(new.pairs.overflow) or (
-                new.platelet_pairs is not None and bool(new.platelet_pairs.overflow)
-            )
-            if not over:
+            new = run(carry, params, n)
+            if not sound(new.state, self.scene.c0):
+                new = self._step_by_step(carry, params, n)
                 break
-            extra += 4
-            pairs, pp = self.allocate(carry.state, extra)
-            carry = carry._replace(pairs=pairs, platelet_pairs=pp)
+            if not overflowed(new):
+                break
+            extra = self._grow(extra)
+            carry = self._reallocate(carry, extra)
         if bool(new.starved):
             raise StarvedError(
                 f"the inflow park ran out of reserve particles before t = {float(new.state.t):g} s: "
                 f"increase Geometry.reserve_columns (now {self.scene.geometry.reserve_columns})"
             )
-        if not finite(new.state):
-            raise self._locate_nonfinite(carry, params, n)
         return new
 
-    def _locate_nonfinite(self, carry: Carry, params: Params, n: int) -> NonFiniteError:
-        step = self._jit["step"]
+    def _grow(self, extra: int) -> int:
+        """The next extra pair capacity per particle; refuse to grow past every particle."""
+        extra = max(4, 2 * extra)
+        if extra > self.n_particles:
+            raise RuntimeError(
+                f"pair lists keep overflowing (extra capacity {extra} per particle > "
+                f"{self.n_particles} particles): particles are piling up; reduce dt"
+            )
+        return extra
+
+    def _reallocate(self, carry: Carry, extra: int) -> Carry:
+        pairs, pp = self.allocate(carry.state, extra)
+        return carry._replace(pairs=pairs, platelet_pairs=pp)
+
+    def _step_by_step(self, carry: Carry, params: Params, n: int) -> Carry:
+        """Replay n steps singly; raise ``NonFiniteError`` at the first unsound one."""
+        run = self._advance()
         for _ in range(n):
-            nxt = step(carry, params)
-            if not finite(nxt.state):
-                return nonfinite_error(nxt.state)
-            carry = nxt
-        return nonfinite_error(carry.state)
+            extra = 0
+            while True:
+                new = run(carry, params, 1)
+                if not overflowed(new):
+                    break
+                extra = self._grow(extra)
+                carry = self._reallocate(carry, extra)
+            if not sound(new.state, self.scene.c0):
+                err = unsound_error(new.state, self.scene.c0)
+                err.last_state = carry.state
+                raise err
+            carry = new
+        return carry
 
 
-def finite(state: State) -> bool:
-    return bool(
-        jnp.all(jnp.isfinite(state.x))
-        & jnp.all(jnp.isfinite(state.v))
-        & jnp.all(jnp.isfinite(state.rho))
+def overflowed(carry: Carry) -> bool:
+    return bool(carry.pairs.overflow) or (
+        carry.platelet_pairs is not None and bool(carry.platelet_pairs.overflow)
     )
 
 
-def nonfinite_error(state: State) -> NonFiniteError:
-    for name in ("x", "v", "rho"):
+def sound(state: State, c_max: float) -> bool:
+    """Every position, velocity and density finite, and every speed below ``c_max``."""
+    return bool(
+        jnp.all(jnp.isfinite(state.x))
+        & jnp.all(jnp.isfinite(state.rho))
+        & jnp.all(jnp.sum(state.v**2, axis=-1) < c_max**2)  # false for NaN and Inf too
+    )
+
+
+def unsound_error(state: State, c_max: float) -> NonFiniteError:
+    """The error naming the first particle that fails ``sound`` (non-finite values first)."""
+    where = (int(state.step), float(state.t))
+    for name, quantity in (("x", "position"), ("v", "velocity"), ("rho", "density")):
         a = np.asarray(getattr(state, name)).reshape(len(state.kind), -1)
         bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
         if len(bad):
             k = int(bad[0])
-            quantity = {"x": "position", "v": "velocity", "rho": "density"}[name]
-            kind = KIND_NAMES[int(state.kind[k])]
-            return NonFiniteError(int(state.step), float(state.t), k, kind, quantity)
-    return NonFiniteError(int(state.step), float(state.t), -1, "?", "state")
+            return NonFiniteError(*where, k, KIND_NAMES[int(state.kind[k])], quantity)
+    speed = np.sqrt(np.sum(np.asarray(state.v, float) ** 2, axis=-1))
+    k = int(np.argmax(speed))
+    problem = f"speed {speed[k]:.3g} m/s above the sound speed {c_max:.3g} m/s (Mach > 1)"
+    return NonFiniteError(*where, k, KIND_NAMES[int(state.kind[k])], "velocity", problem)
 
 
 def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
@@ -207,6 +249,22 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
 
 
 def build(scene: Scene) -> Simulation:
-    """The simulation of a scene: layout, step and runner."""
+    """The simulation of a scene: layout, step and runner.
+
+    A scene is frozen and hashable, so the last few builds are kept: running the same
+    scene again (a restart, a sweep over params) reuses its compiled step. A scene holding
+    unhashable values (arrays in its Params) is built afresh.
+    """
+    try:
+        hash(scene)
+    except TypeError:
+        return _build(scene)
+    return _build_cached(scene)
+
+
+def _build(scene: Scene) -> Simulation:
     lay = layout(scene)
     return Simulation(scene, lay, make_step(scene, lay))
+
+
+_build_cached = functools.lru_cache(maxsize=8)(_build)

@@ -1,0 +1,125 @@
+"""Output cannot be left corrupt, and a restart repeats the uninterrupted run bit for bit.
+
+Bitwise equality is the right tolerance: the restarted run executes the same compiled
+step on the same numbers (pair lists are rebuilt at every output in both runs), so any
+difference at all means state was lost or rounded on the way through the file.
+"""
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from sphjax import io, runner, scenes
+from sphjax.simulation import build
+from sphjax.state import State
+
+ROOT = Path(__file__).resolve().parents[1]
+EVERY = 20  # steps between outputs
+
+
+def poiseuille():
+    return scenes.poiseuille(10)
+
+
+def assert_same_state(a: State, b: State):
+    for name in State._fields:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+
+
+def assert_same_snapshots(dir_a: Path, dir_b: Path, steps):
+    for step in steps:
+        name = f"{step:09d}.h5"
+        assert_same_state(
+            io.read_state(dir_a / "snapshots" / name), io.read_state(dir_b / "snapshots" / name)
+        )
+
+
+def test_restart_reproduces_uninterrupted_run(tmp_path):
+    scene = poiseuille()
+    dt = scene.dt
+    full = runner.simulate(scene, 60 * dt, out=tmp_path / "a", every=EVERY * dt, progress=False)
+    runner.simulate(scene, 40 * dt, out=tmp_path / "b", every=EVERY * dt, progress=False)
+    (tmp_path / "b" / "snapshots" / "000000050.h5.tmp").write_bytes(b"half a file")
+    resumed = runner.simulate(
+        scene, 60 * dt, out=tmp_path / "b", every=EVERY * dt, progress=False, restart=True
+    )
+    assert_same_state(full.state, resumed.state)
+    assert_same_snapshots(tmp_path / "a", tmp_path / "b", [0, 20, 40, 60])
+    assert not list((tmp_path / "b").rglob("*.tmp"))
+    assert [r["step"] for r in resumed.observables] == [0, 20, 40, 60]
+    with h5py.File(tmp_path / "b" / "trajectory.h5", "r") as f:
+        assert sorted(f["snapshots"]) == [f"{s:09d}" for s in (0, 20, 40, 60)]
+
+
+def test_restart_refuses_another_scene(tmp_path):
+    scene = poiseuille()
+    runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
+    with pytest.raises(ValueError, match="different scene"):
+        runner.simulate(scenes.poiseuille(12), 1.0, out=tmp_path, progress=False, restart=True)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_snapshot_round_trip_keeps_values_and_dtypes(tmp_path, dtype):
+    scene = scenes.vessel(dx=2e-6, dt=None, dtype=dtype)
+    sim = build(scene)
+    state = sim.initial_state()
+    state = state._replace(t=state.t + np.asarray(1.0 / 3.0, state.t.dtype))
+    path = io.write_snapshot(tmp_path, state, scene)
+    assert_same_state(state, io.read_state(path))
+
+
+def test_unreadable_newest_snapshot_falls_back(tmp_path):
+    scene = poiseuille()
+    state = build(scene).initial_state()
+    io.write_snapshot(tmp_path, state, scene)
+    (tmp_path / "snapshots" / "000000100.h5").write_bytes(b"not hdf5")
+    with pytest.warns(UserWarning, match="skipping unreadable snapshot"):
+        assert int(io.last_state(tmp_path).step) == 0
+
+
+KILLED_RUN = """
+import sys
+from sphjax import runner, scenes
+scene = scenes.poiseuille(10)
+runner.simulate(scene, 1e6 * scene.dt, out=sys.argv[1], every={every} * scene.dt, progress=False)
+"""
+
+
+def test_restart_after_kill_9(tmp_path):
+    """A run killed with SIGKILL mid-flight resumes from its newest snapshot exactly."""
+    scene = poiseuille()
+    dt = scene.dt
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_RUN.format(every=EVERY), str(killed)],
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"},
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while len(io.snapshot_files(killed)) < 4:
+            assert proc.poll() is None, "the run to be killed ended by itself"
+            assert time.monotonic() < deadline, "no snapshots within 120 s"
+            time.sleep(0.05)
+    finally:
+        proc.kill()  # SIGKILL: no cleanup, no trajectory.h5, possibly a half-written .tmp
+        proc.wait()
+    assert not (killed / "trajectory.h5").exists()
+    last = int(io.last_state(killed).step)
+    t_end = (last + 2 * EVERY) * dt
+    resumed = runner.simulate(
+        scene, t_end, out=killed, every=EVERY * dt, progress=False, restart=True
+    )
+    reference = runner.simulate(
+        scene, t_end, out=tmp_path / "ref", every=EVERY * dt, progress=False
+    )
+    assert int(resumed.state.step) == last + 2 * EVERY
+    assert_same_state(reference.state, resumed.state)
+    assert_same_snapshots(killed, tmp_path / "ref", range(0, last + 2 * EVERY + 1, EVERY))
+    steps = [r["step"] for r in resumed.observables]
+    assert steps == list(range(0, last + 2 * EVERY + 1, EVERY))
