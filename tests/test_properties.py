@@ -63,7 +63,7 @@ def taylor_green(kernel: str, h_ratio: float):
     return sim, sim.params()
 
 
-@FEW
+@settings(max_examples=5, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
     jitter=st.floats(0.0, 0.3),
