@@ -137,6 +137,36 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
+def cmd_fit(args) -> int:
+    from sphjax import fit
+
+    targets = fit.Targets.load(args.targets)
+    objective = fit.Objective(targets, levels=args.levels)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result = fit.fit(
+        objective,
+        iterations=args.iterations,
+        lr=args.lr,
+        loss_tol=args.loss_tol,
+        patience=args.patience,
+        progress=not args.quiet,
+        record=out.with_suffix(".history.json"),
+    )
+    summary = {
+        "targets": targets.to_dict(),
+        "start": result.start,
+        "fitted": result.best,
+        "loss": result.best_loss,
+        "iterations": len(result.history),
+        "stopped": result.stopped,
+        "wall_s": round(result.wall_s, 2),
+    }
+    out.write_text(json.dumps({**summary, "history": result.history}, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="verb", required=True)
@@ -238,6 +268,21 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--dpi", type=int, default=100, help="resolution of the frames, dots per inch")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)
+
+    f = sub.add_parser(
+        "fit",
+        help="fit K_ad, K_ag, d_ad (d_ag, r0) to target thrombus heights",
+        formatter_class=fmt,
+    )
+    f.add_argument("--targets", required=True, help="target file (JSON; see README)")
+    f.add_argument("--iterations", type=int, default=100, help="most Adam iterations")
+    f.add_argument("--lr", type=float, default=0.05, help="Adam step in log-parameter space")
+    f.add_argument("--levels", type=int, default=2, help="checkpoint nesting depth")
+    f.add_argument("--loss-tol", type=float, default=1e-6, help="stop below this loss (dx^2)")
+    f.add_argument("--patience", type=int, default=15, help="stop after this many flat steps")
+    f.add_argument("--out", default="runs/fit.json", help="result JSON (+ .history.json)")
+    f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+    f.set_defaults(func=cmd_fit)
     return p
 
 

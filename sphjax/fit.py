@@ -1,0 +1,377 @@
+"""Fitting K_ad, K_ag, d_ad (and d_ag, r0) to target thrombus heights by gradient descent.
+
+The loss of one target series (a flow rate, heights H_k at times t_k) is
+
+    L(theta) = (1/K) sum_k ((h(t_k; theta) - H_k) / dx)^2,
+
+h the smooth thrombus height (``height_observable``) of the smooth model (Params.smoothing
+> 0), dx the particle spacing (so L is in squared spacings). Several series (flow rates)
+add their losses. The gradient is reverse mode through the whole run, with nested
+checkpointing (``sphjax.gradients``); pair-list capacity is fixed by a dry forward run and
+every gradient run is checked for overflow.
+
+Positive parameters are optimised in log space relative to their starting values,
+u = log(theta / theta_start): u = 0 at the start, a step du is a relative change, and
+theta stays positive. Each u is kept in [-log(span), log(span)] (theta within a factor
+``span`` of its start); the scene's pair lists and time step are built for the upper end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from sphjax import gradients, observables, scenes
+from sphjax.integrate import Carry
+from sphjax.scene import Scene, SceneError
+from sphjax.simulation import Simulation, build
+from sphjax.state import Params, State
+
+FITTABLE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0")
+
+
+class PairOverflowError(RuntimeError):
+    """A pair list overflowed during a gradient run: pairs were missing, the value is wrong."""
+
+
+def height_observable(lay, tau: float, threshold: float = 0.02) -> Callable:
+    """h(state, params): ``observables.smooth_height`` over the platelets whose activation
+    passes ACTIVE = 0.5, softly: weight sigmoid((a - 0.5) / threshold).
+
+    The soft threshold keeps the small activation tails of the smooth model (a platelet a
+    few widths beyond a cutoff has a ~ 1e-5) out of the height, as the hard observable does.
+    """
+
+    def h(state, params):
+        a = jax.nn.sigmoid((state.activation - observables.ACTIVE) / threshold)
+        return observables.smooth_height(state._replace(activation=a), lay, params, tau)
+
+    return h
+
+
+class Aux(NamedTuple):
+    heights: jnp.ndarray  # (K,) model heights at the target times, m
+    overflow: jnp.ndarray  # () bool: a pair list overflowed (value invalid)
+    starved: jnp.ndarray  # () bool: the inflow park ran dry
+    final: State  # the state at the last target time (for hard observables)
+
+
+def target_steps(times: Sequence[float], dt: float) -> list[int]:
+    """Target times as step counts; each must be a whole number of steps."""
+    steps = []
+    for t in times:
+        n = round(t / dt)
+        if n <= 0 or abs(n * dt - t) > 1e-6 * dt * max(n, 1):
+            raise SceneError(
+                f"target time {t:g} s is not a positive whole number of steps dt = {dt:g} s: "
+                f"use {max(n, 1) * dt:g} s"
+            )
+        steps.append(n)
+    return steps
+
+
+def capacity(sim: Simulation, params: Params, n_steps: int, max_extra: int = 64) -> int:
+    """The smallest extra pair-list capacity (per particle) with which a forward run of
+    ``n_steps`` from the initial state at ``params`` overflows no list (the dry run)."""
+    run = jax.jit(gradients.plain(sim.parts.step, n_steps))
+    state = sim.initial_state(params)
+    for extra in range(0, max_extra + 1, 4):
+        pairs, pp = sim.allocate(state, extra)
+        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
+        out = run(carry, params)
+        if not _overflowed(out):
+            return extra
+    raise PairOverflowError(f"pair lists still overflow with {max_extra} extra slots per particle")
+
+
+def _overflowed(carry: Carry):
+    over = carry.pairs.overflow
+    if carry.platelet_pairs is not None:
+        over = over | carry.platelet_pairs.overflow
+    return over
+
+
+def make_loss(
+    sim: Simulation,
+    times: Sequence[float],
+    heights: Sequence[float],
+    tau: float | None = None,
+    levels: int = 2,
+    extra: int = 0,
+) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
+    """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
+    in ``jax.value_and_grad(loss, has_aux=True)``. ``extra``: pair capacity from
+    ``capacity`` (the caller must check ``Aux.overflow``)."""
+    if sim.scene.platelets is None:
+        raise SceneError("fitting needs platelets: build the scene with a platelet fraction")
+    dx = sim.scene.numerics.dx
+    tau = 0.25 * dx if tau is None else tau
+    at = target_steps(times, sim.scene.dt)
+    target = jnp.asarray(heights, sim.dtype)
+    if target.shape != (len(at),):
+        raise SceneError(f"{len(at)} target times but {target.shape[0]} heights: give one each")
+    pairs, pp = sim.allocate(sim.initial_state(), extra)
+    run = gradients.rollout(sim.parts.step, height_observable(sim.layout, tau), at, levels)
+
+    def loss(params: Params):
+        state = sim.initial_state(params)
+        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
+        carry, h = run(carry, params)
+        value = jnp.mean(((h - target) / dx) ** 2)
+        return value, Aux(h, _overflowed(carry), carry.starved, carry.state)
+
+    return loss
+
+
+@dataclass(frozen=True)
+class Series:
+    """Target thrombus heights (m) at times (s) for one flow rate (Reynolds number)."""
+
+    re: float
+    times: tuple[float, ...]
+    heights: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Targets:
+    """What to fit and against what; ``Targets.load`` reads the JSON file of the CLI.
+
+    ``scene``: keyword arguments of ``sphjax.scenes.vessel`` (Re comes from each series);
+    ``start``: the fitted parameters and their starting values; the others keep the
+    scene's values. ``tau``: temperature of the soft maximum (m, default dx / 4).
+    """
+
+    series: tuple[Series, ...]
+    start: dict
+    scene: dict = field(default_factory=dict)
+    tau: float | None = None
+    span: float = 2.0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Targets:
+        unknown = set(d) - {"series", "fit", "scene", "tau", "span"}
+        if unknown:
+            raise SceneError(f"unknown keys in the target file: {sorted(unknown)}")
+        if not d.get("series"):
+            raise SceneError('the target file needs "series": [{"re", "times", "heights"}, ...]')
+        if not d.get("fit"):
+            raise SceneError('the target file needs "fit": {"K_ad": start value, ...}')
+        bad = set(d["fit"]) - set(FITTABLE)
+        if bad:
+            raise SceneError(f"cannot fit {sorted(bad)}: choose among {list(FITTABLE)}")
+        for name, value in d["fit"].items():
+            if not (float(value) > 0 and math.isfinite(float(value))):
+                raise SceneError(f"start value of {name} must be positive, got {value!r}")
+        series = []
+        for s in d["series"]:
+            times, heights = tuple(map(float, s["times"])), tuple(map(float, s["heights"]))
+            if len(times) != len(heights):
+                raise SceneError(
+                    f"series re={s.get('re')}: {len(times)} times but {len(heights)} heights"
+                )
+            series.append(Series(float(s["re"]), times, heights))
+        span = float(d.get("span", 2.0))
+        if not span > 1:
+            raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
+        tau = d.get("tau")
+        return cls(
+            tuple(series),
+            {k: float(v) for k, v in d["fit"].items()},
+            dict(d.get("scene", {})),
+            None if tau is None else float(tau),
+            span,
+        )
+
+    @classmethod
+    def load(cls, path) -> Targets:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def to_dict(self) -> dict:
+        return {
+            "scene": self.scene,
+            "series": [
+                {"re": s.re, "times": list(s.times), "heights": list(s.heights)}
+                for s in self.series
+            ],
+            "fit": self.start,
+            "tau": self.tau,
+            "span": self.span,
+        }
+
+    def scene_for(self, re: float) -> Scene:
+        """The vessel of one series, its pair lists and time step sized for the largest
+        parameters the fit may reach (start x span)."""
+        kw = dict(self.scene)
+        kw.update({k: v * self.span for k, v in self.start.items()})
+        scene = scenes.vessel(re=re, **kw)
+        if float(scene.params.smoothing) <= 0 and ({"d_ad", "d_ag"} & set(self.start)):
+            raise SceneError(
+                "d_ad / d_ag have no gradient with hard cutoffs: set scene.smoothing > 0 "
+                "(e.g. 0.1 dx)"
+            )
+        return scene
+
+    def base_params(self, scene: Scene) -> Params:
+        """The scene's parameters with the fitted ones at their start values (the scene
+        holds the upper ends; the others are as given)."""
+        return scene.params._replace(**self.start)
+
+
+class Objective:
+    """The summed loss of several target series, its gradient, and overflow handling.
+
+    ``value_and_grad(params)`` returns (L, dL/dparams as Params, heights per series). A
+    dry forward run at the start parameters sizes the pair lists; if a list overflows in
+    a later run (the parameters moved the particles more), the run is repeated with more
+    capacity (``grow``), which recompiles.
+    """
+
+    def __init__(self, targets: Targets, levels: int = 2):
+        self.targets, self.levels = targets, levels
+        self.sims = [build(targets.scene_for(s.re)) for s in targets.series]
+        self.params0 = [targets.base_params(sim.scene).asarrays(sim.dtype) for sim in self.sims]
+        self.extra = [
+            capacity(sim, p, max(target_steps(s.times, sim.scene.dt)))
+            for sim, p, s in zip(self.sims, self.params0, targets.series, strict=True)
+        ]
+        self._compile()
+
+    def _compile(self):
+        self.fns = [
+            jax.jit(
+                jax.value_and_grad(
+                    make_loss(sim, s.times, s.heights, self.targets.tau, self.levels, extra),
+                    has_aux=True,
+                )
+            )
+            for sim, s, extra in zip(self.sims, self.targets.series, self.extra, strict=True)
+        ]
+
+    def grow(self, k: int):
+        self.extra[k] += 4
+        self._compile()
+
+    def params(self, k: int, values: dict) -> Params:
+        p = self.params0[k]
+        return p._replace(**{n: jnp.asarray(v, p.K_ad.dtype) for n, v in values.items()})
+
+    def value_and_grad(self, values: dict, retries: int = 4):
+        """L and dL/dtheta (dict) at the fitted values ``values``; heights per series."""
+        total, grad, heights = 0.0, dict.fromkeys(values, 0.0), []
+        for k in range(len(self.sims)):
+            for _ in range(retries + 1):
+                (value, aux), g = self.fns[k](self.params(k, values))
+                if not bool(aux.overflow):
+                    break
+                self.grow(k)
+            else:
+                raise PairOverflowError(
+                    f"series {k}: pair lists overflowed even with {self.extra[k]} extra "
+                    "slots per particle; the particles move far from their start (check the "
+                    "parameters for an unstable run)"
+                )
+            if bool(aux.starved):
+                raise RuntimeError(
+                    "the inflow park ran dry during the fit: increase Geometry.reserve_columns"
+                )
+            total += float(value)
+            for n in values:
+                grad[n] += float(getattr(g, n))
+            heights.append(np.asarray(aux.heights).tolist())
+        return total, grad, heights
+
+
+def loss(params: Params, scene: Scene, series: Series, tau=None, levels: int = 2):
+    """L(params) for one scene and target series (see ``make_loss``; the pair capacity
+    comes from a dry run at ``params``). Raises PairOverflowError if a list overflowed."""
+    sim = build(scene)
+    extra = capacity(sim, params, max(target_steps(series.times, scene.dt)))
+    value, aux = jax.jit(make_loss(sim, series.times, series.heights, tau, levels, extra))(params)
+    if bool(aux.overflow):
+        raise PairOverflowError("a pair list overflowed: run again with a larger capacity")
+    return value
+
+
+class FitResult(NamedTuple):
+    start: dict
+    best: dict  # parameters at the lowest loss seen
+    best_loss: float
+    history: list  # one dict per iteration
+    wall_s: float
+    stopped: str  # why the loop ended
+
+
+def fit(
+    objective: Objective,
+    iterations: int = 100,
+    lr: float = 0.05,
+    decay: float = 0.1,
+    loss_tol: float = 1e-6,
+    patience: int = 15,
+    rel_improvement: float = 1e-3,
+    progress: bool = True,
+    record: Path | str | None = None,
+) -> FitResult:
+    """Adam in u = log(theta / theta_start) with a cosine-decayed step size (lr to
+    lr * decay over ``iterations``), u kept within +-log(span).
+
+    Stops when L < ``loss_tol`` (squared spacings), when the loss has not improved by a
+    relative ``rel_improvement`` for ``patience`` iterations, or after ``iterations``.
+    Every iteration (loss, parameters, gradient norm in u, heights, wall time) is
+    appended to ``record`` (JSON) as it finishes.
+    """
+    start = dict(objective.targets.start)
+    names = list(start)
+    bound = math.log(objective.targets.span)
+    schedule = optax.cosine_decay_schedule(lr, iterations, alpha=decay)
+    opt = optax.adam(schedule)
+    u = jnp.zeros(len(names))
+    state = opt.init(u)
+    history, best, best_loss, since = [], dict(start), math.inf, 0
+    t0 = time.perf_counter()
+    stopped = "iterations"
+    for it in range(iterations):
+        values = {n: start[n] * math.exp(float(u[i])) for i, n in enumerate(names)}
+        value, grad, heights = objective.value_and_grad(values)
+        g_u = jnp.asarray([grad[n] * values[n] for n in names])  # chain rule through exp
+        gnorm = float(jnp.linalg.norm(g_u))
+        row = {
+            "iteration": it,
+            "loss": value,
+            "params": values,
+            "grad_norm": gnorm,
+            "grad_u": dict(zip(names, map(float, g_u), strict=True)),
+            "heights": heights,
+            "wall_s": time.perf_counter() - t0,
+        }
+        history.append(row)
+        if record is not None:
+            Path(record).write_text(json.dumps(history, indent=1))
+        if progress:
+            shown = " ".join(f"{n}={v:.4g}" for n, v in values.items())
+            print(f"fit {it:4d}  loss {value:.4e}  |g| {gnorm:.3e}  {shown}", flush=True)
+        if value < best_loss * (1 - rel_improvement):
+            since = 0
+        else:
+            since += 1
+        if value < best_loss:
+            best, best_loss = values, value
+        if value < loss_tol:
+            stopped = f"loss below {loss_tol:g}"
+            break
+        if since >= patience:
+            stopped = f"no {rel_improvement:g} relative improvement in {patience} iterations"
+            break
+        updates, state = opt.update(g_u, state, u)
+        u = jnp.clip(optax.apply_updates(u, updates), -bound, bound)
+    return FitResult(start, best, best_loss, history, time.perf_counter() - t0, stopped)

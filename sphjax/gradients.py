@@ -1,0 +1,118 @@
+"""Reverse-mode gradients through long simulations: nested checkpointed scans.
+
+Reverse mode needs every intermediate of the forward run. Stored step by step, that is a
+few carries per step (46 GiB at 1,000 steps of 6,120 particles, ``reference/jax-md.md``).
+``nested(step, n, levels)`` splits the n steps into blocks of blocks (``levels`` deep) and
+wraps each block in ``jax.checkpoint`` (Griewank's recursive checkpointing, in its
+simplest uniform form): the forward pass keeps only the carry at the start of each block,
+and the backward pass re-runs a block forward when it needs its inside. With blocks of
+size b = n^(1/L) at each of L levels, the carries held at once are about L n^(1/L)
+(2 sqrt(n) for L = 2), and each step is run forward about L + 1 times in all.
+
+``rollout`` adds observations at chosen steps (the carry holds a small array of them, and
+an observation is taken only at those steps, under ``lax.cond``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Array = jnp.ndarray
+Step = Callable  # (carry, params) -> carry
+
+
+def block_size(n: int, levels: int) -> int:
+    """The inner block of ``n`` steps at ``levels`` levels: about n^((L-1)/L), a divisor
+    of n when one lies within a factor 1.5 of that (no remainder to compile separately)."""
+    ideal = n ** ((levels - 1) / levels)
+    lo, hi = max(1, math.floor(ideal / 1.5)), min(n, math.ceil(ideal * 1.5))
+    divisors = [b for b in range(lo, hi + 1) if n % b == 0]
+    if divisors:
+        return min(divisors, key=lambda b: abs(math.log(b / ideal)))
+    return max(1, round(ideal))
+
+
+def nested(step: Step, n: int, levels: int = 2) -> Step:
+    """``run(carry, params)``: ``n`` applications of ``step``, checkpointed ``levels`` deep.
+
+    Level 1 is a scan over single checkpointed steps (each step keeps only its input carry
+    for the backward pass); level L scans checkpointed blocks of level L - 1.
+    """
+    if n <= 0:
+        return lambda carry, params: carry
+    if levels <= 1 or n <= 2:
+        one = jax.checkpoint(step)
+
+        def run_steps(carry, params):
+            return jax.lax.scan(lambda c, _: (one(c, params), None), carry, length=n)[0]
+
+        return run_steps
+    b = block_size(n, levels)
+    q, r = divmod(n, b)
+    block = jax.checkpoint(nested(step, b, levels - 1))
+    rest = nested(step, r, levels - 1)
+
+    def run_blocks(carry, params):
+        carry = jax.lax.scan(lambda c, _: (block(c, params), None), carry, length=q)[0]
+        return rest(carry, params)
+
+    return run_blocks
+
+
+def rollout(
+    step: Step,
+    observe: Callable,
+    at_steps: Sequence[int],
+    levels: int = 2,
+) -> Callable:
+    """``run(carry, params) -> (carry, obs)``: advance to the last of ``at_steps`` (step
+    counts from the carry's start, increasing, > 0) and return ``observe(state, params)``
+    (a scalar) at each of them.
+
+    Memory grows like ``levels`` n^(1/levels) carries; the observation costs nothing at
+    steps where none is asked (``lax.cond`` runs one branch, forward and backward).
+    """
+    at = np.asarray(at_steps, dtype=np.int64)
+    if at.ndim != 1 or len(at) == 0 or np.any(at <= 0) or np.any(np.diff(at) <= 0):
+        raise ValueError(
+            f"observation steps must be positive and strictly increasing, got {at.tolist()}: "
+            "give target times that are distinct multiples of dt after t = 0"
+        )
+    marks = jnp.asarray(at, dtype=jnp.int32)
+
+    def step_and_observe(c, params):
+        carry, obs, taken = c
+        carry = step(carry, params)
+        taken = taken + 1
+        hit = marks == taken
+        obs = jax.lax.cond(
+            jnp.any(hit),
+            lambda o: jnp.where(hit, observe(carry.state, params), o),
+            lambda o: o,
+            obs,
+        )
+        return carry, obs, taken
+
+    advance = nested(step_and_observe, int(at[-1]), levels)
+
+    def run(carry, params):
+        obs0 = jnp.zeros(len(at), carry.state.x.dtype)
+        carry, obs, _ = advance((carry, obs0, jnp.int32(0)), params)
+        return carry, obs
+
+    return run
+
+
+def plain(step: Step, n: int) -> Step:
+    """``n`` steps in one scan, no checkpointing: the forward run that gradients are
+    compared with (and the reverse mode that stores everything)."""
+
+    def run(carry, params):
+        return jax.lax.scan(lambda c, _: (step(c, params), None), carry, length=n)[0]
+
+    return run

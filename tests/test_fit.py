@@ -1,0 +1,123 @@
+"""Gradients through 1,000 steps of a small vessel against finite differences, and the
+pieces of the fit (target file, log-space bounds, checkpoint blocks)."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sphjax
+from sphjax import fit, gradients, observables
+from sphjax.scene import SceneError
+
+STEPS = 1000
+
+
+def TIMES(sim):
+    return [STEPS // 2 * sim.scene.dt, STEPS * sim.scene.dt]
+
+
+@pytest.fixture(scope="module")
+def small():
+    # 20 um x 10 um vessel, dx = 1 um (534 particles, 27 platelets), injury 5-15 um.
+    # Springs 10x softer than the paper's: with a logistic cutoff of width w the spring
+    # force K (r - r0) s((d - r) / w) has a falling edge of stiffness ~ K (d - r0) / 4w,
+    # which amplifies perturbations of a platelet inside the edge; at the paper's K that
+    # growth over 1,000 steps exceeds what finite differences can resolve.
+    scene = sphjax.scenes.vessel(
+        length=20e-6,
+        width=10e-6,
+        injury_start=5e-6,
+        injury_length=10e-6,
+        dx=1e-6,
+        smoothing=2.5e-7,
+        K_ad=9e8,
+        K_ag=4.5e8,
+    )
+    sim = sphjax.build(scene)
+    p = sim.params()
+    # the dry run that sizes the pair lists is the first forward evaluation itself
+    probe = jax.jit(fit.make_loss(sim, TIMES(sim), [0.0, 0.0]))
+    _, aux = probe(p)
+    assert not bool(aux.overflow)
+    return sim, p, probe, 1.1 * np.asarray(aux.heights)  # targets 10 % above the model
+
+
+def test_gradient_matches_finite_differences(small):
+    sim, p, probe, target = small
+    dx = sim.scene.numerics.dx
+    loss = fit.make_loss(sim, TIMES(sim), target)
+    (value, aux), g = jax.jit(jax.value_and_grad(loss, has_aux=True))(p)
+    assert not bool(aux.overflow) and not bool(aux.starved)
+    # platelets adhere during the window: at its end some are within d_ad of the injured
+    # wall (hard observables) and the adhesion stiffness moves the loss (below)
+    hard = observables.thrombus(aux.final, sim.layout, p)
+    assert hard["adhered"] >= 1, hard
+    # no NaN or Inf anywhere in the backward pass (padding pairs, coincident particles)
+    assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree_util.tree_leaves(g))
+
+    def value_at(q):  # the same loss from the forward heights (one compiled forward)
+        h = np.asarray(probe(q)[1].heights)
+        return np.mean(((h - target) / dx) ** 2)
+
+    assert np.isclose(value_at(p), float(value), rtol=1e-12)
+    eps = 1e-4  # relative step: truncation error O(eps^2) ~ 1e-8, roundoff ~ 1e-16 / eps
+    for name in ("K_ad", "K_ag", "d_ad"):
+        p0 = float(getattr(p, name))
+        plus = value_at(p._replace(**{name: jnp.asarray(p0 * (1 + eps))}))
+        minus = value_at(p._replace(**{name: jnp.asarray(p0 * (1 - eps))}))
+        fd = (plus - minus) / (2 * eps)  # dL / dlog(theta)
+        ad = float(getattr(g, name)) * p0
+        # a meaningful gradient: a 1 % change moves the loss by more than 1e-6 of itself
+        assert abs(ad) > 1e-4 * float(value), (name, ad, float(value))
+        assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)
+
+
+def test_block_sizes_cover_the_horizon():
+    for n, levels in [(1000, 2), (1000, 3), (100_000, 2), (997, 2), (7, 3)]:
+        b = gradients.block_size(n, levels)
+        assert 1 <= b <= n
+    assert gradients.block_size(10_000, 2) == 100
+    assert gradients.block_size(1000, 3) == 100
+
+
+def test_nested_scan_gives_the_plain_result_and_gradient():
+    # a linear recurrence x <- a x + 1: exact results to compare, any n and nesting
+    def step(c, a):
+        return a * c + 1.0
+
+    for n, levels in [(1, 2), (37, 2), (100, 3), (61, 3)]:
+        run = gradients.nested(step, n, levels)
+        ref = gradients.plain(step, n)
+        a = jnp.asarray(0.97)
+        assert jnp.allclose(run(jnp.asarray(0.5), a), ref(jnp.asarray(0.5), a), rtol=1e-14)
+        g1 = jax.grad(lambda a: run(jnp.asarray(0.5), a))(a)  # noqa: B023
+        g2 = jax.grad(lambda a: ref(jnp.asarray(0.5), a))(a)  # noqa: B023
+        assert jnp.allclose(g1, g2, rtol=1e-12)
+
+
+def test_target_file_errors(tmp_path):
+    good = {
+        "scene": {"length": 20e-6, "width": 10e-6, "smoothing": 2e-7},
+        "series": [{"re": 0.01, "times": [5e-4], "heights": [3e-6]}],
+        "fit": {"K_ad": 6e9, "d_ad": 2e-6},
+    }
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps(good))
+    t = fit.Targets.load(path)
+    assert t.start == {"K_ad": 6e9, "d_ad": 2e-6} and t.series[0].heights == (3e-6,)
+    for bad, words in [
+        ({**good, "fit": {"rho0": 1.0}}, "cannot fit"),
+        ({**good, "fit": {"K_ad": -1.0}}, "positive"),
+        ({**good, "series": [{"re": 0.01, "times": [1e-4], "heights": []}]}, "heights"),
+        ({**good, "extra": 1}, "unknown"),
+    ]:
+        with pytest.raises(SceneError, match=words):
+            fit.Targets.from_dict(bad)
+    with pytest.raises(SceneError, match="whole number of steps"):
+        fit.target_steps([1.3e-7], 5e-7)
+    hard = fit.Targets.from_dict({**good, "scene": {"smoothing": 0.0}})
+    with pytest.raises(SceneError, match="smoothing"):
+        hard.scene_for(0.01)
