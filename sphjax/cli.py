@@ -274,7 +274,9 @@ def parser() -> argparse.ArgumentParser:
         help="fit K_ad, K_ag, d_ad (d_ag, r0) to target thrombus heights",
         formatter_class=fmt,
     )
-    f.add_argument("--targets", required=True, help="target file (JSON; see README)")
+    f.add_argument(
+        "--targets", required=True, help="target file, JSON (see README; required, no default)"
+    )
     f.add_argument("--iterations", type=int, default=100, help="most Adam iterations")
     f.add_argument("--lr", type=float, default=0.05, help="Adam step in log-parameter space")
     f.add_argument("--levels", type=int, default=2, help="checkpoint nesting depth")
