@@ -42,7 +42,7 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
     """Write an animation of the run in ``source`` (a run directory or its trajectory.h5)
     to ``out`` (.gif or .mp4) at ``fps`` frames (snapshots) per second; returns ``out``."""
     import matplotlib.pyplot as plt
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     out = Path(out)
     writer = _writer(out, fps)

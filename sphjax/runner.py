@@ -129,7 +129,7 @@ def progress_bar(total: int, initial: int, enabled: bool, name: str):
     """A tqdm bar in steps, shown only when enabled and stderr is a terminal."""
     import sys
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     return tqdm(
         total=total,
