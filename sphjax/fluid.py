@@ -30,6 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from sphjax.kernels import Kernel
@@ -129,7 +130,7 @@ def pair_pass(
         grad = dr * f[:, None]  # grad_a W_ab
         if inp.corr is not None:
             lsym = 0.5 * (gather(inp.corr.L, i) + gather(inp.corr.L, j))
-            grad_c = jnp.einsum("pij,pj->pi", lsym, grad)
+            grad_c = jnp.sum(lsym * grad[:, None, :], axis=-1)
         else:
             grad_c = grad
         rho_a, rho_b = gather(inp.rho, i, 1.0), gather(inp.rho, j, 1.0)
@@ -179,8 +180,8 @@ def pair_pass(
             cols_a.append((m_b / rho_b)[:, None] * outer)
             cols_b.append((m_a / rho_a)[:, None] * outer)
         ca, cb = jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
-        out = jnp.zeros((n, ca.shape[1]), ca.dtype)
-        out = out.at[i].add(ca, mode="drop").at[j].add(cb, mode="drop")
+        out = jax.ops.segment_sum(ca, i, n, indices_are_sorted=True)  # i is sorted
+        out = out.at[j].add(cb, mode="drop")
         k = 9 if boundaries else 3
         bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
         moment = out[:, k : k + 3] if inp.corr is not None else jnp.zeros((n, 3), out.dtype)
