@@ -143,10 +143,11 @@ def pair_pass(
         va, vb = gather(inp.v, i), gather(inp.v, j)
         dvv = va - vb
         if inp.wall_dist is not None:  # no slip at the wall surface (Morris et al. 1997)
-            d_a, d_b = gather(inp.wall_dist, i, 1.0), gather(inp.wall_dist, j, 1.0)
-            w_a, w_b = gather(inp.wall, i), gather(inp.wall, j)
-            ratio = jnp.where(w_b > w_a, d_b / d_a, jnp.where(w_a > w_b, d_a / d_b, 0.0))
-            dvv = jnp.minimum(1.0 + ratio, beta_max)[:, None] * dvv
+            with jax.named_scope("walls"):
+                d_a, d_b = gather(inp.wall_dist, i, 1.0), gather(inp.wall_dist, j, 1.0)
+                w_a, w_b = gather(inp.wall, i), gather(inp.wall, j)
+                ratio = jnp.where(w_b > w_a, d_b / d_a, jnp.where(w_a > w_b, d_a / d_b, 0.0))
+                dvv = jnp.minimum(1.0 + ratio, beta_max)[:, None] * dvv
         visc_c = nu * (rho_a + rho_b) / (rho_a * rho_b) * f
         if inp.corr is not None:
             visc_c = visc_c * 0.5 * (gather(inp.corr.lap, i, 1.0) + gather(inp.corr.lap, j, 1.0))

@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from sphjax import fluid, inflow, kernels, neighbors, platelets, walls
@@ -92,10 +93,11 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
             ex = walls.extrapolate(state.bsum, jnp.asarray(params.body_force, dtype), state.v)
             p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, ex.p))
         if has_walls:
-            y = state.x[:, 1]
-            height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
-            wall_dist = jnp.maximum(jnp.abs(height), 0.05 * dx)
-            wall = is_wall.astype(dtype)
+            with jax.named_scope("walls"):
+                y = state.x[:, 1]
+                height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
+                wall_dist = jnp.maximum(jnp.abs(height), 0.05 * dx)
+                wall = is_wall.astype(dtype)
         rho = jnp.where(is_fluid, state.rho, eos.density(p))
         corr = fluid.correction(state.moment, is_fluid) if num.correction else None
         return fluid.PassInput(
@@ -106,7 +108,8 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
         """One pass: rates at the current state; boundary particles take their values."""
         if pfns is None:
             return fluid_pass(state, pairs, params)
-        a_pl, activation = pfns.forces(state, ppairs, params)
+        with jax.named_scope("platelet_pass"):
+            a_pl, activation = pfns.forces(state, ppairs, params)
         return fluid_pass(state, pairs, params, a_pl, activation)
 
     def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None):
@@ -134,25 +137,27 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
     def transitions(state: State, params: Params, starved):
         if not g.inflow:
             return state, starved
-        rc = inflow.recycle(
-            state.x,
-            state.v,
-            state.rho,
-            state.kind,
-            state.activation,
-            lay.x_in,
-            lay.x_out,
-            g.buffer_layers * dx,
-            jnp.asarray(params.inlet_velocity, dtype),
-            fl.rho0,
-        )
+        with jax.named_scope("inflow"):
+            rc = inflow.recycle(
+                state.x,
+                state.v,
+                state.rho,
+                state.kind,
+                state.activation,
+                lay.x_in,
+                lay.x_out,
+                g.buffer_layers * dx,
+                jnp.asarray(params.inlet_velocity, dtype),
+                fl.rho0,
+            )
         state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
         return state, starved | rc.starved
 
     def update_pairs(state, pairs, ppairs):
         pairs = pair_fns.update(state.x, pairs)
         if pfns is not None:
-            ppairs = pfns.update(state.x, ppairs)
+            with jax.named_scope("platelet_pairs"):
+                ppairs = pfns.update(state.x, ppairs)
         return pairs, ppairs
 
     def step_kdk(carry: Carry, params: Params) -> Carry:

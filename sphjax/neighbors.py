@@ -58,11 +58,17 @@ def pair_list(
     skin: float,
     exclude: np.ndarray | None = None,
     capacity_multiplier: float = 1.25,
+    pair_slack: float = 1.05,
 ) -> PairListFns:
     """Functions to allocate and update ordered pair lists (jax-md style).
 
     ``extent``: the period along periodic axes. ``exclude``: a static bool mask; pairs whose
     two particles are both excluded (e.g. wall-wall) are never listed.
+
+    ``capacity_multiplier`` sizes jax-md's per-particle rows (touched only at a rebuild);
+    ``pair_slack`` sizes the compacted list, which every step pays for slot by slot: a
+    nearly incompressible flow keeps its pair count within a few per cent of the initial
+    one, and a list that does overflow is re-allocated and its chunk re-run.
     """
     box = padded_box(extent, periodic, cutoff + skin)
     period = jnp.asarray(np.where(periodic, extent, box))
@@ -99,7 +105,7 @@ def pair_list(
     def allocate(x: Array, extra_capacity: int = 0) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
         _, _, count = compact(nbrs.idx, 1)
-        capacity = int(int(count) * capacity_multiplier) + 16 + extra_capacity * x.shape[0]
+        capacity = int(int(count) * pair_slack) + 16 + extra_capacity * x.shape[0]
         i, j, _ = compact(nbrs.idx, capacity)
         return Pairs(i, j, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0))
 
