@@ -1,6 +1,6 @@
 """Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
 
-    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green]
+    python experiments/bench_step.py [--quick] [--cases vessel,skin,poiseuille,taylor-green]
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -101,11 +101,14 @@ def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> d
     passes = split["fluid_pass"] + split.get("platelet_pass", 0.0) + amortised
     split["other"] = step_wall - passes
     real_pairs = int(np.sum(np.asarray(pairs.i) < n))
+    last = sim.advance(carry, params, n_long).pairs  # pair count after the flow has moved
+    fill = int(np.sum(np.asarray(last.i) < n)) / int(last.i.shape[0])
     row = {
         "case": label,
         "particles": n,
         "pairs": real_pairs,
         "pair_capacity": int(pairs.i.shape[0]),
+        "pair_fill_after_long_run": fill,
         "kernel": scene.numerics.kernel,
         "h_ratio": scene.numerics.h_ratio,
         "skin_dx": scene.numerics.skin,
@@ -139,6 +142,11 @@ def cases(which: set[str]):
                 240,
             ),
         ]
+    if "skin" in which:  # the skin trades pair slots against rebuilds
+        out += [
+            (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
+            for k in (0.1, 0.2, 0.3)
+        ]
     if "poiseuille" in which:
         out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
     if "taylor-green" in which:
@@ -148,7 +156,7 @@ def cases(which: set[str]):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green")
+    ap.add_argument("--cases", default="vessel,skin,poiseuille,taylor-green")
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="results/bench_step.json")
