@@ -1,0 +1,176 @@
+"""Cost of the gradient against the forward run, and how the gradient behaves.
+
+    PYTHONPATH=. python experiments/grad_bench.py [--horizons 1000 10000 100000]
+
+Scene: a tiny vessel (20 um x 10 um, dx = 2 um, 249 particles, 30 % platelets, smoothing
+0.2 um, K_ad = 9e8, K_ag = 4.5e8 1/s^2). Loss: L = (h(T) / dx)^2, h the smooth
+thrombus height at the horizon T. Each (mode, horizon) runs in its own process so that its
+peak resident memory (ru_maxrss) is its own; XLA's compiled memory analysis (temporaries)
+is recorded as well. Forward = the jitted loss; gradient = jitted value_and_grad of the
+same loss (nested checkpointing, 2 levels). Wall times are of a second call (compiled).
+Horizons given to --memory-only are compiled, not run (XLA's temporaries only). Then, in
+one process: the gradient norm (in log parameters) against the smoothing width
+at 1,000 steps. Writes results/grad_bench.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import sphjax
+from sphjax import fit
+
+NAMES = ("K_ad", "K_ag", "d_ad")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def scene(smoothing=2e-7):
+    return sphjax.scenes.vessel(
+        length=20e-6,
+        width=10e-6,
+        injury_start=5e-6,
+        injury_length=10e-6,
+        dx=2e-6,
+        dt=5e-7,
+        platelet_fraction=0.3,
+        smoothing=smoothing,
+        K_ad=9e8,
+        K_ag=4.5e8,
+    )
+
+
+def problem(n, sc, levels=2, extra=0):
+    sim = sphjax.build(sc)
+    return sim, sim.params(), fit.make_loss(sim, [n * sc.dt], [0.0], extra=extra, levels=levels)
+
+
+def timed(fn, p, execute=True):
+    compiled = jax.jit(fn).lower(p).compile()
+    mem = compiled.memory_analysis()
+    if not execute:
+        return None, None, mem
+    jax.block_until_ready(compiled(p))
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(p))
+    return out, time.perf_counter() - t0, mem
+
+
+def one(mode: str, n: int) -> dict:
+    if mode.startswith("compile-"):
+        # compiled memory only (XLA's buffer assignment), without running the horizon
+        sim = sphjax.build(scene())
+        p = sim.params()
+        loss = fit.make_loss(sim, [n * sim.scene.dt], [0.0])  # lists as allocated at t = 0
+        fn = loss if mode == "compile-forward" else jax.value_and_grad(loss, has_aux=True)
+        _, _, mem = timed(fn, p, execute=False)
+        return {"mode": mode, "steps": n, "temp_bytes": int(mem.temp_size_in_bytes)}
+    extra = 0
+    while True:  # the run itself is the dry run; on overflow, size the lists by a dry run
+        sim, p, loss = problem(n, scene(), extra=extra)
+        if mode == "forward":
+            (value, aux), wall, mem = timed(loss, p)
+            grad = None
+        else:
+            ((value, aux), g), wall, mem = timed(jax.value_and_grad(loss, has_aux=True), p)
+            grad = {k: float(getattr(g, k)) * float(getattr(p, k)) for k in NAMES}
+        if not bool(aux.overflow) or extra > 0:
+            break
+        extra = fit.capacity(sim, p, n)
+    assert not bool(aux.overflow), "pair list overflow in the benchmark run"
+    row = {
+        "mode": mode,
+        "steps": n,
+        "particles": sim.n_particles,
+        "wall_s": wall,
+        "loss": float(value),
+        "height": float(aux.heights[-1]),
+        "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None,
+        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    }
+    if grad is not None:
+        row["grad_log"] = grad
+        row["grad_norm"] = float(jnp.linalg.norm(jnp.asarray(list(grad.values()))))
+        row["finite"] = all(map(jnp.isfinite, grad.values()))
+    return row
+
+
+def smoothing_sweep(widths, n=1000) -> list:
+    # one compiled gradient for every width: the pair lists are built for the widest
+    _, p, loss = problem(n, scene(max(widths)))
+    vg = jax.jit(jax.value_and_grad(lambda q: loss(q)[0]))
+    rows = []
+    for w in widths:
+        q = p._replace(smoothing=jnp.asarray(w))
+        value, g = vg(q)
+        grad = {k: float(getattr(g, k)) * float(getattr(q, k)) for k in NAMES}
+        norm = float(jnp.linalg.norm(jnp.asarray(list(grad.values()))))
+        rows.append({"smoothing": w, "loss": float(value), "grad_log": grad, "grad_norm": norm})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--horizons", type=int, nargs="+", default=[1000, 10000, 100000])
+    ap.add_argument(
+        "--memory-only", type=int, nargs="*", default=[], help="horizons to compile, not run"
+    )
+    ap.add_argument("--one", nargs=2, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out", default=str(ROOT / "results" / "grad_bench.json"))
+    args = ap.parse_args()
+    if args.one:
+        print("RESULT " + json.dumps(one(args.one[0], int(args.one[1]))))
+        return
+    runs, compiled = [], []
+    for n, modes, rows in [(n, ("forward", "gradient"), runs) for n in args.horizons] + [
+        (n, ("compile-forward", "compile-gradient"), compiled) for n in args.memory_only
+    ]:
+        for mode in modes:
+            proc = subprocess.run(
+                [sys.executable, __file__, "--one", mode, str(n)],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")][-1]
+            rows.append(json.loads(line[7:]))
+            print(json.dumps(rows[-1]), flush=True)
+    ratios = []
+    for n in args.horizons:
+        f, g = (
+            next(r for r in runs if r["steps"] == n and r["mode"] == m)
+            for m in ("forward", "gradient")
+        )
+        ratios.append(
+            {
+                "steps": n,
+                "time_ratio": g["wall_s"] / f["wall_s"],
+                "temp_ratio": g["temp_bytes"] / max(f["temp_bytes"], 1),
+                "rss_ratio": g["peak_rss_bytes"] / f["peak_rss_bytes"],
+                "grad_norm": g["grad_norm"],
+            }
+        )
+        print(json.dumps(ratios[-1]), flush=True)
+    sweep = smoothing_sweep([4e-7, 2e-7, 1e-7, 5e-8, 2.5e-8])
+    out = {
+        "scene": "vessel 20 x 10 um, dx 2 um, 249 particles, dt 5e-7 s",
+        "runs": runs,
+        "ratios": ratios,
+        "compiled_only": compiled,
+        "smoothing": sweep,
+    }
+    Path(args.out).parent.mkdir(exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
