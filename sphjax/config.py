@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sphjax import io
 from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene, SceneError, limits
 from sphjax.state import Params
 
@@ -192,10 +193,9 @@ def loads(text: str) -> Scene:
 
 
 def save(path, scene: Scene, params: Params | None = None, run: dict | None = None) -> Path:
-    """Write ``scene`` (and optional ``params`` and ``run`` settings) as TOML to ``path``."""
-    path = Path(path)
-    path.write_text(dumps(scene, params, run))
-    return path
+    """Write ``scene`` (and optional ``params`` and ``run`` settings) as TOML to ``path``
+    (atomically: a reader sees the old file or the new one)."""
+    return io.write_text(path, dumps(scene, params, run))
 
 
 def load(path) -> Scene:

@@ -16,6 +16,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from sphjax import io
+
 INTERNAL = ("x", "bsum", "moment")  # x is the geometry; the others are lagged pass sums
 
 
@@ -85,5 +87,6 @@ def write(trajectory, path=None) -> Path:
                 )
                 _data_item(attr, h5_name, ds)
     ET.indent(root)
-    path.write_text('<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n")
-    return path
+    return io.write_text(
+        path, '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    )
