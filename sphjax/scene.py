@@ -159,7 +159,9 @@ def limits(scene: Scene) -> dict[str, float]:
     """The explicit time-step limits (reference/physics.md Sec. 2), in seconds.
 
     acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
-    spring 0.25 / sqrt(K_max) (omega dt well below 2, with room for several bonds).
+    spring 0.08 / sqrt(K_max): measured, not the single-oscillator omega dt < 2. The
+    vessel with many bonds per platelet and springs that vanish abruptly at d went
+    unstable at omega dt = 0.11 and was stable at 0.087 (experiments/stability.py).
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
@@ -169,7 +171,7 @@ def limits(scene: Scene) -> dict[str, float]:
         k = max(float(p.K_ad), float(p.K_ag))
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
         if k > 0:
-            out["spring"] = 0.25 / math.sqrt(k)
+            out["spring"] = 0.08 / math.sqrt(k)
     if f_max > 0:
         out["force"] = 0.25 * math.sqrt(h / f_max)
     return out
