@@ -21,6 +21,7 @@ from sphjax.runner import Result, simulate  # noqa: E402
 from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene, SceneError  # noqa: E402
 from sphjax.simulation import NonFiniteError, Simulation, build  # noqa: E402
 from sphjax.state import Params, State  # noqa: E402
+from sphjax.sweep import sweep  # noqa: E402
 
 __all__ = [
     "Fluid",
@@ -40,6 +41,7 @@ __all__ = [
     "io",
     "scenes",
     "simulate",
+    "sweep",
 ]
 
 

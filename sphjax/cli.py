@@ -167,6 +167,46 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """Members that differ in Re, run as one batched program (sphjax.sweep)."""
+    if args.distributed or args.coordinator:
+        import jax
+
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    from sphjax import plot
+    from sphjax.sweep import re_sweep, sweep
+
+    kw = {}
+    if args.quick:
+        kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
+    for name in ("dx", "dt", "length", "width"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    if args.injury is not None:
+        kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
+    if args.platelet_fraction is not None:
+        kw["platelet_fraction"] = args.platelet_fraction
+    if args.force:
+        kw["force"] = True
+    scene, params = re_sweep(args.re, **kw)
+    t_end = args.t_end if args.t_end is not None else (QUICK["t_end"] if args.quick else 0.2)
+    out = Path(args.out)
+    result = sweep(scene, params, t_end, every=args.every, out=out, progress=not args.quiet)
+    summary = json.loads((out / "observables.json").read_text())
+    for entry, re in zip(summary["members"], args.re, strict=True):
+        entry["re"] = re
+    (out / "observables.json").write_text(json.dumps(summary, indent=1))
+    fig, ax = plot.plt.subplots(figsize=(6, 4))
+    for rows, re in zip(result.observables, args.re, strict=True):
+        plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re:g}", ax)
+    fig.tight_layout()
+    fig.savefig(out / "thrombus_height.png", dpi=120)
+    plot.plt.close(fig)
+    last = [{"re": re, **rows[-1]} for rows, re in zip(result.observables, args.re, strict=True)]
+    print(json.dumps({"out": str(out), "wall_s": round(result.wall_s, 2), "members": last}))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="verb", required=True)
@@ -285,6 +325,69 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--out", default="runs/fit.json", help="result JSON (+ .history.json)")
     f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     f.set_defaults(func=cmd_fit)
+
+    w = sub.add_parser(
+        "sweep",
+        help="run several Re at once as one batched program",
+        formatter_class=fmt,
+        description="One compiled program advances every member (jax.vmap), the batch laid "
+        "over all devices. Writes DIR/member_KKK/ (one run directory and trajectory.h5 per "
+        "member, as `run` writes), DIR/observables.json (every member side by side) and "
+        "DIR/thrombus_height.png.",
+    )
+    w.add_argument("scene", choices=["vessel"])
+    w.add_argument(
+        "--re",
+        type=float,
+        nargs="+",
+        required=True,
+        help="Reynolds numbers, one per member (required, no default)",
+    )
+    w.add_argument(
+        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.02)"
+    )
+    w.add_argument("--out", default="runs/sweep", help="output directory")
+    w.add_argument(
+        "--every", type=float, default=None, help="output interval, s (default t_end/10)"
+    )
+    w.add_argument("--dx", type=float, default=None, help="particle spacing, m (default 1e-6)")
+    w.add_argument("--dt", type=float, default=None, help="time step, s (default 5e-7)")
+    w.add_argument("--length", type=float, default=None, help="vessel length, m (default 130e-6)")
+    w.add_argument("--width", type=float, default=None, help="vessel width, m (default 20e-6)")
+    w.add_argument(
+        "--injury",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("START", "LENGTH"),
+        help="injured segment, m from the inlet (default 40e-6 30e-6)",
+    )
+    w.add_argument(
+        "--platelet-fraction", type=float, default=None, help="platelet share (default 0.088)"
+    )
+    w.add_argument(
+        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
+    )
+    w.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
+    w.add_argument(
+        "--distributed",
+        action="store_true",
+        help="several hosts: call jax.distributed.initialize() first, detecting the cluster "
+        "(SLURM, Open MPI, Kubernetes); run the same command on every host",
+    )
+    w.add_argument(
+        "--coordinator",
+        default=None,
+        help="host:port of process 0, implies --distributed (default: detected from the cluster)",
+    )
+    w.add_argument(
+        "--num-processes", type=int, default=None, help="number of processes (default: detected)"
+    )
+    w.add_argument(
+        "--process-id", type=int, default=None, help="this process's index (default: detected)"
+    )
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=cmd_sweep)
     return p
 
 

@@ -50,8 +50,13 @@ class Parts(NamedTuple):
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
 
 
-def make_step(scene: Scene, lay: Layout) -> Parts:
-    """Build the pure ``step(carry, params) -> carry`` for a scene and its layout."""
+def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
+    """Build the pure ``step(carry, params) -> carry`` for a scene and its layout.
+
+    ``pair_update(fns, x, pairs) -> pairs`` replaces each pair list's own ``fns.update``
+    (rebuild when a particle moved half a skin); a batched step passes one that takes the
+    rebuild decision once for the whole batch (``sphjax.sweep``).
+    """
     num, g, fl = scene.numerics, scene.geometry, scene.fluid
     dt, h, dx = scene.dt, num.h, num.dx
     dtype = jnp.float64 if num.dtype == "float64" else jnp.float32
@@ -153,11 +158,16 @@ def make_step(scene: Scene, lay: Layout) -> Parts:
         state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
         return state, starved | rc.starved
 
+    def own_update(fns, x, pairs):
+        return fns.update(x, pairs)
+
+    update = own_update if pair_update is None else pair_update
+
     def update_pairs(state, pairs, ppairs):
-        pairs = pair_fns.update(state.x, pairs)
+        pairs = update(pair_fns, state.x, pairs)
         if pfns is not None:
             with jax.named_scope("platelet_pairs"):
-                ppairs = pfns.update(state.x, ppairs)
+                ppairs = update(pfns, state.x, ppairs)
         return pairs, ppairs
 
     def step_kdk(carry: Carry, params: Params) -> Carry:

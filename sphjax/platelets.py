@@ -40,12 +40,13 @@ Array = jnp.ndarray
 
 
 class PlateletFns(NamedTuple):
-    allocate: Callable[[Array], neighbors.Pairs]
+    allocate: Callable[..., neighbors.Pairs]
     update: Callable[[Array, neighbors.Pairs], neighbors.Pairs]
     rebuild: Callable[[Array, neighbors.Pairs], neighbors.Pairs]
     forces: Callable[[State, neighbors.Pairs, Params], tuple[Array, Array]]
     subset: np.ndarray  # global indices: platelets, then injured-wall particles
     cutoff: float
+    needs_rebuild: Callable[[Array, neighbors.Pairs], Array]
 
 
 def within(r: Array, d: Array, width: Array) -> Array:
@@ -112,8 +113,8 @@ def platelet_fns(scene, lay) -> PlateletFns:
         new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
         return acc, new
 
-    def allocate(x):
-        return fns.allocate(x[subset])
+    def allocate(x, extra_capacity: int = 0):
+        return fns.allocate(x[subset], extra_capacity)
 
     def update(x, pairs):
         return fns.update(x[subset], pairs)
@@ -121,4 +122,7 @@ def platelet_fns(scene, lay) -> PlateletFns:
     def rebuild(x, pairs):
         return fns.rebuild(x[subset], pairs)
 
-    return PlateletFns(allocate, update, rebuild, forces, subset, cutoff)
+    def needs_rebuild(x, pairs):
+        return fns.needs_rebuild(x[subset], pairs)
+
+    return PlateletFns(allocate, update, rebuild, forces, subset, cutoff, needs_rebuild)
