@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 import sphjax  # noqa: F401  (float64)
-from sphjax.sweep import batched, member, re_sweep
+from sphjax.sweep import batched, member, re_sweep, stack
 
 
 def nbytes(tree) -> int:
@@ -39,11 +39,12 @@ def timed(fn, repeat: int) -> float:
     return best
 
 
-def bench(b: int, steps: int, repeat: int) -> dict:
+def bench(bat, b: int, steps: int, repeat: int) -> dict:
+    """B members at Re in [0.01, 0.03] on the scene built for Re = 0.03 (shared dt, c0)."""
     re = list(np.linspace(0.01, 0.03, b)) if b > 1 else [0.03]
-    scene, params_b = re_sweep(re, dx=2e-6, dt=None)
-    bat = batched(scene, devices=jax.devices()[:1])
-    sim = bat.sim
+    sim, scene = bat.sim, bat.sim.scene
+    width, nu = scene.geometry.width, scene.fluid.nu
+    params_b = stack([scene.params._replace(inlet_velocity=r * nu / width) for r in re])
     carry_b = bat.init(params_b)
     advance_b = bat._advance()
     jax.block_until_ready(bat.advance(carry_b, params_b, 1))  # compile
@@ -94,7 +95,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/sweep_bench.json")
     args = ap.parse_args(argv)
     load = os.getloadavg()
-    rows = [bench(b, args.steps, args.repeat) for b in args.sizes]
+    scene, _ = re_sweep([0.03], dx=2e-6, dt=None)
+    bat = batched(scene, devices=jax.devices()[:1])  # one program per B, one compiled alone step
+    rows = [bench(bat, b, args.steps, args.repeat) for b in args.sizes]
     sizes = np.array([r["B"] for r in rows])
     args_b = np.array([r["xla_argument_bytes"] for r in rows])
     temp_b = np.array([r["xla_temp_bytes"] for r in rows])

@@ -335,7 +335,7 @@ def parser() -> argparse.ArgumentParser:
         "member, as `run` writes), DIR/observables.json (every member side by side) and "
         "DIR/thrombus_height.png.",
     )
-    w.add_argument("scene", choices=["vessel"])
+    w.add_argument("scene", choices=["vessel"], help="the scene (Re sweeps: the vessel)")
     w.add_argument(
         "--re",
         type=float,

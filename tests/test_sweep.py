@@ -158,6 +158,7 @@ SHARDED = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # two batched programs compiled in a fresh process: ~140 s on a loaded CPU
 def test_sharded_over_two_devices_equals_unsharded():
     """A batch of 3 over 2 host devices (padded to 4) against the same batch on one device."""
     steps = 120
@@ -178,6 +179,7 @@ def test_sharded_over_two_devices_equals_unsharded():
     assert result["same_obs"]
 
 
+@pytest.mark.slow  # three reverse-mode programs to compile: ~140 s on a loaded CPU
 def test_grad_of_summed_batch_loss_is_sum_of_member_grads(smooth_batch):
     """One K_ad shared by all Re: d/dK sum_k L_k from the batch equals sum_k dL_k/dK from
     each member alone (the fit of one parameter against several flow rates)."""
