@@ -53,7 +53,7 @@ from sphjax.integrate import Carry, Parts, make_step
 from sphjax.platelets import list_cutoff
 from sphjax.runner import observe, pressure, progress_bar
 from sphjax.scene import Scene, SceneError, limits
-from sphjax.simulation import NonFiniteError, Simulation, StarvedError, build, nonfinite_error
+from sphjax.simulation import NonFiniteError, Simulation, StarvedError, build, unsound_error
 from sphjax.state import Params
 
 AXIS = "batch"
@@ -244,17 +244,33 @@ class Batched:
         return self._jitted("advance", make)
 
     def advance(self, carry: Carry, params_b: Params, n: int) -> Carry:
-        """n steps for all members; an overflow in any member re-runs them with larger lists."""
-        advance = self._advance()
-        extra = 0
+        """n steps for all members; an overflow in any member re-runs them with larger lists.
+
+        A member that ends unsound (non-finite, or faster than sound: ``simulation.sound``)
+        is replayed alone from the chunk start to name the step and particle.
+        """
+        advance, extra, c0 = self._advance(), 0, self.sim.scene.c0
         while True:
             new = advance(carry, params_b, n)
+            s = new.state
+            ok = host(
+                jnp.all(jnp.isfinite(s.x), (1, 2))
+                & jnp.all(jnp.isfinite(s.rho), 1)
+                & jnp.all(jnp.sum(s.v**2, -1) < c0**2, 1)
+            )
+            if not ok.all():
+                raise self._unsound(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
             over = host(new.pairs.overflow)
             if new.platelet_pairs is not None:
                 over = over | host(new.platelet_pairs.overflow)
             if not over.any():
                 break
-            extra += 4
+            extra = max(4, 2 * extra)
+            if extra > self.sim.n_particles:
+                raise RuntimeError(
+                    f"pair lists keep overflowing (extra capacity {extra} per particle): "
+                    "particles are piling up in some member; reduce dt"
+                )
             pairs, pp = self.allocate(carry.state.x, extra)
             carry = carry._replace(pairs=pairs, platelet_pairs=pp)
         starved = host(new.starved)
@@ -264,22 +280,14 @@ class Batched:
                 f"sweep member {k}: the inflow park ran out of reserve particles: increase "
                 f"Geometry.reserve_columns (now {self.sim.scene.geometry.reserve_columns})"
             )
-        s = new.state
-        ok = host(
-            jnp.all(jnp.isfinite(s.x), (1, 2))
-            & jnp.all(jnp.isfinite(s.v), (1, 2))
-            & jnp.all(jnp.isfinite(s.rho), 1)
-        )
-        if not ok.all():
-            raise self._nonfinite(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
         return new
 
-    def _nonfinite(self, carry, new, params_b, n, k) -> NonFiniteError:
-        """The error of member k, located by re-running it alone from the chunk start."""
+    def _unsound(self, carry, new, params_b, n, k) -> NonFiniteError:
+        """The error of member k, located by replaying it alone from the chunk start."""
         one = jax.tree.map(lambda a: jnp.asarray(host(a)[k]), carry)
         try:
             self.sim.advance(one, member(jax.tree.map(host, params_b), k), n)
-            err = nonfinite_error(member(jax.tree.map(host, new.state), k))
+            err = unsound_error(member(jax.tree.map(host, new.state), k), self.sim.scene.c0)
         except NonFiniteError as e:
             err = e
         err.add_note(f"in sweep member {k}")
