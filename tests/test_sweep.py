@@ -79,16 +79,14 @@ def test_cli_writes_members_json_and_figure(swept):
 
 def test_members_match_runs_alone(swept):
     scene, params_b = re_sweep(RE, **TINY)
-    sim = sphjax.build(scene)  # one simulation, run once per member as runner.simulate does
+    sim = sphjax.build(scene)  # one compiled simulation, run once per member
     tol = tolerances(scene, STEPS)
     summary = json.loads((swept / "observables.json").read_text())
     adhered = 0
     for k in range(len(RE)):
         params = jax.tree.map(jnp.asarray, member(params_b, k))
-        carry = sim.init(params)
-        for _ in range(2):
-            carry = sim.refresh(sim.advance(carry, params, STEPS // 2))
-        alone = carry.state
+        # its own rebuild schedule (no refresh at the middle output): a round-off effect
+        alone = sim.advance(sim.init(params), params, STEPS).state
         swept_state = io.last_state(swept / f"member_{k:03d}")
         assert int(swept_state.step) == STEPS
         for name, limit in tol.items():
