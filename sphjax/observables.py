@@ -33,8 +33,28 @@ def _components(points: np.ndarray, seeds: np.ndarray, d: float) -> np.ndarray:
     return reached
 
 
+def _largest_group(points: np.ndarray, d: float) -> int:
+    """Size of the largest set of points linked by chains of steps <= d."""
+    left = np.ones(len(points), bool)
+    best = 0
+    while left.any():
+        seed = np.zeros(len(points), bool)
+        seed[np.flatnonzero(left)[0]] = True
+        group = _components(points, seed, d) & left
+        best = max(best, int(group.sum()))
+        left &= ~group
+    return best
+
+
 def thrombus(state, lay, params) -> dict:
-    """Hard thrombus observables: height (m), adhered, activated, embolised counts."""
+    """Hard thrombus observables: height (m), adhered, activated, embolised counts.
+
+    height: the largest height of a thrombus platelet's centre above the wall surface;
+    adhered: activated platelets within d_ad of an injured-wall particle; thrombus: the
+    activated platelets linked to an adhered one through steps <= d_ag; embolised: the
+    other activated platelets in the vessel; largest_embolus: the size of the largest
+    linked group among them.
+    """
     x = np.asarray(state.x)
     act = (
         np.asarray(state.platelet)
@@ -59,6 +79,7 @@ def thrombus(state, lay, params) -> dict:
         "activated": int(len(idx)),
         "thrombus": int(linked.sum()),
         "embolised": int((~linked).sum()),
+        "largest_embolus": _largest_group(pts[~linked], d_ag),
     }
 
 
@@ -72,7 +93,8 @@ def smooth_height(state, lay, params, tau: float) -> jnp.ndarray:
     reach = params.d_ag
     window = jax.nn.sigmoid((x - x0 + reach) / tau) * jax.nn.sigmoid((x1 + reach - x) / tau)
     weight = state.activation * state.platelet * (state.kind == FLUID) * window
-    logits = jnp.log(weight + 1e-30) + y / tau
+    live = weight > 0  # plasma and resting platelets carry no weight at all
+    logits = jnp.where(live, jnp.log(jnp.where(live, weight, 1.0)) + y / tau, -jnp.inf)
     return tau * jax.nn.logsumexp(jnp.concatenate([logits, jnp.zeros(1, logits.dtype)]))
 
 

@@ -1,0 +1,271 @@
+"""The paper's thrombus experiment (Sec. 5, Figs. 1-2): Re = 0.01, 0.02, 0.03 to t = 0.6 s.
+
+    python experiments/reproduce_paper.py run --dx 2e-6 --root runs/reproduce_paper/dx2
+    python experiments/reproduce_paper.py report --root runs/reproduce_paper/dx2
+
+``run`` advances the three Reynolds numbers in one process, in turns of one output interval
+(``--every``), writing a snapshot and the observables at each; an interrupted run leaves all
+three at about the same time and continues from the newest snapshots with the same command. ``report`` reads the run
+directories and writes, per resolution, a block of ``results/reproduce_paper.json``:
+thrombus height at 0.2 s and 0.6 s, the first separation time, adhered counts, the
+simulated time reached and the wall time; and the analogues of the paper's Figs. 1 and 2
+(Re 0.01 and 0.03 at 0.2 s and 0.6 s) and a figure of height against time.
+
+Separation: an output at which some activated platelet in the vessel is no longer linked
+to the injured wall by a chain of bonds (``observables.thrombus``). Outputs are every
+``--every`` seconds, so a separation time is resolved to that interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sphjax import io, plot, runner, scenes
+from sphjax.lattice import layout
+from sphjax.simulation import build
+
+RES = (0.01, 0.02, 0.03)
+TIMES = (0.2, 0.6)
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def scene_for(re: float, dx: float, dt: float | None):
+    return scenes.vessel(re=re, dx=dx, dt=dt)
+
+
+def run_dir(root: Path, re: float) -> Path:
+    return root / f"re{re:g}"
+
+
+class Run:
+    """One Reynolds number: its simulation, carry and output directory (restartable)."""
+
+    def __init__(self, re: float, dx: float, dt: float | None, root: Path):
+        self.re, self.scene, self.out = re, scene_for(re, dx, dt), run_dir(root, re)
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "setup.json").write_text(json.dumps([dx, dt]))
+        self.sim = build(self.scene)
+        self.params = self.sim.params()
+        state = io.last_state(self.out)
+        self.carry = self.sim.init(self.params, state)
+        series = self.out / "observables.json"
+        self.rows = json.loads(series.read_text()) if state is not None and series.exists() else []
+        self.rows = [r for r in self.rows if r["step"] <= int(self.carry.state.step)]
+        if state is None:
+            self.write()
+        wall = self.out / "wall.json"
+        self.wall = json.loads(wall.read_text()) if state is not None and wall.exists() else 0.0
+
+    def write(self) -> None:
+        s = self.carry.state
+        if not self.rows or self.rows[-1]["step"] != int(s.step):
+            self.rows.append(runner.observe(self.sim, s, self.params))
+        io.write_snapshot(self.out, s, self.scene, runner.pressure(self.sim, s))
+        (self.out / "observables.json").write_text(json.dumps(self.rows, indent=1))
+
+    def advance_to(self, t: float) -> None:
+        n = round(t / self.scene.dt) - int(self.carry.state.step)
+        if n <= 0:
+            return
+        start = time.perf_counter()
+        self.carry = self.sim.refresh(self.sim.advance(self.carry, self.params, n))
+        self.carry.state.x.block_until_ready()
+        self.wall += time.perf_counter() - start
+        self.write()
+        (self.out / "wall.json").write_text(json.dumps(self.wall))
+
+
+def cmd_run(args) -> None:
+    """Advance the Reynolds numbers in turns of one output interval, in one process."""
+    root = Path(args.root)
+    runs = [Run(re, args.dx, args.dt, root) for re in args.re]
+    stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
+    for t_stop in stops:
+        for run in runs:
+            run.advance_to(float(t_stop))
+            print(
+                json.dumps(
+                    {"re": run.re, "dx": args.dx, "wall_s": round(run.wall, 1), **run.rows[-1]}
+                ),
+                flush=True,
+            )
+    for run in runs:
+        io.write_trajectory(run.out)
+
+
+def at_time(rows: list[dict], t: float, dt: float) -> dict | None:
+    """The output row at time t, or None if the run has not reached it."""
+    best = min(rows, key=lambda r: abs(r["t"] - t))
+    return best if abs(best["t"] - t) <= 0.5 * max(dt, 1e-12) + 1e-9 else None
+
+
+def summarise(root: Path, re: float) -> dict | None:
+    out = run_dir(root, re)
+    series = out / "observables.json"
+    if not series.exists():
+        return None
+    rows = json.loads(series.read_text())
+    scene = scene_for(re, *json.loads((out / "setup.json").read_text()))
+    wall = json.loads((out / "wall.json").read_text()) if (out / "wall.json").exists() else 0.0
+    every = rows[1]["t"] - rows[0]["t"] if len(rows) > 1 else 0.0
+    sep = next((r for r in rows if r["embolised"] > 0), None)
+    entry = {
+        "re": re,
+        "inlet_velocity_m_s": float(scene.params.inlet_velocity),
+        "dx_m": scene.numerics.dx,
+        "dt_s": scene.dt,
+        "particles": len(layout(scene).x),
+        "t_reached_s": rows[-1]["t"],
+        "steps": rows[-1]["step"],
+        "wall_s": round(wall, 1),
+        "output_interval_s": every,
+        "first_separation_s": None if sep is None else sep["t"],
+        "first_separation_size": None if sep is None else sep["largest_embolus"],
+        "max_adhered": max(r["adhered"] for r in rows),
+        "final": rows[-1],
+    }
+    for t in TIMES:
+        row = at_time(rows, t, every)
+        key = f"{t:g}s"
+        entry[f"height_um_{key}"] = None if row is None else round(row["height"] * 1e6, 3)
+        entry[f"adhered_{key}"] = None if row is None else row["adhered"]
+        entry[f"thrombus_{key}"] = None if row is None else row["thrombus"]
+        entry[f"embolised_{key}"] = None if row is None else row["embolised"]
+    return entry
+
+
+def snapshot_at(out: Path, t: float):
+    files = io.snapshot_files(out)
+    states = [(abs(float(io.read_state(f).t) - t), f) for f in files]
+    gap, f = min(states)
+    return io.read_state(f) if gap < 1e-3 else None
+
+
+def figures(root: Path, tag: str, entries: dict) -> list[str]:
+    made = []
+    for fig_no, re in ((1, 0.01), (2, 0.03)):
+        out = run_dir(root, re)
+        if not out.exists():
+            continue
+        scene = scene_for(re, *json.loads((out / "setup.json").read_text()))
+        lay = layout(scene)
+        fig, axes = plot.plt.subplots(2, 1, figsize=(10, 5.2))
+        for ax, t, label in zip(axes, TIMES, "ab", strict=True):
+            state = snapshot_at(out, t)
+            if state is None:
+                ax.set_title(f"({label}) t = {t:g} s: not reached")
+                ax.axis("off")
+                continue
+            plot.snapshot(
+                state, lay, ax=ax, title=f"({label}) Re = {re:g}, t = {float(state.t):.3g} s"
+            )
+        fig.tight_layout()
+        path = RESULTS / f"reproduce_paper_{tag}_fig{fig_no}.png"
+        fig.savefig(path, dpi=110)
+        plot.plt.close(fig)
+        made.append(path.name)
+    fig, ax = plot.plt.subplots(figsize=(6, 4))
+    for re in RES:
+        series = run_dir(root, re) / "observables.json"
+        if series.exists():
+            rows = json.loads(series.read_text())
+            ax = plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re:g}", ax)
+    ax.set_title(f"thrombus height, dx = {entries[0]['dx_m'] * 1e6:g} um")
+    path = RESULTS / f"reproduce_paper_{tag}_height.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plot.plt.close(fig)
+    made.append(path.name)
+    return made
+
+
+def decreasing(values) -> bool:
+    return bool(np.all(np.diff(np.asarray(values, float)) < 0))
+
+
+def claims(entries: list[dict]) -> dict:
+    """The paper's two claims, judged on the numbers (None where the runs cannot say).
+
+    A run without a separation counts as separating later than any run that has one, if it
+    reached at least as far in time; with no separation in any run the claim is undecided.
+    """
+    by_re = sorted(entries, key=lambda e: e["re"])
+    out = {}
+    for t in TIMES:
+        h = [e[f"height_um_{t:g}s"] for e in by_re]
+        out[f"thinner_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)
+    sep = [e["first_separation_s"] for e in by_re]
+    reached = min(e["t_reached_s"] for e in by_re)
+    late = [e["t_reached_s"] for s, e in zip(sep, by_re, strict=True) if s is None]
+    if len(late) > 1 or (late and min(late) < max(s for s in sep if s is not None)):
+        out["earlier_separation_at_higher_re"] = None
+    else:
+        out["earlier_separation_at_higher_re"] = decreasing(
+            [np.inf if s is None else s for s in sep]
+        )
+    out["compared_up_to_s"] = reached
+    if all("at_common_time" in e for e in by_re):
+        h = [e["at_common_time"]["height"] for e in by_re]
+        out["thinner_at_higher_re_at_common_time"] = decreasing(h)
+    return out
+
+
+def cmd_report(args) -> None:
+    root = Path(args.root)
+    tag = args.tag or root.name
+    entries = [e for e in (summarise(root, re) for re in RES) if e is not None]
+    common = min(e["t_reached_s"] for e in entries)  # the latest output all runs reached
+    for e in entries:
+        rows = json.loads((run_dir(root, e["re"]) / "observables.json").read_text())
+        e["at_common_time"] = at_time(rows, common, e["output_interval_s"])
+    block = {
+        "root": str(root),
+        "runs": entries,
+        "claims": claims(entries),
+        "figures": figures(root, tag, entries),
+    }
+    path = RESULTS / "reproduce_paper.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data[tag] = block
+    path.write_text(json.dumps(data, indent=1))
+    print(json.dumps(block, indent=1))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--dx", type=float, default=1e-6)
+    r.add_argument(
+        "--dt",
+        type=float,
+        default=None,
+        help="default: the paper's 5e-7 at dx = 1 um, else the limits",
+    )
+    r.add_argument("--t-end", type=float, default=0.6)
+    r.add_argument("--every", type=float, default=0.005, help="output interval, s")
+    r.add_argument("--re", type=float, nargs="+", default=list(RES))
+    r.add_argument("--root", required=True)
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("report")
+    s.add_argument("--root", required=True)
+    s.add_argument(
+        "--tag", default=None, help="key in results/reproduce_paper.json (default: root name)"
+    )
+    s.set_defaults(func=cmd_report)
+    args = p.parse_args()
+    if args.cmd == "run":
+        if args.dt is None and abs(args.dx - 1e-6) < 1e-12:
+            args.dt = 5e-7
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()

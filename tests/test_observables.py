@@ -1,0 +1,100 @@
+"""Observables on hand-built configurations whose answers are known."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_platelets import UM, P, configuration
+
+from sphjax import observables
+from sphjax.state import FLUID, OUTLET, WALL
+
+
+def thrombus_scene():
+    """Injured wall row at y = -0.5 um (surface y = 0) from x = 0 to 20 um, and:
+
+    - a chain of activated platelets at x = 10, heights 1, 3.5, 6 um (steps 2.5 <= d_ag):
+      the thrombus; only the first is within d_ad = 3 um of the wall;
+    - a pair of activated platelets at height 15 um, 2 um apart: one embolus of two;
+    - a single activated platelet at (40, 10): an embolus of one;
+    - distractors: a resting platelet touching the thrombus top, an 'activated' plasma
+      particle, an activated platelet already in the outlet buffer.
+    """
+    wall = [[x, -0.5] for x in range(0, 21)]
+    pts = wall + [
+        [10, 1],
+        [10, 3.5],
+        [10, 6],
+        [30, 15],
+        [32, 15],
+        [40, 10],
+        [10, 8.5],
+        [5, 5],
+        [50, 5],
+    ]
+    nw = len(wall)
+    kind = [WALL] * nw + [FLUID] * 8 + [OUTLET]
+    platelet = [False] * nw + [True] * 7 + [False, True]
+    act = [0] * nw + [1, 1, 1, 1, 1, 1, 0, 1, 1]
+    return configuration(
+        pts, kind=kind, platelet=platelet, injured=[True] * nw + [False] * 9, activation=act
+    )
+
+
+def test_thrombus_counts_and_height():
+    lay, state = thrombus_scene()
+    obs = observables.thrombus(state, lay, P)
+    assert obs["height"] == pytest.approx(6 * UM, rel=1e-12)
+    assert obs["adhered"] == 1
+    assert obs["thrombus"] == 3
+    assert obs["activated"] == 6
+    assert obs["embolised"] == 3
+    assert obs["largest_embolus"] == 2
+
+
+def test_detached_thrombus_is_embolised():
+    lay, state = thrombus_scene()
+    x = state.x.at[21:24, 1].add(10 * UM)  # lift the whole chain off the wall
+    obs = observables.thrombus(state._replace(x=x), lay, P)
+    assert obs["height"] == 0.0 and obs["adhered"] == 0 and obs["thrombus"] == 0
+    assert obs["embolised"] == 6 and obs["largest_embolus"] == 3
+
+
+def test_no_platelets_activated():
+    lay, state = thrombus_scene()
+    obs = observables.thrombus(state._replace(activation=jnp.zeros_like(state.activation)), lay, P)
+    assert obs["height"] == 0.0 and obs["activated"] == 0 and obs["embolised"] == 0
+
+
+def test_smooth_height_tends_to_hard_and_has_gradients():
+    lay, state = thrombus_scene()
+    keep = np.ones(len(state.kind), bool)
+    keep[24:27] = False  # drop the emboli: the smooth form does not test connectivity
+    act = jnp.where(jnp.asarray(keep), state.activation, 0.0)
+    state = state._replace(activation=act)
+    tau = 0.05 * UM
+    h = observables.smooth_height(state, lay, P, tau)
+    # soft maximum over three heights 2.5 um apart: within tau log(1 + small) of 6 um
+    assert float(h) == pytest.approx(6 * UM, abs=tau)
+    # plasma and resting platelets carry no weight, however high they are
+    high = state._replace(x=state.x.at[27, 1].set(30 * UM).at[28, 1].set(35 * UM))
+    assert float(observables.smooth_height(high, lay, P, tau)) == pytest.approx(float(h), rel=1e-12)
+    g = jax.grad(lambda x: observables.smooth_height(state._replace(x=x), lay, P, tau))(state.x)
+    assert float(g[23, 1]) == pytest.approx(1.0, abs=1e-6)  # d height / d y of the top one
+
+
+def test_velocity_profile_and_flux_on_a_lattice():
+    # 20 rows x 30 columns, dx = 1 um, u = 6 U s (1 - s): the profile is returned exactly and
+    # the flux is the midpoint rule of the parabola: U D (1 + 1/(2 n^2)) for n rows
+    dx, n, U = 1 * UM, 20, 1e-3
+    xs, ys = np.meshgrid((np.arange(30) + 0.5) * dx, (np.arange(n) + 0.5) * dx, indexing="ij")
+    pts = np.stack([xs.ravel(), ys.ravel()], -1) / UM
+    lay, state = configuration(pts)
+    lay = lay._replace(x_out=30 * dx, y_hi=n * dx)
+    s = state.x[:, 1] / (n * dx)
+    state = state._replace(v=jnp.stack([6 * U * s * (1 - s), 0 * s], -1))
+    y, u = observables.velocity_profile(state, lay, (0.0, 30 * dx), n)
+    sc = y / (n * dx)
+    np.testing.assert_allclose(u, 6 * U * sc * (1 - sc), rtol=1e-12)
+    _, q = observables.volume_flux(state, lay, dx, 3)
+    np.testing.assert_allclose(q, U * n * dx * (1 + 1 / (2 * n**2)), rtol=1e-12)
