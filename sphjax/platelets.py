@@ -25,6 +25,7 @@ particles), so their cost is a small fraction of the fluid pass.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -59,6 +60,23 @@ def list_cutoff(params: Params) -> float:
     """Pair-list radius: every spring that can be non-zero, with room to fit d and w."""
     d = max(float(params.d_ad), float(params.d_ag))
     return 1.5 * d + 8.0 * float(params.smoothing)
+
+
+def packed_capacity(scene, cutoff: float) -> int:
+    """Neighbours a platelet can have in a grown thrombus, beyond those it has at t = 0.
+
+    Platelets start scattered (~9 % of the particles: a few neighbours each), but a
+    thrombus packs them at the spring length r0: a hexagonal packing at spacing r0 puts
+    pi R^2 2 / (sqrt(3) r0^2) of them within R = list cutoff + skin, and a platelet on the
+    injured wall also sees (2 R / dx + 1) x wall_layers wall particles. Sizing the list for
+    that from the start keeps it from overflowing as the thrombus grows.
+    """
+    dx = scene.numerics.dx
+    reach = cutoff + scene.numerics.skin * dx
+    spacing = max(float(scene.params.r0), 0.5 * dx)
+    platelets = math.pi * reach**2 * 2.0 / (math.sqrt(3.0) * spacing**2)
+    wall = (2.0 * reach / dx + 1.0) * scene.geometry.wall_layers
+    return math.ceil(platelets + wall)
 
 
 def platelet_fns(scene, lay) -> PlateletFns:
@@ -113,8 +131,10 @@ def platelet_fns(scene, lay) -> PlateletFns:
         new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
         return acc, new
 
+    packed = packed_capacity(scene, cutoff)
+
     def allocate(x, extra_capacity: int = 0):
-        return fns.allocate(x[subset], extra_capacity)
+        return fns.allocate(x[subset], packed + extra_capacity)
 
     def update(x, pairs):
         return fns.update(x[subset], pairs)

@@ -73,13 +73,14 @@ def test_smooth_height_tends_to_hard_and_has_gradients():
     act = jnp.where(jnp.asarray(keep), state.activation, 0.0)
     state = state._replace(activation=act)
     tau = 0.05 * UM
-    h = observables.smooth_height(state, lay, P, tau)
+    height = jax.jit(lambda x: observables.smooth_height(state._replace(x=x), lay, P, tau))
+    h = height(state.x)
     # soft maximum over three heights 2.5 um apart: within tau log(1 + small) of 6 um
     assert float(h) == pytest.approx(6 * UM, abs=tau)
     # plasma and resting platelets carry no weight, however high they are
-    high = state._replace(x=state.x.at[27, 1].set(30 * UM).at[28, 1].set(35 * UM))
-    assert float(observables.smooth_height(high, lay, P, tau)) == pytest.approx(float(h), rel=1e-12)
-    g = jax.grad(lambda x: observables.smooth_height(state._replace(x=x), lay, P, tau))(state.x)
+    high = state.x.at[27, 1].set(30 * UM).at[28, 1].set(35 * UM)
+    assert float(height(high)) == pytest.approx(float(h), rel=1e-12)
+    g = jax.jit(jax.grad(height))(state.x)
     assert float(g[23, 1]) == pytest.approx(1.0, abs=1e-6)  # d height / d y of the top one
 
 

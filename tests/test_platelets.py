@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import platelets, scenes
+from sphjax import neighbors, platelets, scenes
 from sphjax.lattice import Layout
 from sphjax.state import FLUID, INLET, WALL, State
 
@@ -18,13 +18,31 @@ SCENE = scenes.vessel()  # the paper's parameters: K_ad 9e9, K_ag 4.5e9, d 3 um,
 P = SCENE.params._replace(inlet_velocity=0.0).asarrays()
 
 
+N_PAD, SUBSET_PAD = 64, 48  # one array shape for every small test: each op compiles once
+
+
 def configuration(points, kind=None, platelet=None, injured=None, activation=None):
-    """A layout and state of the given particles (um); wall particles have kind WALL."""
+    """A layout and state of the given particles (um); wall particles have kind WALL.
+
+    Small sets are padded to N_PAD particles (resting platelets, then plasma, 10 um apart
+    far above everything: they take part in nothing) so that every test reuses one shape.
+    """
     x = np.asarray(points, float) * UM
     n = len(x)
     kind = np.full(n, FLUID, np.int32) if kind is None else np.asarray(kind, np.int32)
     platelet = np.asarray(platelet if platelet is not None else kind != WALL, bool)
     injured = np.zeros(n, bool) if injured is None else np.asarray(injured, bool)
+    activation = np.zeros(n) if activation is None else np.asarray(activation, float)
+    if n <= N_PAD:
+        extra = N_PAD - n
+        n_plate = max(SUBSET_PAD - int(np.sum(platelet & (kind != WALL)) + np.sum(injured)), 0)
+        far = np.stack([np.arange(extra) * 10.0 * UM, np.full(extra, 500 * UM)], -1)
+        x = np.concatenate([x, far])
+        kind = np.concatenate([kind, np.full(extra, FLUID, np.int32)])
+        platelet = np.concatenate([platelet, np.arange(extra) < n_plate])
+        injured = np.concatenate([injured, np.zeros(extra, bool)])
+        activation = np.concatenate([activation, np.zeros(extra)])
+        n = N_PAD
     lay = Layout(
         x=x,
         kind=kind,
@@ -37,7 +55,6 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         y_lo=0.0,
         y_hi=40 * UM,
     )
-    act = np.zeros(n) if activation is None else np.asarray(activation, float)
     z2, z1 = jnp.zeros((n, 2)), jnp.zeros(n)
     state = State(
         x=jnp.asarray(x),
@@ -49,7 +66,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         moment=jnp.zeros((n, 3)),
         kind=jnp.asarray(kind),
         platelet=jnp.asarray(lay.platelet),
-        activation=jnp.asarray(act),
+        activation=jnp.asarray(activation),
         t=jnp.asarray(0.0),
         step=jnp.asarray(0, jnp.int32),
     )
@@ -57,8 +74,11 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
 
 
 def springs(lay, state, params=P):
+    """One spring pass over every pair of the platelet/injured-wall subset (the neighbour
+    list that feeds it in a run is tested against brute force in test_neighbors)."""
     fns = platelets.platelet_fns(SCENE, lay)
-    pairs = fns.allocate(state.x)
+    i, j = np.triu_indices(len(fns.subset), 1)
+    pairs = neighbors.Pairs(jnp.asarray(i, jnp.int32), jnp.asarray(j, jnp.int32), None, False, 0)
     acc, act = fns.forces(state, pairs, params)
     return np.asarray(acc), np.asarray(act)
 
@@ -120,11 +140,11 @@ def test_activation_rules():
         injured=[True, False, False, False, False],
     )
     _, act = springs(lay, state)
-    np.testing.assert_array_equal(act, [0, 1, 0, 0, 0])  # one hop per pass
+    np.testing.assert_array_equal(act[:5], [0, 1, 0, 0, 0])  # one hop per pass
     _, act = springs(lay, state._replace(activation=jnp.asarray(act)))
-    np.testing.assert_array_equal(act, [0, 1, 1, 0, 0])  # within d_ag of an activated one
+    np.testing.assert_array_equal(act[:5], [0, 1, 1, 0, 0])  # within d_ag of an activated one
     _, act = springs(lay, state._replace(activation=jnp.asarray(act)))
-    np.testing.assert_array_equal(act, [0, 1, 1, 0, 0])  # 3.2 um > d_ag: never
+    np.testing.assert_array_equal(act[:5], [0, 1, 1, 0, 0])  # 3.2 um > d_ag: never
     # two resting platelets within d_ag neither attract nor activate each other
     lay, state = configuration([[10, 10], [12.5, 10]])
     acc, act = springs(lay, state)
@@ -138,38 +158,58 @@ def test_activation_rules():
 def test_activation_is_permanent():
     lay, state = configuration([[10, 10], [30, 10]], activation=[1, 0])
     _, act = springs(lay, state)
-    np.testing.assert_array_equal(act, [1, 0])
+    np.testing.assert_array_equal(act[:2], [1, 0])
 
 
 def test_bond_breaks_beyond_cutoff():
-    d = 3.0
-    for r, on in [(d - 1e-3, True), (d + 1e-3, False), (4.0, False)]:
-        lay, state = configuration([[10, 10], [10 + r, 10]], activation=[1, 1])
-        acc, _ = springs(lay, state)
-        if on:  # just inside: the full K_ag (d - r0) pull
-            assert acc[0, 0] == pytest.approx(4.5e9 * (r - 2.0) * UM, rel=1e-12)
-        else:
-            assert np.all(acc == 0)
-    # adhesion the same at d_ad
-    for r, on in [(d - 1e-3, True), (d + 1e-3, False)]:
-        lay, state = configuration(
-            [[10, -0.5], [10, r - 0.5]], kind=[WALL, FLUID], injured=[True, False]
-        )
-        acc, act = springs(lay, state)
-        assert (acc[1, 1] != 0) == on and act[1] == float(on)
+    # activated pairs 20 um apart, stretched to just inside d, just beyond it, and far beyond
+    seps = [3.0 - 1e-3, 3.0 + 1e-3, 4.0]
+    pts = [[10 + 20 * k + dr * side, 10] for k, dr in enumerate(seps) for side in (0, 1)]
+    lay, state = configuration(pts, activation=np.ones(len(pts)))
+    acc, _ = springs(lay, state)
+    assert acc[0, 0] == pytest.approx(4.5e9 * (seps[0] - 2.0) * UM, rel=1e-12)  # K_ag (r - r0)
+    assert np.all(acc[2:] == 0)  # the bond broke: no force past d_ag
+    # adhesion the same at d_ad: platelets 3 um -/+ 1e-3 um from an injured wall particle
+    pts = [[10, -0.5], [10, 2.5 - 1e-3], [30, -0.5], [30, 2.5 + 1e-3]]
+    lay, state = configuration(pts, kind=[WALL, FLUID] * 2, injured=[True, False] * 2)
+    acc, act = springs(lay, state)
+    assert acc[1, 1] == pytest.approx(-9.0e9 * (1.0 - 1e-3) * UM, rel=1e-12)
+    assert act[1] == 1.0 and act[3] == 0.0 and np.all(acc[3] == 0)
 
 
 def test_smooth_cutoff_is_continuous_and_tends_to_hard():
+    # 21 activated pairs at separations 2.9 ... 3.1 um, the pairs 20 um apart (their cross
+    # terms are sigmoid(-340): zero)
     w = 0.05 * UM
     smooth = P._replace(smoothing=jnp.asarray(w))
-    pull = []
-    for r in np.linspace(2.9, 3.1, 21):
-        lay, state = configuration([[10, 10], [10 + r, 10]], activation=[1, 1])
-        acc, _ = springs(lay, state, smooth)
-        pull.append(acc[0, 0])
-    pull = np.asarray(pull)
+    seps = np.linspace(2.9, 3.1, 21)
+    pts = [
+        [10 + 20 * (k % 5) + dr * side, 10 + 20 * (k // 5)]
+        for k, dr in enumerate(seps)
+        for side in (0, 1)
+    ]
+    lay, state = configuration(pts, activation=np.ones(len(pts)))
+    lay = lay._replace(extent=np.array([120 * UM, 120 * UM]))
+    acc, _ = springs(lay, state, smooth)
+    pull = acc[0 : 2 * len(seps) : 2, 0]
     # logistic step of width 0.05 um sampled every 0.01 um: neighbours differ by < 6 % of the
     # peak pull (the hard rule jumps by 100 %)
     assert np.abs(np.diff(pull)).max() < 0.06 * pull.max()
     # 0.1 um = 2 widths beyond d: sigmoid(-2) = 0.12 of the stretched pull K (r - r0)
     assert pull[-1] == pytest.approx(4.5e9 * 1.1 * UM / (1 + np.exp(2.0)), rel=1e-9)
+
+
+def test_list_holds_a_packed_thrombus():
+    # allocated on scattered platelets (10 um apart), the pair list must still hold every
+    # pair once they pack at the spring length r0 on the injured wall (a grown thrombus)
+    wall = [[x, -0.5 - k] for x in np.arange(0.0, 40.0) for k in range(4)]
+    grid = [[5 + 2.0 * i + (j % 2), 1.0 + np.sqrt(3.0) * j] for j in range(4) for i in range(10)]
+    scattered = [[5 + 10.0 * (k % 8), 30 + 10.0 * (k // 8)] for k in range(40)]
+    kind = [WALL] * len(wall) + [FLUID] * 40
+    injured = [True] * len(wall) + [False] * 40
+    lay, state = configuration(wall + scattered, kind=kind, injured=injured)
+    lay = lay._replace(extent=np.array([80 * UM, 90 * UM]))
+    fns = platelets.platelet_fns(SCENE, lay)
+    pairs = fns.allocate(state.x)
+    packed = state.x.at[len(wall) :].set(jnp.asarray(grid) * UM)
+    assert not bool(fns.rebuild(packed, pairs).overflow)
