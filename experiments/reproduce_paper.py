@@ -225,6 +225,7 @@ def cmd_report(args) -> None:
         e["at_common_time"] = at_time(rows, common, e["output_interval_s"])
     block = {
         "root": str(root),
+        "common_time_s": common,
         "runs": entries,
         "claims": claims(entries),
         "figures": figures(root, tag, entries),
