@@ -84,7 +84,7 @@ class Simulation:
         pairs = self.parts.pair_fns.allocate(state.x, extra)
         pp = None
         if self.parts.platelet_fns is not None:
-            pp = self.parts.platelet_fns.allocate(state.x)
+            pp = self.parts.platelet_fns.allocate(state.x, extra)
         return pairs, pp
 
     def init(self, params: Params | None = None, state: State | None = None) -> Carry:
