@@ -54,11 +54,12 @@ def loop(body, init):
     return jax.jit(lambda n: jax.lax.fori_loop(0, n, lambda _, c: body(c), init))
 
 
-def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> dict:
+def bench_scene(
+    label: str, scene, n_short: int, n_long: int, repeats: int, with_split=True
+) -> dict:
     sim = sphjax.build(scene)
     params = sim.params()
     carry = sim.advance(sim.init(params), params, 2)
-    n = sim.n_particles
     pairs = carry.pairs
     parts = sim.parts
 
@@ -75,31 +76,49 @@ def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> d
 
     # the pieces, each alone on the same state
     s0, pp = carry.state, carry.platelet_pairs
+    if not with_split:
+        return summary(
+            label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebuild_rate, {}
+        )
     split = {}
-    fluid = loop(lambda s: parts.fluid_pass(s, pairs, params), s0)
-    split["fluid_pass"] = per_iteration(fluid, 20, 20 + n_long // 2, repeats)[0]
+    # "+ 0 * carry" keeps each piece's inputs loop-variant, so XLA cannot hoist it
+    fluid = loop(lambda s: parts.fluid_pass(s._replace(x=s.x + 0.0 * s.acc), pairs, params), s0)
+    split["fluid_pass"] = per_iteration(fluid, 20, 20 + n_long // 2, repeats)
     check = loop(lambda p: parts.pair_fns.update(s0.x, p), pairs)
-    split["neighbor_check"] = per_iteration(check, 20, 20 + n_long // 2, repeats)[0]
-    rebuild = loop(lambda p: parts.pair_fns.rebuild(s0.x, p), pairs)
-    split["rebuild"] = per_iteration(rebuild, 2, 2 + max(n_long // 20, 4), repeats)[0]
-    amortised = split["neighbor_check"] + rebuild_rate * split["rebuild"]
+    split["neighbor_check"] = per_iteration(check, 20, 20 + n_long // 2, repeats)
+    rebuild = loop(
+        lambda p: parts.pair_fns.rebuild(s0.x + 0.0 * p.nbrs.reference_position, p), pairs
+    )
+    split["rebuild"] = per_iteration(rebuild, 2, 2 + max(n_long // 20, 4), repeats)
+    amortised = np.add(split["neighbor_check"], rebuild_rate * np.asarray(split["rebuild"]))
     if parts.platelet_fns is not None:
         pf = parts.platelet_fns
 
         def springs(c):
             acc, act = c
-            a, act = pf.forces(s0._replace(activation=act), pp, params)
+            a, act = pf.forces(s0._replace(x=s0.x + 0.0 * acc, activation=act), pp, params)
             return acc + a, act
 
         plate = loop(springs, (0.0 * s0.acc, s0.activation))
-        split["platelet_pass"] = per_iteration(plate, 20, 20 + n_long // 2, repeats)[0]
+        split["platelet_pass"] = per_iteration(plate, 20, 20 + n_long // 2, repeats)
         pcheck = loop(lambda p: pf.update(s0.x, p), pp)
-        split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)[0]
-        prebuild = loop(lambda p: pf.rebuild(s0.x, p), pp)
-        split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)[0]
-        amortised += split["platelet_check"] + rebuild_rate * split["platelet_rebuild"]
-    passes = split["fluid_pass"] + split.get("platelet_pass", 0.0) + amortised
-    split["other"] = step_wall - passes
+        split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)
+        prebuild = loop(
+            lambda p: pf.rebuild(s0.x.at[pf.subset].add(0.0 * p.nbrs.reference_position), p), pp
+        )
+        split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)
+        amortised += np.add(
+            split["platelet_check"], rebuild_rate * np.asarray(split["platelet_rebuild"])
+        )
+    passes = np.add(split["fluid_pass"], split.get("platelet_pass", (0.0, 0.0))) + amortised
+    split["other"] = tuple(np.subtract((step_wall, step_cpu), passes))
+    return summary(
+        label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebuild_rate, split
+    )
+
+
+def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebuild_rate, split):
+    n, pairs = sim.n_particles, carry.pairs
     real_pairs = int(np.sum(np.asarray(pairs.i) < n))
     last = sim.advance(carry, params, n_long).pairs  # pair count after the flow has moved
     fill = int(np.sum(np.asarray(last.i) < n)) / int(last.i.shape[0])
@@ -117,8 +136,9 @@ def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> d
         "us_per_particle_step": 1e6 * step_wall / n,
         "cpu_ms_per_step": 1e3 * step_cpu,
         "steps_per_rebuild": (1.0 / rebuild_rate) if rebuild_rate > 0 else None,
-        "split_ms": {k: 1e3 * v for k, v in split.items()},
-        "split_fraction": {k: v / step_wall for k, v in split.items()},
+        "split_ms": {k: 1e3 * v[0] for k, v in split.items()},
+        "split_cpu_ms": {k: 1e3 * v[1] for k, v in split.items()},
+        "split_cpu_fraction": {k: v[1] / step_cpu for k, v in split.items()},
     }
     print(
         f"{label:28s} N={n:6d} {row['ms_per_step']:8.3f} ms/step "
@@ -126,7 +146,10 @@ def bench_scene(label: str, scene, n_short: int, n_long: int, repeats: int) -> d
         f"rebuild every {row['steps_per_rebuild'] or float('inf'):.0f} steps",
         flush=True,
     )
-    print("    split ms: " + ", ".join(f"{k} {v:.3f}" for k, v in row["split_ms"].items()))
+    if split:
+        print(
+            "    split cpu ms: " + ", ".join(f"{k} {v:.3f}" for k, v in row["split_cpu_ms"].items())
+        )
     return row
 
 
@@ -165,7 +188,8 @@ def main():
     for label, scene, n_short, n_long in cases(set(a.cases.split(","))):
         if a.quick:
             n_short, n_long = 5, 25
-        rows.append(bench_scene(label, scene, n_short, n_long, 1 if a.quick else a.repeats))
+        repeats = 1 if a.quick else a.repeats
+        rows.append(bench_scene(label, scene, n_short, n_long, repeats, "skin " not in label))
     meta = {
         "jax": jax.__version__,
         "device": jax.devices()[0].device_kind,
