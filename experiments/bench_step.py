@@ -165,42 +165,42 @@ def cases(which: set[str]):
                 240,
             ),
         ]
-    if "skin" in which:  # the skin trades pair slots against rebuilds
-        out += [
-            (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
-            for k in (0.1, 0.2, 0.3)
-        ]
     if "poiseuille" in which:
         out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
     if "taylor-green" in which:
         out += [(f"taylor-green {r}x{r}", scenes.taylor_green(r), 30, 200) for r in (32, 64, 128)]
+    if "skin" in which:  # the skin trades pair slots against rebuilds
+        out += [
+            (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
+            for k in (0.2, 0.3)
+        ]
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="vessel,skin,poiseuille,taylor-green")
+    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,skin")
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="results/bench_step.json")
     a = ap.parse_args()
     rows = []
-    for label, scene, n_short, n_long in cases(set(a.cases.split(","))):
-        if a.quick:
-            n_short, n_long = 5, 25
-        repeats = 1 if a.quick else a.repeats
-        rows.append(bench_scene(label, scene, n_short, n_long, repeats, "skin " not in label))
     meta = {
         "jax": jax.__version__,
         "device": jax.devices()[0].device_kind,
         "cpu_count": os.cpu_count(),
         "machine": platform.processor() or platform.machine(),
-        "load_average_1min": os.getloadavg()[0],
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "method": "difference of a long and a short run, fastest of repeats; compile excluded",
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    for label, scene, n_short, n_long in cases(set(a.cases.split(","))):
+        if a.quick:
+            n_short, n_long = 5, 25
+        repeats = 1 if a.quick else a.repeats
+        rows.append(bench_scene(label, scene, n_short, n_long, repeats, "skin " not in label))
+        rows[-1]["load_average_1min"] = os.getloadavg()[0]
+        Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {a.out}")
 
 
