@@ -1,0 +1,178 @@
+"""Error against run time: Poiseuille and Couette for every integrator, kernel and precision.
+
+    python experiments/bench_accuracy.py                  # everything (~20 min on 2 cores)
+    python experiments/bench_accuracy.py --plot-only      # re-draw from the JSON
+
+For each case, resolution (particles across the channel), integrator ("kdk", "euler"),
+kernel ("cubic" h = 1.3 dx, "wendland" h = 2 dx) and precision, the relative L2 error of
+u(y) against the series solution at t = 0.1125 s, and the wall time to get there
+(compilation and the first step excluded; ``compile_s`` reports them). float32 is run for
+the default kernel only (cubic, kdk).
+
+The peer JAX-SPH (v0.1.0, its own Poiseuille case "pf": width 1, nu = 100, F = 1000, walls,
+quintic kernel, semi-implicit Euler, float64) runs from its own virtual environment
+(``--peer-python``, ``--peer-runner``) at the same resolutions and the same dimensionless
+time nu t / width^2 (ours: nu = 1e-6 m^2/s, width = 1 mm, so its t_end = our t / 100); its
+run time is its timed loop (its compile excluded likewise).
+
+Writes results/bench_accuracy.json and results/bench_accuracy.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+from pathlib import Path
+
+from sphjax.validate import validate
+
+KERNELS = {"cubic": 1.3, "wendland": 2.0}
+
+
+def ours(cases, resolutions, t, precisions):
+    for case in cases:
+        for res in resolutions:
+            for integrator in ("kdk", "euler"):
+                for kernel, h_ratio in KERNELS.items():
+                    for dtype in precisions:
+                        if dtype != "float64" and (kernel, integrator) != ("cubic", "kdk"):
+                            continue
+                        r = validate(
+                            case,
+                            res,
+                            times=(t,),
+                            kernel=kernel,
+                            h_ratio=h_ratio,
+                            integrator=integrator,
+                            dtype=dtype,
+                        )
+                        row = {
+                            "code": "sphjax",
+                            "case": case,
+                            "resolution": res,
+                            "integrator": integrator,
+                            "kernel": kernel,
+                            "h_ratio": h_ratio,
+                            "dtype": dtype,
+                            "particles": r["particles"],
+                            "steps": r["steps"],
+                            "dt": r["dt"],
+                            "t": r["errors"][-1]["t"],
+                            "l2_rel": r["errors"][-1]["l2_rel"],
+                            "wall_s": r["wall_s"],
+                            "compile_s": r["compile_s"],
+                            "ms_per_step": 1e3 * r["wall_s"] / max(r["steps"] - 1, 1),
+                        }
+                        row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
+                        print(json.dumps(row), flush=True)
+                        yield row
+
+
+def peer(resolutions, t, python, runner):
+    for res in resolutions:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "peer.json"
+            cmd = [python, runner, "--dx", repr(1.0 / res), "--t-end", repr(t / 100.0)]
+            cmd += ["--out-json", str(out), "--work-dir", tmp]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                print(f"peer failed at {res} across:\n{proc.stderr[-2000:]}", flush=True)
+                continue
+            rec = json.loads(out.read_text())[-1]
+        row = {
+            "code": "jax-sph 0.1.0",
+            "case": "poiseuille",
+            "resolution": res,
+            "integrator": "semi-implicit euler",
+            "kernel": "quintic",
+            "dtype": "float64",
+            "particles": rec["particles"],
+            "steps": rec["steps"],
+            "dt": rec["dt"] * 100.0,  # in our time units: t_ours = 100 t_peer
+            "t": rec["t_end"] * 100.0,
+            "l2_rel": rec["l2_rel"],
+            "wall_s": rec["loop_s"],
+            "compile_s": rec["compile_s"],
+            "ms_per_step": rec["ms_per_step"],
+            "us_per_particle_step": rec["us_per_particle_step"],
+        }
+        print(json.dumps(row), flush=True)
+        yield row
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, case in zip(axes, ("poiseuille", "couette"), strict=True):
+        groups = {}
+        for r in rows:
+            if r["case"] != case:
+                continue
+            if r["code"] == "sphjax":
+                key = f"sphjax {r['kernel']} {r['integrator']} {r['dtype']}"
+            else:
+                key = r["code"]
+            groups.setdefault(key, []).append(r)
+        for key, rs in sorted(groups.items()):
+            rs = sorted(rs, key=lambda r: r["resolution"])
+            style = dict(marker="o", ms=4)
+            if not key.startswith("sphjax"):
+                style = dict(marker="s", ms=5, color="k", lw=2)
+            elif "float32" in key:
+                style["ls"] = ":"
+            ax.loglog([r["wall_s"] for r in rs], [r["l2_rel"] for r in rs], label=key, **style)
+            for r in rs:
+                ax.annotate(str(r["resolution"]), (r["wall_s"], r["l2_rel"]), fontsize=6)
+        ax.set_title(f"{case}, t = {rows[0]['t']:.4g} s (labels: particles across)")
+        ax.set_xlabel("wall time to t (s), compile excluded")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("relative L2 error of u(y)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--resolutions", default="10,20,40,80")
+    ap.add_argument("--t", type=float, default=0.1125, help="physical time compared (s)")
+    ap.add_argument("--cases", default="poiseuille,couette")
+    ap.add_argument("--precisions", default="float64,float32")
+    ap.add_argument("--peer-python", default="/work/peer/venv/bin/python")
+    ap.add_argument("--peer-runner", default="/work/peer/run_peer.py")
+    ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--plot-only", action="store_true")
+    ap.add_argument("--out", default="results/bench_accuracy.json")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if a.plot_only:
+        rows = json.loads(out.read_text())["rows"]
+    else:
+        res = [int(r) for r in a.resolutions.split(",")]
+        rows = []
+        meta = {"t": a.t, "resolutions": res}
+
+        def save():
+            out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+
+        for row in ours(a.cases.split(","), res, a.t, a.precisions.split(",")):
+            rows.append(row)
+            save()
+        if not a.no_peer and "poiseuille" in a.cases:
+            for row in peer(res, a.t, a.peer_python, a.peer_runner):
+                rows.append(row)
+                save()
+    plot(rows, out.with_suffix(".png"))
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
