@@ -70,7 +70,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     wall_side = jnp.asarray(lay.wall_side)
     is_wall = jnp.asarray(lay.kind == WALL)
     pair_fns = neighbors.pair_list(
-        lay.extent, periodic, scene.cutoff, num.skin * dx, exclude=lay.kind == WALL
+        lay.extent, periodic, scene.cutoff, num.skin * dx, exclude=lay.kind == WALL, pair_slack=1.05
     )
     rates = fluid.pair_pass(kern, h, fl.nu, extent, periodic, boundaries=boundaries)
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None

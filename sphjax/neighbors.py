@@ -58,7 +58,7 @@ def pair_list(
     skin: float,
     exclude: np.ndarray | None = None,
     capacity_multiplier: float = 1.25,
-    pair_slack: float = 1.05,
+    pair_slack: float = 1.25,
 ) -> PairListFns:
     """Functions to allocate and update ordered pair lists (jax-md style).
 
@@ -66,9 +66,10 @@ def pair_list(
     two particles are both excluded (e.g. wall-wall) are never listed.
 
     ``capacity_multiplier`` sizes jax-md's per-particle rows (touched only at a rebuild);
-    ``pair_slack`` sizes the compacted list, which every step pays for slot by slot: a
-    nearly incompressible flow keeps its pair count within a few per cent of the initial
-    one, and a list that does overflow is re-allocated and its chunk re-run.
+    ``pair_slack`` sizes the compacted list, which every step pays for slot by slot: the
+    fluid list of a nearly incompressible flow keeps its pair count within a few per cent
+    of the initial one (``integrate`` uses 1.05); a list that does overflow is re-allocated
+    and its chunk re-run.
     """
     box = padded_box(extent, periodic, cutoff + skin)
     period = jnp.asarray(np.where(periodic, extent, box))
