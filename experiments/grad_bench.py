@@ -7,7 +7,8 @@ Scene: a tiny vessel (20 um x 10 um, dx = 2 um, 249 particles, 30 % platelets, s
 thrombus height at the horizon T. Each (mode, horizon) runs in its own process so that its
 peak resident memory (ru_maxrss) is its own; XLA's compiled memory analysis (temporaries)
 is recorded as well. Forward = the jitted loss; gradient = jitted value_and_grad of the
-same loss (nested checkpointing, 2 levels). Wall times are of a second call (compiled).
+same loss (nested checkpointing, levels from ``gradients.auto_levels``: 2 at 10^3 steps,
+3 at 10^4 and 10^5). Wall times are of a call after compilation (compiled ahead).
 Horizons given to --memory-only are compiled, not run (XLA's temporaries only). Then, in
 one process: the gradient norm (in log parameters) against the smoothing width
 at 1,000 steps. Writes results/grad_bench.json.
@@ -48,7 +49,7 @@ def scene(smoothing=2e-7):
     )
 
 
-def problem(n, sc, levels=2, extra=0):
+def problem(n, sc, levels=None, extra=0):
     sim = sphjax.build(sc)
     return sim, sim.params(), fit.make_loss(sim, [n * sc.dt], [0.0], extra=extra, levels=levels)
 
@@ -58,7 +59,6 @@ def timed(fn, p, execute=True):
     mem = compiled.memory_analysis()
     if not execute:
         return None, None, mem
-    jax.block_until_ready(compiled(p))
     t0 = time.perf_counter()
     out = jax.block_until_ready(compiled(p))
     return out, time.perf_counter() - t0, mem

@@ -319,7 +319,9 @@ def parser() -> argparse.ArgumentParser:
     )
     f.add_argument("--iterations", type=int, default=100, help="most Adam iterations")
     f.add_argument("--lr", type=float, default=0.05, help="Adam step in log-parameter space")
-    f.add_argument("--levels", type=int, default=2, help="checkpoint nesting depth")
+    f.add_argument(
+        "--levels", type=int, default=None, help="checkpoint nesting depth (default: automatic)"
+    )
     f.add_argument("--loss-tol", type=float, default=1e-6, help="stop below this loss (dx^2)")
     f.add_argument("--patience", type=int, default=15, help="stop after this many flat steps")
     f.add_argument("--out", default="runs/fit.json", help="result JSON (+ .history.json)")

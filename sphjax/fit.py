@@ -106,7 +106,7 @@ def make_loss(
     times: Sequence[float],
     heights: Sequence[float],
     tau: float | None = None,
-    levels: int = 2,
+    levels: int | None = None,
     extra: int = 0,
 ) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
     """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
@@ -236,7 +236,7 @@ class Objective:
     capacity (``grow``), which recompiles.
     """
 
-    def __init__(self, targets: Targets, levels: int = 2):
+    def __init__(self, targets: Targets, levels: int | None = None):
         self.targets, self.levels = targets, levels
         self.sims = [build(targets.scene_for(s.re)) for s in targets.series]
         self.params0 = [targets.base_params(sim.scene).asarrays(sim.dtype) for sim in self.sims]
@@ -291,7 +291,7 @@ class Objective:
         return total, grad, heights
 
 
-def loss(params: Params, scene: Scene, series: Series, tau=None, levels: int = 2):
+def loss(params: Params, scene: Scene, series: Series, tau=None, levels: int | None = None):
     """L(params) for one scene and target series (see ``make_loss``; the pair capacity
     comes from a dry run at ``params``). Raises PairOverflowError if a list overflowed."""
     sim = build(scene)

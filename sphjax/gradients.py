@@ -3,11 +3,14 @@
 Reverse mode needs every intermediate of the forward run. Stored step by step, that is a
 few carries per step (46 GiB at 1,000 steps of 6,120 particles, ``reference/jax-md.md``).
 ``nested(step, n, levels)`` splits the n steps into blocks of blocks (``levels`` deep) and
-wraps each block in ``jax.checkpoint`` (Griewank's recursive checkpointing, in its
-simplest uniform form): the forward pass keeps only the carry at the start of each block,
-and the backward pass re-runs a block forward when it needs its inside. With blocks of
-size b = n^(1/L) at each of L levels, the carries held at once are about L n^(1/L)
-(2 sqrt(n) for L = 2), and each step is run forward about L + 1 times in all.
+wraps each block above the innermost in ``jax.checkpoint`` (Griewank's recursive
+checkpointing, in its simplest uniform form): the forward pass keeps only the carry at the
+start of each block, and the backward pass re-runs a block forward when it needs its
+inside. The innermost blocks are plain scans whose steps keep their intermediates (per-pair
+arrays, tens of carries' worth per step) while their block is differentiated. With blocks
+of size b = n^(1/L) at each of L levels, about (L - 1) b carries and b steps'
+intermediates are held at once, and each step runs forward L times in all, then backward
+once. ``auto_levels`` picks the smallest L whose innermost block holds at most 64 steps.
 
 ``rollout`` adds observations at chosen steps (the carry holds a small array of them, and
 an observation is taken only at those steps, under ``lax.cond``).
@@ -37,21 +40,26 @@ def block_size(n: int, levels: int) -> int:
     return max(1, round(ideal))
 
 
-def nested(step: Step, n: int, levels: int = 2) -> Step:
-    """``run(carry, params)``: ``n`` applications of ``step``, checkpointed ``levels`` deep.
+def auto_levels(n: int, inner: int = 64) -> int:
+    """The fewest levels L whose innermost block, about n^(1/L) steps, is at most ``inner``."""
+    levels = 1
+    while n ** (1 / levels) > inner:
+        levels += 1
+    return levels
 
-    Level 1 is a scan over single checkpointed steps (each step keeps only its input carry
-    for the backward pass); level L scans checkpointed blocks of level L - 1.
+
+def nested(step: Step, n: int, levels: int | None = None) -> Step:
+    """``run(carry, params)``: ``n`` applications of ``step``, checkpointed ``levels`` deep
+    (None: ``auto_levels(n)``).
+
+    Level 1 is a plain scan over steps (each keeps its intermediates while its block is
+    differentiated); level L scans checkpointed blocks of level L - 1.
     """
+    levels = auto_levels(n) if levels is None else levels
     if n <= 0:
         return lambda carry, params: carry
     if levels <= 1 or n <= 2:
-        one = jax.checkpoint(step)
-
-        def run_steps(carry, params):
-            return jax.lax.scan(lambda c, _: (one(c, params), None), carry, length=n)[0]
-
-        return run_steps
+        return plain(step, n)
     b = block_size(n, levels)
     q, r = divmod(n, b)
     block = jax.checkpoint(nested(step, b, levels - 1))
@@ -68,13 +76,13 @@ def rollout(
     step: Step,
     observe: Callable,
     at_steps: Sequence[int],
-    levels: int = 2,
+    levels: int | None = None,
 ) -> Callable:
     """``run(carry, params) -> (carry, obs)``: advance to the last of ``at_steps`` (step
     counts from the carry's start, increasing, > 0) and return ``observe(state, params)``
     (a scalar) at each of them.
 
-    Memory grows like ``levels`` n^(1/levels) carries; the observation costs nothing at
+    Memory grows like ``levels`` n^(1/levels) carries (``nested``); the observation costs nothing at
     steps where none is asked (``lax.cond`` runs one branch, forward and backward).
     """
     at = np.asarray(at_steps, dtype=np.int64)

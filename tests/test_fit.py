@@ -83,12 +83,23 @@ def test_block_sizes_cover_the_horizon():
     assert gradients.block_size(1000, 3) == 100
 
 
+def test_auto_levels_keeps_the_innermost_block_small():
+    assert [gradients.auto_levels(n) for n in (1, 64, 1000, 10_000, 100_000, 10**6)] == [
+        1,
+        1,
+        2,
+        3,
+        3,
+        4,
+    ]
+
+
 def test_nested_scan_gives_the_plain_result_and_gradient():
     # a linear recurrence x <- a x + 1: exact results to compare, any n and nesting
     def step(c, a):
         return a * c + 1.0
 
-    for n, levels in [(1, 2), (37, 2), (100, 3), (61, 3)]:
+    for n, levels in [(1, 2), (37, 2), (100, 3), (61, 3), (300, None)]:
         run = gradients.nested(step, n, levels)
         ref = gradients.plain(step, n)
         a = jnp.asarray(0.97)
