@@ -7,8 +7,10 @@ Scene: a tiny vessel (20 um x 10 um, dx = 2 um, 249 particles, 30 % platelets, s
 thrombus height at the horizon T. Each (mode, horizon) runs in its own process so that its
 peak resident memory (ru_maxrss) is its own; XLA's compiled memory analysis (temporaries)
 is recorded as well. Forward = the jitted loss; gradient = jitted value_and_grad of the
-same loss (nested checkpointing, levels from ``gradients.auto_levels``: 2 at 10^3 steps,
-3 at 10^4 and 10^5). Wall times are of a call after compilation (compiled ahead).
+same loss (nested checkpointing, levels from ``gradients.auto_levels``: the fewest whose
+carries fit in 256 MiB). Times are of one call after compilation (compiled ahead), wall and
+the process's CPU time; on a shared machine read the CPU-time ratio, and run with
+XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" (one thread).
 Horizons given to --memory-only are compiled, not run (XLA's temporaries only). Then, in
 one process: the gradient norm (in log parameters) against the smoothing width
 at 1,000 steps. Writes results/grad_bench.json.
@@ -28,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 import sphjax
-from sphjax import fit
+from sphjax import fit, gradients
 
 NAMES = ("K_ad", "K_ag", "d_ad")
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,9 +61,9 @@ def timed(fn, p, execute=True):
     mem = compiled.memory_analysis()
     if not execute:
         return None, None, mem
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = jax.block_until_ready(compiled(p))
-    return out, time.perf_counter() - t0, mem
+    return out, (time.perf_counter() - t0, time.process_time() - c0), mem
 
 
 def one(mode: str, n: int) -> dict:
@@ -77,10 +79,10 @@ def one(mode: str, n: int) -> dict:
     while True:  # the run itself is the dry run; on overflow, size the lists by a dry run
         sim, p, loss = problem(n, scene(), extra=extra)
         if mode == "forward":
-            (value, aux), wall, mem = timed(loss, p)
+            (value, aux), times, mem = timed(loss, p)
             grad = None
         else:
-            ((value, aux), g), wall, mem = timed(jax.value_and_grad(loss, has_aux=True), p)
+            ((value, aux), g), times, mem = timed(jax.value_and_grad(loss, has_aux=True), p)
             grad = {k: float(getattr(g, k)) * float(getattr(p, k)) for k in NAMES}
         if not bool(aux.overflow) or extra > 0:
             break
@@ -90,10 +92,12 @@ def one(mode: str, n: int) -> dict:
         "mode": mode,
         "steps": n,
         "particles": sim.n_particles,
-        "wall_s": wall,
+        "wall_s": times[0],
+        "cpu_s": times[1],
         "loss": float(value),
         "height": float(aux.heights[-1]),
         "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None,
+        "levels": gradients.auto_levels(n, gradients.carry_bytes(sim.init(p, None))),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
     if grad is not None:
@@ -154,6 +158,7 @@ def main():
             {
                 "steps": n,
                 "time_ratio": g["wall_s"] / f["wall_s"],
+                "cpu_ratio": g["cpu_s"] / f["cpu_s"],
                 "temp_ratio": g["temp_bytes"] / max(f["temp_bytes"], 1),
                 "rss_ratio": g["peak_rss_bytes"] / f["peak_rss_bytes"],
                 "grad_norm": g["grad_norm"],

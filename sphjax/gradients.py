@@ -1,16 +1,17 @@
 """Reverse-mode gradients through long simulations: nested checkpointed scans.
 
-Reverse mode needs every intermediate of the forward run. Stored step by step, that is a
-few carries per step (46 GiB at 1,000 steps of 6,120 particles, ``reference/jax-md.md``).
-``nested(step, n, levels)`` splits the n steps into blocks of blocks (``levels`` deep) and
-wraps each block above the innermost in ``jax.checkpoint`` (Griewank's recursive
-checkpointing, in its simplest uniform form): the forward pass keeps only the carry at the
-start of each block, and the backward pass re-runs a block forward when it needs its
-inside. The innermost blocks are plain scans whose steps keep their intermediates (per-pair
-arrays, tens of carries' worth per step) while their block is differentiated. With blocks
-of size b = n^(1/L) at each of L levels, about (L - 1) b carries and b steps'
-intermediates are held at once, and each step runs forward L times in all, then backward
-once. ``auto_levels`` picks the smallest L whose innermost block holds at most 64 steps.
+Reverse mode needs every intermediate of the forward run. Stored step by step, that is
+tens of carries per step (the per-pair arrays of the pass: 46 GiB at 1,000 steps of 6,120
+particles, ``reference/jax-md.md``), and on a CPU writing and re-reading them costs more
+than recomputing them (measured: 5.1 against 2.5 ms per step for 249 particles).
+``nested(step, n, levels)`` therefore wraps every step in ``jax.checkpoint`` (its VJP
+re-runs the step from its input carry) and, above that, splits the n steps into blocks of
+blocks (``levels`` deep), each block checkpointed too (Griewank's recursive checkpointing
+in its simplest uniform form): the forward pass keeps only the carry at the start of each
+block, and the backward pass re-runs a block forward when it needs its inside. With
+blocks of b = n^(1/L) steps at each of L levels, about L b carries are held at once and
+each step runs forward L + 1 times, then backward once. ``auto_levels`` picks the fewest
+levels whose carries fit a memory budget (one level, a carry per step, where they fit).
 
 ``rollout`` adds observations at chosen steps (the carry holds a small array of them, and
 an observation is taken only at those steps, under ``lax.cond``).
@@ -40,26 +41,40 @@ def block_size(n: int, levels: int) -> int:
     return max(1, round(ideal))
 
 
-def auto_levels(n: int, inner: int = 64) -> int:
-    """The fewest levels L whose innermost block, about n^(1/L) steps, is at most ``inner``."""
+def carry_bytes(carry) -> int:
+    """The size of a carry (arrays or tracers), in bytes."""
+    return sum(a.size * a.dtype.itemsize for a in jax.tree_util.tree_leaves(carry))
+
+
+def auto_levels(n: int, carry_size: int, budget: int = 2**28) -> int:
+    """The fewest levels L whose held carries, about L n^(1/L) of ``carry_size`` bytes,
+    fit in ``budget`` bytes (256 MiB): fewer levels, fewer forward re-runs."""
     levels = 1
-    while n ** (1 / levels) > inner:
+    while levels < 8 and levels * math.ceil(n ** (1 / levels)) * carry_size > budget:
         levels += 1
     return levels
 
 
 def nested(step: Step, n: int, levels: int | None = None) -> Step:
     """``run(carry, params)``: ``n`` applications of ``step``, checkpointed ``levels`` deep
-    (None: ``auto_levels(n)``).
+    (None: ``auto_levels`` for the carry it is given).
 
-    Level 1 is a plain scan over steps (each keeps its intermediates while its block is
-    differentiated); level L scans checkpointed blocks of level L - 1.
+    Level 1 is a scan over single checkpointed steps (each step keeps only its input carry
+    for the backward pass); level L scans checkpointed blocks of level L - 1.
     """
-    levels = auto_levels(n) if levels is None else levels
+    if levels is None:
+        return lambda carry, params: nested(step, n, auto_levels(n, carry_bytes(carry)))(
+            carry, params
+        )
     if n <= 0:
         return lambda carry, params: carry
     if levels <= 1 or n <= 2:
-        return plain(step, n)
+        one = jax.checkpoint(step)
+
+        def run_steps(carry, params):
+            return jax.lax.scan(lambda c, _: (one(c, params), None), carry, length=n)[0]
+
+        return run_steps
     b = block_size(n, levels)
     q, r = divmod(n, b)
     block = jax.checkpoint(nested(step, b, levels - 1))

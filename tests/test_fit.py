@@ -2,6 +2,7 @@
 pieces of the fit (target file, log-space bounds, checkpoint blocks)."""
 
 import json
+import math
 
 import jax
 import jax.numpy as jnp
@@ -83,15 +84,14 @@ def test_block_sizes_cover_the_horizon():
     assert gradients.block_size(1000, 3) == 100
 
 
-def test_auto_levels_keeps_the_innermost_block_small():
-    assert [gradients.auto_levels(n) for n in (1, 64, 1000, 10_000, 100_000, 10**6)] == [
-        1,
-        1,
-        2,
-        3,
-        3,
-        4,
-    ]
+def test_auto_levels_fit_the_carries_in_the_budget():
+    mib = 2**20
+    assert gradients.auto_levels(1000, 100 * 1024) == 1  # 1,000 carries of 100 kB: 98 MiB
+    assert gradients.auto_levels(100_000, 100 * 1024) == 2  # 2 x 317 carries
+    assert gradients.auto_levels(10**6, 100 * mib) == 8  # nothing fits: the deepest
+    for n, size in [(10**4, 10**5), (10**5, 10**6), (3, 10**9)]:
+        L = gradients.auto_levels(n, size)
+        assert L == 8 or L * math.ceil(n ** (1 / L)) * size <= 2**28
 
 
 def test_nested_scan_gives_the_plain_result_and_gradient():
