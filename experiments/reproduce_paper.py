@@ -34,8 +34,8 @@ TIMES = (0.2, 0.6)
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
-def scene_for(re: float, dx: float, dt: float | None):
-    return scenes.vessel(re=re, dx=dx, dt=dt)
+def scene_for(re: float, dx: float, dt: float | None, reserve_columns: int = 3):
+    return scenes.vessel(re=re, dx=dx, dt=dt, reserve_columns=reserve_columns)
 
 
 def run_dir(root: Path, re: float) -> Path:
@@ -45,10 +45,10 @@ def run_dir(root: Path, re: float) -> Path:
 class Run:
     """One Reynolds number: its simulation, carry and output directory (restartable)."""
 
-    def __init__(self, re: float, dx: float, dt: float | None, root: Path):
-        self.re, self.scene, self.out = re, scene_for(re, dx, dt), run_dir(root, re)
+    def __init__(self, re: float, dx: float, dt: float | None, reserve: int, root: Path):
+        self.re, self.scene, self.out = re, scene_for(re, dx, dt, reserve), run_dir(root, re)
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "setup.json").write_text(json.dumps([dx, dt]))
+        (self.out / "setup.json").write_text(json.dumps([dx, dt, reserve]))
         self.sim = build(self.scene)
         self.params = self.sim.params()
         state = io.last_state(self.out)
@@ -83,7 +83,7 @@ class Run:
 def cmd_run(args) -> None:
     """Advance the Reynolds numbers in turns of one output interval, in one process."""
     root = Path(args.root)
-    runs = [Run(re, args.dx, args.dt, root) for re in args.re]
+    runs = [Run(re, args.dx, args.dt, args.reserve_columns, root) for re in args.re]
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
     for t_stop in stops:
         for run in runs:
@@ -253,6 +253,12 @@ def main() -> None:
     r.add_argument("--t-end", type=float, default=0.6)
     r.add_argument("--every", type=float, default=0.005, help="output interval, s")
     r.add_argument("--re", type=float, nargs="+", default=list(RES))
+    r.add_argument(
+        "--reserve-columns",
+        type=int,
+        default=3,
+        help="parked columns beyond the outlet (raise it if a run stops with the park dry)",
+    )
     r.add_argument("--root", required=True)
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("report")

@@ -33,12 +33,15 @@ def vessel(
     wall_layers: int = 4,
     kernel: str = "wendland",
     h_ratio: float = 2.0,
+    reserve_columns: int = 3,
     **numerics,
 ) -> Scene:
     """The thrombus scene; ``platelet_fraction=None`` gives plain plasma.
 
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
+    ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
+    vessel that holds more particles than at the start (a growing thrombus packs them).
     """
     u = re * nu / width
     platelets = None if platelet_fraction is None else Platelets(platelet_fraction, seed)
@@ -52,6 +55,7 @@ def vessel(
             inflow=True,
             buffer_layers=wall_layers,
             injury=(injury_start, injury_length),
+            reserve_columns=reserve_columns,
         ),
         numerics=Numerics(dx=dx, dt=dt, kernel=kernel, h_ratio=h_ratio, **numerics),
         scales=Scales(velocity=1.5 * u, length=width, pressure=pressure_drop),
