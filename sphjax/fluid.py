@@ -110,11 +110,15 @@ def pair_pass(
     periodic: tuple[bool, ...],
     boundaries: bool = True,
     beta_max: float = 8.0,
+    corrected_continuity: bool = True,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
 
     Only the terms the scene needs are traced: without boundary particles no extrapolation
-    sums, without ``inp.corr`` no correction.
+    sums, without ``inp.corr`` no correction. ``corrected_continuity=False`` keeps the
+    plain kernel gradient in the continuity equation (the correction then acts on the
+    pressure and viscous terms only), so that D rho / Dt is the rate of change of the
+    summation density sum_b m_b W_ab for a uniform density.
     """
     far = 1e6 * float(max(period))
 
@@ -156,7 +160,7 @@ def pair_pass(
         acc_a = m_b[:, None] * force
         acc_b = -m_a[:, None] * force
         # continuity
-        s = jnp.sum((va - vb) * grad_c, axis=-1)
+        s = jnp.sum((va - vb) * (grad_c if corrected_continuity else grad), axis=-1)
         drho_a = rho_a * m_b / rho_b * s
         drho_b = rho_b * m_a / rho_a * s
         cols_a = [acc_a, drho_a[:, None]]

@@ -72,7 +72,15 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     pair_fns = neighbors.pair_list(
         lay.extent, periodic, scene.cutoff, num.skin * dx, exclude=lay.kind == WALL, pair_slack=1.05
     )
-    rates = fluid.pair_pass(kern, h, fl.nu, extent, periodic, boundaries=boundaries)
+    rates = fluid.pair_pass(
+        kern,
+        h,
+        fl.nu,
+        extent,
+        periodic,
+        boundaries=boundaries,
+        corrected_continuity=num.corrected_continuity,
+    )
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
 
     def prescribed(state: State, kind, params: Params, ex: walls.Extrapolated) -> Array:

@@ -50,6 +50,7 @@ class Numerics:
     integrator: str = "kdk"  # "kdk" (symplectic, 2nd order) or "euler" (the paper's Eqs. 3-5)
     dt: float | None = None  # s
     correction: bool = True  # Bonet-Kulasegaram gradient (and Laplacian) correction
+    corrected_continuity: bool = True  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
