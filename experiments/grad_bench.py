@@ -122,6 +122,58 @@ def smoothing_sweep(widths, n=1000) -> list:
     return rows
 
 
+def step_profile(n: int = 20, reps: int = 10) -> dict:
+    """Single-threaded CPU ms per step: the forward step, its gradient with a checkpoint per
+    step and with every step's intermediates stored, and the fluid and platelet passes
+    alone, forward and forward + backward."""
+    sim = sphjax.build(scene())
+    p = sim.params()
+    c0 = sim.init(p, None)
+
+    def cpu_ms(fn, *args):
+        jax.block_until_ready(fn(*args))
+        t = time.process_time()
+        for _ in range(reps):
+            out = fn(*args)
+        jax.block_until_ready(out)
+        return (time.process_time() - t) / reps * 1e3
+
+    def steps(step):
+        def run(state, params):
+            return gradients.plain(step, n)(c0._replace(state=state), params).state
+
+        def loss(state, params):
+            s = run(state, params)
+            return jnp.sum(s.x**2) + jnp.sum(s.v**2)
+
+        return run, jax.grad(loss, argnums=(0, 1), allow_int=True)
+
+    def total(tree):
+        return sum(jnp.sum(a**2) for a in jax.tree_util.tree_leaves(tree) if a.dtype.kind == "f")
+
+    def with_grad(fn):
+        return jax.jit(fn), jax.jit(jax.grad(lambda s, q: total(fn(s, q)), (0, 1), allow_int=True))
+
+    run, grad_stored = steps(sim.parts.step)
+    _, grad_ckpt = steps(jax.checkpoint(sim.parts.step))
+    fl, fl_g = with_grad(lambda s, q: sim.parts.fluid_pass(s, c0.pairs, q))
+    pl, pl_g = with_grad(lambda s, q: sim.parts.platelet_fns.forces(s, c0.platelet_pairs, q))
+    args = (c0.state, p)
+    out = {
+        "step_forward": cpu_ms(jax.jit(run), *args) / n,
+        "step_gradient_checkpointed": cpu_ms(jax.jit(grad_ckpt), *args) / n,
+        "step_gradient_stored": cpu_ms(jax.jit(grad_stored), *args) / n,
+        "fluid_pass_forward": cpu_ms(fl, *args),
+        "fluid_pass_gradient": cpu_ms(fl_g, *args),
+        "platelet_pass_forward": cpu_ms(pl, *args),
+        "platelet_pass_gradient": cpu_ms(pl_g, *args),
+        "fluid_pairs": int(c0.pairs.i.shape[0]),
+        "platelet_pairs": int(c0.platelet_pairs.i.shape[0]),
+    }
+    print(json.dumps(out), flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--horizons", type=int, nargs="+", default=[1000, 10000, 100000])
@@ -129,8 +181,17 @@ def main():
         "--memory-only", type=int, nargs="*", default=[], help="horizons to compile, not run"
     )
     ap.add_argument("--one", nargs=2, default=None, help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--step-profile",
+        action="store_true",
+        help="only the per-step profile of the gradient (results/grad_bench_step.json)",
+    )
     ap.add_argument("--out", default=str(ROOT / "results" / "grad_bench.json"))
     args = ap.parse_args()
+    if args.step_profile:
+        out = Path(args.out).with_name("grad_bench_step.json")
+        out.write_text(json.dumps(step_profile(), indent=1))
+        return
     if args.one:
         print("RESULT " + json.dumps(one(args.one[0], int(args.one[1]))))
         return
