@@ -27,7 +27,7 @@ import numpy as np
 
 from sphjax import io, plot, runner, scenes
 from sphjax.lattice import layout
-from sphjax.simulation import build
+from sphjax.simulation import StarvedError, build
 
 RES = (0.01, 0.02, 0.03)
 TIMES = (0.2, 0.6)
@@ -84,17 +84,24 @@ def cmd_run(args) -> None:
     """Advance the Reynolds numbers in turns of one output interval, in one process."""
     root = Path(args.root)
     runs = [Run(re, args.dx, args.dt, args.reserve_columns, root) for re in args.re]
+    everyone = list(runs)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
     for t_stop in stops:
-        for run in runs:
-            run.advance_to(float(t_stop))
+        for run in list(runs):
+            try:
+                run.advance_to(float(t_stop))
+            except StarvedError as err:  # keep what was written; the others go on
+                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
+                print(f"Re {run.re:g} stopped: {err}", flush=True)
+                runs.remove(run)
+                continue
             print(
                 json.dumps(
                     {"re": run.re, "dx": args.dx, "wall_s": round(run.wall, 1), **run.rows[-1]}
                 ),
                 flush=True,
             )
-    for run in runs:
+    for run in everyone:
         io.write_trajectory(run.out)
 
 
@@ -127,6 +134,11 @@ def summarise(root: Path, re: float) -> dict | None:
         "first_separation_s": None if sep is None else sep["t"],
         "first_separation_size": None if sep is None else sep["largest_embolus"],
         "max_adhered": max(r["adhered"] for r in rows),
+        "stopped": (
+            json.loads((out / "stopped.json").read_text())["reason"]
+            if (out / "stopped.json").exists()
+            else None
+        ),
         "final": rows[-1],
     }
     for t in TIMES:
