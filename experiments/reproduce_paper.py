@@ -28,6 +28,7 @@ import numpy as np
 from sphjax import io, plot, runner, scenes
 from sphjax.lattice import layout
 from sphjax.simulation import StarvedError, build
+from sphjax.state import FLUID, RESERVE
 
 RES = (0.01, 0.02, 0.03)
 TIMES = (0.2, 0.6)
@@ -111,6 +112,24 @@ def at_time(rows: list[dict], t: float, dt: float) -> dict | None:
     return best if abs(best["t"] - t) <= 0.5 * max(dt, 1e-12) + 1e-9 else None
 
 
+def occupancy(out: Path, scene) -> list[dict]:
+    """Per snapshot: fluid particles inside the vessel (away from its ends by one buffer
+    depth) and particles left in the park. On the lattice the vessel count is fixed; a count
+    that grows means particles crowd closer than the lattice, and the park drains."""
+    g, dx = scene.geometry, scene.numerics.dx
+    start, margin = g.buffer_layers * dx, g.buffer_layers * dx  # the vessel begins at the inlet
+    rows = []
+    for f in io.snapshot_files(out):
+        s = io.read_state(f)
+        x, kind = np.asarray(s.x), np.asarray(s.kind)
+        along = x[:, 0] - start
+        inside = (kind == FLUID) & (along > margin) & (along < g.length - margin)
+        rows.append(
+            {"t": float(s.t), "vessel": int(inside.sum()), "park": int((kind == RESERVE).sum())}
+        )
+    return rows
+
+
 def summarise(root: Path, re: float) -> dict | None:
     out = run_dir(root, re)
     series = out / "observables.json"
@@ -134,6 +153,8 @@ def summarise(root: Path, re: float) -> dict | None:
         "first_separation_s": None if sep is None else sep["t"],
         "first_separation_size": None if sep is None else sep["largest_embolus"],
         "max_adhered": max(r["adhered"] for r in rows),
+        "reserve_columns": scene.geometry.reserve_columns,
+        "occupancy": occupancy(out, scene),
         "stopped": (
             json.loads((out / "stopped.json").read_text())["reason"]
             if (out / "stopped.json").exists()
@@ -181,13 +202,16 @@ def figures(root: Path, tag: str, entries: dict) -> list[str]:
         fig.savefig(path, dpi=110)
         plot.plt.close(fig)
         made.append(path.name)
-    fig, ax = plot.plt.subplots(figsize=(6, 4))
-    for re in RES:
-        series = run_dir(root, re) / "observables.json"
-        if series.exists():
-            rows = json.loads(series.read_text())
-            ax = plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re:g}", ax)
+    fig, (ax, occ) = plot.plt.subplots(1, 2, figsize=(11, 4))
+    for e in entries:
+        rows = json.loads((run_dir(root, e["re"]) / "observables.json").read_text())
+        ax = plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {e['re']:g}", ax)
+        o = e["occupancy"]
+        occ.plot([r["t"] for r in o], [r["vessel"] for r in o], label=f"Re = {e['re']:g}")
     ax.set_title(f"thrombus height, dx = {entries[0]['dx_m'] * 1e6:g} um")
+    occ.set(xlabel="t (s)", ylabel="fluid particles inside the vessel")
+    occ.set_title("vessel occupancy (fixed on the lattice)")
+    occ.legend()
     path = RESULTS / f"reproduce_paper_{tag}_height.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)
