@@ -12,8 +12,11 @@ continuity equation and without it (kept in the pressure and viscous terms):
 - fluid particles in the vessel between 15 and 125 um from its start (550 on the lattice)
   and the particles left in the park;
 - in each 2 um row across the channel (x 15-125 um): the summation density
-  sum_b m_b W_ab (walls included) over the continuity density rho, averaged; a ratio
-  above 1 means the particles are packed closer than their rho says;
+  sum_b m_b W_ab (walls included) over the continuity density rho, averaged, and the
+  particle count. The ratio is 0.9965 on the starting lattice (the kernel's lattice sum);
+  it rises where particles crowd closer than their rho says, but also changes with the
+  arrangement alone (a sheared, banded lattice has another kernel sum at the same number
+  density), so read it together with the counts;
 - the velocity profile there against plane Poiseuille with mean U (relative L2).
 
 Writes results/density_drift.json and results/density_drift.png.
