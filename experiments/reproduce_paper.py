@@ -7,8 +7,9 @@
 (``--every``), writing a snapshot and the observables at each; an interrupted run leaves all
 three at about the same time and continues from the newest snapshots with the same command. ``report`` reads the run
 directories and writes, per resolution, a block of ``results/reproduce_paper.json``:
-thrombus height at 0.2 s and 0.6 s, the first separation time, adhered counts, the
-simulated time reached and the wall time; and the analogues of the paper's Figs. 1 and 2
+thrombus height at 0.2 s and 0.6 s and its mean over 0.1 s windows, the first separation
+time, adhered counts, the vessel's occupancy and the park per snapshot, why a run stopped,
+the simulated time reached and the wall time; and the analogues of the paper's Figs. 1 and 2
 (Re 0.01 and 0.03 at 0.2 s and 0.6 s) and a figure of height against time.
 
 Separation: an output at which some activated platelet in the vessel is no longer linked
@@ -32,6 +33,7 @@ from sphjax.state import FLUID, RESERVE
 
 RES = (0.01, 0.02, 0.03)
 TIMES = (0.2, 0.6)
+WINDOW = 0.1  # s: heights are also averaged over windows this long (one output is noisy)
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
@@ -130,6 +132,18 @@ def occupancy(out: Path, scene) -> list[dict]:
     return rows
 
 
+def window_means(rows: list[dict], width: float) -> dict:
+    """Mean thrombus height (um) over consecutive windows [k w, (k + 1) w) that the run
+    covered completely, keyed by the window's end time."""
+    t = np.array([r["t"] for r in rows])
+    h = np.array([r["height"] for r in rows]) * 1e6
+    out = {}
+    for k in range(int(t[-1] / width + 1e-9)):
+        inside = (t >= k * width - 1e-9) & (t < (k + 1) * width - 1e-9)
+        out[f"{(k + 1) * width:.1f}s"] = round(float(h[inside].mean()), 3)
+    return out
+
+
 def summarise(root: Path, re: float) -> dict | None:
     out = run_dir(root, re)
     series = out / "observables.json"
@@ -154,6 +168,7 @@ def summarise(root: Path, re: float) -> dict | None:
         "first_separation_size": None if sep is None else sep["largest_embolus"],
         "max_adhered": max(r["adhered"] for r in rows),
         "reserve_columns": scene.geometry.reserve_columns,
+        "height_mean_um": window_means(rows, WINDOW),
         "occupancy": occupancy(out, scene),
         "stopped": (
             json.loads((out / "stopped.json").read_text())["reason"]
@@ -245,6 +260,10 @@ def claims(entries: list[dict]) -> dict:
             [np.inf if s is None else s for s in sep]
         )
     out["compared_up_to_s"] = reached
+    common = set.intersection(*(set(e["height_mean_um"]) for e in by_re))
+    out["thinner_at_higher_re_window_means"] = {
+        w: decreasing([e["height_mean_um"][w] for e in by_re]) for w in sorted(common)
+    }
     if all("at_common_time" in e for e in by_re):
         h = [e["at_common_time"]["height"] for e in by_re]
         out["thinner_at_higher_re_at_common_time"] = decreasing(h)
