@@ -138,7 +138,7 @@ def window_means(rows: list[dict], width: float) -> dict:
     t = np.array([r["t"] for r in rows])
     h = np.array([r["height"] for r in rows]) * 1e6
     out = {}
-    for k in range(int(t[-1] / width + 1e-9)):
+    for k in range(int(t[-1] / width + 1e-4)):  # a run to 0.6 s ends within dt of it
         inside = (t >= k * width - 1e-9) & (t < (k + 1) * width - 1e-9)
         out[f"{(k + 1) * width:.1f}s"] = round(float(h[inside].mean()), 3)
     return out
