@@ -97,8 +97,9 @@ def rollout(
     counts from the carry's start, increasing, > 0) and return ``observe(state, params)``
     (a scalar) at each of them.
 
-    Memory grows like ``levels`` n^(1/levels) carries (``nested``); the observation costs nothing at
-    steps where none is asked (``lax.cond`` runs one branch, forward and backward).
+    Memory grows like ``levels`` n^(1/levels) carries (``nested``); the observation costs
+    nothing at steps where none is asked (``lax.cond`` runs one branch, forward and
+    backward).
     """
     at = np.asarray(at_steps, dtype=np.int64)
     if at.ndim != 1 or len(at) == 0 or np.any(at <= 0) or np.any(np.diff(at) <= 0):
