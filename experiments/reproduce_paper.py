@@ -116,18 +116,26 @@ def at_time(rows: list[dict], t: float, dt: float) -> dict | None:
 
 def occupancy(out: Path, scene) -> list[dict]:
     """Per snapshot: fluid particles inside the vessel (away from its ends by one buffer
-    depth) and particles left in the park. On the lattice the vessel count is fixed; a count
-    that grows means particles crowd closer than the lattice, and the park drains."""
+    depth), particles left in the park, and the closest approach of a plasma particle to a
+    wall surface (in dx; 0.5 on the lattice). On the lattice the vessel count is fixed; a
+    count that grows means particles crowd closer than the lattice, and the park drains."""
     g, dx = scene.geometry, scene.numerics.dx
     start, margin = g.buffer_layers * dx, g.buffer_layers * dx  # the vessel begins at the inlet
+    y_lo = g.wall_layers * dx
     rows = []
     for f in io.snapshot_files(out):
         s = io.read_state(f)
         x, kind = np.asarray(s.x), np.asarray(s.kind)
         along = x[:, 0] - start
         inside = (kind == FLUID) & (along > margin) & (along < g.length - margin)
+        y = x[(kind == FLUID) & ~np.asarray(s.platelet), 1] - y_lo
         rows.append(
-            {"t": float(s.t), "vessel": int(inside.sum()), "park": int((kind == RESERVE).sum())}
+            {
+                "t": float(s.t),
+                "vessel": int(inside.sum()),
+                "park": int((kind == RESERVE).sum()),
+                "plasma_wall_gap_dx": round(float(np.minimum(y, g.width - y).min() / dx), 4),
+            }
         )
     return rows
 
@@ -169,7 +177,8 @@ def summarise(root: Path, re: float) -> dict | None:
         "max_adhered": max(r["adhered"] for r in rows),
         "reserve_columns": scene.geometry.reserve_columns,
         "height_mean_um": window_means(rows, WINDOW),
-        "occupancy": occupancy(out, scene),
+        "occupancy": (occ := occupancy(out, scene)),
+        "plasma_wall_gap_min_dx": min(r["plasma_wall_gap_dx"] for r in occ),
         "stopped": (
             json.loads((out / "stopped.json").read_text())["reason"]
             if (out / "stopped.json").exists()

@@ -8,6 +8,15 @@ import sys
 from pathlib import Path
 
 QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.02}
+INLET_PROFILE = (
+    ("--inlet-profile",),
+    {
+        "choices": ["poiseuille", "uniform"],
+        "default": None,
+        "help": "inlet velocity across the width, mean U: the developed profile, or the "
+        "paper's plug (default poiseuille; see sphjax.scene.Geometry)",
+    },
+)
 
 
 def _vessel_scene(args):
@@ -22,6 +31,8 @@ def _vessel_scene(args):
         kw["dt"] = args.dt
     if args.no_platelets:
         kw["platelet_fraction"] = None
+    if args.inlet_profile is not None:
+        kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
     return scenes.vessel(**kw)
@@ -40,7 +51,7 @@ def _other_scene(args):
     return scenes.SCENES[args.scene](**kw)
 
 
-SHAPING = ("re", "dx", "dt", "resolution", "quick", "no_platelets", "force")
+SHAPING = ("re", "dx", "dt", "resolution", "quick", "no_platelets", "inlet_profile", "force")
 
 
 def _config_scene(args):
@@ -186,6 +197,8 @@ def cmd_sweep(args) -> int:
         kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
     if args.platelet_fraction is not None:
         kw["platelet_fraction"] = args.platelet_fraction
+    if args.inlet_profile is not None:
+        kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
     scene, params = re_sweep(args.re, **kw)
@@ -263,6 +276,7 @@ def parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
+    r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
@@ -370,6 +384,7 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )
+    w.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     w.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     w.add_argument(
         "--distributed",

@@ -82,16 +82,16 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         corrected_continuity=num.corrected_continuity,
     )
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
+    inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
-    def prescribed(state: State, kind, params: Params, ex: walls.Extrapolated) -> Array:
+    def prescribed(state: State, kind, params: Params) -> Array:
         """Velocity of the particles that are not integrated."""
         v = state.v
         if has_walls:
             v = jnp.where(is_wall[:, None], walls.wall_velocity(wall_side, params.wall_velocity), v)
-        if g.inflow:
-            u_in = jnp.stack([params.inlet_velocity, 0.0 * params.inlet_velocity])
-            v = jnp.where((kind == INLET)[:, None], u_in, v)
-            v = jnp.where((kind == OUTLET)[:, None], ex.v_mean, v)
+        if g.inflow:  # outlet particles keep their own velocity (``inflow``)
+            u_in = inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype))
+            v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
             v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
         return v
 
@@ -103,13 +103,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         source = is_fluid | (kind == OUTLET)
         wall_dist = wall = None
         if boundaries:
-            ex = walls.extrapolate(state.bsum, jnp.asarray(params.body_force, dtype), state.v)
-            p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, ex.p))
+            p_wall = walls.extrapolate(state.bsum, jnp.asarray(params.body_force, dtype))
+            p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, p_wall))
         if has_walls:
             with jax.named_scope("walls"):
                 y = state.x[:, 1]
                 height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
-                wall_dist = jnp.maximum(jnp.abs(height), 0.05 * dx)
+                # no closer than the first lattice row, so that beta (fluid.pair_pass) stays
+                # within its lattice values: a particle pressed against the surface would
+                # otherwise couple to the wall up to beta_max = 8 times over, and the
+                # explicit viscous term goes unstable (Mach > 1 within a step at dt = 8e-7 s)
+                wall_dist = jnp.maximum(jnp.abs(height), 0.5 * dx)
                 wall = is_wall.astype(dtype)
         rho = jnp.where(is_fluid, state.rho, eos.density(p))
         corr = fluid.correction(state.moment, is_fluid) if num.correction else None
@@ -137,15 +141,18 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         acc = jnp.where(is_fluid[:, None], acc, 0.0)
         drho = jnp.where(is_fluid, r.drho, 0.0)
         rho = jnp.where(is_fluid, state.rho, inp.rho)
-        ex = walls.extrapolate(r.bsum, jnp.asarray(params.body_force, dtype), state.v)
-        v = prescribed(state, state.kind, params, ex)
+        v = prescribed(state, state.kind, params)
         v = jnp.where(is_fluid[:, None], state.v, v)
         return state._replace(
             v=v, rho=rho, acc=acc, drho=drho, bsum=r.bsum, moment=r.moment, activation=activation
         )
 
-    def wrap_positions(x):
-        return jnp.where(jnp.asarray(periodic), jnp.mod(x, extent), x)
+    def drift(x, v, is_fluid):
+        """x + dt v, wrapped into periodic boxes and kept out of the walls."""
+        x = jnp.where(jnp.asarray(periodic), jnp.mod(x + dt * v, extent), x + dt * v)
+        if has_walls:
+            x, v = walls.reflect(x, v, is_fluid, lay.y_lo, lay.y_hi)
+        return x, v
 
     def transitions(state: State, params: Params, starved):
         if not g.inflow:
@@ -160,7 +167,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
                 lay.x_in,
                 lay.x_out,
                 g.buffer_layers * dx,
-                jnp.asarray(params.inlet_velocity, dtype),
+                inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype)),
                 fl.rho0,
             )
         state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
@@ -182,7 +189,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         s = carry.state
         is_fluid = s.kind == FLUID
         v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
-        x = wrap_positions(s.x + dt * v_half)
+        x, v_half = drift(s.x, v_half, is_fluid)
         rho = s.rho + 0.5 * dt * s.drho
         s = s._replace(x=x, v=v_half, rho=rho)
         s, starved = transitions(s, params, carry.starved)
@@ -201,7 +208,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
         s = evaluate(s, pairs, ppairs, params)
         v = s.v + dt * s.acc
-        x = wrap_positions(s.x + dt * v)
+        x, v = drift(s.x, v, s.kind == FLUID)
         s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
         s, starved = transitions(s, params, carry.starved)
         return Carry(s, pairs, ppairs, starved)

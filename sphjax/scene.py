@@ -42,7 +42,15 @@ class Fluid:
 
 @dataclass(frozen=True)
 class Numerics:
-    """Discretisation. dt = None uses the largest dt the limits allow (``limits``)."""
+    """Discretisation. dt = None uses the largest dt the limits allow (``limits``).
+
+    ``correction`` applies the Bonet-Kulasegaram correction to the pressure and viscous
+    terms. ``corrected_continuity`` applies it to the continuity equation too; it is off
+    by default because the corrected rate is not the rate of any summation density: while
+    a thrombus forms, the density drifts from the particles' packing (by 20 % within
+    0.06 s in the vessel), and particles packed closer than their density says get no
+    pressure to hold them apart or out of a wall (experiments/density_drift.py).
+    """
 
     dx: float  # m, initial particle spacing
     h_ratio: float = 1.3  # smoothing length h / dx; kernel support is 2h
@@ -50,7 +58,7 @@ class Numerics:
     integrator: str = "kdk"  # "kdk" (symplectic, 2nd order) or "euler" (the paper's Eqs. 3-5)
     dt: float | None = None  # s
     correction: bool = True  # Bonet-Kulasegaram gradient (and Laplacian) correction
-    corrected_continuity: bool = True  # the correction in the continuity equation as well
+    corrected_continuity: bool = False  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
@@ -65,9 +73,14 @@ class Geometry:
     """A rectangle of fluid ``length`` x ``width`` with optional walls above and below.
 
     ``wall_layers`` = 0 means no walls (periodic in y); ``inflow`` replaces periodicity in x
-    by a uniform-velocity inlet and a zero-pressure outlet with buffers ``buffer_layers``
-    deep. ``injury`` = (start, length) of the injured segment of the lower wall, measured
-    from the inlet.
+    by an inlet of mean velocity U and a zero-pressure outlet with buffers ``buffer_layers``
+    deep. ``inlet_profile`` is the velocity the inlet buffer prescribes: ``"poiseuille"``,
+    the developed profile 6 U s (1 - s) across the width, or ``"uniform"``, U everywhere
+    (a plug, as the paper words it). A plug meets the no-slip wall in a corner of infinite
+    shear: the row next to a wall carries 3.5 (dx = 2 um) to 6.8 (dx = 1 um) times its
+    developed flux and must shed particles sideways, which disorders the lattice within one channel width of the inlet and, over
+    0.1 s at dx = 2 um, lets fluid particles through the walls (``inflow``). ``injury`` =
+    (start, length) of the injured segment of the lower wall, measured from the inlet.
     """
 
     length: float
@@ -77,6 +90,7 @@ class Geometry:
     buffer_layers: int = 4
     reserve_columns: int = 3
     injury: tuple[float, float] | None = None
+    inlet_profile: str = "poiseuille"
 
     @property
     def periodic(self) -> tuple[bool, bool]:
@@ -231,6 +245,10 @@ def validate(scene: Scene) -> None:
         raise SceneError(
             f"buffer_layers = {g.buffer_layers} is thinner than the kernel support: "
             f"use buffer_layers >= {layers_needed}"
+        )
+    if g.inlet_profile not in ("poiseuille", "uniform"):
+        raise SceneError(
+            f"inlet_profile {g.inlet_profile!r} is unknown: choose 'poiseuille' or 'uniform'"
         )
     if g.inflow and g.wall_layers == 0:
         raise SceneError("an inflow channel needs walls: set wall_layers > 0")

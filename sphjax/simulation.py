@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import fluid
+from sphjax import fluid, inflow
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.lattice import Layout, layout
 from sphjax.scene import Scene
@@ -222,14 +222,14 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         p = 0.25 * fl.rho0 * u0**2 * (jnp.cos(2 * k * x[:, 0]) + jnp.cos(2 * k * x[:, 1]))
     elif scene.initial == "poiseuille":
         u = jnp.asarray(params.inlet_velocity, dtype)
-        s = (x[:, 1] - lay.y_lo) / (lay.y_hi - lay.y_lo)
-        vx = jnp.where(moving, 6.0 * u * s * (1 - s), 0.0)
+        vx = jnp.where(moving, inflow.profile("poiseuille", lay.y_lo, lay.y_hi)(x[:, 1], u), 0.0)
         v = jnp.stack([vx, jnp.zeros_like(vx)], -1)
         grad_p = 12.0 * fl.rho0 * fl.nu * u / (lay.y_hi - lay.y_lo) ** 2
         p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
     if scene.geometry.inflow:
-        u_in = jnp.asarray(params.inlet_velocity, dtype)
-        v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in]), v)
+        speed = inflow.profile(scene.geometry.inlet_profile, lay.y_lo, lay.y_hi)
+        u_in = speed(x[:, 1], jnp.asarray(params.inlet_velocity, dtype))
+        v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
     rho = eos.density(p).astype(dtype)
     zeros = jnp.zeros(n, dtype)
     return State(
@@ -238,7 +238,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         rho=rho,
         acc=jnp.zeros((n, 2), dtype),
         drho=zeros,
-        bsum=jnp.zeros((n, 6), dtype),
+        bsum=jnp.zeros((n, 4), dtype),
         moment=jnp.zeros((n, 3), dtype),
         kind=kind,
         platelet=jnp.asarray(lay.platelet),

@@ -8,31 +8,36 @@ and rho_w follows from p_w by the equation of state. The wall's own velocity ent
 continuity and the viscous term; no slip at the wall surface comes from the distance ratio
 of Morris et al. (1997) in the pair pass (``fluid.pair_pass``). A wall that moves at
 constant velocity has a_w = 0 (Couette).
+
+The extrapolated pressure repels a fluid particle from the wall only as far as its own
+density rises on approach. In violent events (a platelet snapped onto the wall by an
+adhesion spring of 9e9 1/s^2, a bond that breaks and releases its stored energy) that is
+not enough at coarse resolution, and fluid particles were seen to pass through the four
+dummy layers. ``reflect`` makes the wall surface impermeable: a fluid particle whose drift
+took it across the surface is mirrored back and its normal velocity reversed.
 """
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax.numpy as jnp
 
 Array = jnp.ndarray
 
 
-class Extrapolated(NamedTuple):
-    p: Array  # (N,) extrapolated pressure, 0 where no fluid is near
-    v_mean: Array  # (N, 2) kernel-weighted fluid velocity, or ``fallback`` where none is near
-    near: Array  # (N,) bool, some fluid within the support
-
-
-def extrapolate(bsum: Array, body_force: Array, fallback: Array) -> Extrapolated:
-    """Shepard-weighted pressure and velocity of the fluid around each particle."""
+def extrapolate(bsum: Array, body_force: Array) -> Array:
+    """(N,) Shepard-weighted pressure of the fluid around each particle, 0 where none is near."""
     sw = bsum[:, 0]
-    near = sw > 0
-    inv = jnp.where(near, 1.0 / jnp.where(near, sw, 1.0), 0.0)
-    p = (bsum[:, 1] + bsum[:, 2:4] @ body_force) * inv
-    v_mean = jnp.where(near[:, None], bsum[:, 4:6] * inv[:, None], fallback)
-    return Extrapolated(p, v_mean, near)
+    inv = jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
+    return (bsum[:, 1] + bsum[:, 2:4] @ body_force) * inv
+
+
+def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
+    """Mirror the ``mobile`` particles that crossed y = y_lo or y = y_hi back into the channel."""
+    y, vy = x[:, 1], v[:, 1]
+    below, above = mobile & (y < y_lo), mobile & (y > y_hi)
+    y = jnp.where(below, 2 * y_lo - y, jnp.where(above, 2 * y_hi - y, y))
+    vy = jnp.where(below | above, -vy, vy)
+    return x.at[:, 1].set(y), v.at[:, 1].set(vy)
 
 
 def wall_velocity(wall_side: Array, upper_velocity: Array) -> Array:

@@ -34,14 +34,19 @@ def buffers():
     kind += [FLUID, OUTLET, RESERVE, RESERVE, RESERVE]
     n = len(pts)
     x = jnp.asarray(pts, float)
-    v = jnp.tile(jnp.asarray([[U, 0.0]]), (n, 1)).at[16].set([2e-3, 3e-4])
+    v = jnp.tile(jnp.asarray([[U, 0.0]]), (n, 1)).at[16].set([2e-3, 3e-4]).at[15].set([U, 2e-4])
     rho = jnp.full(n, 1001.0)
     act = jnp.zeros(n).at[16].set(1.0)
     return x, v, rho, jnp.asarray(kind, jnp.int32), act
 
 
+def inlet_speed(x):
+    """A made-up profile across the three rows, so that each row's speed is its own."""
+    return U * (1.0 + x[:, 1])
+
+
 def recycle(x, v, rho, kind, act):
-    return inflow.recycle(x, v, rho, kind, act, X_IN, X_OUT, DEPTH, jnp.asarray(U), RHO0)
+    return inflow.recycle(x, v, rho, kind, act, X_IN, X_OUT, DEPTH, inlet_speed(x), RHO0)
 
 
 def test_recycle_transitions_and_resets():
@@ -51,17 +56,23 @@ def test_recycle_transitions_and_resets():
     assert not bool(r.starved)
     assert np.all(kind1[0:3] == FLUID)  # the front inlet column entered the vessel ...
     np.testing.assert_array_equal(np.asarray(r.x[0:3]), np.asarray(x[0:3]))  # ... unchanged
-    assert kind1[15] == OUTLET  # crossed the outlet plane
+    assert kind1[15] == OUTLET  # crossed the outlet plane, keeps its streamwise velocity only
+    np.testing.assert_array_equal(np.asarray(r.v[15]), [U, 0.0])
     # the inlet buffer was refilled one buffer depth behind the entered column
     new = np.flatnonzero((kind1 == INLET) & (np.asarray(kind) != INLET))
     assert len(new) == 3
     np.testing.assert_allclose(np.asarray(r.x[new]), np.asarray(x[0:3]) - [DEPTH, 0.0])
-    np.testing.assert_array_equal(np.asarray(r.v[new]), [[U, 0.0]] * 3)
+    # at the inlet speed of its row
+    speed = np.asarray(inlet_speed(r.x[new]))
+    np.testing.assert_allclose(np.asarray(r.v[new]), np.stack([speed, 0 * speed], -1))
     np.testing.assert_array_equal(np.asarray(r.rho[new]), RHO0)
     np.testing.assert_array_equal(np.asarray(r.activation[new]), 0.0)
     # the particle that left the outlet buffer is reset (velocity, density, activation)
     assert kind1[16] in (RESERVE, INLET)
-    assert np.all(np.asarray(r.v[16]) == ([0, 0] if kind1[16] == RESERVE else [U, 0]))
+    if kind1[16] == RESERVE:
+        np.testing.assert_array_equal(np.asarray(r.v[16]), [0.0, 0.0])
+    else:
+        np.testing.assert_allclose(np.asarray(r.v[16]), [float(inlet_speed(r.x[16:17])[0]), 0])
     assert float(r.rho[16]) == RHO0 and float(r.activation[16]) == 0.0
     # counts: every particle kept, the inlet buffer stays full, one fewer parked
     assert len(kind1) == len(kind)
@@ -85,9 +96,10 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
     """Run the vessel without platelets; sample the flow from t_sample on, ``per_period``
     times per inlet period dx / U, for ``periods`` periods.
 
-    The inlet buffer enters the vessel a whole column at a time, every dx / U, and each
-    entry sends a small pressure pulse down the channel: averaging over whole inlet periods
-    removes it from the flux (it is the discreteness of the inflow, not a leak).
+    Each row of the inlet buffer enters the vessel one particle at a time, every dx / u(y),
+    and each entry sends a small pressure pulse down the channel: averaging over whole
+    inlet periods removes most of it from the flux (it is the discreteness of the inflow,
+    not a leak).
     """
     scene = scenes.vessel(re=re, dx=dx, dt=dt, platelet_fraction=None)
     sim = build(scene)
@@ -101,9 +113,11 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
     edges = np.arange(lay.x_in, lay.x_out + 1e-12, slab)
     ny = round(d / dx)
     prof_sum, exact_sum = np.zeros(ny), np.zeros(ny)  # per row of particles, over samples
-    flux, counts, gaps = [], [], []
+    flux, counts, gaps, wall_gaps, rows = [], [], [], [], []
     period = dx / u_in
     times = t_sample + period * (np.arange(periods * per_period) + 1) / per_period
+    y0 = np.asarray(state0.x)[np.asarray(state0.kind) == FLUID, 1] - lay.y_lo
+    rows0 = np.bincount(np.clip((y0 / dx).astype(int), 0, ny - 1), minlength=ny)
     done = 0
     for t in times:
         n = round(t / scene.dt) - done
@@ -125,6 +139,9 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
         counts.append({k: int(np.sum(kind == k)) for k in (FLUID, INLET, OUTLET, RESERVE)})
         live = x[kind != RESERVE]
         gaps.append(_min_gap(live))
+        y = x[fl, 1] - lay.y_lo
+        wall_gaps.append(min(y.min(), d - y.max()))
+        rows.append(np.bincount(np.clip((y / dx).astype(int), 0, ny - 1), minlength=ny))
     return {
         "scene": scene,
         "state0": state0,
@@ -135,6 +152,9 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
         "flux": np.mean(flux, 0),  # time-averaged, relative to rho0 U D
         "counts": counts,
         "min_gap": min(gaps),
+        "wall_gap": min(wall_gaps),  # closest approach of a fluid particle to a wall surface
+        "rows": np.array(rows),  # fluid particles per lattice row across the channel
+        "rows0": rows0,  # the same on the starting lattice
         "ny": ny,
     }
 
@@ -165,10 +185,15 @@ def check_flow(res, l2_tol, flux_tol):
     k0 = np.asarray(s0.kind)
     for c in res["counts"]:
         assert c[INLET] == int(np.sum(k0 == INLET))  # the inlet buffer is always full
-        # the vessel's particles (hence its mass, m each) change only by the column that is
-        # entering at that moment: at most one column of ny particles
+        # the vessel's particles (hence its mass, m each) change only by the particles that
+        # are entering at that moment: at most one per row, ny in all
         assert abs(c[FLUID] - int(np.sum(k0 == FLUID))) <= res["ny"]
     assert res["min_gap"] > 0.5 * dx  # no particle lost into another or duplicated
+    # laminar flow along the walls: the particles stay in their rows (each row holds its
+    # starting count, give or take the particle entering or leaving it) and keep their
+    # half-spacing from the walls, which a plug inlet breaks within a few ms (Geometry)
+    assert np.abs(res["rows"] - res["rows0"]).max() <= 1, res["rows"]
+    assert res["wall_gap"] > 0.4 * dx, res["wall_gap"] / dx
     assert np.all(np.isfinite(np.asarray(s1.rho)))
 
 
@@ -177,7 +202,8 @@ def test_plasma_flow_coarse():
     # period), sampled over 2 inlet periods. Tolerances are the issue's (2 % profile, 1 %
     # flux) scaled to this resolution: the profile error is second order in dx (4x the
     # ~0.5 % of the paper's resolution) and each 10 um slab holds 5 columns, so one
-    # column's inflow pulse not yet averaged out is worth ~2 % (measured: 1.2 % and 1.4 %).
+    # column's inflow pulse not yet averaged out is worth ~2 % (measured with the developed
+    # inlet: 1.4 % and 0.4 %; with the paper's plug 1.3 % and 1.1 %).
     res = plasma_flow(2e-6, None, 0.03, 2)
     check_flow(res, 0.03, 0.02)
 

@@ -21,6 +21,7 @@ from sphjax.scene import SceneError
         ({"wall_layers": 2}, "wall_layers = 2 is thinner"),
         ({"K_ad": -1.0}, "K_ad must be finite and >= 0"),
         ({"kernel": "gauss"}, "kernel 'gauss' is unknown"),
+        ({"inlet_profile": "parabolic"}, "inlet_profile 'parabolic' is unknown: choose"),
     ],
 )
 def test_vessel_refuses(kwargs, match):

@@ -1,6 +1,6 @@
 """The paper's vessel: a straight 2D channel with an injured segment of the lower wall.
 
-Defaults (paper Sec. 4): 130 um x 20 um, dx = 1 um, 4 layers of dummy wall particles,
+Defaults (paper Sec. 4, except the inlet profile): 130 um x 20 um, dx = 1 um, 4 layers of dummy wall particles,
 injury 30 um long starting 40 um from the inlet, rho = 1000 kg/m^3, nu = 1e-6 m^2/s,
 Re = U D / nu on the inlet velocity, dt = 5e-7 s, platelets 8.8 % of the plasma particles,
 K_ad = 9.0e9, K_ag = 4.5e9 (1/s^2, per unit mass), d_ad = d_ag = 3 um, r0 = 2 um.
@@ -34,6 +34,7 @@ def vessel(
     kernel: str = "wendland",
     h_ratio: float = 2.0,
     reserve_columns: int = 3,
+    inlet_profile: str = "poiseuille",
     **numerics,
 ) -> Scene:
     """The thrombus scene; ``platelet_fraction=None`` gives plain plasma.
@@ -42,6 +43,8 @@ def vessel(
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
+    ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
+    ``"uniform"``, which disorders the particles near the walls (``Geometry``).
     """
     u = re * nu / width
     platelets = None if platelet_fraction is None else Platelets(platelet_fraction, seed)
@@ -56,6 +59,7 @@ def vessel(
             buffer_layers=wall_layers,
             injury=(injury_start, injury_length),
             reserve_columns=reserve_columns,
+            inlet_profile=inlet_profile,
         ),
         numerics=Numerics(dx=dx, dt=dt, kernel=kernel, h_ratio=h_ratio, **numerics),
         scales=Scales(velocity=1.5 * u, length=width, pressure=pressure_drop),

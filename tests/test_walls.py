@@ -1,0 +1,62 @@
+"""The walls keep the fluid out: the reflection guard, and the packing that gives the
+dummy wall its pressure."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sphjax import kernels, scenes, walls
+from sphjax.simulation import build
+from sphjax.state import FLUID, RESERVE
+
+
+def test_reflect_mirrors_only_mobile_particles_that_crossed():
+    x = jnp.asarray([[0.0, -0.2], [1.0, 0.5], [2.0, 10.3], [3.0, -0.4], [4.0, 9.9]])
+    v = jnp.asarray([[1.0, -2.0], [1.0, -2.0], [1.0, 3.0], [1.0, -2.0], [1.0, 3.0]])
+    mobile = jnp.asarray([True, True, True, False, True])
+    x1, v1 = walls.reflect(x, v, mobile, 0.0, 10.0)
+    np.testing.assert_allclose(np.asarray(x1[:, 1]), [0.2, 0.5, 9.7, -0.4, 9.9])
+    np.testing.assert_allclose(np.asarray(v1[:, 1]), [2.0, -2.0, -3.0, -2.0, 3.0])
+    np.testing.assert_array_equal(np.asarray(x1[:, 0]), np.asarray(x[:, 0]))
+    np.testing.assert_array_equal(np.asarray(v1[:, 0]), np.asarray(v[:, 0]))
+
+
+def packing(scene, state):
+    """Summation density sum_b m_b W_ab over the continuity density, for the fluid."""
+    kern = kernels.get(scene.numerics.kernel, scene.dim)
+    x, rho, kind = np.asarray(state.x), np.asarray(state.rho), np.asarray(state.kind)
+    fl = kind == FLUID
+    r2 = ((x[fl][:, None, :] - x[kind != RESERVE][None, :, :]) ** 2).sum(-1)
+    w = np.asarray(kern.w(jnp.asarray(r2), scene.numerics.h))
+    return scene.particle_mass * w.sum(1) / rho[fl]
+
+
+@pytest.mark.parametrize("t_end", [0.02, pytest.param(0.1, marks=pytest.mark.slow)])
+def test_density_tracks_the_packing_as_the_thrombus_forms(t_end):
+    # The pressure that holds fluid out of a dummy wall is the fluid's own: it rises only
+    # if a particle's density rises as it is packed closer. With the gradient correction in
+    # the continuity equation the density drifted from the packing while platelets were
+    # captured (summation over continuity density 0.93-1.05 after 0.02 s, 0.61-1.21 after
+    # 0.06 s), particles crowded against the wall at low pressure and passed through it.
+    # With plain continuity the density is the summation density up to the density
+    # variations themselves (delta = 1 % by the choice of c0), so the ratio stays within
+    # twice delta of its lattice value 0.991-1.001; the plasma also stays out of the wall
+    # without the reflection guard having to act (it would leave a particle at the surface).
+    scene = scenes.vessel(re=0.03, dx=2e-6, dt=None, reserve_columns=12)
+    sim = build(scene)
+    params = sim.params()
+    carry = sim.init(params)
+    ratio0 = packing(scene, carry.state)
+    carry = sim.advance(carry, params, round(t_end / scene.dt))
+    ratio = packing(scene, carry.state)
+    delta = scene.fluid.delta
+    assert ratio.min() > ratio0.min() - 2 * delta and ratio.max() < ratio0.max() + 2 * delta, (
+        ratio.min(),
+        ratio.max(),
+    )
+    s = carry.state
+    fl = np.asarray(s.kind) == FLUID
+    plasma = fl & ~np.asarray(s.platelet)
+    y = np.asarray(s.x)[plasma, 1] - sim.layout.y_lo
+    assert np.minimum(y, scene.geometry.width - y).min() > 0.01 * scene.numerics.dx
+    assert int(np.asarray(s.activation)[fl].sum()) > 0  # a thrombus did form
