@@ -15,7 +15,7 @@ One pass over the ordered pairs (each pair once) gives, for every particle a:
   and a wall particle w at depth d_w, v_aw is replaced by beta (v_a - v_w),
   beta = min(1 + d_w / d_a, beta_max) (Morris, Fox & Zhu 1997, Eq. 28);
 - the sums the boundary particles need from their fluid neighbours (Adami, Hu & Adams 2012):
-  sum W, sum W p, sum W rho x_ab
+  sum W, sum W p, sum W rho x_ab, sum W v
 - optionally the Bonet-Kulasegaram (2000) moment matrix
       M_a = sum_b V_b grad_a W_ab (x) (x_b - x_a),  grad~_a W_ab = L_a grad_a W_ab, L_a = M_a^-1
   used in the symmetric form (L_a + L_b) / 2 so that pair forces stay antisymmetric, and
@@ -60,7 +60,7 @@ def equation_of_state(rho0: float, c0: float, gamma: float) -> EOS:
 class Rates(NamedTuple):
     acc: Array  # (N, 2)
     drho: Array  # (N,)
-    bsum: Array  # (N, 4)
+    bsum: Array  # (N, 6)
     moment: Array  # (N, 3)
 
 
@@ -168,8 +168,18 @@ def pair_pass(
         if boundaries:  # extrapolation sums, fed by source particles only
             src_a, src_b = gather(inp.source, i), gather(inp.source, j)
             wb, wa = w * src_b, w * src_a  # a receives from b, b from a
-            cols_a += [wb[:, None], (wb * p_b)[:, None], (wb * rho_b)[:, None] * dr]
-            cols_b += [wa[:, None], (wa * p_a)[:, None], -(wa * rho_a)[:, None] * dr]
+            cols_a += [
+                wb[:, None],
+                (wb * p_b)[:, None],
+                (wb * rho_b)[:, None] * dr,
+                wb[:, None] * vb,
+            ]
+            cols_b += [
+                wa[:, None],
+                (wa * p_a)[:, None],
+                -(wa * rho_a)[:, None] * dr,
+                wa[:, None] * va,
+            ]
         if inp.corr is not None:
             outer = -f[:, None] * jnp.stack([dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1)
             cols_a.append((m_b / rho_b)[:, None] * outer)
@@ -177,8 +187,8 @@ def pair_pass(
         ca, cb = jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
         out = jax.ops.segment_sum(ca, i, n, indices_are_sorted=True)  # i is sorted
         out = out.at[j].add(cb, mode="drop")
-        k = 7 if boundaries else 3
-        bsum = out[:, 3:7] if boundaries else jnp.zeros((n, 4), out.dtype)
+        k = 9 if boundaries else 3
+        bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
         moment = out[:, k : k + 3] if inp.corr is not None else jnp.zeros((n, 3), out.dtype)
         return Rates(out[:, 0:2], out[:, 2], bsum, moment)
 

@@ -8,8 +8,12 @@ Tafuni et al. 2018), and beyond the outlet buffer lies a park of reserve particl
   becomes fluid, and the lattice slot it leaves (one buffer depth upstream) is refilled
   from the park. Each row of the buffer moves at one speed, so it stays a full row;
 - a fluid particle that crosses the outlet plane joins the outlet buffer, where p = 0; it
-  keeps the streamwise velocity it crossed with and drops the transverse one (zero
-  gradient along the flow), so a developed profile leaves row by row as it came in;
+  keeps the streamwise velocity it crossed with (zero gradient along the flow), so a
+  developed profile leaves row by row as it came in, and takes the transverse velocity
+  of the fluid and outlet particles around it (kernel average), so that the buffer
+  follows a disturbed flow across and leaves no hole. (Both components frozen left holes
+  that a thrombus's wake opened and that stopped a run; both averaged made the near-wall
+  outlet particles slip, faster than the fluid they replace.);
 - an outlet particle that leaves the buffer is parked: zero mass in every sum, frozen.
 
 The park is far from the inlet, so nothing interacts across the outlet/inlet seam; the

@@ -84,14 +84,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
-    def prescribed(state: State, kind, params: Params) -> Array:
+    def prescribed(state: State, kind, params: Params, bsum: Array) -> Array:
         """Velocity of the particles that are not integrated."""
         v = state.v
         if has_walls:
             v = jnp.where(is_wall[:, None], walls.wall_velocity(wall_side, params.wall_velocity), v)
-        if g.inflow:  # outlet particles keep their own velocity (``inflow``)
+        if g.inflow:
             u_in = inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype))
             v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
+            # outlet: own streamwise velocity, transverse velocity of the fluid around (inflow)
+            v_out = v.at[:, 1].set(walls.mean_velocity(bsum, state.v)[:, 1])
+            v = jnp.where((kind == OUTLET)[:, None], v_out, v)
             v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
         return v
 
@@ -141,7 +144,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         acc = jnp.where(is_fluid[:, None], acc, 0.0)
         drho = jnp.where(is_fluid, r.drho, 0.0)
         rho = jnp.where(is_fluid, state.rho, inp.rho)
-        v = prescribed(state, state.kind, params)
+        v = prescribed(state, state.kind, params, r.bsum)
         v = jnp.where(is_fluid[:, None], state.v, v)
         return state._replace(
             v=v, rho=rho, acc=acc, drho=drho, bsum=r.bsum, moment=r.moment, activation=activation

@@ -47,8 +47,8 @@ class Numerics:
     ``correction`` applies the Bonet-Kulasegaram correction to the pressure and viscous
     terms. ``corrected_continuity`` applies it to the continuity equation too; it is off
     by default because the corrected rate is not the rate of any summation density: while
-    a thrombus forms, the density drifts from the particles' packing (by 20 % within
-    0.06 s in the vessel), and particles packed closer than their density says get no
+    a thrombus forms, the density drifts from the particles' packing (by 6 % within
+    0.03 s in the vessel), and particles packed closer than their density says get no
     pressure to hold them apart or out of a wall (experiments/density_drift.py).
     """
 

@@ -238,7 +238,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         rho=rho,
         acc=jnp.zeros((n, 2), dtype),
         drho=zeros,
-        bsum=jnp.zeros((n, 4), dtype),
+        bsum=jnp.zeros((n, 6), dtype),
         moment=jnp.zeros((n, 3), dtype),
         kind=kind,
         platelet=jnp.asarray(lay.platelet),

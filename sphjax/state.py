@@ -56,7 +56,7 @@ class State(NamedTuple):
     rho: Array  # (N,) density, kg/m^3
     acc: Array  # (N, 2) acceleration of the last pass, m/s^2
     drho: Array  # (N,) density rate of the last pass, kg/m^3/s
-    bsum: Array  # (N, 4) [sum W, sum W p, sum W rho x_ab (2)] over fluid neighbours
+    bsum: Array  # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours
     moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
     kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
     platelet: Array  # (N,) bool

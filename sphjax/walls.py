@@ -10,11 +10,11 @@ of Morris et al. (1997) in the pair pass (``fluid.pair_pass``). A wall that move
 constant velocity has a_w = 0 (Couette).
 
 The extrapolated pressure repels a fluid particle from the wall only as far as its own
-density rises on approach. In violent events (a platelet snapped onto the wall by an
-adhesion spring of 9e9 1/s^2, a bond that breaks and releases its stored energy) that is
-not enough at coarse resolution, and fluid particles were seen to pass through the four
-dummy layers. ``reflect`` makes the wall surface impermeable: a fluid particle whose drift
-took it across the surface is mirrored back and its normal velocity reversed.
+density rises on approach. Where the density does not follow the packing (the corrected
+continuity equation, ``scene.Numerics``) fluid particles were seen to pass through the
+four dummy layers of the vessel. ``reflect`` makes the wall surface impermeable whatever
+the pressure does: a fluid particle whose drift took it across the surface is mirrored
+back and its normal velocity reversed.
 """
 
 from __future__ import annotations
@@ -29,6 +29,13 @@ def extrapolate(bsum: Array, body_force: Array) -> Array:
     sw = bsum[:, 0]
     inv = jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
     return (bsum[:, 1] + bsum[:, 2:4] @ body_force) * inv
+
+
+def mean_velocity(bsum: Array, fallback: Array) -> Array:
+    """(N, 2) Shepard-weighted velocity of the fluid around each particle, or ``fallback``."""
+    sw = bsum[:, 0]
+    inv = jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
+    return jnp.where((sw > 0)[:, None], bsum[:, 4:6] * inv[:, None], fallback)
 
 
 def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:

@@ -62,7 +62,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         rho=z1 + 1000.0,
         acc=z2,
         drho=z1,
-        bsum=jnp.zeros((n, 4)),
+        bsum=jnp.zeros((n, 6)),
         moment=jnp.zeros((n, 3)),
         kind=jnp.asarray(kind),
         platelet=jnp.asarray(lay.platelet),

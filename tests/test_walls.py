@@ -36,8 +36,9 @@ def test_density_tracks_the_packing_as_the_thrombus_forms(t_end):
     # The pressure that holds fluid out of a dummy wall is the fluid's own: it rises only
     # if a particle's density rises as it is packed closer. With the gradient correction in
     # the continuity equation the density drifted from the packing while platelets were
-    # captured (summation over continuity density 0.93-1.05 after 0.02 s, 0.61-1.21 after
-    # 0.06 s), particles crowded against the wall at low pressure and passed through it.
+    # captured (summation over continuity density 0.96-1.02 after 0.02 s, 0.94-1.03 after
+    # 0.03 s: experiments/density_drift.py), particles crowded against the wall at low
+    # pressure and, over 0.1-0.4 s, passed through it.
     # With plain continuity the density is the summation density up to the density
     # variations themselves (delta = 1 % by the choice of c0), so the ratio stays within
     # twice delta of its lattice value 0.991-1.001; the plasma also stays out of the wall
