@@ -24,18 +24,21 @@ import jax.numpy as jnp
 Array = jnp.ndarray
 
 
+def _inverse_weight(bsum: Array) -> Array:
+    """1 / sum W over the fluid around each particle, 0 where none is near."""
+    sw = bsum[:, 0]
+    return jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
+
+
 def extrapolate(bsum: Array, body_force: Array) -> Array:
     """(N,) Shepard-weighted pressure of the fluid around each particle, 0 where none is near."""
-    sw = bsum[:, 0]
-    inv = jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
-    return (bsum[:, 1] + bsum[:, 2:4] @ body_force) * inv
+    return (bsum[:, 1] + bsum[:, 2:4] @ body_force) * _inverse_weight(bsum)
 
 
 def mean_velocity(bsum: Array, fallback: Array) -> Array:
     """(N, 2) Shepard-weighted velocity of the fluid around each particle, or ``fallback``."""
-    sw = bsum[:, 0]
-    inv = jnp.where(sw > 0, 1.0 / jnp.where(sw > 0, sw, 1.0), 0.0)
-    return jnp.where((sw > 0)[:, None], bsum[:, 4:6] * inv[:, None], fallback)
+    near = (bsum[:, 0] > 0)[:, None]
+    return jnp.where(near, bsum[:, 4:6] * _inverse_weight(bsum)[:, None], fallback)
 
 
 def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
