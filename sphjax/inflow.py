@@ -72,7 +72,6 @@ def recycle(x, v, rho, kind, activation, x_in, x_out, depth, u_in, rho0) -> Recy
     leave = (kind == OUTLET) & (x[:, 0] >= x_out + depth)
     kind = jnp.where(enter, FLUID, kind)
     kind = jnp.where(to_outlet, OUTLET, kind)
-    v = jnp.where(to_outlet[:, None], v * jnp.array([1.0, 0.0], v.dtype), v)
     kind = jnp.where(leave, RESERVE, kind)
     activation = jnp.where(leave, 0.0, activation)
     v = jnp.where(leave[:, None], 0.0, v)

@@ -56,8 +56,8 @@ def test_recycle_transitions_and_resets():
     assert not bool(r.starved)
     assert np.all(kind1[0:3] == FLUID)  # the front inlet column entered the vessel ...
     np.testing.assert_array_equal(np.asarray(r.x[0:3]), np.asarray(x[0:3]))  # ... unchanged
-    assert kind1[15] == OUTLET  # crossed the outlet plane, keeps its streamwise velocity only
-    np.testing.assert_array_equal(np.asarray(r.v[15]), [U, 0.0])
+    assert kind1[15] == OUTLET  # crossed the outlet plane; its velocity is the pass's to set
+    np.testing.assert_array_equal(np.asarray(r.v[15]), np.asarray(v[15]))
     # the inlet buffer was refilled one buffer depth behind the entered column
     new = np.flatnonzero((kind1 == INLET) & (np.asarray(kind) != INLET))
     assert len(new) == 3
