@@ -1,6 +1,6 @@
 """Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
 
-    python experiments/bench_step.py [--quick] [--cases vessel,skin,poiseuille,taylor-green]
+    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green,skin,block]
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -174,12 +174,22 @@ def cases(which: set[str]):
             (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
             for k in (0.2, 0.3)
         ]
+    if "block" in which:  # pairs per block of the pair pass (default 4096; 0 = all at once)
+        out += [
+            (
+                f"vessel dx=1um, platelets, pair_block {b}",
+                scenes.vessel(re=0.02, pair_block=b),
+                40,
+                240,
+            )
+            for b in (0, 2048, 8192)
+        ]
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,skin")
+    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,skin,block")
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="results/bench_step.json")
@@ -198,7 +208,8 @@ def main():
         if a.quick:
             n_short, n_long = 5, 25
         repeats = 1 if a.quick else a.repeats
-        rows.append(bench_scene(label, scene, n_short, n_long, repeats, "skin " not in label))
+        split = "skin " not in label and "block " not in label
+        rows.append(bench_scene(label, scene, n_short, n_long, repeats, split))
         rows[-1]["load_average_1min"] = os.getloadavg()[0]
         Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {a.out}")

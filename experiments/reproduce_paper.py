@@ -28,7 +28,7 @@ import numpy as np
 
 from sphjax import io, plot, runner, scenes
 from sphjax.lattice import layout
-from sphjax.simulation import StarvedError, build
+from sphjax.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
 
 RES = (0.01, 0.02, 0.03)
@@ -37,8 +37,12 @@ WINDOW = 0.1  # s: heights are also averaged over windows this long (one output 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
-def scene_for(re: float, dx: float, dt: float | None, reserve_columns: int = 3):
-    return scenes.vessel(re=re, dx=dx, dt=dt, reserve_columns=reserve_columns)
+def scene_for(
+    re: float, dx: float, dt: float | None, reserve_columns: int = 3, diffusion: float = 0.0
+):
+    return scenes.vessel(
+        re=re, dx=dx, dt=dt, reserve_columns=reserve_columns, density_diffusion=diffusion
+    )
 
 
 def run_dir(root: Path, re: float) -> Path:
@@ -48,13 +52,13 @@ def run_dir(root: Path, re: float) -> Path:
 class Run:
     """One Reynolds number: its simulation, carry and output directory (restartable)."""
 
-    def __init__(self, re: float, dx: float, dt: float | None, reserve: int, root: Path):
-        self.re, self.scene, self.out = re, scene_for(re, dx, dt, reserve), run_dir(root, re)
+    def __init__(self, re: float, setup: list, root: Path):
+        self.re, self.scene, self.out = re, scene_for(re, *setup), run_dir(root, re)
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "setup.json").write_text(json.dumps([dx, dt, reserve]))
+        state = io.last_state(self.out)
+        self.check_setup(state is not None, setup)
         self.sim = build(self.scene)
         self.params = self.sim.params()
-        state = io.last_state(self.out)
         self.carry = self.sim.init(self.params, state)
         series = self.out / "observables.json"
         self.rows = json.loads(series.read_text()) if state is not None and series.exists() else []
@@ -63,6 +67,17 @@ class Run:
             self.write()
         wall = self.out / "wall.json"
         self.wall = json.loads(wall.read_text()) if state is not None and wall.exists() else 0.0
+
+    def check_setup(self, resuming: bool, setup: list) -> None:
+        """Refuse to resume a run directory written with another scene."""
+        path, text = self.out / "scene.json", io.scene_json(self.scene)
+        if resuming and path.exists() and json.loads(path.read_text()) != json.loads(text):
+            raise SystemExit(
+                f"{self.out} holds a run of another scene ({path}): resume it with the "
+                f"options it was started with, or give another --root"
+            )
+        path.write_text(text)
+        (self.out / "setup.json").write_text(json.dumps(setup))
 
     def write(self) -> None:
         s = self.carry.state
@@ -86,14 +101,15 @@ class Run:
 def cmd_run(args) -> None:
     """Advance the Reynolds numbers in turns of one output interval, in one process."""
     root = Path(args.root)
-    runs = [Run(re, args.dx, args.dt, args.reserve_columns, root) for re in args.re]
+    setup = [args.dx, args.dt, args.reserve_columns, args.density_diffusion]
+    runs = [Run(re, setup, root) for re in args.re]
     everyone = list(runs)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
     for t_stop in stops:
         for run in list(runs):
             try:
                 run.advance_to(float(t_stop))
-            except StarvedError as err:  # keep what was written; the others go on
+            except (StarvedError, NonFiniteError) as err:  # keep what was written; others go on
                 (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
                 print(f"Re {run.re:g} stopped: {err}", flush=True)
                 runs.remove(run)
@@ -176,6 +192,11 @@ def summarise(root: Path, re: float) -> dict | None:
         "first_separation_size": None if sep is None else sep["largest_embolus"],
         "max_adhered": max(r["adhered"] for r in rows),
         "reserve_columns": scene.geometry.reserve_columns,
+        "density_diffusion": json.loads((out / "scene.json").read_text())["numerics"].get(
+            "density_diffusion", 0.0
+        )
+        if (out / "scene.json").exists()
+        else 0.0,
         "height_mean_um": window_means(rows, WINDOW),
         "occupancy": (occ := occupancy(out, scene)),
         "plasma_wall_gap_min_dx": min(r["plasma_wall_gap_dx"] for r in occ),
@@ -315,6 +336,12 @@ def main() -> None:
         help="default: the paper's 5e-7 at dx = 1 um, else the limits",
     )
     r.add_argument("--t-end", type=float, default=0.6)
+    r.add_argument(
+        "--density-diffusion",
+        type=float,
+        default=0.0,
+        help="delta of the density diffusion term (scenes.vessel); default 0",
+    )
     r.add_argument("--every", type=float, default=0.005, help="output interval, s")
     r.add_argument("--re", type=float, nargs="+", default=list(RES))
     r.add_argument(

@@ -4,6 +4,7 @@ One pass over the ordered pairs (each pair once) gives, for every particle a:
 
 - continuity (paper Eq. 5, D rho / Dt = -rho div v):
       D rho_a / Dt = rho_a sum_b V_b (v_a - v_b) . grad_a W_ab,        V_b = m_b / rho_b
+  optionally with the density diffusion of Molteni & Colagrossi (2009) (``pair_pass``);
 - pressure gradient, momentum-conserving symmetric form (Monaghan 1992):
       -sum_b m_b (p_a / rho_a^2 + p_b / rho_b^2) grad_a W_ab
 - laminar viscosity (Morris, Fox & Zhu 1997):
@@ -76,6 +77,7 @@ class PassInput(NamedTuple):
     corr: Correction | None  # Bonet-Kulasegaram correction, or None
     wall_dist: Array | None  # (N,) distance to the nearest wall surface, or None (no walls)
     wall: Array | None  # (N,) 1 for wall particles
+    fluid: Array | None = None  # (N,) 1 for integrated particles: density diffuses among these
 
 
 class Correction(NamedTuple):
@@ -111,6 +113,8 @@ def pair_pass(
     boundaries: bool = True,
     beta_max: float = 8.0,
     corrected_continuity: bool = False,
+    block: int = 4096,
+    diffusion: float = 0.0,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
 
@@ -119,74 +123,136 @@ def pair_pass(
     keeps the plain kernel gradient in the continuity equation (the correction then acts on
     the pressure and viscous terms only), so that D rho / Dt is the rate of change of the
     summation density sum_b m_b W_ab for a uniform density (``scene.Numerics``).
+
+    ``diffusion`` = delta h c0 adds the density diffusion of Molteni & Colagrossi (2009) to
+    continuity, D_a = delta h c0 sum_b V_b psi_ab . grad_a W_ab with psi_ab = 2 (rho_b -
+    rho_a) x_ba / r^2, i.e. -2 delta h c0 sum_b V_b (rho_b - rho_a) F_ab: density flows from
+    denser to lighter neighbours, and a field linear in x is left alone. It acts between
+    integrated particles only (``inp.fluid``): walls and buffers take their density from
+    the fluid's pressure, not from the same field continued, and among the fluid the term
+    moves density without creating any: sum_a V_a D_a = 0.
+
+    Everything a pair needs of a particle that takes a division (p / rho^2, 1 / rho, V = m /
+    rho, 1 / d) is formed once per particle, in a table with one extra row at index N for
+    the padding pairs: they pair that row with itself, which has no mass and feeds nothing,
+    and their sums land in the extra row, which is dropped. The pairs are taken ``block``
+    at a time (a scan; 0 = all at once), so that the per-pair temporaries of a block stay
+    in cache: on a CPU this made the vessel's pass 1.5x faster than one sweep over all
+    pairs (experiments/bench_step.py).
     """
-    far = 1e6 * float(max(period))
 
-    def gather(a, idx, fill=0.0):
-        return a.at[idx].get(mode="fill", fill_value=fill)
+    def table(inp: PassInput) -> dict[str, Array]:
+        def pad(a, fill):
+            return jnp.concatenate([a, jnp.full((1,) + a.shape[1:], fill, a.dtype)])
 
-    def rates(inp: PassInput, i: Array, j: Array) -> Rates:
-        n = inp.x.shape[0]
-        dr = wrap(gather(inp.x, i, far) - gather(inp.x, j, -far), period, periodic)
+        inv_rho = 1.0 / inp.rho
+        t = {
+            "x": pad(inp.x, 0.0),
+            "v": pad(inp.v, 0.0),
+            "rho": pad(inp.rho, 1.0),
+            "inv_rho": pad(inv_rho, 1.0),
+            "p_rho2": pad(inp.p * inv_rho**2, 0.0),
+            "m": pad(inp.m, 0.0),
+            "vol": pad(inp.m * inv_rho, 0.0),
+        }
+        if boundaries:
+            t.update(p=pad(inp.p, 0.0), source=pad(inp.source, 0.0))
+        if inp.corr is not None:
+            t.update(L=pad(inp.corr.L, 0.0), lap=pad(inp.corr.lap, 1.0))
+        if diffusion:
+            t.update(fluid=pad(jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid, 0.0))
+        if inp.wall_dist is not None:
+            d = inp.wall_dist
+            t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(inp.wall, 0.0))
+        return t
+
+    def block_sums(t: dict[str, Array], i: Array, j: Array) -> Array:
+        """(N + 1, k) sums over the pairs (i, j), columns as in ``rates``."""
+        n1 = t["x"].shape[0]
+
+        def a(name):
+            return t[name].at[i].get(mode="promise_in_bounds")
+
+        def b(name):
+            return t[name].at[j].get(mode="promise_in_bounds")
+
+        dr = wrap(a("x") - b("x"), period, periodic)
         r2 = jnp.sum(dr**2, axis=-1)
         w = kernel.w(r2, h)
         f = kernel.f(r2, h)  # (1/r) dW/dr <= 0
         grad = dr * f[:, None]  # grad_a W_ab
-        if inp.corr is not None:
-            lsym = 0.5 * (gather(inp.corr.L, i) + gather(inp.corr.L, j))
+        if "L" in t:
+            lsym = 0.5 * (a("L") + b("L"))
             grad_c = jnp.sum(lsym * grad[:, None, :], axis=-1)
         else:
             grad_c = grad
-        rho_a, rho_b = gather(inp.rho, i, 1.0), gather(inp.rho, j, 1.0)
-        m_a, m_b = gather(inp.m, i), gather(inp.m, j)
-        p_a, p_b = gather(inp.p, i), gather(inp.p, j)
         # pressure: a_a = -m_b (p_a/rho_a^2 + p_b/rho_b^2) grad
-        pp = p_a / rho_a**2 + p_b / rho_b**2
-        press = -pp[:, None] * grad_c
+        press = -(a("p_rho2") + b("p_rho2"))[:, None] * grad_c
         # Morris viscosity, per unit mass of the partner
-        va, vb = gather(inp.v, i), gather(inp.v, j)
+        va, vb = a("v"), b("v")
         dvv = va - vb
-        if inp.wall_dist is not None:  # no slip at the wall surface (Morris et al. 1997)
+        if "d" in t:  # no slip at the wall surface (Morris et al. 1997)
             with jax.named_scope("walls"):
-                d_a, d_b = gather(inp.wall_dist, i, 1.0), gather(inp.wall_dist, j, 1.0)
-                w_a, w_b = gather(inp.wall, i), gather(inp.wall, j)
-                ratio = jnp.where(w_b > w_a, d_b / d_a, jnp.where(w_a > w_b, d_a / d_b, 0.0))
+                w_a, w_b = a("wall"), b("wall")
+                ratio = jnp.where(
+                    w_b > w_a,
+                    b("d") * a("inv_d"),
+                    jnp.where(w_a > w_b, a("d") * b("inv_d"), 0.0),
+                )
                 dvv = jnp.minimum(1.0 + ratio, beta_max)[:, None] * dvv
-        visc_c = nu * (rho_a + rho_b) / (rho_a * rho_b) * f
-        if inp.corr is not None:
-            visc_c = visc_c * 0.5 * (gather(inp.corr.lap, i, 1.0) + gather(inp.corr.lap, j, 1.0))
-        visc = visc_c[:, None] * dvv
-        force = press + visc  # per unit partner mass
-        acc_a = m_b[:, None] * force
-        acc_b = -m_a[:, None] * force
+        visc_c = nu * (a("inv_rho") + b("inv_rho")) * f
+        if "lap" in t:
+            visc_c = visc_c * 0.5 * (a("lap") + b("lap"))
+        force = press + visc_c[:, None] * dvv  # per unit partner mass
         # continuity
         s = jnp.sum((va - vb) * (grad_c if corrected_continuity else grad), axis=-1)
-        drho_a = rho_a * m_b / rho_b * s
-        drho_b = rho_b * m_a / rho_a * s
-        cols_a = [acc_a, drho_a[:, None]]
-        cols_b = [acc_b, drho_b[:, None]]
+        rho_a, rho_b, vol_a, vol_b = a("rho"), b("rho"), a("vol"), b("vol")
+        div_a, div_b = rho_a * s, rho_b * s
+        if diffusion:
+            # Molteni & Colagrossi (2009), between integrated particles only
+            spread = 2.0 * diffusion * a("fluid") * b("fluid") * (rho_b - rho_a) * f
+            div_a, div_b = div_a - spread, div_b + spread
+        cols_a = [b("m")[:, None] * force, (vol_b * div_a)[:, None]]
+        cols_b = [-a("m")[:, None] * force, (vol_a * div_b)[:, None]]
         if boundaries:  # extrapolation sums, fed by source particles only
-            src_a, src_b = gather(inp.source, i), gather(inp.source, j)
-            wb, wa = w * src_b, w * src_a  # a receives from b, b from a
+            wb, wa = w * b("source"), w * a("source")  # a receives from b, b from a
             cols_a += [
                 wb[:, None],
-                (wb * p_b)[:, None],
+                (wb * b("p"))[:, None],
                 (wb * rho_b)[:, None] * dr,
                 wb[:, None] * vb,
             ]
             cols_b += [
                 wa[:, None],
-                (wa * p_a)[:, None],
+                (wa * a("p"))[:, None],
                 -(wa * rho_a)[:, None] * dr,
                 wa[:, None] * va,
             ]
-        if inp.corr is not None:
+        if "L" in t:
             outer = -f[:, None] * jnp.stack([dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1)
-            cols_a.append((m_b / rho_b)[:, None] * outer)
-            cols_b.append((m_a / rho_a)[:, None] * outer)
+            cols_a.append(vol_b[:, None] * outer)
+            cols_b.append(vol_a[:, None] * outer)
         ca, cb = jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
-        out = jax.ops.segment_sum(ca, i, n, indices_are_sorted=True)  # i is sorted
-        out = out.at[j].add(cb, mode="drop")
+        out = jax.ops.segment_sum(ca, i, n1, indices_are_sorted=True)  # i is sorted
+        return out.at[j].add(cb, mode="promise_in_bounds")
+
+    def rates(inp: PassInput, i: Array, j: Array) -> Rates:
+        n, count = inp.x.shape[0], i.shape[0]
+        t = table(inp)
+        if block <= 0 or count <= block:
+            out = block_sums(t, i, j)
+        else:
+            blocks = -(-count // block)
+            fill = jnp.full(blocks * block - count, n, i.dtype)
+            ii = jnp.concatenate([i, fill]).reshape(blocks, block)
+            jj = jnp.concatenate([j, fill]).reshape(blocks, block)
+            k = 3 + 6 * boundaries + 3 * (inp.corr is not None)
+
+            def add(acc, ij):
+                return acc + block_sums(t, *ij), None
+
+            out, _ = jax.lax.scan(add, jnp.zeros((n + 1, k), inp.x.dtype), (ii, jj))
+        out = out[:n]
         k = 9 if boundaries else 3
         bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
         moment = out[:, k : k + 3] if inp.corr is not None else jnp.zeros((n, 3), out.dtype)

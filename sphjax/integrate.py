@@ -80,6 +80,8 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         periodic,
         boundaries=boundaries,
         corrected_continuity=num.corrected_continuity,
+        block=num.pair_block,
+        diffusion=num.density_diffusion * h * scene.c0,
     )
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
@@ -121,7 +123,16 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         rho = jnp.where(is_fluid, state.rho, eos.density(p))
         corr = fluid.correction(state.moment, is_fluid) if num.correction else None
         return fluid.PassInput(
-            state.x, state.v, rho, p, m, source.astype(dtype), corr, wall_dist, wall
+            state.x,
+            state.v,
+            rho,
+            p,
+            m,
+            source.astype(dtype),
+            corr,
+            wall_dist,
+            wall,
+            is_fluid.astype(dtype),
         )
 
     def evaluate(state: State, pairs, ppairs, params: Params) -> State:

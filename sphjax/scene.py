@@ -60,6 +60,8 @@ class Numerics:
     correction: bool = True  # Bonet-Kulasegaram gradient (and Laplacian) correction
     corrected_continuity: bool = False  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
+    density_diffusion: float = 0.0  # delta of Molteni & Colagrossi (2009); 0 = none
+    pair_block: int = 4096  # pairs per block of the pair pass (fluid.pair_pass); 0 = all at once
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
 
@@ -217,6 +219,14 @@ def validate(scene: Scene) -> None:
     _positive("gamma", f.gamma)
     _positive("delta", f.delta)
     _positive("skin", n.skin)
+    if not n.density_diffusion >= 0:
+        raise SceneError(
+            f"density_diffusion must be >= 0 (0 = none, 0.1 is usual), got {n.density_diffusion}"
+        )
+    if not isinstance(n.pair_block, int) or n.pair_block < 0:
+        raise SceneError(
+            f"pair_block must be a whole number >= 0 (0 = all pairs at once), got {n.pair_block!r}"
+        )
     _positive("length", g.length)
     _positive("width", g.width)
     if f.c0 is not None:

@@ -22,7 +22,7 @@ import numpy as np
 from sphjax import fluid, inflow
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.lattice import Layout, layout
-from sphjax.scene import Scene
+from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, KIND_NAMES, OUTLET, Params, State
 
 
@@ -91,6 +91,12 @@ class Simulation:
         """A carry ready to step: pair lists allocated and the first pass taken."""
         params = self.params() if params is None else params
         state = self.initial_state(params) if state is None else state
+        if state.x.shape[0] != self.n_particles:
+            raise SceneError(
+                f"the state holds {state.x.shape[0]} particles and this scene "
+                f"{self.n_particles}: restart from a state of the same scene (geometry, dx, "
+                f"reserve columns)"
+            )
         pairs, pp = self.allocate(state)
         if state.step == 0 and not np.any(np.asarray(state.bsum)):
             state = jax.jit(self.parts.prime)(state, pairs, pp, params)

@@ -58,3 +58,62 @@ def test_continuity_rate_against_the_summation_density_rate(corrected_continuity
         # the plain kernel gradient at a uniform density is the summation density's time
         # derivative to round-off, whatever the correction does to the other terms
         assert gap < 1e-10
+
+
+def _disordered_box(seed=5, side=16):
+    """Particles 20 % of dx off a lattice in a periodic unit box, and their pair list."""
+    rng = np.random.default_rng(seed)
+    h = 2.0 / side
+    g = (np.arange(side) + 0.5) / side
+    x = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    x = jnp.asarray(x + rng.uniform(-0.2, 0.2, x.shape) / side)
+    pairs = pair_list(np.ones(2), (True, True), 2 * h, 0.1 * h).allocate(x)
+    return x, h, pairs, rng
+
+
+def test_density_diffusion_moves_density_from_dense_to_light_and_keeps_its_volume_sum():
+    x, h, pairs, rng = _disordered_box()
+    n, kern = len(x), kernels.get("wendland", 2)
+    m = jnp.full(n, 1000.0 / n)
+    rho = jnp.asarray(1000.0 * (1 + 0.01 * rng.normal(size=n)))
+    zero = jnp.zeros((n, 2))
+    inp = fluid.PassInput(x, zero, rho, 0 * rho, m, 0 * rho, None, None, None)
+
+    def rate(diffusion, density=rho):
+        rates = fluid.pair_pass(kern, h, 0.0, jnp.ones(2), (True, True), False, diffusion=diffusion)
+        return rates(inp._replace(rho=density), pairs.i, pairs.j).drho
+
+    # at rest only the diffusion acts; a uniform density is left alone
+    assert float(jnp.max(jnp.abs(rate(0.1, jnp.full(n, 1000.0))))) == 0.0
+    d = rate(0.1)
+    # it is antisymmetric pair by pair in V_a D_a, so sum_a V_a D_a = 0 (to round-off)
+    vol = m / rho
+    assert abs(float(jnp.sum(vol * d))) < 1e-12 * float(jnp.sum(vol * jnp.abs(d)))
+    # and it is a diffusion: it lowers the density variance, the densest particle loses
+    assert float(jnp.sum((rho - rho.mean()) * d)) < 0
+    assert float(d[jnp.argmax(rho)]) < 0 < float(d[jnp.argmin(rho)])
+    # linear in its coefficient
+    np.testing.assert_allclose(np.asarray(rate(0.2)), 2 * np.asarray(d), rtol=1e-12)
+
+
+@pytest.mark.parametrize("block", [0, 64, 1000])
+def test_pairs_taken_in_blocks_give_the_sums_of_one_sweep(block):
+    x, h, pairs, rng = _disordered_box(seed=7)
+    n, kern = len(x), kernels.get("cubic", 2)
+    v = jnp.asarray(rng.normal(size=x.shape))
+    rho = jnp.asarray(1000.0 * (1 + 0.01 * rng.normal(size=n)))
+    m, p = jnp.full(n, 1000.0 / n), jnp.asarray(rng.normal(size=n))
+    source = jnp.asarray(rng.uniform(size=n) > 0.5, float)
+    corr = fluid.correction(jnp.tile(jnp.array([1.1, 0.05, 0.9]), (n, 1)), jnp.ones(n, bool))
+    inp = fluid.PassInput(x, v, rho, p, m, source, corr, None, None)
+
+    def rates(block):
+        fn = fluid.pair_pass(kern, h, 1e-3, jnp.ones(2), (True, True), True, block=block)
+        return fn(inp, pairs.i, pairs.j)
+
+    one, blocked = rates(10**9), rates(block)
+    assert pairs.i.shape[0] > 1000  # several blocks for every block size but 0
+    for a, b in zip(one, blocked, strict=True):
+        np.testing.assert_allclose(
+            np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(a)))
+        )
