@@ -168,6 +168,12 @@ def window_means(rows: list[dict], width: float) -> dict:
     return out
 
 
+def stored_numerics(out: Path) -> dict:
+    """The numerics a run directory was started with ({} if it predates scene.json)."""
+    path = out / "scene.json"
+    return json.loads(path.read_text())["numerics"] if path.exists() else {}
+
+
 def summarise(root: Path, re: float) -> dict | None:
     out = run_dir(root, re)
     series = out / "observables.json"
@@ -192,11 +198,7 @@ def summarise(root: Path, re: float) -> dict | None:
         "first_separation_size": None if sep is None else sep["largest_embolus"],
         "max_adhered": max(r["adhered"] for r in rows),
         "reserve_columns": scene.geometry.reserve_columns,
-        "density_diffusion": json.loads((out / "scene.json").read_text())["numerics"].get(
-            "density_diffusion", 0.0
-        )
-        if (out / "scene.json").exists()
-        else 0.0,
+        "density_diffusion": stored_numerics(out).get("density_diffusion", 0.0),
         "height_mean_um": window_means(rows, WINDOW),
         "occupancy": (occ := occupancy(out, scene)),
         "plasma_wall_gap_min_dx": min(r["plasma_wall_gap_dx"] for r in occ),

@@ -221,7 +221,7 @@ def validate(scene: Scene) -> None:
     _positive("skin", n.skin)
     if not n.density_diffusion >= 0:
         raise SceneError(
-            f"density_diffusion must be >= 0 (0 = none, 0.1 is usual), got {n.density_diffusion}"
+            f"density_diffusion must be >= 0 (0 = none, the default), got {n.density_diffusion}"
         )
     if not isinstance(n.pair_block, int) or n.pair_block < 0:
         raise SceneError(

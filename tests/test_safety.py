@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from sphjax import runner, scenes
-from sphjax.scene import limits
+from sphjax.scene import SceneError, limits
 from sphjax.simulation import NonFiniteError, build
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,3 +86,9 @@ def test_cli_force_runs_then_fails_cleanly(tmp_path):
     assert "Traceback" not in res.stderr
     with h5py.File(tmp_path / "run" / "trajectory.h5", "r") as f:
         assert "000000000" in f["snapshots"]
+
+
+def test_a_state_of_another_scene_is_refused():
+    small, large = build(scenes.poiseuille(10)), build(scenes.poiseuille(20))
+    with pytest.raises(SceneError, match="same scene"):
+        large.init(state=small.initial_state())
