@@ -236,6 +236,8 @@ def pair_pass(
         out = jax.ops.segment_sum(ca, i, n1, indices_are_sorted=True)  # i is sorted
         return out.at[j].add(cb, mode="promise_in_bounds")
 
+    moment_at = 9 if boundaries else 3  # columns: acc (2), drho, [bsum (6)], [moment (3)]
+
     def rates(inp: PassInput, i: Array, j: Array) -> Rates:
         n, count = inp.x.shape[0], i.shape[0]
         t = table(inp)
@@ -246,16 +248,19 @@ def pair_pass(
             fill = jnp.full(blocks * block - count, n, i.dtype)
             ii = jnp.concatenate([i, fill]).reshape(blocks, block)
             jj = jnp.concatenate([j, fill]).reshape(blocks, block)
-            k = 3 + 6 * boundaries + 3 * (inp.corr is not None)
+            k = moment_at + 3 * (inp.corr is not None)
 
             def add(acc, ij):
                 return acc + block_sums(t, *ij), None
 
             out, _ = jax.lax.scan(add, jnp.zeros((n + 1, k), inp.x.dtype), (ii, jj))
         out = out[:n]
-        k = 9 if boundaries else 3
         bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
-        moment = out[:, k : k + 3] if inp.corr is not None else jnp.zeros((n, 3), out.dtype)
+        moment = (
+            out[:, moment_at : moment_at + 3]
+            if inp.corr is not None
+            else jnp.zeros((n, 3), out.dtype)
+        )
         return Rates(out[:, 0:2], out[:, 2], bsum, moment)
 
     return rates
