@@ -15,6 +15,14 @@ quintic kernel, semi-implicit Euler, float64) runs from its own virtual environm
 time nu t / width^2 (ours: nu = 1e-6 m^2/s, width = 1 mm, so its t_end = our t / 100); its
 run time is its timed loop (its compile excluded likewise).
 
+The ``comparison`` block of the JSON puts the two codes side by side, from the same run:
+per particle-step at each resolution (sphjax's default settings: cubic, kdk, float64), and
+for each error level JAX-SPH reaches, its wall time over sphjax's wall time to the same
+error. sphjax's time is read off its Pareto front (the points no other setting beats in
+both error and time), interpolated linearly in log error - log time between neighbouring
+points of the front (``ratio``); ``ratio_step`` uses instead the fastest sphjax point that
+is at least as accurate, a lower bound.
+
 Writes results/bench_accuracy.json and results/bench_accuracy.png.
 """
 
@@ -22,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import tempfile
 from pathlib import Path
@@ -95,11 +104,79 @@ def peer(resolutions, t, python, runner):
             "l2_rel": rec["l2_rel"],
             "wall_s": rec["loop_s"],
             "compile_s": rec["compile_s"],
-            "ms_per_step": rec["ms_per_step"],
-            "us_per_particle_step": rec["us_per_particle_step"],
+            # difference of its timed loops (long - short run): compile and start-up cancel
+            "ms_per_step": rec["ms_per_step_loop_diff"],
         }
+        row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
         print(json.dumps(row), flush=True)
         yield row
+
+
+DEFAULT = {"integrator": "kdk", "kernel": "cubic", "dtype": "float64"}
+
+
+def pareto(rows) -> list[dict]:
+    """The points no other point beats in both wall time and error, fastest first."""
+    front = []
+    for r in sorted(rows, key=lambda r: r["wall_s"]):
+        if not front or r["l2_rel"] < front[-1]["l2_rel"]:
+            front.append(r)
+    return front
+
+
+def time_at_error(front: list[dict], err: float) -> float | None:
+    """Wall time to ``err`` along the front (log-log), None if the front never gets there."""
+    if err < front[-1]["l2_rel"]:
+        return None
+    if err >= front[0]["l2_rel"]:
+        return front[0]["wall_s"]
+    for fast, slow in zip(front, front[1:], strict=False):
+        if slow["l2_rel"] <= err <= fast["l2_rel"]:
+            s = math.log(err / fast["l2_rel"]) / math.log(slow["l2_rel"] / fast["l2_rel"])
+            return fast["wall_s"] * (slow["wall_s"] / fast["wall_s"]) ** s
+    raise AssertionError("unreachable: the front's errors decrease")
+
+
+def comparison(rows) -> dict:
+    """sphjax against the peer on Poiseuille: per particle-step and wall time at equal error."""
+    ours = [r for r in rows if r["code"] == "sphjax" and r["case"] == "poiseuille"]
+    theirs = [r for r in rows if r["code"] != "sphjax"]
+    per_step, at_error, front = [], [], pareto(ours)
+    for p in sorted(theirs, key=lambda r: r["resolution"]):
+        mine = [
+            r
+            for r in ours
+            if r["resolution"] == p["resolution"] and all(r[k] == v for k, v in DEFAULT.items())
+        ]
+        if mine:
+            per_step.append(
+                {
+                    "resolution": p["resolution"],
+                    "particles": [mine[0]["particles"], p["particles"]],
+                    "us_per_particle_step": [
+                        mine[0]["us_per_particle_step"],
+                        p["us_per_particle_step"],
+                    ],
+                    "ratio": p["us_per_particle_step"] / mine[0]["us_per_particle_step"],
+                }
+            )
+        good = [r for r in ours if r["l2_rel"] <= p["l2_rel"]]
+        if good:
+            best = min(good, key=lambda r: r["wall_s"])
+            at_error.append(
+                {
+                    "resolution": p["resolution"],
+                    "peer_l2_rel": p["l2_rel"],
+                    "peer_wall_s": p["wall_s"],
+                    "sphjax_wall_s": time_at_error(front, p["l2_rel"]),
+                    "ratio": p["wall_s"] / time_at_error(front, p["l2_rel"]),
+                    "step_point": {
+                        k: best[k] for k in ("resolution", "l2_rel", "wall_s", *DEFAULT)
+                    },
+                    "ratio_step": p["wall_s"] / best["wall_s"],
+                }
+            )
+    return {"per_particle_step": per_step, "wall_time_at_error": at_error}
 
 
 def plot(rows, path):
@@ -170,6 +247,10 @@ def main():
             for row in peer(res, a.t, a.peer_python, a.peer_runner):
                 rows.append(row)
                 save()
+    data = json.loads(out.read_text())
+    data["comparison"] = comparison(rows)
+    out.write_text(json.dumps(data, indent=1))
+    print(json.dumps(data["comparison"], indent=1))
     plot(rows, out.with_suffix(".png"))
     print(f"wrote {out} and {out.with_suffix('.png')}")
 
