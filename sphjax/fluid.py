@@ -4,7 +4,7 @@ One pass over the ordered pairs (each pair once) gives, for every particle a:
 
 - continuity (paper Eq. 5, D rho / Dt = -rho div v):
       D rho_a / Dt = rho_a sum_b V_b (v_a - v_b) . grad_a W_ab,        V_b = m_b / rho_b
-  optionally with the density diffusion of Molteni & Colagrossi (2009) (``pair_pass``);
+  optionally with the density diffusion of delta-SPH (Antuono et al. 2010) (``pair_pass``);
 - pressure gradient, momentum-conserving symmetric form (Monaghan 1992):
       -sum_b m_b (p_a / rho_a^2 + p_b / rho_b^2) grad_a W_ab
 - laminar viscosity (Morris, Fox & Zhu 1997):
@@ -63,6 +63,7 @@ class Rates(NamedTuple):
     drho: Array  # (N,)
     bsum: Array  # (N, 6)
     moment: Array  # (N, 3)
+    grad_rho: Array  # (N, 2) sum_b V_b (rho_b - rho_a) grad_a W_ab; zero without diffusion
 
 
 class PassInput(NamedTuple):
@@ -78,6 +79,7 @@ class PassInput(NamedTuple):
     wall_dist: Array | None  # (N,) distance to the nearest wall surface, or None (no walls)
     wall: Array | None  # (N,) 1 for wall particles
     fluid: Array | None = None  # (N,) 1 for integrated particles: density diffuses among these
+    grad_rho: Array | None = None  # (N, 2) renormalised density gradient, lagged (delta-SPH)
 
 
 class Correction(NamedTuple):
@@ -124,13 +126,20 @@ def pair_pass(
     the pressure and viscous terms only), so that D rho / Dt is the rate of change of the
     summation density sum_b m_b W_ab for a uniform density (``scene.Numerics``).
 
-    ``diffusion`` = delta h c0 adds the density diffusion of Molteni & Colagrossi (2009) to
-    continuity, D_a = delta h c0 sum_b V_b psi_ab . grad_a W_ab with psi_ab = 2 (rho_b -
-    rho_a) x_ba / r^2, i.e. -2 delta h c0 sum_b V_b (rho_b - rho_a) F_ab: density flows from
-    denser to lighter neighbours, and a field linear in x is left alone. It acts between
-    integrated particles only (``inp.fluid``): walls and buffers take their density from
-    the fluid's pressure, not from the same field continued, and among the fluid the term
-    moves density without creating any: sum_a V_a D_a = 0.
+    ``diffusion`` = delta h c0 adds the density diffusion of delta-SPH (Antuono, Colagrossi,
+    Marrone & Molteni 2010, Eq. 9) to continuity:
+        D_a = delta h c0 sum_b V_b psi_ab . grad_a W_ab,
+        psi_ab = 2 (rho_b - rho_a) x_ba / r^2 - (G_a + G_b),
+    G the renormalised density gradient L_a sum_b V_b (rho_b - rho_a) grad_a W_ab, taken from
+    the previous pass (``inp.grad_rho``; this pass returns its raw sum in ``grad_rho``).
+    Density flows from denser to lighter neighbours; for a density linear in x, psi_ab .
+    grad_a W_ab vanishes pair by pair, so a pressure gradient (the channel's, the
+    hydrostatic one) is left alone even where the support is cut, at walls and buffers.
+    Without the G term (the form of Molteni & Colagrossi 2009) such a cut support diffuses
+    the mean gradient itself: in the vessel it cost 0.5 % of the flux at delta = 0.01.
+    It acts between integrated particles only (``inp.fluid``): walls and buffers take their
+    density from the fluid's pressure, not from the same field continued, and among the
+    fluid the term moves density without creating any: sum_a V_a D_a = 0.
 
     Everything a pair needs of a particle that takes a division (p / rho^2, 1 / rho, V = m /
     rho, 1 / d) is formed once per particle, in a table with one extra row at index N for
@@ -160,7 +169,9 @@ def pair_pass(
         if inp.corr is not None:
             t.update(L=pad(inp.corr.L, 0.0), lap=pad(inp.corr.lap, 1.0))
         if diffusion:
-            t.update(fluid=pad(jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid, 0.0))
+            fl = jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid
+            g = jnp.zeros_like(inp.x) if inp.grad_rho is None else inp.grad_rho
+            t.update(fluid=pad(fl, 0.0), grad_rho=pad(g, 0.0))
         if inp.wall_dist is not None:
             d = inp.wall_dist
             t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(inp.wall, 0.0))
@@ -208,9 +219,9 @@ def pair_pass(
         s = jnp.sum((va - vb) * (grad_c if corrected_continuity else grad), axis=-1)
         rho_a, rho_b, vol_a, vol_b = a("rho"), b("rho"), a("vol"), b("vol")
         div_a, div_b = rho_a * s, rho_b * s
-        if diffusion:
-            # Molteni & Colagrossi (2009), between integrated particles only
-            spread = 2.0 * diffusion * a("fluid") * b("fluid") * (rho_b - rho_a) * f
+        if diffusion:  # delta-SPH, between integrated particles only
+            g_ab = jnp.sum((a("grad_rho") + b("grad_rho")) * dr, axis=-1)
+            spread = diffusion * a("fluid") * b("fluid") * (2.0 * (rho_b - rho_a) + g_ab) * f
             div_a, div_b = div_a - spread, div_b + spread
         cols_a = [b("m")[:, None] * force, (vol_b * div_a)[:, None]]
         cols_b = [-a("m")[:, None] * force, (vol_a * div_b)[:, None]]
@@ -232,15 +243,20 @@ def pair_pass(
             outer = -f[:, None] * jnp.stack([dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1)
             cols_a.append(vol_b[:, None] * outer)
             cols_b.append(vol_a[:, None] * outer)
+        if diffusion:  # sum_b V_b (rho_b - rho_a) grad_a W_ab, the same for b
+            cols_a.append((vol_b * (rho_b - rho_a))[:, None] * grad)
+            cols_b.append((vol_a * (rho_b - rho_a))[:, None] * grad)
         ca, cb = jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
         out = jax.ops.segment_sum(ca, i, n1, indices_are_sorted=True)  # i is sorted
         return out.at[j].add(cb, mode="promise_in_bounds")
 
-    moment_at = 9 if boundaries else 3  # columns: acc (2), drho, [bsum (6)], [moment (3)]
+    # columns: acc (2), drho, [bsum (6)], [moment (3)], [grad_rho (2)]
+    moment_at = 9 if boundaries else 3
 
     def rates(inp: PassInput, i: Array, j: Array) -> Rates:
         n, count = inp.x.shape[0], i.shape[0]
         t = table(inp)
+        grad_at = moment_at + 3 * (inp.corr is not None)
         if block <= 0 or count <= block:
             out = block_sums(t, i, j)
         else:
@@ -248,7 +264,7 @@ def pair_pass(
             fill = jnp.full(blocks * block - count, n, i.dtype)
             ii = jnp.concatenate([i, fill]).reshape(blocks, block)
             jj = jnp.concatenate([j, fill]).reshape(blocks, block)
-            k = moment_at + 3 * (inp.corr is not None)
+            k = grad_at + 2 * bool(diffusion)
 
             def add(acc, ij):
                 return acc + block_sums(t, *ij), None
@@ -261,6 +277,7 @@ def pair_pass(
             if inp.corr is not None
             else jnp.zeros((n, 3), out.dtype)
         )
-        return Rates(out[:, 0:2], out[:, 2], bsum, moment)
+        grad_rho = out[:, grad_at : grad_at + 2] if diffusion else jnp.zeros((n, 2), out.dtype)
+        return Rates(out[:, 0:2], out[:, 2], bsum, moment, grad_rho)
 
     return rates

@@ -133,6 +133,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             wall_dist,
             wall,
             is_fluid.astype(dtype),
+            state.grad_rho,
         )
 
     def evaluate(state: State, pairs, ppairs, params: Params) -> State:
@@ -157,8 +158,19 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         rho = jnp.where(is_fluid, state.rho, inp.rho)
         v = prescribed(state, state.kind, params, r.bsum)
         v = jnp.where(is_fluid[:, None], state.v, v)
+        grad_rho = r.grad_rho
+        if num.density_diffusion and num.correction:  # renormalised (delta-SPH)
+            L = fluid.correction(r.moment, is_fluid).L
+            grad_rho = jnp.einsum("nij,nj->ni", L, grad_rho)
         return state._replace(
-            v=v, rho=rho, acc=acc, drho=drho, bsum=r.bsum, moment=r.moment, activation=activation
+            v=v,
+            rho=rho,
+            acc=acc,
+            drho=drho,
+            bsum=r.bsum,
+            moment=r.moment,
+            grad_rho=grad_rho,
+            activation=activation,
         )
 
     def drift(x, v, is_fluid):

@@ -132,6 +132,8 @@ def read_state(path, group: str = "/") -> State:
     with h5py.File(path, "r") as f:
         g = f[group]
         values = {name: jnp.asarray(g[name][...]) for name in FIELDS if name in g}
+        # snapshots written before density diffusion kept its gradient: it starts at zero
+        values.setdefault("grad_rho", jnp.zeros_like(values["x"]))
         values["t"] = jnp.asarray(g.attrs["t"])
         values["step"] = jnp.asarray(g.attrs["step"], jnp.int32)
     return State(**values)

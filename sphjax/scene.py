@@ -60,7 +60,7 @@ class Numerics:
     correction: bool = True  # Bonet-Kulasegaram gradient (and Laplacian) correction
     corrected_continuity: bool = False  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
-    density_diffusion: float = 0.0  # delta of Molteni & Colagrossi (2009); 0 = none
+    density_diffusion: float = 0.0  # delta of delta-SPH (Antuono et al. 2010); 0 = none
     pair_block: int = 4096  # pairs per block of the pair pass (fluid.pair_pass); 0 = all at once
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit

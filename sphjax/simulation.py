@@ -124,27 +124,30 @@ class Simulation:
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
         """n steps, re-run with larger lists on overflow, guarded against an unsound state.
 
-        A chunk that ends unsound (non-finite, or a speed above c0: ``sound``) is replayed
-        one step at a time with the same compiled loop, so the same arithmetic, up to the
-        first unsound step, which raises ``NonFiniteError``. The state is checked before
-        the overflow flags because an exploding state can overflow any list.
+        A chunk that ends unsound (non-finite, or a speed above c0: ``sound``) is searched
+        by halving with the same compiled loop, so the same arithmetic, for its first
+        unsound step, which raises ``NonFiniteError`` (``_first_unsound``). The state is
+        checked before the overflow flags because an exploding state can overflow any list.
         """
-        run, extra = self._advance(), 0
-        while True:
-            new = run(carry, params, n)
-            if not sound(new.state, self.scene.c0):
-                new = self._step_by_step(carry, params, n)
-                break
-            if not overflowed(new):
-                break
-            extra = self._grow(extra)
-            carry = self._reallocate(carry, extra)
+        new = self._chunk(carry, params, n)
+        if not sound(new.state, self.scene.c0):
+            self._first_unsound(carry, params, n)
         if bool(new.starved):
             raise StarvedError(
                 f"the inflow park ran out of reserve particles before t = {float(new.state.t):g} s: "
                 f"increase Geometry.reserve_columns (now {self.scene.geometry.reserve_columns})"
             )
         return new
+
+    def _chunk(self, carry: Carry, params: Params, n: int) -> Carry:
+        """n steps with lists large enough; an unsound result is returned as it is."""
+        run, extra = self._advance(), 0
+        while True:
+            new = run(carry, params, n)
+            if not sound(new.state, self.scene.c0) or not overflowed(new):
+                return new
+            extra = self._grow(extra)
+            carry = self._reallocate(carry, extra)
 
     def _grow(self, extra: int) -> int:
         """The next extra pair capacity per particle; refuse to grow past every particle."""
@@ -160,23 +163,26 @@ class Simulation:
         pairs, pp = self.allocate(carry.state, extra)
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
-    def _step_by_step(self, carry: Carry, params: Params, n: int) -> Carry:
-        """Replay n steps singly; raise ``NonFiniteError`` at the first unsound one."""
-        run = self._advance()
-        for _ in range(n):
-            extra = 0
-            while True:
-                new = run(carry, params, 1)
-                if not overflowed(new):
-                    break
-                extra = self._grow(extra)
-                carry = self._reallocate(carry, extra)
-            if not sound(new.state, self.scene.c0):
-                err = unsound_error(new.state, self.scene.c0)
-                err.last_state = carry.state
-                raise err
-            carry = new
-        return carry
+    def _first_unsound(self, carry: Carry, params: Params, n: int) -> None:
+        """Raise ``NonFiniteError`` at an unsound step of n steps from ``carry`` that follows a
+        sound one: the first, as an unsound state stays unsound (a NaN does; a speed above
+        c0 has, in every run seen, only grown).
+
+        Invariant: n steps from ``carry`` end unsound. Run the first half: if it ends sound,
+        look in the second half, else in the first. About n steps and 2 log2(n) calls in
+        all, where stepping singly took n calls (minutes for a chunk of 10,000 steps of
+        the vessel).
+        """
+        while n > 1:
+            half = n // 2
+            new = self._chunk(carry, params, half)
+            if sound(new.state, self.scene.c0):
+                carry, n = new, n - half
+            else:
+                n = half
+        err = unsound_error(self._chunk(carry, params, 1).state, self.scene.c0)
+        err.last_state = carry.state
+        raise err
 
 
 def overflowed(carry: Carry) -> bool:
@@ -246,6 +252,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         drho=zeros,
         bsum=jnp.zeros((n, 6), dtype),
         moment=jnp.zeros((n, 3), dtype),
+        grad_rho=jnp.zeros((n, 2), dtype),
         kind=kind,
         platelet=jnp.asarray(lay.platelet),
         activation=zeros,

@@ -45,10 +45,10 @@ class Params(NamedTuple):
 class State(NamedTuple):
     """Everything that evolves. Shapes: N particles, dimension 2.
 
-    ``bsum`` and ``moment`` are pair sums taken in the previous step's pass and used in
-    this one (boundary extrapolation and the Bonet-Kulasegaram matrix): positions move by
-    ~1e-4 of a spacing per step, so the lag is far below the discretisation error and saves
-    a second pass over all pairs.
+    ``bsum``, ``moment`` and ``grad_rho`` are pair sums taken in the previous step's pass and
+    used in this one (boundary extrapolation, the Bonet-Kulasegaram matrix, density
+    diffusion): positions move by ~1e-4 of a spacing per step, so the lag is far below the
+    discretisation error and saves a second pass over all pairs.
     """
 
     x: Array  # (N, 2) positions, m
@@ -58,6 +58,7 @@ class State(NamedTuple):
     drho: Array  # (N,) density rate of the last pass, kg/m^3/s
     bsum: Array  # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours
     moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
+    grad_rho: Array  # (N, 2) renormalised density gradient (delta-SPH; zero without it)
     kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
     platelet: Array  # (N,) bool
     activation: Array  # (N,) in [0, 1]; 1 = activated platelet

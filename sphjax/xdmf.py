@@ -18,7 +18,7 @@ import numpy as np
 
 from sphjax import io
 
-INTERNAL = ("x", "bsum", "moment")  # x is the geometry; the others are lagged pass sums
+INTERNAL = ("x", "bsum", "moment", "grad_rho")  # x is the geometry; the others are lagged pass sums
 
 
 def number_type(dtype: np.dtype) -> tuple[str, int]:

@@ -96,6 +96,32 @@ def test_density_diffusion_moves_density_from_dense_to_light_and_keeps_its_volum
     np.testing.assert_allclose(np.asarray(rate(0.2)), 2 * np.asarray(d), rtol=1e-12)
 
 
+def test_delta_sph_diffusion_leaves_a_linear_density_alone_where_its_support_is_cut():
+    # Only the middle band of a periodic box is fluid, so the diffusion sum (fluid pairs
+    # only) is one-sided at the band's edges. The Molteni-Colagrossi term alone (psi =
+    # 2 (rho_b - rho_a) x_ba / r^2) then diffuses the gradient of a linear density; with
+    # delta-SPH's renormalised gradient G subtracted, psi . grad W vanishes pair by pair.
+    x, h, pairs, rng = _disordered_box(seed=9)
+    n, kern = len(x), kernels.get("wendland", 2)
+    m = jnp.full(n, 1000.0 / n)
+    rho = 1000.0 * (1 + 0.01 * x[:, 0] - 0.005 * x[:, 1])  # no wrap within 2h of the band
+    band = ((x[:, 0] > 0.3) & (x[:, 0] < 0.7) & (x[:, 1] > 0.3) & (x[:, 1] < 0.7)).astype(float)
+    zero = jnp.zeros((n, 2))
+    ident = fluid.correction(jnp.tile(jnp.array([1.0, 0.0, 1.0]), (n, 1)), jnp.ones(n, bool))
+    inp = fluid.PassInput(x, zero, rho, 0 * rho, m, 0 * rho, ident, None, None, band)
+    rates = fluid.pair_pass(kern, h, 0.0, jnp.ones(2), (True, True), False, diffusion=0.1)
+    first = rates(inp, pairs.i, pairs.j)
+    L = fluid.correction(first.moment, jnp.ones(n, bool)).L
+    grad = jnp.einsum("nij,nj->ni", L, first.grad_rho)
+    inside = np.asarray(band, bool)
+    np.testing.assert_allclose(np.asarray(grad)[inside], [[10.0, -5.0]] * inside.sum(), rtol=1e-9)
+    plain = np.asarray(first.drho)[inside]  # G = 0: the Molteni-Colagrossi form
+    delta = np.asarray(rates(inp._replace(grad_rho=grad), pairs.i, pairs.j).drho)[inside]
+    scale = np.abs(plain).max()
+    assert scale > 1.0  # kg/m^3/s: the one-sided sums at the band's edge are not small
+    assert np.abs(delta).max() < 1e-9 * scale
+
+
 @pytest.mark.parametrize("block", [0, 64, 1000])
 def test_pairs_taken_in_blocks_give_the_sums_of_one_sweep(block):
     x, h, pairs, rng = _disordered_box(seed=7)

@@ -92,7 +92,7 @@ def test_recycle_reports_an_empty_park():
     assert bool(recycle(x, v, rho, kind, act).starved)
 
 
-def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
+def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8, density_diffusion=0.0):
     """Run the vessel without platelets; sample the flow from t_sample on, ``per_period``
     times per inlet period dx / U, for ``periods`` periods.
 
@@ -101,7 +101,9 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8):
     inlet periods removes most of it from the flux (it is the discreteness of the inflow,
     not a leak).
     """
-    scene = scenes.vessel(re=re, dx=dx, dt=dt, platelet_fraction=None)
+    scene = scenes.vessel(
+        re=re, dx=dx, dt=dt, platelet_fraction=None, density_diffusion=density_diffusion
+    )
     sim = build(scene)
     lay, params = sim.layout, sim.params()
     carry = sim.init(params)

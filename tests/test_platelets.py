@@ -64,6 +64,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         drho=z1,
         bsum=jnp.zeros((n, 6)),
         moment=jnp.zeros((n, 3)),
+        grad_rho=z2,
         kind=jnp.asarray(kind),
         platelet=jnp.asarray(lay.platelet),
         activation=jnp.asarray(activation),

@@ -46,15 +46,16 @@ def vessel(
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
     ``"uniform"``, which disorders the particles near the walls (``Geometry``).
-    ``density_diffusion``: delta of the density diffusion term (``fluid.pair_pass``), off by
-    default. Without it, a plasma particle pinned on the upper wall surface next to the
-    outlet lost density (987 -> 875 kg/m^3 in 0.008 s), its tension held it on the wall,
+    ``density_diffusion``: delta of the delta-SPH density diffusion (``fluid.pair_pass``),
+    off by default. Without it, a plasma particle pinned on the upper wall surface next to
+    the outlet lost density (987 -> 875 kg/m^3 in 0.008 s), its tension held it on the wall,
     the outlet buffer drained, and Re 0.02 at dx = 2 um stopped with Mach > 1 at t = 0.30 s.
     With delta = 0.01 the same restart runs on, staying above 998 kg/m^3 there. But the term
-    lets the density drift from the packing (summation over continuity density up to 1.033
-    within 0.02 s with platelets, against 1.001 without; tests/test_walls.py), and it carries
-    density down the mean gradient that drives the flow, so the flux falls behind the
-    inlet's: 0.9955 of it at delta = 0.01, 0.969 at 0.1 (dx = 2 um, tests/test_inflow.py).
+    lets the density drift from the packing (summation over continuity density up to 1.029
+    within 0.02 s with platelets at delta = 0.01, 1.040 at 0.1, against 1.001 without;
+    tests/test_walls.py allows 1.021), and the flux falls slightly behind the inlet's:
+    0.9986 of it at delta = 0.01, 0.992 at 0.1, against 1.003 without (dx = 2 um, the plasma
+    check of tests/test_inflow.py).
     """
     u = re * nu / width
     platelets = None if platelet_fraction is None else Platelets(platelet_fraction, seed)
