@@ -136,7 +136,8 @@ def pair_pass(
     grad_a W_ab vanishes pair by pair, so a pressure gradient (the channel's, the
     hydrostatic one) is left alone even where the support is cut, at walls and buffers.
     Without the G term (the form of Molteni & Colagrossi 2009) such a cut support diffuses
-    the mean gradient itself: in the vessel it cost 0.5 % of the flux at delta = 0.01.
+    the mean gradient itself: in the vessel it cost 0.75 % of the flux at delta = 0.01,
+    against 0.44 % with it (scenes.vessel).
     It acts between integrated particles only (``inp.fluid``): walls and buffers take their
     density from the fluid's pressure, not from the same field continued, and among the
     fluid the term moves density without creating any: sum_a V_a D_a = 0.

@@ -104,10 +104,13 @@ class Simulation:
 
     def _advance(self):
         if "advance" not in self._jit:
-            step = self.parts.step
+            step, c0 = self.parts.step, self.scene.c0
 
             def advance(carry, params, n):
-                return jax.lax.fori_loop(0, n, lambda _, c: step(c, params), carry)
+                def body(_, c):  # an unsound state is not stepped further
+                    return jax.lax.cond(sound_flag(c.state, c0), step, lambda c, _: c, c, params)
+
+                return jax.lax.fori_loop(0, n, body, carry)
 
             self._jit["advance"] = jax.jit(advance)
         return self._jit["advance"]
@@ -124,14 +127,18 @@ class Simulation:
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
         """n steps, re-run with larger lists on overflow, guarded against an unsound state.
 
-        A chunk that ends unsound (non-finite, or a speed above c0: ``sound``) is searched
-        by halving with the same compiled loop, so the same arithmetic, for its first
-        unsound step, which raises ``NonFiniteError`` (``_first_unsound``). The state is
-        checked before the overflow flags because an exploding state can overflow any list.
+        The loop stops stepping at the first unsound state (non-finite, or a speed above
+        c0: ``sound``), so a chunk that ends unsound ends at its first unsound step, which
+        raises ``NonFiniteError``, with the state one step before it re-run from the chunk's
+        start (the same compiled loop, so the same arithmetic). The state is checked before
+        the overflow flags because an exploding state can overflow any list.
         """
         new = self._chunk(carry, params, n)
         if not sound(new.state, self.scene.c0):
-            self._first_unsound(carry, params, n)
+            err = unsound_error(new.state, self.scene.c0)
+            before = int(new.state.step) - 1 - int(carry.state.step)
+            err.last_state = self._chunk(carry, params, before).state
+            raise err
         if bool(new.starved):
             raise StarvedError(
                 f"the inflow park ran out of reserve particles before t = {float(new.state.t):g} s: "
@@ -163,27 +170,6 @@ class Simulation:
         pairs, pp = self.allocate(carry.state, extra)
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
-    def _first_unsound(self, carry: Carry, params: Params, n: int) -> None:
-        """Raise ``NonFiniteError`` at an unsound step of n steps from ``carry`` that follows a
-        sound one: the first, as an unsound state stays unsound (a NaN does; a speed above
-        c0 has, in every run seen, only grown).
-
-        Invariant: n steps from ``carry`` end unsound. Run the first half: if it ends sound,
-        look in the second half, else in the first. About n steps and 2 log2(n) calls in
-        all, where stepping singly took n calls (minutes for a chunk of 10,000 steps of
-        the vessel).
-        """
-        while n > 1:
-            half = n // 2
-            new = self._chunk(carry, params, half)
-            if sound(new.state, self.scene.c0):
-                carry, n = new, n - half
-            else:
-                n = half
-        err = unsound_error(self._chunk(carry, params, 1).state, self.scene.c0)
-        err.last_state = carry.state
-        raise err
-
 
 def overflowed(carry: Carry) -> bool:
     return bool(carry.pairs.overflow) or (
@@ -191,13 +177,17 @@ def overflowed(carry: Carry) -> bool:
     )
 
 
-def sound(state: State, c_max: float) -> bool:
+def sound_flag(state: State, c_max: float) -> jax.Array:
     """Every position, velocity and density finite, and every speed below ``c_max``."""
-    return bool(
+    return (
         jnp.all(jnp.isfinite(state.x))
         & jnp.all(jnp.isfinite(state.rho))
         & jnp.all(jnp.sum(state.v**2, axis=-1) < c_max**2)  # false for NaN and Inf too
     )
+
+
+def sound(state: State, c_max: float) -> bool:
+    return bool(sound_flag(state, c_max))
 
 
 def unsound_error(state: State, c_max: float) -> NonFiniteError:

@@ -57,6 +57,21 @@ def test_unstable_dt_stops_with_where_and_what(tmp_path):
     assert rows[-1]["step"] == int(Path(snaps[-1]).stem)
 
 
+def test_a_long_chunk_stops_at_its_first_unsound_step():
+    # the compiled loop stops stepping once the state is unsound, so a chunk of 400 steps
+    # ends at the failing step (not 400 steps of garbage), and advance names that step
+    scene = unstable_poiseuille()
+    sim = build(scene)
+    carry, params = sim.init(), sim.params()
+    with pytest.raises(NonFiniteError) as info:
+        sim.advance(carry, params, 400)
+    err = info.value
+    assert 4 < err.step < 400 and int(err.last_state.step) == err.step - 1
+    ended = sim._advance()(carry, params, 400).state
+    assert int(ended.step) == err.step
+    assert np.max(np.linalg.norm(np.asarray(err.last_state.v), axis=1)) < scene.c0
+
+
 def test_nan_parameter_names_the_non_finite_quantity():
     sim = build(scenes.poiseuille(10))
     carry = sim.init()
