@@ -235,15 +235,17 @@ def figures(root: Path, tag: str, entries: dict) -> list[str]:
         scene = scene_for(re, *json.loads((out / "setup.json").read_text()))
         lay = layout(scene)
         fig, axes = plot.plt.subplots(2, 1, figsize=(10, 5.2))
+        last = io.last_state(out)
         for ax, t, label in zip(axes, TIMES, "ab", strict=True):
-            state = snapshot_at(out, t)
+            state, note = snapshot_at(out, t), ""
+            if state is None and t == TIMES[0] and last is not None:
+                state, note = last, f" (the last output: {t:g} s not reached)"
             if state is None:
                 ax.set_title(f"({label}) t = {t:g} s: not reached")
                 ax.axis("off")
                 continue
-            plot.snapshot(
-                state, lay, ax=ax, title=f"({label}) Re = {re:g}, t = {float(state.t):.3g} s"
-            )
+            title = f"({label}) Re = {re:g}, t = {float(state.t):.3g} s{note}"
+            plot.snapshot(state, lay, ax=ax, title=title)
         fig.tight_layout()
         path = RESULTS / f"reproduce_paper_{tag}_fig{fig_no}.png"
         fig.savefig(path, dpi=110)
