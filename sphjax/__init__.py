@@ -18,7 +18,16 @@ jax.config.update("jax_enable_x64", True)
 
 from sphjax import config, io, scenes  # noqa: E402
 from sphjax.runner import Result, simulate  # noqa: E402
-from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene, SceneError  # noqa: E402
+from sphjax.scene import (  # noqa: E402
+    Fluid,
+    Geometry,
+    Numerics,
+    Platelets,
+    Scales,
+    Scene,
+    SceneError,
+    SpringLengthWarning,
+)
 from sphjax.simulation import NonFiniteError, Simulation, build  # noqa: E402
 from sphjax.state import Params, State  # noqa: E402
 from sphjax.sweep import sweep  # noqa: E402
@@ -35,6 +44,7 @@ __all__ = [
     "Scene",
     "SceneError",
     "Simulation",
+    "SpringLengthWarning",
     "State",
     "build",
     "config",
