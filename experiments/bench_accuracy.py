@@ -41,6 +41,9 @@ KERNELS = {"cubic": 1.3, "wendland": 2.0}
 
 
 def ours(cases, resolutions, t, precisions):
+    # one untimed run first: the process's one-time costs (imports, first host transfers)
+    # would otherwise land in the first row's wall time
+    validate(cases[0], resolutions[0], times=(0.1 * t,))
     for case in cases:
         for res in resolutions:
             for integrator in ("kdk", "euler"):
