@@ -122,6 +122,9 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
                 wall = is_wall.astype(dtype)
         rho = jnp.where(is_fluid, state.rho, eos.density(p))
         corr = fluid.correction(state.moment, is_fluid) if num.correction else None
+        grad_rho = state.grad_rho  # delta-SPH: renormalised with the same lagged L
+        if num.density_diffusion and corr is not None:
+            grad_rho = jnp.einsum("nij,nj->ni", corr.L, grad_rho)
         return fluid.PassInput(
             state.x,
             state.v,
@@ -133,7 +136,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             wall_dist,
             wall,
             is_fluid.astype(dtype),
-            state.grad_rho,
+            grad_rho,
         )
 
     def evaluate(state: State, pairs, ppairs, params: Params) -> State:
@@ -158,10 +161,6 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         rho = jnp.where(is_fluid, state.rho, inp.rho)
         v = prescribed(state, state.kind, params, r.bsum)
         v = jnp.where(is_fluid[:, None], state.v, v)
-        grad_rho = r.grad_rho
-        if num.density_diffusion and num.correction:  # renormalised (delta-SPH)
-            L = fluid.correction(r.moment, is_fluid).L
-            grad_rho = jnp.einsum("nij,nj->ni", L, grad_rho)
         return state._replace(
             v=v,
             rho=rho,
@@ -169,7 +168,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             drho=drho,
             bsum=r.bsum,
             moment=r.moment,
-            grad_rho=grad_rho,
+            grad_rho=r.grad_rho,
             activation=activation,
         )
 

@@ -58,7 +58,7 @@ class State(NamedTuple):
     drho: Array  # (N,) density rate of the last pass, kg/m^3/s
     bsum: Array  # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours
     moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
-    grad_rho: Array  # (N, 2) renormalised density gradient (delta-SPH; zero without it)
+    grad_rho: Array  # (N, 2) sum_b V_b (rho_b - rho_a) grad_a W_ab (delta-SPH; else zero)
     kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
     platelet: Array  # (N,) bool
     activation: Array  # (N,) in [0, 1]; 1 = activated platelet
