@@ -14,7 +14,11 @@ density rises on approach. Where the density does not follow the packing (the co
 continuity equation, ``scene.Numerics``) fluid particles were seen to pass through the
 four dummy layers of the vessel. ``reflect`` makes the wall surface impermeable whatever
 the pressure does: a fluid particle whose drift took it across the surface is mirrored
-back and its normal velocity reversed.
+back and loses its normal velocity (an inelastic contact). Reversing that velocity instead
+biased the continuity equation, which then saw such a particle leave the wall at every
+step: a platelet that its springs held on the surface at dx = 1 um lost density every step
+(1019 to 713 kg/m^3 in 0.35 ms), its tension pulled it harder into the wall, and the step
+went faster than sound at t = 2.4 ms. Stopped instead, it sat on the surface at 1013 kg/m^3.
 """
 
 from __future__ import annotations
@@ -42,11 +46,11 @@ def mean_velocity(bsum: Array, fallback: Array) -> Array:
 
 
 def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
-    """Mirror the ``mobile`` particles that crossed y = y_lo or y = y_hi back into the channel."""
+    """Mirror the ``mobile`` particles that crossed y = y_lo or y = y_hi back, normal velocity 0."""
     y, vy = x[:, 1], v[:, 1]
     below, above = mobile & (y < y_lo), mobile & (y > y_hi)
     y = jnp.where(below, 2 * y_lo - y, jnp.where(above, 2 * y_hi - y, y))
-    vy = jnp.where(below | above, -vy, vy)
+    vy = jnp.where(below | above, 0.0, vy)
     return x.at[:, 1].set(y), v.at[:, 1].set(vy)
 
 

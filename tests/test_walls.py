@@ -10,13 +10,13 @@ from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
 
 
-def test_reflect_mirrors_only_mobile_particles_that_crossed():
+def test_reflect_mirrors_only_mobile_particles_that_crossed_and_stops_them():
     x = jnp.asarray([[0.0, -0.2], [1.0, 0.5], [2.0, 10.3], [3.0, -0.4], [4.0, 9.9]])
     v = jnp.asarray([[1.0, -2.0], [1.0, -2.0], [1.0, 3.0], [1.0, -2.0], [1.0, 3.0]])
     mobile = jnp.asarray([True, True, True, False, True])
     x1, v1 = walls.reflect(x, v, mobile, 0.0, 10.0)
     np.testing.assert_allclose(np.asarray(x1[:, 1]), [0.2, 0.5, 9.7, -0.4, 9.9])
-    np.testing.assert_allclose(np.asarray(v1[:, 1]), [2.0, -2.0, -3.0, -2.0, 3.0])
+    np.testing.assert_allclose(np.asarray(v1[:, 1]), [0.0, -2.0, 0.0, -2.0, 3.0])
     np.testing.assert_array_equal(np.asarray(x1[:, 0]), np.asarray(x[:, 0]))
     np.testing.assert_array_equal(np.asarray(v1[:, 0]), np.asarray(v[:, 0]))
 
