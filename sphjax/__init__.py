@@ -26,7 +26,6 @@ from sphjax.scene import (  # noqa: E402
     Scales,
     Scene,
     SceneError,
-    SpringLengthWarning,
 )
 from sphjax.simulation import NonFiniteError, Simulation, build  # noqa: E402
 from sphjax.state import Params, State  # noqa: E402
@@ -44,7 +43,6 @@ __all__ = [
     "Scene",
     "SceneError",
     "Simulation",
-    "SpringLengthWarning",
     "State",
     "build",
     "config",

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from dataclasses import dataclass, field
 
 from sphjax import kernels
@@ -210,10 +209,6 @@ def _tiles(name: str, extent: float, dx: float) -> None:
         )
 
 
-class SpringLengthWarning(UserWarning):
-    """The platelet springs' rest length is several particle spacings (see ``validate``)."""
-
-
 def validate(scene: Scene) -> None:
     """Raise SceneError for anything that cannot be simulated as given."""
     g, n, f = scene.geometry, scene.numerics, scene.fluid
@@ -287,17 +282,6 @@ def validate(scene: Scene) -> None:
             raise SceneError(f"{name} must be finite and >= 0, got {value!r}")
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
-    if scene.platelets is not None and float(p.r0) > 1.5 * n.dx:
-        warnings.warn(
-            f"the spring length r0 = {float(p.r0):g} m is {float(p.r0) / n.dx:g} spacings dx: "
-            "platelets a spacing apart start on springs compressed to "
-            f"{n.dx / float(p.r0):.0%} of their length. The vessel with the paper's r0 = 2 um "
-            "at dx = 1 um stopped with Mach > 1 within 1-3 ms at the edges of the injury "
-            "(2.6 ms at dt = 4e-7 s); with r0, d_ad and d_ag halved it ran through the 12 ms "
-            "tried. For long runs use dx >= r0 (e.g. dx = 2 um, --quick)",
-            SpringLengthWarning,
-            stacklevel=4,
-        )
     if n.dt is not None and not n.force:
         for name, limit in limits(scene).items():
             if n.dt > limit * (1 + 1e-9):

@@ -1,10 +1,7 @@
 """Bad input is refused with a message that says what to change."""
 
-import warnings
-
 import pytest
 
-import sphjax
 from sphjax import scenes
 from sphjax.scene import SceneError
 
@@ -51,13 +48,3 @@ def test_paper_defaults():
     assert s.dt == 5e-7 and s.numerics.dx == 1e-6
     assert float(s.params.K_ad) == 9e9 and float(s.params.K_ag) == 4.5e9
     assert float(s.params.inlet_velocity) == pytest.approx(0.01 * 1e-6 / 20e-6)
-
-
-def test_springs_longer_than_the_spacing_warn():
-    # the paper's r0 = 2 um at its dx = 1 um: springs start compressed to half their length
-    with pytest.warns(sphjax.SpringLengthWarning, match="r0 = 2e-06 m is 2 spacings"):
-        scenes.vessel(re=0.01)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", sphjax.SpringLengthWarning)
-        scenes.vessel(re=0.01, dx=2e-6, dt=None)  # r0 = dx: no warning
-        scenes.vessel(re=0.01, platelet_fraction=None)  # no platelets, no springs

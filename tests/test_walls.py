@@ -61,3 +61,24 @@ def test_density_tracks_the_packing_as_the_thrombus_forms(t_end):
     y = np.asarray(s.x)[plasma, 1] - sim.layout.y_lo
     assert np.minimum(y, scene.geometry.width - y).min() > 0.01 * scene.numerics.dx
     assert int(np.asarray(s.activation)[fl].sum()) > 0  # a thrombus did form
+
+
+def test_a_platelet_held_on_the_wall_keeps_its_density():
+    # At the paper's dx = 1 um the adhesion springs of ~11 injured-wall particles (r0 = 2 dx)
+    # sum to a pull whose rest point lies on the wall surface, so platelets of the first rows
+    # are held there and the reflection acts on them every step. When it reversed their
+    # normal velocity, continuity saw them leave the wall at every step: the platelet that
+    # starts at (74.5, 4.5) um expanded to 713 kg/m^3 and the run stopped with Mach > 1 at
+    # step 4,832. Stopped instead of reversed, it rests on the surface and every fluid
+    # density stays within 3 delta of rho0 (delta = 1 %, the variation c0 is chosen for).
+    scene = scenes.vessel(re=0.01, reserve_columns=12)
+    sim = build(scene)
+    params = sim.params()
+    carry = sim.advance(sim.init(params), params, 5000)
+    s = carry.state
+    fl = np.asarray(s.kind) == FLUID
+    y = np.asarray(s.x)[:, 1] - sim.layout.y_lo
+    on_wall = fl & np.asarray(s.platelet) & (y < 0.01 * scene.numerics.dx)
+    assert on_wall.any()  # the case is exercised: a platelet rests on the surface
+    rho = np.asarray(s.rho)[fl] / scene.fluid.rho0
+    assert np.abs(rho - 1.0).max() < 3 * scene.fluid.delta, (rho.min(), rho.max())

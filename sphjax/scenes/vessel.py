@@ -47,10 +47,10 @@ def vessel(
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
     ``"uniform"``, which disorders the particles near the walls (``Geometry``).
     ``density_diffusion``: delta of the delta-SPH density diffusion (``fluid.pair_pass``),
-    off by default. Without it, a plasma particle pinned on the upper wall surface next to
-    the outlet lost density (987 -> 875 kg/m^3 in 0.008 s), its tension held it on the wall,
-    the outlet buffer drained, and Re 0.02 at dx = 2 um stopped with Mach > 1 at t = 0.30 s.
-    With delta = 0.01 the same restart runs on, staying above 998 kg/m^3 there. But the term
+    off by default. It was a remedy for a plasma particle that lost density on the upper
+    wall surface next to the outlet (987 -> 875 kg/m^3 in 0.008 s) until Re 0.02 at
+    dx = 2 um stopped at t = 0.30 s; the cause was the wall's reflection (``walls``), and
+    since that was fixed the same restart runs on without diffusion. The term also
     lets the density drift from the packing (summation over continuity density up to 1.029
     within 0.02 s with platelets at delta = 0.01, 1.040 at 0.1, against 1.001 without;
     tests/test_walls.py allows 1.021), and the flux falls slightly behind the inlet's:
