@@ -178,7 +178,9 @@ def limits(scene: Scene) -> dict[str, float]:
     acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
     spring 0.08 / sqrt(K_max): measured, not the single-oscillator omega dt < 2. The
     vessel with many bonds per platelet and springs that vanish abruptly at d went
-    unstable at omega dt = 0.11 and was stable at 0.087 (experiments/stability.py).
+    unstable at omega dt = 0.11 and was stable at 0.087 (experiments/stability.py). That
+    was measured before the fix to ``walls.reflect``; with it, omega dt = 0.16 ran stably,
+    so the limit is conservative until the sweep is re-run.
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
