@@ -26,9 +26,9 @@ from sphjax.state import FLUID
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
-def cluster_sizes(x: np.ndarray, d: float) -> np.ndarray:
-    """Sizes of the connected components of points linked by distances <= d."""
-    parent = np.arange(len(x))
+def cluster_sizes(close: np.ndarray) -> np.ndarray:
+    """Sizes of the connected components of the graph with adjacency matrix ``close``."""
+    parent = np.arange(len(close))
 
     def root(i):
         while parent[i] != i:
@@ -36,10 +36,9 @@ def cluster_sizes(x: np.ndarray, d: float) -> np.ndarray:
             i = parent[i]
         return i
 
-    close = np.linalg.norm(x[:, None] - x[None], axis=-1) <= d
     for i, j in zip(*np.nonzero(np.triu(close, 1)), strict=True):
         parent[root(i)] = root(j)
-    return np.bincount([root(i) for i in range(len(x))])
+    return np.bincount([root(i) for i in range(len(close))])
 
 
 def main() -> None:
@@ -52,8 +51,9 @@ def main() -> None:
             plate = fluid & np.asarray(lay.platelet)
             x = np.asarray(lay.x)[plate]
             d = float(scene.params.d_ag) * (1 + 1e-9)  # lattice gaps of exactly d_ag count
-            sizes = cluster_sizes(x, d)
-            near = (np.linalg.norm(x[:, None] - x[None], axis=-1) <= d).sum(1) - 1
+            close = np.linalg.norm(x[:, None] - x[None], axis=-1) <= d
+            sizes = cluster_sizes(close)
+            near = close.sum(1) - 1
             row = {
                 "dx_um": dx * 1e6,
                 "seed": seed,
