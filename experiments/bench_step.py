@@ -28,6 +28,7 @@ import numpy as np
 
 import sphjax
 from sphjax import scenes
+from sphjax.neighbors import pair_arrays
 
 
 def _timed(fn, *args):
@@ -118,15 +119,18 @@ def bench_scene(
 
 
 def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebuild_rate, split):
-    n, pairs = sim.n_particles, carry.pairs
-    real_pairs = int(np.sum(np.asarray(pairs.i) < n))
-    last = sim.advance(carry, params, n_long).pairs  # pair count after the flow has moved
-    fill = int(np.sum(np.asarray(last.i) < n)) / int(last.i.shape[0])
+    n, (i, _) = sim.n_particles, pair_arrays(carry.pairs)
+    real_pairs = int(np.sum(np.asarray(i) < n))
+    last, _ = pair_arrays(sim.advance(carry, params, n_long).pairs)  # after the flow has moved
+    fill = int(np.sum(np.asarray(last) < n)) / int(last.shape[0])
     row = {
         "case": label,
         "particles": n,
         "pairs": real_pairs,
-        "pair_capacity": int(pairs.i.shape[0]),
+        "pair_capacity": int(i.shape[0]),
+        "inner_pairs": None
+        if carry.pairs.i_in is None
+        else int(np.sum(np.asarray(carry.pairs.i_in) < n)),
         "pair_fill_after_long_run": fill,
         "kernel": scene.numerics.kernel,
         "h_ratio": scene.numerics.h_ratio,

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 
 import sphjax
 from sphjax import fit, gradients
+from sphjax.neighbors import pair_arrays
 
 NAMES = ("K_ad", "K_ag", "d_ad")
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,7 +168,7 @@ def step_profile(n: int = 20, reps: int = 10) -> dict:
         "fluid_pass_gradient": cpu_ms(fl_g, *args),
         "platelet_pass_forward": cpu_ms(pl, *args),
         "platelet_pass_gradient": cpu_ms(pl_g, *args),
-        "fluid_pairs": int(c0.pairs.i.shape[0]),
+        "fluid_pairs": int(pair_arrays(c0.pairs)[0].shape[0]),
         "platelet_pairs": int(c0.platelet_pairs.i.shape[0]),
     }
     print(json.dumps(out), flush=True)

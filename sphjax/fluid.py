@@ -178,8 +178,9 @@ def pair_pass(
             t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(inp.wall, 0.0))
         return t
 
-    def block_sums(t: dict[str, Array], i: Array, j: Array) -> Array:
-        """(N + 1, k) sums over the pairs (i, j), columns as in ``rates``."""
+    def block_sums(t: dict[str, Array], i: Array, j: Array, outer: bool) -> Array:
+        """(N + 1, k) sums over the pairs (i, j), columns as in ``rates``; without the wall
+        and boundary terms unless ``outer``."""
         n1 = t["x"].shape[0]
 
         def a(name):
@@ -203,7 +204,7 @@ def pair_pass(
         # Morris viscosity, per unit mass of the partner
         va, vb = a("v"), b("v")
         dvv = va - vb
-        if "d" in t:  # no slip at the wall surface (Morris et al. 1997)
+        if "d" in t and outer:  # no slip at the wall surface (Morris et al. 1997)
             with jax.named_scope("walls"):
                 w_a, w_b = a("wall"), b("wall")
                 ratio = jnp.where(
@@ -226,7 +227,7 @@ def pair_pass(
             div_a, div_b = div_a - spread, div_b + spread
         cols_a = [b("m")[:, None] * force, (vol_b * div_a)[:, None]]
         cols_b = [-a("m")[:, None] * force, (vol_a * div_b)[:, None]]
-        if boundaries:  # extrapolation sums, fed by source particles only
+        if boundaries and outer:  # extrapolation sums, fed by source particles only
             wb, wa = w * b("source"), w * a("source")  # a receives from b, b from a
             cols_a += [
                 wb[:, None],
@@ -241,9 +242,11 @@ def pair_pass(
                 wa[:, None] * va,
             ]
         if "L" in t:
-            outer = -f[:, None] * jnp.stack([dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1)
-            cols_a.append(vol_b[:, None] * outer)
-            cols_b.append(vol_a[:, None] * outer)
+            moment_ab = -f[:, None] * jnp.stack(
+                [dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1
+            )
+            cols_a.append(vol_b[:, None] * moment_ab)
+            cols_b.append(vol_a[:, None] * moment_ab)
         if diffusion:  # sum_b V_b (rho_b - rho_a) grad_a W_ab, the same for b
             cols_a.append((vol_b * (rho_b - rho_a))[:, None] * grad)
             cols_b.append((vol_a * (rho_b - rho_a))[:, None] * grad)
@@ -251,26 +254,38 @@ def pair_pass(
         out = jax.ops.segment_sum(ca, i, n1, indices_are_sorted=True)  # i is sorted
         return out.at[j].add(cb, mode="promise_in_bounds")
 
+    def sums(t: dict[str, Array], i: Array, j: Array, outer: bool, k: int) -> Array:
+        """``block_sums`` over all pairs, ``block`` at a time."""
+        n1, count = t["x"].shape[0], i.shape[0]
+        if block <= 0 or count <= block:
+            return block_sums(t, i, j, outer)
+        blocks = -(-count // block)
+        fill = jnp.full(blocks * block - count, n1 - 1, i.dtype)
+        ii = jnp.concatenate([i, fill]).reshape(blocks, block)
+        jj = jnp.concatenate([j, fill]).reshape(blocks, block)
+
+        def add(acc, ij):
+            return acc + block_sums(t, *ij, outer), None
+
+        out, _ = jax.lax.scan(add, jnp.zeros((n1, k), t["x"].dtype), (ii, jj))
+        return out
+
     # columns: acc (2), drho, [bsum (6)], [moment (3)], [grad_rho (2)]
     moment_at = 9 if boundaries else 3
 
-    def rates(inp: PassInput, i: Array, j: Array) -> Rates:
-        n, count = inp.x.shape[0], i.shape[0]
+    def rates(inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
+        """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
+        (``neighbors.Pairs``), which skip the wall and boundary terms."""
+        n = inp.x.shape[0]
         t = table(inp)
         grad_at = moment_at + 3 * (inp.corr is not None)
-        if block <= 0 or count <= block:
-            out = block_sums(t, i, j)
-        else:
-            blocks = -(-count // block)
-            fill = jnp.full(blocks * block - count, n, i.dtype)
-            ii = jnp.concatenate([i, fill]).reshape(blocks, block)
-            jj = jnp.concatenate([j, fill]).reshape(blocks, block)
-            k = grad_at + 2 * bool(diffusion)
-
-            def add(acc, ij):
-                return acc + block_sums(t, *ij), None
-
-            out, _ = jax.lax.scan(add, jnp.zeros((n + 1, k), inp.x.dtype), (ii, jj))
+        k = grad_at + 2 * bool(diffusion)
+        out = sums(t, i, j, True, k)
+        if i_in is not None and i_in.shape[0]:
+            lean = sums(t, i_in, j_in, False, k - 6 * boundaries)
+            if boundaries:  # no boundary sums among inner pairs
+                lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
+            out = out + lean
         out = out[:n]
         bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
         moment = (

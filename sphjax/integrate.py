@@ -48,12 +48,13 @@ class Parts(NamedTuple):
     pair_fns: neighbors.PairListFns
     platelet_fns: platelets.PlateletFns | None
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
+    inner: Callable[[State], Array | None]  # the mask the fluid list is split by, or None
 
 
 def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
     """Build the pure ``step(carry, params) -> carry`` for a scene and its layout.
 
-    ``pair_update(fns, x, pairs) -> pairs`` replaces each pair list's own ``fns.update``
+    ``pair_update(fns, x, pairs, *mask) -> pairs`` replaces each pair list's own ``fns.update``
     (rebuild when a particle moved half a skin); a batched step passes one that takes the
     rebuild decision once for the whole batch (``sphjax.sweep``).
     """
@@ -150,7 +151,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None):
         """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added."""
         inp = pass_input(state, params)
-        r = rates(inp, pairs.i, pairs.j)
+        r = rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
         is_fluid = state.kind == FLUID
         acc = r.acc + jnp.asarray(params.body_force, dtype)
         if extra_acc is not None:
@@ -198,13 +199,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
         return state, starved | rc.starved
 
-    def own_update(fns, x, pairs):
-        return fns.update(x, pairs)
+    def inner(state: State) -> Array | None:
+        """Fluid particles: their pairs need no wall or boundary terms (``neighbors``)."""
+        return state.kind == FLUID if boundaries else None
+
+    def own_update(fns, x, pairs, *mask):
+        return fns.update(x, pairs, *mask)
 
     update = own_update if pair_update is None else pair_update
 
     def update_pairs(state, pairs, ppairs):
-        pairs = update(pair_fns, state.x, pairs)
+        pairs = update(pair_fns, state.x, pairs, inner(state))
         if pfns is not None:
             with jax.named_scope("platelet_pairs"):
                 ppairs = update(pfns, state.x, ppairs)
@@ -243,4 +248,4 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         return evaluate(evaluate(state, pairs, ppairs, params), pairs, ppairs, params)
 
     step = step_kdk if num.integrator == "kdk" else step_euler
-    return Parts(step, prime, pair_fns, pfns, fluid_pass)
+    return Parts(step, prime, pair_fns, pfns, fluid_pass, inner)

@@ -6,6 +6,12 @@ padded with ``N`` (an index past the last particle: gathers fill, scatters drop)
 scene never needs (wall-wall) are masked before they cost anything. Overflow of the jax-md
 list, of its cell list, or of the compacted capacity is sticky: the runner re-allocates and
 re-runs the chunk, so no pair is ever dropped silently.
+
+A list can be split in two at each rebuild by a per-particle mask ``inner``: pairs of two
+inner particles go to ``(i_in, j_in)``, all others to ``(i, j)``, each list with its own
+capacity. The fluid pass computes the inner pairs without the wall and boundary terms
+(``fluid.pair_pass``), which they do not need as long as both particles stay inner: a
+particle that leaves the mask between rebuilds triggers a rebuild (``needs_rebuild``).
 """
 
 from __future__ import annotations
@@ -29,6 +35,16 @@ class Pairs(NamedTuple):
     nbrs: partition.NeighborList
     overflow: Array  # () bool, sticky
     rebuilds: Array  # () int32, number of rebuilds since allocation
+    i_in: Array | None = None  # (Q,) pairs of two inner particles, padded with N; None: no split
+    j_in: Array | None = None
+    inner: Array | None = None  # (N,) bool, the mask the lists were split by
+
+
+def pair_arrays(pairs: Pairs) -> tuple[Array, Array]:
+    """All listed pairs, both lists, as one ``(i, j)``."""
+    if pairs.i_in is None:
+        return pairs.i, pairs.j
+    return jnp.concatenate([pairs.i, pairs.i_in]), jnp.concatenate([pairs.j, pairs.j_in])
 
 
 def wrap(dr: Array, period: Array, periodic: tuple[bool, ...]) -> Array:
@@ -45,10 +61,13 @@ def padded_box(extent, periodic, cutoff: float) -> np.ndarray:
 
 
 class PairListFns(NamedTuple):
+    """``allocate(x, extra_capacity=0, inner=None)``; the others take ``(x, pairs, inner=None)``,
+    ``inner`` the current mask of a split list."""
+
     allocate: Callable[..., Pairs]
-    needs_rebuild: Callable[[Array, Pairs], Array]
-    rebuild: Callable[[Array, Pairs], Pairs]
-    update: Callable[[Array, Pairs], Pairs]
+    needs_rebuild: Callable[..., Array]
+    rebuild: Callable[..., Pairs]
+    update: Callable[..., Pairs]
 
 
 def pair_list(
@@ -93,34 +112,68 @@ def pair_list(
         format=partition.Dense,
     )
 
-    def compact(idx: Array, capacity: int):
+    def listed(idx: Array, inner: Array | None):
+        """Masks of the (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""
         n = idx.shape[0]
         rows = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], idx.shape)
         keep = (idx < n) & (idx > rows)
+        if inner is None:
+            return rows, (keep,)
+        both = inner[:, None] & jnp.concatenate([inner, jnp.zeros(1, bool)])[idx]
+        return rows, (keep & ~both, keep & both)
+
+    def compact(rows: Array, idx: Array, keep: Array, capacity: int):
+        n = idx.shape[0]
         count = jnp.sum(keep)
         slot = jnp.where(keep, jnp.cumsum(keep.ravel()).reshape(idx.shape) - 1, capacity)
         i = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(rows.ravel(), mode="drop")
         j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
         return i, j, count
 
-    def allocate(x: Array, extra_capacity: int = 0) -> Pairs:
+    def lists(nbrs, inner: Array | None, capacities) -> tuple[list, Array]:
+        """The compacted lists and whether any overflowed its capacity."""
+        rows, masks = listed(nbrs.idx, inner)
+        out = [compact(rows, nbrs.idx, k, c) for k, c in zip(masks, capacities, strict=True)]
+        over = jnp.any(
+            jnp.stack([count > c for (_, _, count), c in zip(out, capacities, strict=True)])
+        )
+        return [(i, j) for i, j, _ in out], over
+
+    def pack(lists_, nbrs, over, rebuilds, inner) -> Pairs:
+        (i, j), *rest = lists_
+        i_in, j_in = rest[0] if rest else (None, None)
+        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, inner)
+
+    def allocate(x: Array, extra_capacity: int = 0, inner: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        _, _, count = compact(nbrs.idx, 1)
-        capacity = int(int(count) * pair_slack) + 16 + extra_capacity * x.shape[0]
-        i, j, _ = compact(nbrs.idx, capacity)
-        return Pairs(i, j, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0))
+        rows, masks = listed(nbrs.idx, inner)
+        extra = 16 + extra_capacity * x.shape[0]
+        capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
+        lists_, _ = lists(nbrs, inner, capacities)
+        return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), inner)
 
-    def needs_rebuild(x: Array, pairs: Pairs) -> Array:
+    def needs_rebuild(x: Array, pairs: Pairs, inner: Array | None = None) -> Array:
         dr = wrap(x - pairs.nbrs.reference_position, period, periodic)
-        return jnp.max(jnp.sum(dr**2, axis=-1)) > (0.5 * skin) ** 2
+        moved = jnp.max(jnp.sum(dr**2, axis=-1)) > (0.5 * skin) ** 2
+        if inner is None or pairs.inner is None:
+            return moved
+        return moved | jnp.any(pairs.inner & ~inner)  # a particle left the inner set
 
-    def rebuild(x: Array, pairs: Pairs) -> Pairs:
+    def rebuild(x: Array, pairs: Pairs, inner: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.update(x, pairs.nbrs)
-        i, j, count = compact(nbrs.idx, pairs.i.shape[0])
-        over = pairs.overflow | nbrs.did_buffer_overflow | (count > pairs.i.shape[0])
-        return Pairs(i, j, nbrs, over, pairs.rebuilds + 1)
+        capacities = [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
+        inner = None if pairs.i_in is None else (pairs.inner if inner is None else inner)
+        lists_, over = lists(nbrs, inner, capacities)
+        over = pairs.overflow | nbrs.did_buffer_overflow | over
+        return pack(lists_, nbrs, over, pairs.rebuilds + 1, inner)
 
-    def update(x: Array, pairs: Pairs) -> Pairs:
-        return jax.lax.cond(needs_rebuild(x, pairs), rebuild, lambda _, p: p, x, pairs)
+    def update(x: Array, pairs: Pairs, inner: Array | None = None) -> Pairs:
+        return jax.lax.cond(
+            needs_rebuild(x, pairs, inner),
+            lambda x, p: rebuild(x, p, inner),
+            lambda _, p: p,
+            x,
+            pairs,
+        )
 
     return PairListFns(allocate, needs_rebuild, rebuild, update)

@@ -56,7 +56,9 @@ class State(NamedTuple):
     rho: Array  # (N,) density, kg/m^3
     acc: Array  # (N, 2) acceleration of the last pass, m/s^2
     drho: Array  # (N,) density rate of the last pass, kg/m^3/s
-    bsum: Array  # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours
+    # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours, for the
+    # boundary particles (a fluid particle's pairs with fluid skip it: partial sums there)
+    bsum: Array
     moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
     grad_rho: Array  # (N, 2) sum_b V_b (rho_b - rho_a) grad_a W_ab (delta-SPH; else zero)
     kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE

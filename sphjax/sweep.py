@@ -50,6 +50,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from sphjax import config, io, xdmf
 from sphjax.integrate import Carry, Parts, make_step
+from sphjax.neighbors import pair_arrays
 from sphjax.platelets import list_cutoff
 from sphjax.runner import observe, pressure, progress_bar
 from sphjax.scene import Scene, SceneError, limits
@@ -147,10 +148,10 @@ def re_sweep(re: Sequence[float], **vessel_kw) -> tuple[Scene, Params]:
     return scene, stack(members, dtype)
 
 
-def batch_update(fns, x, pairs):
+def batch_update(fns, x, pairs, *mask):
     """Rebuild every member's list when any member needs it (call under vmap over AXIS)."""
-    need = jax.lax.psum(fns.needs_rebuild(x, pairs).astype(jnp.int32), AXIS) > 0
-    return jax.lax.cond(need, fns.rebuild, lambda _, p: p, x, pairs)
+    need = jax.lax.psum(fns.needs_rebuild(x, pairs, *mask).astype(jnp.int32), AXIS) > 0
+    return jax.lax.cond(need, lambda x, p: fns.rebuild(x, p, *mask), lambda _, p: p, x, pairs)
 
 
 def _broadcast(tree, b: int):
@@ -192,30 +193,38 @@ class Batched:
         parts = self.parts
 
         def make():
-            def rebuild(x_b, pairs, pp):
-                pairs = jax.vmap(parts.pair_fns.rebuild)(x_b, pairs)
+            def rebuild(states, pairs, pp):
+                inner = jax.vmap(parts.inner)(states)
+                pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, inner)
                 if parts.platelet_fns is not None:
-                    pp = jax.vmap(parts.platelet_fns.rebuild)(x_b, pp)
+                    pp = jax.vmap(parts.platelet_fns.rebuild)(states.x, pp)
                 return pairs, pp
 
             return rebuild
 
         return self._jitted("rebuild", make)
 
-    def allocate(self, x_b, extra: int = 0):
-        """Pair lists (and platelet pair lists) for a batch of positions, one capacity for all:
+    def allocate(self, states, extra: int = 0):
+        """Pair lists (and platelet pair lists) for a batch of states, one capacity for all:
         allocated on the member with the most pairs, then rebuilt for every member."""
         fns, pfns = self.parts.pair_fns, self.parts.platelet_fns
-        xs = host(x_b)
+        xs = host(states.x)
         distinct = list({x.tobytes(): k for k, x in enumerate(xs)}.values())
+
+        def one(k):
+            return jax.tree.map(lambda a: jnp.asarray(host(a)[k]), states)
+
         while True:
-            lists = {k: fns.allocate(jnp.asarray(xs[k]), extra) for k in distinct}
-            pairs = lists[max(lists, key=lambda k: lists[k].i.shape[0])]
+            lists = {
+                k: fns.allocate(jnp.asarray(xs[k]), extra, self.parts.inner(one(k)))
+                for k in distinct
+            }
+            pairs = lists[max(lists, key=lambda k: pair_arrays(lists[k])[0].shape[0])]
             pp = None
             if pfns is not None:
                 plists = {k: pfns.allocate(jnp.asarray(xs[k]), extra) for k in distinct}
                 pp = _broadcast(plists[max(plists, key=lambda k: plists[k].i.shape[0])], len(xs))
-            pairs, pp = self._rebuild_all()(jnp.asarray(xs), _broadcast(pairs, len(xs)), pp)
+            pairs, pp = self._rebuild_all()(states, _broadcast(pairs, len(xs)), pp)
             over = host(pairs.overflow) | (False if pp is None else host(pp.overflow))
             if not over.any():
                 return self.place(pairs), self.place(pp)
@@ -226,7 +235,7 @@ class Batched:
         sim = self.sim
         params_b = self.place(params_b)
         states = self._jitted("initial", lambda: jax.vmap(sim.initial_state))(params_b)
-        pairs, pp = self.allocate(states.x)
+        pairs, pp = self.allocate(states)
         prime = self._jitted("prime", lambda: jax.vmap(sim.parts.prime))
         states = prime(self.place(states), pairs, pp, params_b)
         starved = self.place(jnp.zeros(size(params_b), bool))
@@ -271,7 +280,7 @@ class Batched:
                     f"pair lists keep overflowing (extra capacity {extra} per particle): "
                     "particles are piling up in some member; reduce dt"
                 )
-            pairs, pp = self.allocate(carry.state.x, extra)
+            pairs, pp = self.allocate(carry.state, extra)
             carry = carry._replace(pairs=pairs, platelet_pairs=pp)
         starved = host(new.starved)
         if starved.any():
@@ -295,7 +304,7 @@ class Batched:
 
     def refresh(self, carry: Carry) -> Carry:
         """Rebuild every member's lists at the current positions (done at every output)."""
-        pairs, pp = self._rebuild_all()(carry.state.x, carry.pairs, carry.platelet_pairs)
+        pairs, pp = self._rebuild_all()(carry.state, carry.pairs, carry.platelet_pairs)
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
 
