@@ -48,7 +48,7 @@ class Parts(NamedTuple):
     pair_fns: neighbors.PairListFns
     platelet_fns: platelets.PlateletFns | None
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
-    inner: Callable[[State], Array | None]  # the mask the fluid list is split by, or None
+    roles: Callable[[State], Array | None]  # the roles the fluid list is split by, or None
 
 
 def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
@@ -199,9 +199,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
         return state, starved | rc.starved
 
-    def inner(state: State) -> Array | None:
-        """Fluid particles: their pairs need no wall or boundary terms (``neighbors``)."""
-        return state.kind == FLUID if boundaries else None
+    def roles(state: State) -> Array | None:
+        """Each particle's role in the fluid list (``neighbors``): pairs of two fluid
+        particles need no wall or boundary terms, and parked particles act on nothing."""
+        if not boundaries:
+            return None
+        kind = state.kind
+        return jnp.where(
+            kind == FLUID,
+            neighbors.INNER,
+            jnp.where(kind == RESERVE, neighbors.SKIP, neighbors.OUTER),
+        ).astype(jnp.int32)
 
     def own_update(fns, x, pairs, *mask):
         return fns.update(x, pairs, *mask)
@@ -209,7 +217,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     update = own_update if pair_update is None else pair_update
 
     def update_pairs(state, pairs, ppairs):
-        pairs = update(pair_fns, state.x, pairs, inner(state))
+        pairs = update(pair_fns, state.x, pairs, roles(state))
         if pfns is not None:
             with jax.named_scope("platelet_pairs"):
                 ppairs = update(pfns, state.x, ppairs)
@@ -248,4 +256,4 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         return evaluate(evaluate(state, pairs, ppairs, params), pairs, ppairs, params)
 
     step = step_kdk if num.integrator == "kdk" else step_euler
-    return Parts(step, prime, pair_fns, pfns, fluid_pass, inner)
+    return Parts(step, prime, pair_fns, pfns, fluid_pass, roles)

@@ -7,11 +7,13 @@ scene never needs (wall-wall) are masked before they cost anything. Overflow of 
 list, of its cell list, or of the compacted capacity is sticky: the runner re-allocates and
 re-runs the chunk, so no pair is ever dropped silently.
 
-A list can be split in two at each rebuild by a per-particle mask ``inner``: pairs of two
-inner particles go to ``(i_in, j_in)``, all others to ``(i, j)``, each list with its own
-capacity. The fluid pass computes the inner pairs without the wall and boundary terms
-(``fluid.pair_pass``), which they do not need as long as both particles stay inner: a
-particle that leaves the mask between rebuilds triggers a rebuild (``needs_rebuild``).
+A list can be split at each rebuild by a per-particle ``role``: pairs of two ``INNER``
+particles go to ``(i_in, j_in)``, pairs with a ``SKIP`` particle nowhere, all others to
+``(i, j)``, each list with its own capacity. The fluid pass computes the inner pairs
+without the wall and boundary terms (``fluid.pair_pass``), which they do not need, and
+parked particles act on nothing; this holds as long as no particle leaves the role
+``INNER`` or ``SKIP`` it had at the last rebuild, so one that does triggers a rebuild
+(``needs_rebuild``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from jax_md import partition, space
 
 Array = jnp.ndarray
+SKIP, OUTER, INNER = 0, 1, 2  # roles of a particle in a split list
 
 
 class Pairs(NamedTuple):
@@ -35,9 +38,9 @@ class Pairs(NamedTuple):
     nbrs: partition.NeighborList
     overflow: Array  # () bool, sticky
     rebuilds: Array  # () int32, number of rebuilds since allocation
-    i_in: Array | None = None  # (Q,) pairs of two inner particles, padded with N; None: no split
+    i_in: Array | None = None  # (Q,) pairs of two INNER particles, padded with N; None: no split
     j_in: Array | None = None
-    inner: Array | None = None  # (N,) bool, the mask the lists were split by
+    role: Array | None = None  # (N,) int32, the roles the lists were split by
 
 
 def pair_arrays(pairs: Pairs) -> tuple[Array, Array]:
@@ -61,8 +64,8 @@ def padded_box(extent, periodic, cutoff: float) -> np.ndarray:
 
 
 class PairListFns(NamedTuple):
-    """``allocate(x, extra_capacity=0, inner=None)``; the others take ``(x, pairs, inner=None)``,
-    ``inner`` the current mask of a split list."""
+    """``allocate(x, extra_capacity=0, role=None)``; the others take ``(x, pairs, role=None)``,
+    ``role`` the particles' current roles for a split list (None: no split)."""
 
     allocate: Callable[..., Pairs]
     needs_rebuild: Callable[..., Array]
@@ -112,14 +115,16 @@ def pair_list(
         format=partition.Dense,
     )
 
-    def listed(idx: Array, inner: Array | None):
+    def listed(idx: Array, role: Array | None):
         """Masks of the (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""
         n = idx.shape[0]
         rows = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], idx.shape)
         keep = (idx < n) & (idx > rows)
-        if inner is None:
+        if role is None:
             return rows, (keep,)
-        both = inner[:, None] & jnp.concatenate([inner, jnp.zeros(1, bool)])[idx]
+        ra, rb = role[:, None], jnp.concatenate([role, jnp.full(1, SKIP, role.dtype)])[idx]
+        keep = keep & (ra != SKIP) & (rb != SKIP)
+        both = (ra == INNER) & (rb == INNER)
         return rows, (keep & ~both, keep & both)
 
     def compact(rows: Array, idx: Array, keep: Array, capacity: int):
@@ -130,47 +135,48 @@ def pair_list(
         j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
         return i, j, count
 
-    def lists(nbrs, inner: Array | None, capacities) -> tuple[list, Array]:
+    def lists(nbrs, role: Array | None, capacities) -> tuple[list, Array]:
         """The compacted lists and whether any overflowed its capacity."""
-        rows, masks = listed(nbrs.idx, inner)
+        rows, masks = listed(nbrs.idx, role)
         out = [compact(rows, nbrs.idx, k, c) for k, c in zip(masks, capacities, strict=True)]
         over = jnp.any(
             jnp.stack([count > c for (_, _, count), c in zip(out, capacities, strict=True)])
         )
         return [(i, j) for i, j, _ in out], over
 
-    def pack(lists_, nbrs, over, rebuilds, inner) -> Pairs:
+    def pack(lists_, nbrs, over, rebuilds, role) -> Pairs:
         (i, j), *rest = lists_
         i_in, j_in = rest[0] if rest else (None, None)
-        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, inner)
+        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role)
 
-    def allocate(x: Array, extra_capacity: int = 0, inner: Array | None = None) -> Pairs:
+    def allocate(x: Array, extra_capacity: int = 0, role: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        rows, masks = listed(nbrs.idx, inner)
+        rows, masks = listed(nbrs.idx, role)
         extra = 16 + extra_capacity * x.shape[0]
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
-        lists_, _ = lists(nbrs, inner, capacities)
-        return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), inner)
+        lists_, _ = lists(nbrs, role, capacities)
+        return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), role)
 
-    def needs_rebuild(x: Array, pairs: Pairs, inner: Array | None = None) -> Array:
+    def needs_rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Array:
         dr = wrap(x - pairs.nbrs.reference_position, period, periodic)
         moved = jnp.max(jnp.sum(dr**2, axis=-1)) > (0.5 * skin) ** 2
-        if inner is None or pairs.inner is None:
+        if role is None or pairs.role is None:
             return moved
-        return moved | jnp.any(pairs.inner & ~inner)  # a particle left the inner set
+        left = (pairs.role != OUTER) & (role != pairs.role)  # left INNER or SKIP
+        return moved | jnp.any(left)
 
-    def rebuild(x: Array, pairs: Pairs, inner: Array | None = None) -> Pairs:
+    def rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.update(x, pairs.nbrs)
         capacities = [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
-        inner = None if pairs.i_in is None else (pairs.inner if inner is None else inner)
-        lists_, over = lists(nbrs, inner, capacities)
+        role = None if pairs.i_in is None else (pairs.role if role is None else role)
+        lists_, over = lists(nbrs, role, capacities)
         over = pairs.overflow | nbrs.did_buffer_overflow | over
-        return pack(lists_, nbrs, over, pairs.rebuilds + 1, inner)
+        return pack(lists_, nbrs, over, pairs.rebuilds + 1, role)
 
-    def update(x: Array, pairs: Pairs, inner: Array | None = None) -> Pairs:
+    def update(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
         return jax.lax.cond(
-            needs_rebuild(x, pairs, inner),
-            lambda x, p: rebuild(x, p, inner),
+            needs_rebuild(x, pairs, role),
+            lambda x, p: rebuild(x, p, role),
             lambda _, p: p,
             x,
             pairs,

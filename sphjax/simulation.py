@@ -81,7 +81,7 @@ class Simulation:
         return initial_state(self.scene, self.layout, params, self.dtype)
 
     def allocate(self, state: State, extra: int = 0):
-        pairs = self.parts.pair_fns.allocate(state.x, extra, self.parts.inner(state))
+        pairs = self.parts.pair_fns.allocate(state.x, extra, self.parts.roles(state))
         pp = None
         if self.parts.platelet_fns is not None:
             pp = self.parts.platelet_fns.allocate(state.x, extra)

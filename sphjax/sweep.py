@@ -194,8 +194,8 @@ class Batched:
 
         def make():
             def rebuild(states, pairs, pp):
-                inner = jax.vmap(parts.inner)(states)
-                pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, inner)
+                roles = jax.vmap(parts.roles)(states)
+                pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, roles)
                 if parts.platelet_fns is not None:
                     pp = jax.vmap(parts.platelet_fns.rebuild)(states.x, pp)
                 return pairs, pp
@@ -216,7 +216,7 @@ class Batched:
 
         while True:
             lists = {
-                k: fns.allocate(jnp.asarray(xs[k]), extra, self.parts.inner(one(k)))
+                k: fns.allocate(jnp.asarray(xs[k]), extra, self.parts.roles(one(k)))
                 for k in distinct
             }
             pairs = lists[max(lists, key=lambda k: pair_arrays(lists[k])[0].shape[0])]

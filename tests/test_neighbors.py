@@ -6,7 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from sphjax import build, scenes
-from sphjax.neighbors import Pairs, pair_arrays, wrap
+from sphjax.neighbors import OUTER, Pairs, pair_arrays, wrap
+from sphjax.state import FLUID, RESERVE, WALL
 
 
 def brute_pairs(x, extent, periodic, cutoff, exclude):
@@ -59,10 +60,11 @@ def test_overflow_is_detected_and_the_chunk_rerun():
     np.testing.assert_allclose(np.asarray(out.state.v), np.asarray(reference.state.v), atol=1e-15)
 
 
-def test_a_split_list_holds_the_same_pairs_and_rebuilds_when_a_particle_leaves_the_fluid():
-    """The vessel's list splits off pairs of two fluid particles; together the two lists are
-    the brute-force pair set, and an inner particle that turns into a boundary particle
-    (a fluid particle that enters the outlet buffer) forces a rebuild."""
+def test_a_split_list_holds_the_same_pairs_and_rebuilds_when_a_particle_changes_role():
+    """The vessel's list splits off pairs of two fluid particles and leaves out the parked
+    particles; together the two lists are the brute-force pair set without the parked
+    particles, and an inner particle that turns into a boundary particle (a fluid particle
+    that enters the outlet buffer) forces a rebuild."""
     scene = scenes.vessel(re=0.02, dx=2e-6, dt=None)
     sim = build(scene)
     params = sim.params()
@@ -70,38 +72,41 @@ def test_a_split_list_holds_the_same_pairs_and_rebuilds_when_a_particle_leaves_t
     state, pairs = carry.state, carry.pairs
     x, kind = np.asarray(state.x), np.asarray(state.kind)
     assert pairs.i_in is not None and pairs.i_in.shape[0] > pairs.i.shape[0]
-    exclude = kind == 1
-    want = brute_pairs(x, sim.layout.extent, np.zeros(2, bool), scene.cutoff, exclude)
-    both = pairs._replace(i=pair_arrays(pairs)[0], j=pair_arrays(pairs)[1])
-    got = listed_pairs(both, x, sim.layout.extent, (False, False), scene.cutoff)
+    want = brute_pairs(x, sim.layout.extent, np.zeros(2, bool), scene.cutoff, kind == WALL)
+    want = {(a, b) for a, b in want if RESERVE not in (kind[a], kind[b])}
+    i, j = pair_arrays(pairs)
+    got = listed_pairs(pairs._replace(i=i, j=j), x, sim.layout.extent, (False, False), scene.cutoff)
     assert got == want
     n = len(x)
     i_in, j_in = np.asarray(pairs.i_in), np.asarray(pairs.j_in)
     live = i_in < n
-    assert np.all(kind[i_in[live]] == 0) and np.all(kind[j_in[live]] == 0)
-    fns, inner = sim.parts.pair_fns, sim.parts.inner(state)
-    assert not bool(fns.needs_rebuild(state.x, pairs, inner))
+    assert np.all(kind[i_in[live]] == FLUID) and np.all(kind[j_in[live]] == FLUID)
+    fns, role = sim.parts.pair_fns, sim.parts.roles(state)
+    assert not bool(fns.needs_rebuild(state.x, pairs, role))
     leaving = int(i_in[0])
-    assert bool(fns.needs_rebuild(state.x, pairs, inner.at[leaving].set(False)))
-    rebuilt = fns.rebuild(state.x, pairs, inner.at[leaving].set(False))
-    assert leaving not in set(np.asarray(rebuilt.i_in).tolist())
+    changed = role.at[leaving].set(OUTER)
+    assert bool(fns.needs_rebuild(state.x, pairs, changed))
+    assert leaving not in set(np.asarray(fns.rebuild(state.x, pairs, changed).i_in).tolist())
 
 
-def test_the_split_pass_gives_the_rates_of_one_list():
-    """Inner pairs skip the wall and boundary terms: the rates of the split lists equal those
-    of all pairs in one list to round-off, and so do the boundary sums where they are used
-    (the particles that are not fluid)."""
+def test_the_split_pass_gives_the_rates_of_all_pairs():
+    """Inner pairs skip the wall and boundary terms and parked particles are in no pair: the
+    rates equal those of all pairs in one list to round-off, and so do the boundary sums
+    where they are used (boundary particles). Parked particles take no rates."""
     scene = scenes.vessel(re=0.02, dx=2e-6, dt=None)
     sim = build(scene)
     params = sim.params()
     carry = sim.advance(sim.init(params), params, 20)
-    i, j = pair_arrays(carry.pairs)
-    one = carry.pairs._replace(i=i, j=j, i_in=None, j_in=None, inner=None)
+    every = sim.parts.pair_fns.allocate(carry.state.x)  # one list, parked particles too
+    assert every.i_in is None
     split = sim.parts.fluid_pass(carry.state, carry.pairs, params)
-    whole = sim.parts.fluid_pass(carry.state, one, params)
-    boundary = np.asarray(carry.state.kind) != 0
+    whole = sim.parts.fluid_pass(carry.state, every, params)
+    kind = np.asarray(carry.state.kind)
+    used = kind != RESERVE
+    boundary = used & (kind != FLUID)
     for name in ("acc", "drho", "bsum", "moment", "v", "rho"):
         a, b = np.asarray(getattr(split, name)), np.asarray(getattr(whole, name))
-        if name == "bsum":
-            a, b = a[boundary], b[boundary]
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)), err_msg=name)
+        rows = boundary if name == "bsum" else used
+        np.testing.assert_allclose(
+            a[rows], b[rows], rtol=0, atol=1e-12 * np.max(np.abs(b)), err_msg=name
+        )
