@@ -16,7 +16,9 @@ time nu t / width^2 (ours: nu = 1e-6 m^2/s, width = 1 mm, so its t_end = our t /
 run time is its timed loop (its compile excluded likewise).
 
 The ``comparison`` block of the JSON puts the two codes side by side, from the same run:
-per particle-step at each resolution (sphjax's default settings: cubic, kdk, float64), and
+per particle-step at each resolution (sphjax's default settings: cubic, kdk, float64; each
+code's step timed as the difference of a long and a short loop, so that neither carries
+its per-call overhead), and
 for each error level JAX-SPH reaches, its wall time over sphjax's wall time to the same
 error. sphjax's time is read off its Pareto front (the points no other setting beats in
 both error and time), interpolated linearly in log error - log time between neighbouring
@@ -35,9 +37,22 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from bench_step import per_iteration
+
+from sphjax import build, scenes
 from sphjax.validate import validate
 
 KERNELS = {"cubic": 1.3, "wendland": 2.0}
+
+
+def step_ms(case: str, resolution: int, **numerics) -> float:
+    """ms per step as the difference of a long and a short loop, the way the peer's step is
+    timed (per-call overhead and compilation cancel)."""
+    sim = build(scenes.SCENES[case](resolution, **numerics))
+    params = sim.params()
+    carry = sim.init(params)
+    wall, _ = per_iteration(lambda n: sim.advance(carry, params, n).state.x, 50, 450, 3)
+    return 1e3 * wall
 
 
 def ours(cases, resolutions, t, precisions):
@@ -78,6 +93,10 @@ def ours(cases, resolutions, t, precisions):
                             "ms_per_step": 1e3 * r["wall_s"] / max(r["steps"] - 1, 1),
                         }
                         row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
+                        settings = {"integrator": integrator, "kernel": kernel, "dtype": dtype}
+                        if case == "poiseuille" and settings == DEFAULT:
+                            ms = step_ms(case, res, h_ratio=h_ratio, **settings)
+                            row["ms_per_step_loop_diff"] = ms
                         print(json.dumps(row), flush=True)
                         yield row
 
@@ -152,15 +171,14 @@ def comparison(rows) -> dict:
             if r["resolution"] == p["resolution"] and all(r[k] == v for k, v in DEFAULT.items())
         ]
         if mine:
+            us = 1e3 * mine[0]["ms_per_step_loop_diff"] / mine[0]["particles"]
             per_step.append(
                 {
                     "resolution": p["resolution"],
                     "particles": [mine[0]["particles"], p["particles"]],
-                    "us_per_particle_step": [
-                        mine[0]["us_per_particle_step"],
-                        p["us_per_particle_step"],
-                    ],
-                    "ratio": p["us_per_particle_step"] / mine[0]["us_per_particle_step"],
+                    "us_per_particle_step": [us, p["us_per_particle_step"]],
+                    "ratio": p["us_per_particle_step"] / us,
+                    "method": "both: difference of a long and a short timed loop",
                 }
             )
         good = [r for r in ours if r["l2_rel"] <= p["l2_rel"]]

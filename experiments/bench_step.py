@@ -178,7 +178,7 @@ def cases(which: set[str]):
             (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
             for k in (0.2, 0.3)
         ]
-    if "block" in which:  # pairs per block of the pair pass (default 4096; 0 = all at once)
+    if "block" in which:  # most pairs per block of the pair pass (default 32768; 0 = all at once)
         out += [
             (
                 f"vessel dx=1um, platelets, pair_block {b}",
@@ -186,7 +186,7 @@ def cases(which: set[str]):
                 40,
                 240,
             )
-            for b in (0, 2048, 8192)
+            for b in (0, 4096, 16384)
         ]
     return out
 

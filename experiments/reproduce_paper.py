@@ -71,7 +71,7 @@ class Run:
     def check_setup(self, resuming: bool, setup: list) -> None:
         """Refuse to resume a run directory written with another scene."""
         path, text = self.out / "scene.json", io.scene_json(self.scene)
-        if resuming and path.exists() and json.loads(path.read_text()) != json.loads(text):
+        if resuming and path.exists() and not io.same_scene(path, self.scene):
             raise SystemExit(
                 f"{self.out} holds a run of another scene ({path}): resume it with the "
                 f"options it was started with, or give another --root"
@@ -188,7 +188,7 @@ def summarise(root: Path, re: float) -> dict | None:
         "re": re,
         "inlet_velocity_m_s": float(scene.params.inlet_velocity),
         "dx_m": scene.numerics.dx,
-        "dt_s": scene.dt,
+        "dt_s": rows[-1]["t"] / max(rows[-1]["step"], 1),  # the run's, not today's default
         "particles": len(layout(scene).x),
         "t_reached_s": rows[-1]["t"],
         "steps": rows[-1]["step"],

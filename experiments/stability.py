@@ -21,12 +21,13 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 import sphjax  # noqa: F401  (float64)
 from sphjax import analytic, scenes
-from sphjax.scene import Fluid, limits
+from sphjax.scene import SPRING_OMEGA_DT, Fluid, limits
 from sphjax.simulation import NonFiniteError, build
 from sphjax.state import FLUID, RESERVE, WALL
 
@@ -240,7 +241,7 @@ def h_sweep() -> None:
 
 
 SPRINGS = [1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 3e12, 1e13, 3e13, 1e14]
-SPRINGS_FINE = [2e10, 3e10, 5e10]  # between the last stable and the first unstable K
+SPRINGS_FINE = [2e10, 3e10, 5e10, 2e11, 3e11, 5e11]  # around the stability boundary
 
 
 def spring_sweep(ks=tuple(SPRINGS), steps: int = 1000, chunk: int = 50) -> None:
@@ -254,7 +255,12 @@ def spring_sweep(ks=tuple(SPRINGS), steps: int = 1000, chunk: int = 50) -> None:
     """
     scene = short_vessel()
     sim = build(scene)
-    run = sim._advance()  # the guard-free chunk: this sweep classifies blow-ups itself
+    # the guard-free chunk (``Simulation.advance`` stops stepping an unsound state, which
+    # would freeze a fast but bounded oscillation): this sweep classifies blow-ups itself
+    run = jax.jit(
+        lambda c, p, n: jax.lax.fori_loop(0, n, lambda _, c: sim.parts.step(c, p), c),
+        static_argnums=2,
+    )
     plate = np.asarray(sim.layout.platelet)
     d_ad = float(scene.params.d_ad)
     old = load("spring")
@@ -282,7 +288,7 @@ def spring_sweep(ks=tuple(SPRINGS), steps: int = 1000, chunk: int = 50) -> None:
             "step": int(carry.state.step),
             "platelet_speed_max": speed_max,
             "mach_max": speed_max / scene.c0,
-            "spring_limit_factor": float(PAPER_DT / (0.25 / np.sqrt(k))),
+            "spring_limit_factor": float(PAPER_DT / (SPRING_OMEGA_DT / np.sqrt(k))),
         }
         rows.append(row)
         print(row, flush=True)
@@ -404,7 +410,7 @@ def summary(parts: dict) -> dict:
         bad = [r for r in rows if r["status"] != "stable"]
         mach = [r for r in ok if r["mach_max"] >= 1]
         out["spring"] = {
-            "limit": "spring 0.25/sqrt(K) (omega dt = 0.25)",
+            "limit": f"spring {SPRING_OMEGA_DT}/sqrt(K) (omega dt = {SPRING_OMEGA_DT})",
             "K_stable_max": max(r["K_ad"] for r in ok) if ok else None,
             "K_unstable_min": min(r["K_ad"] for r in bad) if bad else None,
             "omega_dt_stable_max": max(r["omega_dt"] for r in ok) if ok else None,
@@ -515,7 +521,9 @@ def report() -> None:
                 color="tab:green" if r["status"] == "stable" else "tab:red",
             )
         ax.axhline(1.0, color="k", lw=0.8, ls=":")
-        ax.axvline((0.25 / PAPER_DT) ** 2, color="tab:blue", lw=0.8, label="spring limit")
+        ax.axvline(
+            (SPRING_OMEGA_DT / PAPER_DT) ** 2, color="tab:blue", lw=0.8, label="spring limit"
+        )
         ax.axvline((2 / PAPER_DT) ** 2, color="tab:purple", lw=0.8, label="omega dt = 2")
         ax.set_xlabel("K_ad (1/s^2), K_ag = K_ad / 2, dt = 5e-7 s")
         ax.set_ylabel("max platelet speed / c0")

@@ -115,7 +115,7 @@ def pair_pass(
     boundaries: bool = True,
     beta_max: float = 8.0,
     corrected_continuity: bool = False,
-    block: int = 4096,
+    block: int = 32768,
     diffusion: float = 0.0,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
@@ -145,10 +145,16 @@ def pair_pass(
     Everything a pair needs of a particle that takes a division (p / rho^2, 1 / rho, V = m /
     rho, 1 / d) is formed once per particle, in a table with one extra row at index N for
     the padding pairs: they pair that row with itself, which has no mass and feeds nothing,
-    and their sums land in the extra row, which is dropped. The pairs are taken ``block``
-    at a time (a scan; 0 = all at once), so that the per-pair temporaries of a block stay
-    in cache: on a CPU this made the vessel's pass 1.5x faster than one sweep over all
-    pairs (experiments/bench_step.py).
+    and their sums land in the extra row, which is dropped. The pairs are taken in equal
+    blocks of at most ``block`` (a scan; 0 = all at once), so that the per-pair temporaries
+    of a large list stay in cache: on a CPU, blocks of up to 32,768 made the 16,384-particle
+    Taylor-Green step 1.2x faster than one sweep, and cost the vessel's ~100,000 pairs
+    nothing against one sweep (experiments/bench_step.py).
+
+    ``rates`` takes the pairs of a split list (``neighbors``) in two such passes: the inner
+    pairs, of two fluid particles, without the wall and boundary terms, which vanish or go
+    unused for them (the boundary sums are read for boundary particles only); in the vessel
+    at dx = 1 um they are three quarters of the pairs, at 55 % of the cost per pair.
     """
 
     def table(inp: PassInput) -> dict[str, Array]:
@@ -260,9 +266,10 @@ def pair_pass(
         if block <= 0 or count <= block:
             return block_sums(t, i, j, outer)
         blocks = -(-count // block)
-        fill = jnp.full(blocks * block - count, n1 - 1, i.dtype)
-        ii = jnp.concatenate([i, fill]).reshape(blocks, block)
-        jj = jnp.concatenate([j, fill]).reshape(blocks, block)
+        size = -(-count // blocks)  # equal blocks of at most ``block`` pairs, little padding
+        fill = jnp.full(blocks * size - count, n1 - 1, i.dtype)
+        ii = jnp.concatenate([i, fill]).reshape(blocks, size)
+        jj = jnp.concatenate([j, fill]).reshape(blocks, size)
 
         def add(acc, ij):
             return acc + block_sums(t, *ij, outer), None

@@ -42,6 +42,21 @@ def scene_json(scene) -> str:
     return json.dumps(encode(scene))
 
 
+SPEED_ONLY = ("pair_block",)  # numerics that change how fast a run goes, not what it computes
+
+
+def same_scene(stored: Path, scene) -> bool:
+    """Whether the scene.json at ``stored`` describes ``scene``, ignoring ``SPEED_ONLY``."""
+
+    def physics(text: str) -> dict:
+        d = json.loads(text)
+        for key in SPEED_ONLY:
+            d.get("numerics", {}).pop(key, None)
+        return d
+
+    return physics(stored.read_text()) == physics(scene_json(scene))
+
+
 def _write_state(group: h5py.Group, state: State, pressure=None) -> None:
     for name in FIELDS:
         value = np.asarray(getattr(state, name))

@@ -117,7 +117,7 @@ def _restart_state(out: Path, scene: Scene):
         return None
     io.remove_partial(out)
     stored = out / "scene.json"
-    if stored.exists() and json.loads(stored.read_text()) != json.loads(io.scene_json(scene)):
+    if stored.exists() and not io.same_scene(stored, scene):
         raise SceneError(
             f"{out} holds a run of a different scene: restart with the same scene, or write "
             f"to another output directory"

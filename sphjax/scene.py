@@ -61,7 +61,7 @@ class Numerics:
     corrected_continuity: bool = False  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
     density_diffusion: float = 0.0  # delta of delta-SPH (Antuono et al. 2010); 0 = none
-    pair_block: int = 4096  # pairs per block of the pair pass (fluid.pair_pass); 0 = all at once
+    pair_block: int = 32768  # most pairs per block of the pair pass (fluid.pair_pass); 0 = all
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
 
@@ -172,15 +172,19 @@ def sound_speed(scene: Scene) -> float:
     return math.sqrt(c2 / f.delta)
 
 
+SPRING_OMEGA_DT = 0.16  # the spring limit dt sqrt(K_max) (``limits``)
+
+
 def limits(scene: Scene) -> dict[str, float]:
     """The explicit time-step limits (reference/physics.md Sec. 2), in seconds.
 
     acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
-    spring 0.08 / sqrt(K_max): measured, not the single-oscillator omega dt < 2. The
-    vessel with many bonds per platelet and springs that vanish abruptly at d went
-    unstable at omega dt = 0.11 and was stable at 0.087 (experiments/stability.py). That
-    was measured before the fix to ``walls.reflect``; with it, omega dt = 0.16 ran stably,
-    so the limit is conservative until the sweep is re-run.
+    spring 0.16 / sqrt(K_max) (``SPRING_OMEGA_DT``): measured, not the single-oscillator
+    omega dt < 2. The vessel at the paper's resolution, with many bonds per platelet and
+    springs that vanish abruptly at d, ran 1,000 steps stably up to omega dt = 0.35 and went
+    unstable at 0.5 (experiments/stability.py); at dx = 2 um, omega dt = 0.15 ran 125,000
+    steps (0.2 s) stably at Re 0.01 and 0.03. The limit keeps a factor 2 below the short
+    sweep's boundary.
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
@@ -190,7 +194,7 @@ def limits(scene: Scene) -> dict[str, float]:
         k = max(float(p.K_ad), float(p.K_ag))
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
         if k > 0:
-            out["spring"] = 0.08 / math.sqrt(k)
+            out["spring"] = SPRING_OMEGA_DT / math.sqrt(k)
     if f_max > 0:
         out["force"] = 0.25 * math.sqrt(h / f_max)
     return out

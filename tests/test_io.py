@@ -5,6 +5,7 @@ step on the same numbers (pair lists are rebuilt at every output in both runs), 
 difference at all means state was lost or rounded on the way through the file.
 """
 
+import dataclasses
 import subprocess
 import sys
 import time
@@ -62,6 +63,18 @@ def test_restart_refuses_another_scene(tmp_path):
     runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
     with pytest.raises(ValueError, match="different scene"):
         runner.simulate(scenes.poiseuille(12), 1.0, out=tmp_path, progress=False, restart=True)
+
+
+def test_restart_accepts_a_setting_that_changes_only_the_speed(tmp_path):
+    """A run continues with another pair-block size (same pairs, other blocking: the same
+    results to round-off), e.g. a run started before a new default."""
+    scene = poiseuille()
+    runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
+    other = dataclasses.replace(scene, numerics=dataclasses.replace(scene.numerics, pair_block=64))
+    out = runner.simulate(
+        other, 4 * scene.dt, out=tmp_path, every=scene.dt, progress=False, restart=True
+    )
+    assert [r["step"] for r in out.observables] == [0, 1, 2, 3, 4]
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
