@@ -54,7 +54,7 @@ class Parts(NamedTuple):
 def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
     """Build the pure ``step(carry, params) -> carry`` for a scene and its layout.
 
-    ``pair_update(fns, x, pairs, *mask) -> pairs`` replaces each pair list's own ``fns.update``
+    ``pair_update(fns, x, pairs, *role) -> pairs`` replaces each pair list's own ``fns.update``
     (rebuild when a particle moved half a skin); a batched step passes one that takes the
     rebuild decision once for the whole batch (``sphjax.sweep``).
     """
@@ -211,8 +211,8 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             jnp.where(kind == RESERVE, neighbors.SKIP, neighbors.OUTER),
         ).astype(jnp.int32)
 
-    def own_update(fns, x, pairs, *mask):
-        return fns.update(x, pairs, *mask)
+    def own_update(fns, x, pairs, *role):
+        return fns.update(x, pairs, *role)
 
     update = own_update if pair_update is None else pair_update
 

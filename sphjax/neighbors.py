@@ -151,7 +151,7 @@ def pair_list(
 
     def allocate(x: Array, extra_capacity: int = 0, role: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        rows, masks = listed(nbrs.idx, role)
+        _, masks = listed(nbrs.idx, role)
         extra = 16 + extra_capacity * x.shape[0]
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
         lists_, _ = lists(nbrs, role, capacities)

@@ -118,7 +118,7 @@ class Simulation:
     def refresh(self, carry: Carry) -> Carry:
         """Rebuild the pair lists at the current positions (done at every output)."""
         parts, s = self.parts, carry.state
-        pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs)
+        pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs, parts.roles(s))
         pp = carry.platelet_pairs
         if parts.platelet_fns is not None:
             pp = jax.jit(parts.platelet_fns.rebuild)(s.x, pp)

@@ -148,10 +148,10 @@ def re_sweep(re: Sequence[float], **vessel_kw) -> tuple[Scene, Params]:
     return scene, stack(members, dtype)
 
 
-def batch_update(fns, x, pairs, *mask):
+def batch_update(fns, x, pairs, *role):
     """Rebuild every member's list when any member needs it (call under vmap over AXIS)."""
-    need = jax.lax.psum(fns.needs_rebuild(x, pairs, *mask).astype(jnp.int32), AXIS) > 0
-    return jax.lax.cond(need, lambda x, p: fns.rebuild(x, p, *mask), lambda _, p: p, x, pairs)
+    need = jax.lax.psum(fns.needs_rebuild(x, pairs, *role).astype(jnp.int32), AXIS) > 0
+    return jax.lax.cond(need, lambda x, p: fns.rebuild(x, p, *role), lambda _, p: p, x, pairs)
 
 
 def _broadcast(tree, b: int):
