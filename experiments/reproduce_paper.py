@@ -188,7 +188,7 @@ def summarise(root: Path, re: float) -> dict | None:
         "re": re,
         "inlet_velocity_m_s": float(scene.params.inlet_velocity),
         "dx_m": scene.numerics.dx,
-        "dt_s": rows[-1]["t"] / max(rows[-1]["step"], 1),  # the run's, not today's default
+        "dt_s": float(f"{rows[-1]['t'] / max(rows[-1]['step'], 1):.6g}"),  # the run's own
         "particles": len(layout(scene).x),
         "t_reached_s": rows[-1]["t"],
         "steps": rows[-1]["step"],
