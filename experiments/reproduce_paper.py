@@ -86,16 +86,18 @@ class Run:
         io.write_snapshot(self.out, s, self.scene, runner.pressure(self.sim, s))
         (self.out / "observables.json").write_text(json.dumps(self.rows, indent=1))
 
-    def advance_to(self, t: float) -> None:
+    def advance_to(self, t: float) -> bool:
+        """Step on to time t (False: the run is there already)."""
         n = round(t / self.scene.dt) - int(self.carry.state.step)
         if n <= 0:
-            return
+            return False
         start = time.perf_counter()
         self.carry = self.sim.refresh(self.sim.advance(self.carry, self.params, n))
         self.carry.state.x.block_until_ready()
         self.wall += time.perf_counter() - start
         self.write()
         (self.out / "wall.json").write_text(json.dumps(self.wall))
+        return True
 
 
 def cmd_run(args) -> None:
@@ -108,7 +110,8 @@ def cmd_run(args) -> None:
     for t_stop in stops:
         for run in list(runs):
             try:
-                run.advance_to(float(t_stop))
+                if not run.advance_to(float(t_stop)):
+                    continue  # a resumed run is past this output
             except (StarvedError, NonFiniteError) as err:  # keep what was written; others go on
                 (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
                 print(f"Re {run.re:g} stopped: {err}", flush=True)
