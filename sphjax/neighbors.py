@@ -135,10 +135,9 @@ def pair_list(
         j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
         return i, j, count
 
-    def lists(nbrs, role: Array | None, capacities) -> tuple[list, Array]:
-        """The compacted lists and whether any overflowed its capacity."""
-        rows, masks = listed(nbrs.idx, role)
-        out = [compact(rows, nbrs.idx, k, c) for k, c in zip(masks, capacities, strict=True)]
+    def lists(rows: Array, idx: Array, masks, capacities) -> tuple[list, Array]:
+        """The compacted lists of ``listed``'s masks and whether any overflowed its capacity."""
+        out = [compact(rows, idx, k, c) for k, c in zip(masks, capacities, strict=True)]
         over = jnp.any(
             jnp.stack([count > c for (_, _, count), c in zip(out, capacities, strict=True)])
         )
@@ -151,10 +150,10 @@ def pair_list(
 
     def allocate(x: Array, extra_capacity: int = 0, role: Array | None = None) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        _, masks = listed(nbrs.idx, role)
+        rows, masks = listed(nbrs.idx, role)
         extra = 16 + extra_capacity * x.shape[0]
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
-        lists_, _ = lists(nbrs, role, capacities)
+        lists_, _ = lists(rows, nbrs.idx, masks, capacities)
         return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), role)
 
     def needs_rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Array:
@@ -169,7 +168,8 @@ def pair_list(
         nbrs = neighbor_fn.update(x, pairs.nbrs)
         capacities = [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
         role = None if pairs.i_in is None else (pairs.role if role is None else role)
-        lists_, over = lists(nbrs, role, capacities)
+        rows, masks = listed(nbrs.idx, role)
+        lists_, over = lists(rows, nbrs.idx, masks, capacities)
         over = pairs.overflow | nbrs.did_buffer_overflow | over
         return pack(lists_, nbrs, over, pairs.rebuilds + 1, role)
 
