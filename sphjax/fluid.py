@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from sphjax.kernels import Kernel
+from sphjax.native import pair_sums
 from sphjax.neighbors import wrap
 
 Array = jnp.ndarray
@@ -117,6 +118,7 @@ def pair_pass(
     corrected_continuity: bool = False,
     block: int = 32768,
     diffusion: float = 0.0,
+    native: bool = False,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
 
@@ -155,6 +157,10 @@ def pair_pass(
     pairs, of two fluid particles, without the wall and boundary terms, which vanish or go
     unused for them (the boundary sums are read for boundary particles only); in the vessel
     at dx = 1 um they are three quarters of the pairs, at 55 % of the cost per pair.
+
+    ``native`` takes the sums in one compiled loop over both lists instead (``sphjax.native``,
+    float64 on a CPU), with the same tables and the same arithmetic; its gradient is this
+    pass's.
     """
 
     def table(inp: PassInput) -> dict[str, Array]:
@@ -280,6 +286,16 @@ def pair_pass(
     # columns: acc (2), drho, [bsum (6)], [moment (3)], [grad_rho (2)]
     moment_at = 9 if boundaries else 3
 
+    def both(t: dict[str, Array], i: Array, j: Array, i_in: Array, j_in: Array, k: int):
+        """(N + 1, k) sums over the outer pairs and the lean inner ones."""
+        out = sums(t, i, j, True, k)
+        if i_in.shape[0]:
+            lean = sums(t, i_in, j_in, False, k - 6 * boundaries)
+            if boundaries:  # no boundary sums among inner pairs
+                lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
+            out = out + lean
+        return out
+
     def rates(inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
         """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
         (``neighbors.Pairs``), which skip the wall and boundary terms."""
@@ -287,12 +303,18 @@ def pair_pass(
         t = table(inp)
         grad_at = moment_at + 3 * (inp.corr is not None)
         k = grad_at + 2 * bool(diffusion)
-        out = sums(t, i, j, True, k)
-        if i_in is not None and i_in.shape[0]:
-            lean = sums(t, i_in, j_in, False, k - 6 * boundaries)
-            if boundaries:  # no boundary sums among inner pairs
-                lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
-            out = out + lean
+        if i_in is None:
+            i_in = j_in = jnp.zeros((0,), i.dtype)
+        if native:
+
+            def xla(t, i, j, i_in, j_in):
+                return both(t, i, j, i_in, j_in, k)
+
+            args = (kernel.name, h, nu, period, periodic, boundaries, beta_max)
+            fused = pair_sums(*args, corrected_continuity, diffusion, k, moment_at, grad_at, xla)
+            out = fused(t, i, j, i_in, j_in)
+        else:
+            out = both(t, i, j, i_in, j_in, k)
         out = out[:n]
         bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
         moment = (

@@ -23,9 +23,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sphjax import fluid, inflow, kernels, neighbors, platelets, walls
+from sphjax import fluid, inflow, kernels, native, neighbors, platelets, walls
 from sphjax.lattice import Layout
-from sphjax.scene import Scene
+from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
 
 Array = jnp.ndarray
@@ -49,6 +49,21 @@ class Parts(NamedTuple):
     platelet_fns: platelets.PlateletFns | None
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
     roles: Callable[[State], Array | None]  # the roles the fluid list is split by, or None
+
+
+def use_native(scene: Scene) -> bool:
+    """Whether the pair pass runs in the compiled kernel (``sphjax.native``): float64 in 2D on
+    a CPU, where it compiles; ``pair_backend = "native"`` insists, ``"xla"`` declines."""
+    backend = scene.numerics.pair_backend
+    if backend == "xla":
+        return False
+    fits = scene.numerics.dtype == "float64" and scene.dim == 2
+    if backend == "native" and not (fits and native.available()):
+        raise SceneError(
+            "pair_backend='native' needs float64 in 2D on a CPU with a C++ compiler "
+            "(see the warning above, if any); use pair_backend='auto' or 'xla'"
+        )
+    return fits and native.available()
 
 
 def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
@@ -83,6 +98,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         corrected_continuity=num.corrected_continuity,
         block=num.pair_block,
         diffusion=num.density_diffusion * h * scene.c0,
+        native=use_native(scene),
     )
     pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)

@@ -42,7 +42,8 @@ def scene_json(scene) -> str:
     return json.dumps(encode(scene))
 
 
-SPEED_ONLY = ("pair_block",)  # numerics that change how fast a run goes, not what it computes
+# numerics that change how fast a run goes (and its round-off), not what it computes
+SPEED_ONLY = ("pair_block", "pair_backend")
 
 
 def same_scene(stored: Path, scene) -> bool:

@@ -23,6 +23,13 @@ import jax.numpy as jnp
 Array = jnp.ndarray
 
 
+# the normalisation a_d of each kernel in 2D and 3D (W = a_d / h^d w(q))
+NORMS = {
+    "cubic": {2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi},
+    "wendland": {2: 7.0 / (4.0 * math.pi), 3: 21.0 / (16.0 * math.pi)},
+}
+
+
 class Kernel(NamedTuple):
     """W(r) and (1/r) dW/dr as functions of (r2, h); support radius ``support * h``."""
 
@@ -44,7 +51,7 @@ def _q(r2: Array, h: Array) -> Array:
 
 def cubic_spline(dim: int = 2) -> Kernel:
     """Cubic B-spline M4 kernel."""
-    norm = {2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}[_check_dim(dim)]
+    norm = NORMS["cubic"][_check_dim(dim)]
 
     def w(r2, h):
         q = _q(r2, h)
@@ -64,7 +71,7 @@ def cubic_spline(dim: int = 2) -> Kernel:
 
 def wendland_c2(dim: int = 2) -> Kernel:
     """Wendland C2 kernel: no pairing instability, positive Fourier transform."""
-    norm = {2: 7.0 / (4.0 * math.pi), 3: 21.0 / (16.0 * math.pi)}[_check_dim(dim)]
+    norm = NORMS["wendland"][_check_dim(dim)]
 
     def w(r2, h):
         q = _q(r2, h)

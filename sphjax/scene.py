@@ -40,6 +40,9 @@ class Fluid:
     delta: float = 0.01
 
 
+PAIR_BACKENDS = ("auto", "native", "xla")
+
+
 @dataclass(frozen=True)
 class Numerics:
     """Discretisation. dt = None uses the largest dt the limits allow (``limits``).
@@ -62,6 +65,7 @@ class Numerics:
     skin: float = 0.5  # neighbour-list skin, in units of dx
     density_diffusion: float = 0.0  # delta of delta-SPH (Antuono et al. 2010); 0 = none
     pair_block: int = 32768  # most pairs per block of the pair pass (fluid.pair_pass); 0 = all
+    pair_backend: str = "auto"  # "native" (sphjax.native), "xla", or "auto": native where it runs
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
 
@@ -232,6 +236,10 @@ def validate(scene: Scene) -> None:
     if not isinstance(n.pair_block, int) or n.pair_block < 0:
         raise SceneError(
             f"pair_block must be a whole number >= 0 (0 = all pairs at once), got {n.pair_block!r}"
+        )
+    if n.pair_backend not in PAIR_BACKENDS:
+        raise SceneError(
+            f"pair_backend {n.pair_backend!r} is unknown: choose one of {PAIR_BACKENDS}"
         )
     _positive("length", g.length)
     _positive("width", g.width)

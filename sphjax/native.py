@@ -1,0 +1,169 @@
+"""The fluid pair pass as one compiled loop: a C++ kernel called through the XLA FFI.
+
+XLA on a CPU runs the pair pass (``fluid.pair_pass``) as some eighty kernels: each gathered
+field and each per-pair intermediate is written to memory and read back, and at small sizes
+the cost of launching them dominates. ``csrc/pair_pass.cc`` does the same arithmetic in one
+loop over the pairs, reading the per-particle tables the pass builds and adding into the
+sums directly; it agrees with the XLA pass to round-off (``tests/test_native.py``).
+
+It is compiled on first use with the system's C++ compiler into a cache
+(``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
+the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
+Gradients are the XLA pass's (``custom_vjp``), so a fit differentiates exactly what the
+forward run computed, to round-off; under ``vmap`` the members are called one after the
+other.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sphjax.kernels import NORMS
+
+SOURCE = Path(__file__).parent / "csrc" / "pair_pass.cc"
+TARGET = "sphjax_pair_pass"
+FLAGS = ("-O3", "-march=native", "-std=c++17", "-shared", "-fPIC")
+# the per-particle tables in the kernel's argument order; absent ones are passed empty
+TABLES = (
+    "x", "v", "rho", "inv_rho", "p_rho2", "m", "vol", "p", "source",
+    "L", "lap", "d", "inv_d", "wall", "fluid", "grad_rho",
+)  # fmt: skip
+# bit flags, as in csrc/pair_pass.cc
+BOUNDARIES, CORR, WALLS, DIFFUSION, CORRECTED_CONTINUITY, WENDLAND, PERIODIC_X, PERIODIC_Y = (
+    1 << b for b in range(8)
+)
+
+
+def _cpu_id() -> str:
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        lines = [ln for ln in info.splitlines() if ln.startswith(("model name", "flags"))]
+        return "\n".join(sorted(set(lines)))
+    except OSError:
+        return platform.processor() or platform.machine()
+
+
+def _library() -> Path:
+    """The compiled kernel, built into the cache if it is not there yet."""
+    include = jax.ffi.include_dir()
+    key = hashlib.sha256(
+        "\n".join([SOURCE.read_text(), " ".join(FLAGS), jax.__version__, _cpu_id()]).encode()
+    ).hexdigest()[:16]
+    cache = Path(os.environ.get("SPHJAX_CACHE", Path.home() / ".cache" / "sphjax"))
+    lib = cache / f"pair_pass-{key}.so"
+    if lib.exists():
+        return lib
+    compiler = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+    if compiler is None:
+        raise RuntimeError("no C++ compiler found (set CXX, or install g++)")
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=cache) as tmp:
+        out = Path(tmp) / lib.name
+        cmd = [compiler, *FLAGS, f"-I{include}", str(SOURCE), "-o", str(out)]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
+        out.replace(lib)  # atomic: concurrent builds leave one complete library
+    return lib
+
+
+@functools.cache
+def available() -> bool:
+    """Whether the kernel is compiled and registered; warns once, with the reason, if not."""
+    if jax.default_backend() != "cpu":
+        return False
+    try:
+        handle = ctypes.cdll.LoadLibrary(str(_library()))
+        jax.ffi.register_ffi_target(
+            TARGET, jax.ffi.pycapsule(handle.SphjaxPairPass), platform="cpu"
+        )
+    except (OSError, RuntimeError) as err:
+        warnings.warn(
+            f"the native pair pass is unavailable, using the XLA pass (slower): {err}",
+            stacklevel=2,
+        )
+        return False
+    return True
+
+
+def pair_sums(
+    kernel_name: str,
+    h: float,
+    nu: float,
+    period,
+    periodic: tuple[bool, ...],
+    boundaries: bool,
+    beta_max: float,
+    corrected_continuity: bool,
+    diffusion: float,
+    k: int,
+    moment_at: int,
+    grad_at: int,
+    xla_sums,
+):
+    """``sums(t, i, j, i_in, j_in) -> (N + 1, k)``: the pass's column sums over the outer
+    pairs (i, j) and the inner pairs (i_in, j_in), from the tables ``t`` of
+    ``fluid.pair_pass``; ``xla_sums`` (same signature) gives the gradient."""
+    norm = NORMS[kernel_name][2]
+    period = np.asarray(period, np.float64)
+    attrs = dict(
+        k=np.int64(k),
+        moment_at=np.int64(moment_at),
+        grad_at=np.int64(grad_at),
+        h=np.float64(h),
+        nu=np.float64(nu),
+        beta_max=np.float64(beta_max),
+        diffusion=np.float64(diffusion),
+        norm_w=np.float64(norm / h**2),
+        norm_f=np.float64(norm / h**4),
+        period_x=np.float64(period[0]),
+        period_y=np.float64(period[1]),
+    )
+
+    def call(t, i, j, i_in, j_in):
+        n1 = t["x"].shape[0]
+        flags = (
+            BOUNDARIES * boundaries
+            | CORR * ("L" in t)
+            | WALLS * ("d" in t)
+            | DIFFUSION * bool(diffusion)
+            | CORRECTED_CONTINUITY * corrected_continuity
+            | WENDLAND * (kernel_name == "wendland")
+            | PERIODIC_X * bool(periodic[0])
+            | PERIODIC_Y * bool(periodic[1])
+        )
+        empty = jnp.zeros((0,), jnp.float64)
+        tables = [t.get(name, empty) for name in TABLES]
+        index = [a.astype(jnp.int32) for a in (i, j, i_in, j_in)]
+        out = jax.ShapeDtypeStruct((n1, k), jnp.float64)
+        return jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")(
+            *tables, *index, flags=np.int64(flags), **attrs
+        )
+
+    @jax.custom_vjp
+    def sums(t, i, j, i_in, j_in):
+        return call(t, i, j, i_in, j_in)
+
+    def fwd(t, i, j, i_in, j_in):
+        return call(t, i, j, i_in, j_in), (t, i, j, i_in, j_in)
+
+    def bwd(res, g):
+        t, i, j, i_in, j_in = res
+        _, vjp = jax.vjp(lambda t: xla_sums(t, i, j, i_in, j_in), t)
+        return (*vjp(g), None, None, None, None)
+
+    sums.defvjp(fwd, bwd)
+    return sums

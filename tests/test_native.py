@@ -1,0 +1,123 @@
+"""The compiled pair pass (``sphjax.native``) computes what the XLA pass computes.
+
+Both backends step the same state once; the rates they give (accelerations, density rates,
+boundary sums, moment matrices, density gradients) agree to round-off: each is a sum of a
+few dozen pair terms added in another order, so they may differ by some ulps of the
+largest term: 1e-12 of a column's largest value, or, for the sums whose terms cancel
+(density rate, density gradient), of the size of one term, leaving three orders of margin. Every
+optional term is on in one of the scenes: walls and inflow (vessel, with platelets),
+periodic axes (Poiseuille, Taylor-Green), no boundaries at all (Taylor-Green), the
+Wendland and cubic kernels, delta-SPH diffusion and the corrected continuity equation.
+The gradient through a few steps is the XLA pass's, and a batch under ``vmap`` runs.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sphjax import build, native, scenes
+from sphjax.scene import SceneError
+
+pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler here")
+
+RTOL = 1e-12
+
+
+def backend(scene, name):
+    return dataclasses.replace(
+        scene, numerics=dataclasses.replace(scene.numerics, pair_backend=name)
+    )
+
+
+SCENES = {
+    "vessel": scenes.vessel(dx=2e-6, dt=None),
+    "vessel, diffusion": scenes.vessel(dx=2e-6, dt=None, density_diffusion=0.02),
+    "poiseuille, cubic": scenes.poiseuille(12),
+    "poiseuille, corrected continuity": scenes.poiseuille(12, corrected_continuity=True),
+    "taylor-green, wendland": scenes.taylor_green(12, kernel="wendland", h_ratio=2.0),
+}
+
+
+def term_scales(state, rates, h):
+    """The size of one pair term of each column of the rates (round-off is relative to it):
+    the column's largest value where its terms add up, the size of a term where they cancel
+    (density rate, density gradient, the boundary sums of rho x_ab and v, the off-diagonal
+    moment)."""
+    big = lambda a: np.max(np.abs(np.asarray(a)), axis=0)  # noqa: E731
+    rho, v_max = big(state.rho), np.max(big(state.v))
+    w = big(rates.bsum[:, 0])  # the largest sum W (0 without boundaries)
+    return {
+        "acc": big(rates.acc),
+        "drho": rho * v_max / h,
+        "bsum": np.maximum(big(rates.bsum), w * np.array([1, 0, rho * h, rho * h, v_max, v_max])),
+        "moment": np.max(big(rates.moment)),
+        "grad_rho": (np.max(np.asarray(state.rho)) - np.min(np.asarray(state.rho))) / h,
+        "v": big(rates.v),
+        "rho": rho,
+    }
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_native_pass_matches_xla(name):
+    scene = SCENES[name]
+    sim_x = build(backend(scene, "xla"))
+    params = sim_x.params()
+    carry = sim_x.advance(sim_x.init(params), params, 20)  # a state that has moved
+    out = {}
+    for b in ("xla", "native"):
+        sim = build(backend(scene, b))
+        out[b] = jax.jit(sim.parts.fluid_pass)(carry.state, carry.pairs, params)
+    for field, scale in term_scales(carry.state, out["xla"], scene.numerics.h).items():
+        a, b = (np.asarray(getattr(out[k], field)) for k in ("xla", "native"))
+        assert np.all(np.abs(a - b) <= RTOL * scale), field
+    assert np.any(np.asarray(out["native"].acc))  # the rates are not trivially zero
+
+
+def test_native_step_calls_the_kernel_and_xla_does_not():
+    scene = scenes.poiseuille(8)
+    for b, expected in (("native", True), ("xla", False)):
+        sim = build(backend(scene, b))
+        params = sim.params()
+        carry = sim.init(params)
+        hlo = jax.jit(sim.parts.step).lower(carry, params).as_text()
+        assert (native.TARGET in hlo) is expected, b
+
+
+def test_gradient_through_native_steps_is_the_xla_gradient():
+    scene = scenes.poiseuille(8)
+    grads = {}
+    for b in ("xla", "native"):
+        sim = build(backend(scene, b))
+        params = sim.params()
+        carry = sim.init(params)
+
+        def loss(a, sim=sim, carry=carry, params=params):
+            p = params._replace(body_force=a * params.body_force)
+            c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
+            return jnp.sum(c.state.v[:, 0] ** 2)
+
+        grads[b] = float(jax.grad(loss)(jnp.asarray(1.0)))
+    assert grads["xla"] != 0.0
+    assert grads["native"] == pytest.approx(grads["xla"], rel=1e-10)
+
+
+def test_native_pass_under_vmap_matches_each_member():
+    scene = scenes.poiseuille(8)
+    sim = build(backend(scene, "native"))
+    params = sim.params()
+    carry = sim.init(params)
+    states = jax.tree.map(lambda a: jnp.stack([a, a]), carry.state)
+    states = states._replace(v=states.v * jnp.asarray([1.0, 2.0])[:, None, None])
+    batched = jax.vmap(lambda s: sim.parts.fluid_pass(s, carry.pairs, params))(states)
+    for m in range(2):
+        one = sim.parts.fluid_pass(jax.tree.map(lambda a, m=m: a[m], states), carry.pairs, params)
+        np.testing.assert_array_equal(np.asarray(batched.acc[m]), np.asarray(one.acc))
+
+
+def test_native_backend_refuses_float32():
+    scene = scenes.poiseuille(8, dtype="float32", pair_backend="native")
+    with pytest.raises(SceneError, match="float64"):
+        build(scene)
