@@ -1,6 +1,6 @@
 """Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
 
-    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green,skin,block]
+    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green,xla,skin,block]
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -11,7 +11,9 @@ The split times each piece jitted on its own, on the same state, as a loop of th
 alone: the fluid pair pass (with its boundary values), the platelet spring pass, the
 per-step neighbour check (no rebuild) and one rebuild of each list. ``other`` is what the
 step costs beyond those (the kicks, the drift, inflow recycling), amortising rebuilds at
-the measured rate. Writes results/bench_step.json.
+the measured rate. The ``xla`` cases repeat the vessel and Poiseuille with the pair pass in
+XLA (``pair_backend="xla"``) instead of the compiled kernel (``sphjax.native``, the
+default). Writes results/bench_step.json.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 
 import sphjax
 from sphjax import scenes
+from sphjax.integrate import use_native
 from sphjax.neighbors import pair_arrays
 
 
@@ -133,6 +136,7 @@ def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebui
         else int(np.sum(np.asarray(carry.pairs.i_in) < n)),
         "pair_fill_after_long_run": fill,
         "kernel": scene.numerics.kernel,
+        "pair_pass": "native" if use_native(scene) else "xla",
         "h_ratio": scene.numerics.h_ratio,
         "skin_dx": scene.numerics.skin,
         "dt": scene.dt,
@@ -173,6 +177,25 @@ def cases(which: set[str]):
         out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
     if "taylor-green" in which:
         out += [(f"taylor-green {r}x{r}", scenes.taylor_green(r), 30, 200) for r in (32, 64, 128)]
+    if "xla" in which:  # the same scenes with the pair pass in XLA (sphjax.native is the default)
+        out += [
+            (
+                "vessel dx=1um, platelets, xla pass",
+                scenes.vessel(re=0.02, pair_backend="xla"),
+                40,
+                240,
+            ),
+            (
+                "vessel dx=1um, no platelets, xla pass",
+                scenes.vessel(re=0.02, platelet_fraction=None, pair_backend="xla"),
+                40,
+                240,
+            ),
+        ]
+        out += [
+            (f"poiseuille {r} across, xla pass", scenes.poiseuille(r, pair_backend="xla"), 50, 400)
+            for r in (20, 40, 80)
+        ]
     if "skin" in which:  # the skin trades pair slots against rebuilds
         out += [
             (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
@@ -193,7 +216,7 @@ def cases(which: set[str]):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,skin,block")
+    ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,xla,skin,block")
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="results/bench_step.json")
@@ -212,7 +235,7 @@ def main():
         if a.quick:
             n_short, n_long = 5, 25
         repeats = 1 if a.quick else a.repeats
-        split = "skin " not in label and "block " not in label
+        split = not any(k in label for k in ("skin ", "block ", "xla pass"))
         rows.append(bench_scene(label, scene, n_short, n_long, repeats, split))
         rows[-1]["load_average_1min"] = os.getloadavg()[0]
         Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))

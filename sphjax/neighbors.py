@@ -148,10 +148,14 @@ def pair_list(
         i_in, j_in = rest[0] if rest else (None, None)
         return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role)
 
-    def allocate(x: Array, extra_capacity: int = 0, role: Array | None = None) -> Pairs:
+    def allocate(
+        x: Array, extra_capacity: int = 0, role: Array | None = None, extra_pairs=None
+    ) -> Pairs:
+        """Lists with ``extra_capacity`` more slots per particle in jax-md's rows and, in
+        each compacted list, ``extra_pairs`` more pair slots (default: as many per particle)."""
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
         rows, masks = listed(nbrs.idx, role)
-        extra = 16 + extra_capacity * x.shape[0]
+        extra = 16 + (extra_capacity * x.shape[0] if extra_pairs is None else extra_pairs)
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
         lists_, _ = lists(rows, nbrs.idx, masks, capacities)
         return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), role)

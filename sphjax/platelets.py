@@ -50,6 +50,12 @@ class PlateletFns(NamedTuple):
     needs_rebuild: Callable[[Array, neighbors.Pairs], Array]
 
 
+# free slots per particle in the compacted platelet list at allocation: at dx = 1 um, 4 give
+# 3,300 slots for 880 pairs at t = 0, where sizing it for a packed thrombus gave 25,800 and
+# made the step 0.3-0.5 ms (10-15 %) slower (experiments/bench_step.py)
+PAIR_SLACK = 4
+
+
 def within(r: Array, d: Array, width: Array) -> Array:
     """Indicator of r <= d: hard for width 0, a logistic step of that width otherwise."""
     soft = jax.nn.sigmoid((d - r) / jnp.where(width > 0, width, 1.0))
@@ -134,7 +140,12 @@ def platelet_fns(scene, lay) -> PlateletFns:
     packed = packed_capacity(scene, cutoff)
 
     def allocate(x, extra_capacity: int = 0):
-        return fns.allocate(x[subset], packed + extra_capacity)
+        """Rows sized for a packed thrombus (they cost only at a rebuild), and a compacted
+        list (which every step pays for, slot by slot) with ``PAIR_SLACK`` + extra_capacity
+        free slots per particle: a thrombus that outgrows it overflows the list, and the
+        runner re-runs the chunk with this list grown (``simulation``)."""
+        slack = (PAIR_SLACK + extra_capacity) * len(subset)
+        return fns.allocate(x[subset], packed + extra_capacity, extra_pairs=slack)
 
     def update(x, pairs):
         return fns.update(x[subset], pairs)

@@ -80,11 +80,14 @@ class Simulation:
         params = self.params() if params is None else params
         return initial_state(self.scene, self.layout, params, self.dtype)
 
-    def allocate(self, state: State, extra: int = 0):
+    def allocate(self, state: State, extra: int = 0, platelet_extra: int | None = None):
+        """Both pair lists, ``extra`` more slots per particle (the platelet list
+        ``platelet_extra``, if given)."""
         pairs = self.parts.pair_fns.allocate(state.x, extra, self.parts.roles(state))
         pp = None
         if self.parts.platelet_fns is not None:
-            pp = self.parts.platelet_fns.allocate(state.x, extra)
+            more = extra if platelet_extra is None else platelet_extra
+            pp = self.parts.platelet_fns.allocate(state.x, more)
         return pairs, pp
 
     def init(self, params: Params | None = None, state: State | None = None) -> Carry:
@@ -147,14 +150,21 @@ class Simulation:
         return new
 
     def _chunk(self, carry: Carry, params: Params, n: int) -> Carry:
-        """n steps with lists large enough; an unsound result is returned as it is."""
-        run, extra = self._advance(), 0
+        """n steps with lists large enough; an unsound result is returned as it is. A list
+        that overflowed is grown alone, so that a growing thrombus does not widen the fluid
+        list."""
+        run, extra = self._advance(), [0, 0]  # fluid, platelet
         while True:
             new = run(carry, params, n)
-            if not sound(new.state, self.scene.c0) or not overflowed(new):
+            over = overflowed(new)
+            if not sound(new.state, self.scene.c0) or not any(over):
                 return new
-            extra = self._grow(extra)
-            carry = self._reallocate(carry, extra)
+            extra = [self._grow(e) if o else e for e, o in zip(extra, over, strict=True)]
+            pairs, pp = self.allocate(carry.state, *extra)
+            carry = carry._replace(
+                pairs=pairs if over[0] else carry.pairs,
+                platelet_pairs=pp if over[1] else carry.platelet_pairs,
+            )
 
     def _grow(self, extra: int) -> int:
         """The next extra pair capacity per particle; refuse to grow past every particle."""
@@ -166,15 +176,11 @@ class Simulation:
             )
         return extra
 
-    def _reallocate(self, carry: Carry, extra: int) -> Carry:
-        pairs, pp = self.allocate(carry.state, extra)
-        return carry._replace(pairs=pairs, platelet_pairs=pp)
 
-
-def overflowed(carry: Carry) -> bool:
-    return bool(carry.pairs.overflow) or (
-        carry.platelet_pairs is not None and bool(carry.platelet_pairs.overflow)
-    )
+def overflowed(carry: Carry) -> tuple[bool, bool]:
+    """Whether the fluid list and the platelet list overflowed."""
+    pp = carry.platelet_pairs
+    return bool(carry.pairs.overflow), pp is not None and bool(pp.overflow)
 
 
 def sound_flag(state: State, c_max: float) -> jax.Array:

@@ -60,6 +60,22 @@ def test_overflow_is_detected_and_the_chunk_rerun():
     np.testing.assert_allclose(np.asarray(out.state.v), np.asarray(reference.state.v), atol=1e-15)
 
 
+def test_an_overflowing_platelet_list_is_grown_alone():
+    scene = scenes.vessel(re=0.02, dx=2e-6, dt=None)
+    sim = build(scene)
+    params = sim.params()
+    reference = sim.advance(sim.init(params), params, 30)
+    carry = sim.init(params)
+    pp = carry.platelet_pairs
+    small = pp._replace(i=pp.i[:10], j=pp.j[:10])
+    nbrs = dataclasses.replace(small.nbrs, reference_position=small.nbrs.reference_position + 1.0)
+    carry = carry._replace(platelet_pairs=small._replace(nbrs=nbrs))
+    out = sim.advance(carry, params, 30)
+    assert out.platelet_pairs.i.shape[0] > 10 and not bool(out.platelet_pairs.overflow)
+    assert out.pairs.i.shape == carry.pairs.i.shape  # the fluid list was left as it was
+    np.testing.assert_allclose(np.asarray(out.state.v), np.asarray(reference.state.v), atol=1e-15)
+
+
 def test_a_split_list_holds_the_same_pairs_and_rebuilds_when_a_particle_changes_role():
     """The vessel's list splits off pairs of two fluid particles and leaves out the parked
     particles; together the two lists are the brute-force pair set without the parked

@@ -201,8 +201,9 @@ def test_smooth_cutoff_is_continuous_and_tends_to_hard():
 
 
 def test_list_holds_a_packed_thrombus():
-    # allocated on scattered platelets (10 um apart), the pair list must still hold every
-    # pair once they pack at the spring length r0 on the injured wall (a grown thrombus)
+    # allocated on scattered platelets (10 um apart), the list's rows must still hold every
+    # pair once they pack at the spring length r0 on the injured wall (a grown thrombus);
+    # the compacted list holds them too, grown as the runner grows it if need be
     wall = [[x, -0.5 - k] for x in np.arange(0.0, 40.0) for k in range(4)]
     grid = [[5 + 2.0 * i + (j % 2), 1.0 + np.sqrt(3.0) * j] for j in range(4) for i in range(10)]
     scattered = [[5 + 10.0 * (k % 8), 30 + 10.0 * (k // 8)] for k in range(40)]
@@ -213,4 +214,9 @@ def test_list_holds_a_packed_thrombus():
     fns = platelets.platelet_fns(SCENE, lay)
     pairs = fns.allocate(state.x)
     packed = state.x.at[len(wall) :].set(jnp.asarray(grid) * UM)
-    assert not bool(fns.rebuild(packed, pairs).overflow)
+    rebuilt = fns.rebuild(packed, pairs)
+    assert not bool(rebuilt.nbrs.did_buffer_overflow)  # the rows held every pair
+    extra = 0
+    while bool(fns.rebuild(packed, fns.allocate(state.x, extra)).overflow):
+        extra = max(4, 2 * extra)  # as Simulation._grow
+    assert extra <= 64
