@@ -201,11 +201,11 @@ def cases(which: set[str]):
             (f"vessel dx=1um, platelets, skin {k} dx", scenes.vessel(re=0.02, skin=k), 40, 240)
             for k in (0.2, 0.3)
         ]
-    if "block" in which:  # most pairs per block of the pair pass (default 32768; 0 = all at once)
+    if "block" in which:  # most pairs per block of the XLA pass (default 32768; 0 = all at once)
         out += [
             (
-                f"vessel dx=1um, platelets, pair_block {b}",
-                scenes.vessel(re=0.02, pair_block=b),
+                f"vessel dx=1um, platelets, xla pass, pair_block {b}",
+                scenes.vessel(re=0.02, pair_backend="xla", pair_block=b),
                 40,
                 240,
             )

@@ -11,7 +11,9 @@ It is compiled on first use with the system's C++ compiler into a cache
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
 Gradients are the XLA pass's (``custom_vjp``), so a fit differentiates exactly what the
 forward run computed, to round-off; under ``vmap`` the members are called one after the
-other.
+other. A list of more than 32,768 pairs is shared among the threads of XLA's CPU pool, in
+chunks summed into buffers of their own and added in a fixed order, so that a machine
+repeats its results bit for bit (another thread count changes them by round-off).
 """
 
 from __future__ import annotations

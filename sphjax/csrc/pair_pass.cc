@@ -3,11 +3,17 @@
 // The same arithmetic as the XLA pass, pair by pair, with the per-particle tables it builds
 // (one padding row at index N). Each pair's contributions to b are scattered at once; those
 // to a are summed in registers while the pairs of a run on (the lists are sorted by i).
-// The terms a scene does not use are compiled out (template flags).
+// The terms a scene does not use are compiled out (template flags). A large list is cut
+// into one chunk per thread of XLA's intra-op pool, each summed into a buffer of its own;
+// the buffers are added in a fixed order, so a machine repeats its results bit for bit.
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <memory>
+#include <thread>
+#include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -169,30 +175,81 @@ void both(const Tables& t, const Consts& c, const int32_t* i, const int32_t* j, 
   pairs<false, false, CORR, DIFF>(t, c, i_in, j_in, n_in, out);
 }
 
-ffi::Error PairPassImpl(F64 x, F64 v, F64 rho, F64 inv_rho, F64 p_rho2, F64 m, F64 vol, F64 p,
-                        F64 source, F64 L, F64 lap, F64 d, F64 inv_d, F64 wall, F64 fluid,
-                        F64 grad_rho, S32 i, S32 j, S32 i_in, S32 j_in,
+void dispatch(const Tables& t, const Consts& c, const int32_t* i, const int32_t* j, int64_t n,
+              const int32_t* i_in, const int32_t* j_in, int64_t n_in, double* out) {
+  const bool corr = c.flags & kCorr, diff = c.flags & kDiffusion;
+  if (corr && diff) both<true, true>(t, c, i, j, n, i_in, j_in, n_in, out);
+  else if (corr) both<true, false>(t, c, i, j, n, i_in, j_in, n_in, out);
+  else if (diff) both<false, true>(t, c, i, j, n, i_in, j_in, n_in, out);
+  else both<false, false>(t, c, i, j, n, i_in, j_in, n_in, out);
+}
+
+// The pairs (outer, then inner) in equal chunks, taken by whichever thread comes first; it
+// outlives the call if a scheduled task starts late (and then finds nothing left to do).
+struct Work {
+  Tables t;
+  Consts c;
+  const int32_t *i, *j, *i_in, *j_in;
+  int64_t n, n_in, chunks, size, cells;
+  double* out;                  // chunk 0 sums here
+  std::vector<double> scratch;  // chunks 1, 2, ... sum here
+  std::atomic<int64_t> next{0}, done{0};
+
+  void run(int64_t chunk) {
+    double* o = chunk == 0 ? out : scratch.data() + (chunk - 1) * cells;
+    const int64_t lo = chunk * size, hi = std::min(lo + size, n + n_in);
+    const int64_t a = std::min(lo, n), b = std::min(hi, n);
+    const int64_t a_in = std::max(lo, n) - n, b_in = std::max(hi, n) - n;
+    dispatch(t, c, i + a, j + a, b - a, i_in + a_in, j_in + a_in, b_in - a_in, o);
+  }
+
+  void drain() {
+    for (int64_t k; (k = next.fetch_add(1)) < chunks;) {
+      run(k);
+      done.fetch_add(1, std::memory_order_release);
+    }
+  }
+};
+
+constexpr int64_t kMinChunk = 16384;  // pairs; below this one thread is faster
+constexpr int64_t kMaxChunks = 8;
+
+ffi::Error PairPassImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 inv_rho, F64 p_rho2,
+                        F64 m, F64 vol, F64 p, F64 source, F64 L, F64 lap, F64 d, F64 inv_d,
+                        F64 wall, F64 fluid, F64 grad_rho, S32 i, S32 j, S32 i_in, S32 j_in,
                         ffi::ResultBuffer<ffi::F64> out, int64_t flags, int64_t k,
                         int64_t moment_at, int64_t grad_at, double h, double nu,
                         double beta_max, double diffusion, double norm_w, double norm_f,
                         double period_x, double period_y) {
-  Tables t{x.typed_data(),     v.typed_data(),     rho.typed_data(),   inv_rho.typed_data(),
-           p_rho2.typed_data(), m.typed_data(),     vol.typed_data(),   p.typed_data(),
-           source.typed_data(), L.typed_data(),     lap.typed_data(),   d.typed_data(),
-           inv_d.typed_data(),  wall.typed_data(),  fluid.typed_data(), grad_rho.typed_data()};
-  Consts c{flags, k, moment_at, grad_at, h, nu, beta_max, diffusion, norm_w, norm_f,
-           period_x, period_y};
   if (k > 16) return ffi::Error(ffi::ErrorCode::kInvalidArgument, "pair pass: k > 16 columns");
-  double* o = out->typed_data();
-  std::memset(o, 0, sizeof(double) * out->element_count());
-  const int32_t *pi = i.typed_data(), *pj = j.typed_data();
-  const int32_t *qi = i_in.typed_data(), *qj = j_in.typed_data();
-  const int64_t n = i.element_count(), n_in = i_in.element_count();
-  const bool corr = flags & kCorr, diff = flags & kDiffusion;
-  if (corr && diff) both<true, true>(t, c, pi, pj, n, qi, qj, n_in, o);
-  else if (corr) both<true, false>(t, c, pi, pj, n, qi, qj, n_in, o);
-  else if (diff) both<false, true>(t, c, pi, pj, n, qi, qj, n_in, o);
-  else both<false, false>(t, c, pi, pj, n, qi, qj, n_in, o);
+  auto w = std::make_shared<Work>();
+  w->t = Tables{x.typed_data(),      v.typed_data(),      rho.typed_data(),   inv_rho.typed_data(),
+                p_rho2.typed_data(), m.typed_data(),      vol.typed_data(),   p.typed_data(),
+                source.typed_data(), L.typed_data(),      lap.typed_data(),   d.typed_data(),
+                inv_d.typed_data(),  wall.typed_data(),   fluid.typed_data(), grad_rho.typed_data()};
+  w->c = Consts{flags, k,  moment_at, grad_at, h,        nu,
+                beta_max, diffusion, norm_w, norm_f, period_x, period_y};
+  w->i = i.typed_data();
+  w->j = j.typed_data();
+  w->i_in = i_in.typed_data();
+  w->j_in = j_in.typed_data();
+  w->n = i.element_count();
+  w->n_in = i_in.element_count();
+  w->cells = out->element_count();
+  w->out = out->typed_data();
+  const int64_t total = w->n + w->n_in;
+  const int64_t threads = std::max<int64_t>(1, pool.num_threads());
+  w->chunks = std::clamp<int64_t>(std::min(threads, total / kMinChunk), 1, kMaxChunks);
+  w->size = (total + w->chunks - 1) / w->chunks;
+  std::memset(w->out, 0, sizeof(double) * w->cells);
+  w->scratch.assign((w->chunks - 1) * w->cells, 0.0);
+  for (int64_t q = 1; q < w->chunks; ++q) pool.Schedule([w] { w->drain(); });
+  w->drain();
+  while (w->done.load(std::memory_order_acquire) < w->chunks) std::this_thread::yield();
+  for (int64_t q = 1; q < w->chunks; ++q) {
+    const double* part = w->scratch.data() + (q - 1) * w->cells;
+    for (int64_t e = 0; e < w->cells; ++e) w->out[e] += part[e];
+  }
   return ffi::Error::Success();
 }
 
@@ -200,6 +257,7 @@ ffi::Error PairPassImpl(F64 x, F64 v, F64 rho, F64 inv_rho, F64 p_rho2, F64 m, F
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(SphjaxPairPass, PairPassImpl,
                               ffi::Ffi::Bind()
+                                  .Ctx<ffi::ThreadPool>()
                                   .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
                                   .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
                                   .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
