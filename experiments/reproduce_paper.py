@@ -281,9 +281,12 @@ def claims(entries: list[dict]) -> dict:
 
     A run without a separation counts as separating later than any run that has one, if it
     reached at least as far in time; with no separation in any run the claim is undecided.
+    One Reynolds number alone decides nothing (an empty dict).
     """
     by_re = sorted(entries, key=lambda e: e["re"])
     out = {}
+    if len(by_re) < 2:
+        return out
     for t in TIMES:
         h = [e[f"height_um_{t:g}s"] for e in by_re]
         out[f"thinner_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)

@@ -11,9 +11,10 @@ It is compiled on first use with the system's C++ compiler into a cache
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
 Gradients are the XLA pass's (``custom_vjp``), so a fit differentiates exactly what the
 forward run computed, to round-off; under ``vmap`` the members are called one after the
-other. A list of more than 32,768 pairs is shared among the threads of XLA's CPU pool, in
-chunks summed into buffers of their own and added in a fixed order, so that a machine
-repeats its results bit for bit (another thread count changes them by round-off).
+other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
+(the vessel at dx = 1 um: two chunks on two cores), in chunks summed into buffers of their
+own and added in a fixed order, so that a machine repeats its results bit for bit (another
+thread count changes them by round-off).
 """
 
 from __future__ import annotations

@@ -50,9 +50,9 @@ class PlateletFns(NamedTuple):
     needs_rebuild: Callable[[Array, neighbors.Pairs], Array]
 
 
-# free slots per particle in the compacted platelet list at allocation: at dx = 1 um, 4 give
-# 3,300 slots for 880 pairs at t = 0, where sizing it for a packed thrombus gave 25,800 and
-# made the step 0.3-0.5 ms (10-15 %) slower (experiments/bench_step.py)
+# free slots per particle in the compacted platelet list at allocation: in the vessel at
+# dx = 1 um, 4 give 3,324 slots for 880 pairs at t = 0; sized for a packed thrombus it had
+# 25,772, and the step was 0.3-0.5 ms (10-15 %) slower (an A/B of the two on one state)
 PAIR_SLACK = 4
 
 
