@@ -64,7 +64,7 @@ class Numerics:
     corrected_continuity: bool = False  # the correction in the continuity equation as well
     skin: float = 0.5  # neighbour-list skin, in units of dx
     density_diffusion: float = 0.0  # delta of delta-SPH (Antuono et al. 2010); 0 = none
-    pair_block: int = 32768  # most pairs per block of the pair pass (fluid.pair_pass); 0 = all
+    pair_block: int = 32768  # most pairs per block of the XLA pair pass (fluid.pair_pass); 0 = all
     pair_backend: str = "auto"  # "native" (sphjax.native), "xla", or "auto": native where it runs
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
