@@ -68,6 +68,7 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
   const int64_t k = c.k, mom = c.moment_at, gat = c.grad_at;
   const bool cc = c.flags & kCorrectedContinuity;
   const bool px = c.flags & kPeriodicX, py = c.flags & kPeriodicY;
+  const double support2 = 4.0 * c.h * c.h;
   double acc[16] = {0.0};  // the sums of the current row a (pairs come sorted by a)
   int64_t row = n > 0 ? ii[0] : 0;
   auto flush = [&]() {
@@ -85,8 +86,10 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
     }
     const double dx = wrap(t.x[2 * a] - t.x[2 * b], c.period_x, px);
     const double dy = wrap(t.x[2 * a + 1] - t.x[2 * b + 1], c.period_y, py);
+    const double r2 = dx * dx + dy * dy;
+    if (r2 >= support2) continue;  // beyond the kernel's support every term is zero
     double w, f;
-    kernel(c, dx * dx + dy * dy, &w, &f);
+    kernel(c, r2, &w, &f);
     const double gx = dx * f, gy = dy * f;
     double cx = gx, cy = gy;
     if constexpr (CORR) {
