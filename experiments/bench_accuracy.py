@@ -3,7 +3,8 @@
     python experiments/bench_accuracy.py                  # everything (~20 min on 2 cores)
     python experiments/bench_accuracy.py --plot-only      # re-draw from the JSON
 
-For each case, resolution (particles across the channel), integrator ("kdk", "euler"),
+For each case, resolution (particles across the channel: the peer's 10, 20, 40, 80, and
+for sphjax also 14, 28, 56 between them), integrator ("kdk", "euler"),
 kernel ("cubic" h = 1.3 dx, "wendland" h = 2 dx) and precision, the relative L2 error of
 u(y) against the series solution at t = 0.1125 s, and the wall time to get there
 (compilation and the first step excluded; ``compile_s`` reports them). float32 is run for
@@ -239,7 +240,13 @@ def plot(rows, path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--resolutions", default="10,20,40,80")
+    ap.add_argument("--resolutions", default="10,20,40,80", help="the peer's (particles across)")
+    ap.add_argument(
+        "--sphjax-resolutions",
+        default="10,14,20,28,40,56,80",
+        help="sphjax's: the peer's and points between them, so that its front is measured "
+        "where the peer's error levels fall rather than interpolated across a factor of two",
+    )
     ap.add_argument("--t", type=float, default=0.1125, help="physical time compared (s)")
     ap.add_argument("--cases", default="poiseuille,couette")
     ap.add_argument("--precisions", default="float64,float32")
@@ -255,13 +262,14 @@ def main():
         rows = json.loads(out.read_text())["rows"]
     else:
         res = [int(r) for r in a.resolutions.split(",")]
+        own = [int(r) for r in a.sphjax_resolutions.split(",")]
         rows = []
-        meta = {"t": a.t, "resolutions": res}
+        meta = {"t": a.t, "resolutions": res, "sphjax_resolutions": own}
 
         def save():
             out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
 
-        for row in ours(a.cases.split(","), res, a.t, a.precisions.split(",")):
+        for row in ours(a.cases.split(","), own, a.t, a.precisions.split(",")):
             rows.append(row)
             save()
         if not a.no_peer and "poiseuille" in a.cases:

@@ -1,6 +1,7 @@
 """Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
 
     python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green,xla,skin,block]
+    python experiments/bench_step.py --developed RUN/snapshots/000600000.h5  # adds that case
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -13,7 +14,10 @@ per-step neighbour check (no rebuild) and one rebuild of each list. ``other`` is
 step costs beyond those (the kicks, the drift, inflow recycling), amortising rebuilds at
 the measured rate. The ``xla`` cases repeat the vessel and Poiseuille with the pair pass in
 XLA (``pair_backend="xla"``) instead of the compiled kernel (``sphjax.native``, the
-default). Writes results/bench_step.json.
+default). The ``developed`` case (with ``--developed``) starts instead from a snapshot of a run (``--developed``;
+the scene is the run's ``scene.json``): a flow that has run for a while, with a grown
+thrombus, rebuilds its lists at its own rate, not at the rate of the first steps from rest.
+Writes results/bench_step.json.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import jax
 import numpy as np
 
 import sphjax
-from sphjax import scenes
+from sphjax import config, io, scenes
 from sphjax.integrate import use_native
 from sphjax.neighbors import pair_arrays
 
@@ -59,11 +63,12 @@ def loop(body, init):
 
 
 def bench_scene(
-    label: str, scene, n_short: int, n_long: int, repeats: int, with_split=True
+    label: str, scene, n_short: int, n_long: int, repeats: int, with_split=True, state=None
 ) -> dict:
+    """``state``: start from it (a snapshot) instead of the scene's initial state."""
     sim = sphjax.build(scene)
     params = sim.params()
-    carry = sim.advance(sim.init(params), params, 2)
+    carry = sim.advance(sim.init(params, state=state), params, 2)
     pairs = carry.pairs
     parts = sim.parts
 
@@ -161,8 +166,19 @@ def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebui
     return row
 
 
-def cases(which: set[str]):
+def developed(snapshot: str):
+    """The scene of the run a snapshot belongs to (RUN/snapshots/STEP.h5), and its state."""
+    path = Path(snapshot)
+    scene = config.from_dict(json.loads((path.parent.parent / "scene.json").read_text()))
+    return scene, io.read_state(path)
+
+
+def cases(which: set[str], snapshot: str | None = None):
     out = []
+    if snapshot is not None:
+        scene, state = developed(snapshot)
+        t = float(state.t)
+        out += [(f"vessel dx=1um, platelets, developed (t = {t:.3g} s)", scene, 40, 640, state)]
     if "vessel" in which:
         out += [
             ("vessel dx=1um, platelets", scenes.vessel(re=0.02), 40, 240),
@@ -219,6 +235,7 @@ def main():
     ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,xla,skin,block")
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--developed", help="a run's snapshot: add the case that starts from it")
     ap.add_argument("--out", default="results/bench_step.json")
     a = ap.parse_args()
     rows = []
@@ -231,12 +248,12 @@ def main():
         "method": "difference of a long and a short run, fastest of repeats; compile excluded",
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    for label, scene, n_short, n_long in cases(set(a.cases.split(","))):
+    for label, scene, n_short, n_long, *state in cases(set(a.cases.split(",")), a.developed):
         if a.quick:
             n_short, n_long = 5, 25
         repeats = 1 if a.quick else a.repeats
         split = not any(k in label for k in ("skin ", "block ", "xla pass"))
-        rows.append(bench_scene(label, scene, n_short, n_long, repeats, split))
+        rows.append(bench_scene(label, scene, n_short, n_long, repeats, split, *state))
         rows[-1]["load_average_1min"] = os.getloadavg()[0]
         Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {a.out}")

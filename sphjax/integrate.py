@@ -100,7 +100,11 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         diffusion=num.density_diffusion * h * scene.c0,
         native=use_native(scene),
     )
-    pfns = platelets.platelet_fns(scene, lay) if scene.platelets is not None else None
+    pfns = (
+        platelets.platelet_fns(scene, lay, use_native(scene))
+        if scene.platelets is not None
+        else None
+    )
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
     def prescribed(state: State, kind, params: Params, bsum: Array) -> Array:

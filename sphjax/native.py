@@ -1,15 +1,17 @@
-"""The fluid pair pass as one compiled loop: a C++ kernel called through the XLA FFI.
+"""The pair passes as compiled loops: C++ kernels called through the XLA FFI.
 
 XLA on a CPU runs the pair pass (``fluid.pair_pass``) as some eighty kernels: each gathered
 field and each per-pair intermediate is written to memory and read back, and at small sizes
 the cost of launching them dominates. ``csrc/pair_pass.cc`` does the same arithmetic in one
 loop over the pairs, reading the per-particle tables the pass builds and adding into the
 sums directly; it agrees with the XLA pass to round-off (``tests/test_native.py``).
+``csrc/springs.cc`` does the same for the platelet springs (``platelets``), whose XLA form
+is some fifteen small kernels over the platelet pairs.
 
 It is compiled on first use with the system's C++ compiler into a cache
 (``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
-Gradients are the XLA pass's (``custom_vjp``), so a fit differentiates exactly what the
+Gradients are the XLA passes' (``custom_vjp``), so a fit differentiates exactly what the
 forward run computed, to round-off; under ``vmap`` the members are called one after the
 other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
 (the vessel at dx = 1 um: two chunks on two cores), in chunks summed into buffers of their
@@ -36,8 +38,9 @@ import numpy as np
 
 from sphjax.kernels import NORMS
 
-SOURCE = Path(__file__).parent / "csrc" / "pair_pass.cc"
+SOURCES = tuple(Path(__file__).parent / "csrc" / name for name in ("pair_pass.cc", "springs.cc"))
 TARGET = "sphjax_pair_pass"
+SPRINGS = "sphjax_springs"
 FLAGS = ("-O3", "-march=native", "-std=c++17", "-shared", "-fPIC")
 # the per-particle tables in the kernel's argument order; absent ones are passed empty
 TABLES = (
@@ -60,13 +63,14 @@ def _cpu_id() -> str:
 
 
 def _library() -> Path:
-    """The compiled kernel, built into the cache if it is not there yet."""
+    """The compiled kernels, built into the cache if they are not there yet."""
     include = jax.ffi.include_dir()
+    sources = [src.read_text() for src in SOURCES]
     key = hashlib.sha256(
-        "\n".join([SOURCE.read_text(), " ".join(FLAGS), jax.__version__, _cpu_id()]).encode()
+        "\n".join([*sources, " ".join(FLAGS), jax.__version__, _cpu_id()]).encode()
     ).hexdigest()[:16]
     cache = Path(os.environ.get("SPHJAX_CACHE", Path.home() / ".cache" / "sphjax"))
-    lib = cache / f"pair_pass-{key}.so"
+    lib = cache / f"sphjax-{key}.so"
     if lib.exists():
         return lib
     compiler = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
@@ -75,7 +79,7 @@ def _library() -> Path:
     cache.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
         out = Path(tmp) / lib.name
-        cmd = [compiler, *FLAGS, f"-I{include}", str(SOURCE), "-o", str(out)]
+        cmd = [compiler, *FLAGS, f"-I{include}", *map(str, SOURCES), "-o", str(out)]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
@@ -85,14 +89,13 @@ def _library() -> Path:
 
 @functools.cache
 def available() -> bool:
-    """Whether the kernel is compiled and registered; warns once, with the reason, if not."""
+    """Whether the kernels are compiled and registered; warns once, with the reason, if not."""
     if jax.default_backend() != "cpu":
         return False
     try:
         handle = ctypes.cdll.LoadLibrary(str(_library()))
-        jax.ffi.register_ffi_target(
-            TARGET, jax.ffi.pycapsule(handle.SphjaxPairPass), platform="cpu"
-        )
+        for name, symbol in ((TARGET, handle.SphjaxPairPass), (SPRINGS, handle.SphjaxSprings)):
+            jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")
     except (OSError, RuntimeError) as err:
         warnings.warn(
             f"the native pair pass is unavailable, using the XLA pass (slower): {err}",
@@ -170,3 +173,38 @@ def pair_sums(
 
     sums.defvjp(fwd, bwd)
     return sums
+
+
+def springs(periodic: tuple[bool, ...], period, xla_springs):
+    """``springs(x, act, prm, kind, glob, is_wall, i, j) -> (acc, activation)``: the platelet
+    springs over the subset pairs (i, j) (``platelets``), ``prm`` = [K_ad, K_ag, d_ad, d_ag,
+    r0, smoothing]; ``xla_springs`` (same signature) gives the gradient."""
+    period = np.asarray(period, np.float64)
+    attrs = dict(
+        periodic_x=np.int64(periodic[0]),
+        periodic_y=np.int64(periodic[1]),
+        period_x=np.float64(period[0]),
+        period_y=np.float64(period[1]),
+    )
+
+    def call(x, act, prm, kind, glob, is_wall, i, j):
+        out = (jax.ShapeDtypeStruct(x.shape, x.dtype), jax.ShapeDtypeStruct(act.shape, act.dtype))
+        ints = [a.astype(jnp.int32) for a in (kind, glob, is_wall, i, j)]
+        return jax.ffi.ffi_call(SPRINGS, out, vmap_method="sequential")(
+            x, ints[0], act, *ints[1:], prm, **attrs
+        )
+
+    @jax.custom_vjp
+    def run(x, act, prm, kind, glob, is_wall, i, j):
+        return call(x, act, prm, kind, glob, is_wall, i, j)
+
+    def fwd(x, act, prm, *ints):
+        return call(x, act, prm, *ints), (x, act, prm, ints)
+
+    def bwd(res, g):
+        x, act, prm, ints = res
+        _, vjp = jax.vjp(lambda x, act, prm: xla_springs(x, act, prm, *ints), x, act, prm)
+        return (*vjp(g), *([None] * len(ints)))
+
+    run.defvjp(fwd, bwd)
+    return run

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import neighbors
+from sphjax import native, neighbors
 from sphjax.kernels import safe_sqrt
 from sphjax.state import FLUID, Params, State
 
@@ -49,6 +49,8 @@ class PlateletFns(NamedTuple):
     cutoff: float
     needs_rebuild: Callable[[Array, neighbors.Pairs], Array]
 
+
+SPRING_PARAMS = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing")  # the order the kernel takes
 
 # free slots per particle in the compacted platelet list at allocation: in the vessel at
 # dx = 1 um, 4 give 3,324 slots for 880 pairs at t = 0; sized for a packed thrombus it had
@@ -85,8 +87,9 @@ def packed_capacity(scene, cutoff: float) -> int:
     return math.ceil(platelets + wall)
 
 
-def platelet_fns(scene, lay) -> PlateletFns:
-    """Pair list over platelets and injured-wall particles, and their spring forces."""
+def platelet_fns(scene, lay, compiled: bool = False) -> PlateletFns:
+    """Pair list over platelets and injured-wall particles, and their spring forces
+    (``compiled``: in the C++ loop of ``sphjax.native``, with the XLA form's gradient)."""
     plate = np.flatnonzero(lay.platelet)
     injured = np.flatnonzero(lay.injured)
     subset = np.concatenate([plate, injured]).astype(np.int32)
@@ -104,30 +107,30 @@ def platelet_fns(scene, lay) -> PlateletFns:
     is_wall_sub = jnp.asarray(np.concatenate([wall_flag, [False]]))
     period = jnp.asarray(np.where(scene.geometry.periodic, lay.extent, 1e30))
 
-    def forces(state: State, pairs: neighbors.Pairs, params: Params):
-        a_idx, b_idx = glob[pairs.i], glob[pairs.j]  # padding maps to n
-        dr = state.x.at[b_idx].get(mode="fill", fill_value=1e6) - state.x.at[a_idx].get(
+    def xla_springs(x, act, prm, kind, glob, is_wall_sub, i, j):
+        """(acceleration, activation) from the springs over the subset pairs (i, j)."""
+        K_ad, K_ag, d_ad, d_ag, r0, w = prm
+        a_idx, b_idx = glob[i], glob[j]  # padding maps to n
+        dr = x.at[b_idx].get(mode="fill", fill_value=1e6) - x.at[a_idx].get(
             mode="fill", fill_value=-1e6
         )
         dr = neighbors.wrap(dr, period, scene.geometry.periodic)
         r = safe_sqrt(jnp.sum(dr**2, -1))
         unit = dr / jnp.where(r > 0, r, 1.0)[:, None]  # from a towards b
-        wall_a, wall_b = is_wall_sub[pairs.i], is_wall_sub[pairs.j]
-        live = lambda idx: state.kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
-        act = state.activation
+        wall_a, wall_b = is_wall_sub[i], is_wall_sub[j]
+        live = lambda idx: kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
         act_a = act.at[a_idx].get(mode="fill", fill_value=0.0)
         act_b = act.at[b_idx].get(mode="fill", fill_value=0.0)
-        w = params.smoothing
-        s_ad = within(r, params.d_ad, w)
-        s_ag = within(r, params.d_ag, w)
+        s_ad = within(r, d_ad, w)
+        s_ag = within(r, d_ag, w)
         adhesive = wall_a ^ wall_b  # exactly one end is the injured wall
         platelet_pair = ~wall_a & ~wall_b & live(a_idx) & live(b_idx)
         either = 1.0 - (1.0 - act_a) * (1.0 - act_b)
         gate = (adhesive & live(jnp.where(wall_a, b_idx, a_idx))) | platelet_pair
-        k = jnp.where(adhesive, params.K_ad * s_ad, params.K_ag * s_ag * either)
+        k = jnp.where(adhesive, K_ad * s_ad, K_ag * s_ag * either)
         k = jnp.where(gate, k, 0.0)
-        acc_pair = (k * (r - params.r0))[:, None] * unit  # on a, towards b
-        acc = jnp.zeros_like(state.x)
+        acc_pair = (k * (r - r0))[:, None] * unit  # on a, towards b
+        acc = jnp.zeros_like(x)
         acc = acc.at[jnp.where(wall_a, n, a_idx)].add(acc_pair, mode="drop")
         acc = acc.at[jnp.where(wall_b, n, b_idx)].add(-acc_pair, mode="drop")
         # activation: from the wall (adhesion) or from an activated partner (aggregation)
@@ -136,6 +139,13 @@ def platelet_fns(scene, lay) -> PlateletFns:
         new = act.at[jnp.where(wall_a, n, a_idx)].max(src_a, mode="drop")
         new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
         return acc, new
+
+    run = native.springs(scene.geometry.periodic, lay.extent, xla_springs) if compiled else None
+
+    def forces(state: State, pairs: neighbors.Pairs, params: Params):
+        prm = jnp.stack([jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS])
+        args = (state.x, state.activation, prm, state.kind, glob, is_wall_sub, pairs.i, pairs.j)
+        return (run or xla_springs)(*args)
 
     packed = packed_capacity(scene, cutoff)
 

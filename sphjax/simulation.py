@@ -192,8 +192,11 @@ def sound_flag(state: State, c_max: float) -> jax.Array:
     )
 
 
+_sound_flag = jax.jit(sound_flag, static_argnums=1)  # one call, not eight eager ones
+
+
 def sound(state: State, c_max: float) -> bool:
-    return bool(sound_flag(state, c_max))
+    return bool(_sound_flag(state, c_max))
 
 
 def unsound_error(state: State, c_max: float) -> NonFiniteError:

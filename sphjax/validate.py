@@ -15,10 +15,12 @@ CASES = ("poiseuille", "couette", "taylor-green")
 
 
 def _profile(sim, carry):
+    """u(y) of the fluid particles; sliced in numpy, since a jax slice of a new shape would
+    compile (~50 ms) inside the timed run."""
     s = carry.state
     fluid = np.asarray(s.kind) == FLUID
-    y = np.asarray(s.x[:, 1])[fluid] - sim.layout.y_lo
-    return y, np.asarray(s.v[:, 0])[fluid], float(s.t)
+    y = np.asarray(s.x)[fluid, 1] - sim.layout.y_lo
+    return y, np.asarray(s.v)[fluid, 0], float(s.t)
 
 
 def validate(

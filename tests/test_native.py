@@ -8,7 +8,8 @@ largest term: 1e-12 of a column's largest value, or, for the sums whose terms ca
 optional term is on in one of the scenes: walls and inflow (vessel, with platelets),
 periodic axes (Poiseuille, Taylor-Green), no boundaries at all (Taylor-Green), the
 Wendland and cubic kernels, delta-SPH diffusion and the corrected continuity equation.
-The gradient through a few steps is the XLA pass's, and a batch under ``vmap`` runs.
+The gradient through a few steps is the XLA pass's, and a batch under ``vmap`` runs. The
+platelet springs (``csrc/springs.cc``) are checked the same way.
 """
 
 import dataclasses
@@ -121,3 +122,47 @@ def test_native_backend_refuses_float32():
     scene = scenes.poiseuille(8, dtype="float32", pair_backend="native")
     with pytest.raises(SceneError, match="float64"):
         build(scene)
+
+
+@pytest.mark.parametrize("smoothing", [0.0, 2e-7])
+def test_native_springs_match_xla(smoothing):
+    """The platelet springs agree to round-off (sums of a few terms in another order: 1e-12
+    of the largest spring acceleration), the activations exactly with hard cutoffs (a max
+    of the same values) and to round-off with logistic steps."""
+    scene = SCENES["vessel"]
+    sim_x = build(backend(scene, "xla"))
+    params = sim_x.params(smoothing=smoothing)
+    carry = sim_x.advance(sim_x.init(params), params, 50)
+    out = {}
+    for b in ("xla", "native"):
+        fns = build(backend(scene, b)).parts.platelet_fns
+        hlo = jax.jit(fns.forces).lower(carry.state, carry.platelet_pairs, params).as_text()
+        assert (native.SPRINGS in hlo) is (b == "native"), b
+        out[b] = [
+            np.asarray(a) for a in jax.jit(fns.forces)(carry.state, carry.platelet_pairs, params)
+        ]
+    (acc_x, act_x), (acc_n, act_n) = out["xla"], out["native"]
+    assert np.max(np.abs(acc_x)) > 0 and np.max(act_x) > 0  # springs act, platelets activate
+    np.testing.assert_allclose(acc_n, acc_x, rtol=0, atol=RTOL * np.max(np.abs(acc_x)))
+    if smoothing:
+        np.testing.assert_allclose(act_n, act_x, rtol=0, atol=RTOL)
+    else:
+        np.testing.assert_array_equal(act_n, act_x)
+
+
+def test_gradient_through_native_springs_is_the_xla_gradient():
+    scene = SCENES["vessel"]
+    grads = {}
+    for b in ("xla", "native"):
+        sim = build(backend(scene, b))
+        params = sim.params(smoothing=2e-7)
+        carry = sim.init(params)
+
+        def loss(k, sim=sim, carry=carry, params=params):
+            p = params._replace(K_ad=k * params.K_ad, K_ag=k * params.K_ag)
+            c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
+            return jnp.sum(c.state.v[:, 1] ** 2) + jnp.sum(c.state.activation)
+
+        grads[b] = float(jax.grad(loss)(jnp.asarray(1.0)))
+    assert grads["xla"] != 0.0
+    assert grads["native"] == pytest.approx(grads["xla"], rel=1e-10)
