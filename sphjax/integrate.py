@@ -86,7 +86,13 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     wall_side = jnp.asarray(lay.wall_side)
     is_wall = jnp.asarray(lay.kind == WALL)
     pair_fns = neighbors.pair_list(
-        lay.extent, periodic, scene.cutoff, num.skin * dx, exclude=lay.kind == WALL, pair_slack=1.05
+        lay.extent,
+        periodic,
+        scene.cutoff,
+        num.skin * dx,
+        exclude=lay.kind == WALL,
+        pair_slack=1.05,
+        compiled=use_native(scene),
     )
     rates = fluid.pair_pass(
         kern,

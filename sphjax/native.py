@@ -6,7 +6,9 @@ the cost of launching them dominates. ``csrc/pair_pass.cc`` does the same arithm
 loop over the pairs, reading the per-particle tables the pass builds and adding into the
 sums directly; it agrees with the XLA pass to round-off (``tests/test_native.py``).
 ``csrc/springs.cc`` does the same for the platelet springs (``platelets``), whose XLA form
-is some fifteen small kernels over the platelet pairs.
+is some fifteen small kernels over the platelet pairs, and ``csrc/pairs.cc`` finds the pair
+lists with a cell list (``neighbors``), where jax-md's rebuild took ~30 ms at the vessel's
+size.
 
 It is compiled on first use with the system's C++ compiler into a cache
 (``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
@@ -38,9 +40,12 @@ import numpy as np
 
 from sphjax.kernels import NORMS
 
-SOURCES = tuple(Path(__file__).parent / "csrc" / name for name in ("pair_pass.cc", "springs.cc"))
+SOURCES = tuple(
+    Path(__file__).parent / "csrc" / name for name in ("pair_pass.cc", "springs.cc", "pairs.cc")
+)
 TARGET = "sphjax_pair_pass"
 SPRINGS = "sphjax_springs"
+FIND_PAIRS = "sphjax_find_pairs"
 FLAGS = ("-O3", "-march=native", "-std=c++17", "-shared", "-fPIC")
 # the per-particle tables in the kernel's argument order; absent ones are passed empty
 TABLES = (
@@ -94,7 +99,11 @@ def available() -> bool:
         return False
     try:
         handle = ctypes.cdll.LoadLibrary(str(_library()))
-        for name, symbol in ((TARGET, handle.SphjaxPairPass), (SPRINGS, handle.SphjaxSprings)):
+        for name, symbol in (
+            (TARGET, handle.SphjaxPairPass),
+            (SPRINGS, handle.SphjaxSprings),
+            (FIND_PAIRS, handle.SphjaxFindPairs),
+        ):
             jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")
     except (OSError, RuntimeError) as err:
         warnings.warn(
@@ -208,3 +217,31 @@ def springs(periodic: tuple[bool, ...], period, xla_springs):
 
     run.defvjp(fwd, bwd)
     return run
+
+
+def find_pairs(radius: float, periodic: tuple[bool, ...], period):
+    """``find(x, role, exclude, capacity, capacity_in) -> (i, j, i_in, j_in, count)``: the
+    pairs within ``radius`` (``neighbors``' ordered lists, padded with N), split by ``role``
+    (or None) into the outer and inner lists, none of two ``exclude``d particles (or None);
+    ``count`` holds each list's full number of pairs, which may exceed its capacity."""
+    period = np.broadcast_to(np.asarray(period, np.float64), (2,))
+    attrs = dict(
+        radius=np.float64(radius),
+        periodic_x=np.int64(periodic[0]),
+        periodic_y=np.int64(periodic[1]),
+        period_x=np.float64(period[0]),
+        period_y=np.float64(period[1]),
+    )
+
+    def find(x, role, exclude, capacity: int, capacity_in: int):
+        none = jnp.zeros((0,), jnp.int32)
+        role = none if role is None else role.astype(jnp.int32)
+        exclude = none if exclude is None else exclude.astype(jnp.int32)
+        out = [jax.ShapeDtypeStruct((c,), jnp.int32) for c in (capacity,) * 2 + (capacity_in,) * 2]
+        out.append(jax.ShapeDtypeStruct((2,), jnp.int32))
+        x = jax.lax.stop_gradient(x).astype(jnp.float64)
+        return jax.ffi.ffi_call(FIND_PAIRS, out, vmap_method="sequential")(
+            x, role, exclude, **attrs
+        )
+
+    return find

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition, space
 
+from sphjax import native
+
 Array = jnp.ndarray
 SKIP, OUTER, INNER = 0, 1, 2  # roles of a particle in a split list
 
@@ -41,6 +43,7 @@ class Pairs(NamedTuple):
     i_in: Array | None = None  # (Q,) pairs of two INNER particles, padded with N; None: no split
     j_in: Array | None = None
     role: Array | None = None  # (N,) int32, the roles the lists were split by
+    reference: Array | None = None  # (N, d) the positions at the last rebuild
 
 
 def pair_arrays(pairs: Pairs) -> tuple[Array, Array]:
@@ -81,6 +84,7 @@ def pair_list(
     exclude: np.ndarray | None = None,
     capacity_multiplier: float = 1.25,
     pair_slack: float = 1.25,
+    compiled: bool = False,
 ) -> PairListFns:
     """Functions to allocate and update ordered pair lists (jax-md style).
 
@@ -92,7 +96,20 @@ def pair_list(
     fluid list of a nearly incompressible flow keeps its pair count within a few per cent
     of the initial one (``integrate`` uses 1.05); a list that does overflow is re-allocated
     and its chunk re-run.
+
+    ``compiled``: the lists are found by the C++ cell list of ``sphjax.native`` instead of
+    jax-md's (the same pairs; ``nbrs`` is then None and ``capacity_multiplier`` unused): on
+    a CPU jax-md's rebuild of the vessel's list at dx = 1 um took ~30 ms, some fifteen
+    steps, for its 9 x 37 candidates per particle.
     """
+    short = np.asarray(periodic) & (np.asarray(extent, dtype=float) < 3.0 * (cutoff + skin))
+    if not compiled and np.any(short):
+        raise ValueError(
+            f"a periodic box of {np.asarray(extent)[short]} m is shorter than three pair-list "
+            f"radii (cutoff + skin = {cutoff + skin:.3g} m), where jax-md's cell list misses "
+            "pairs: use more particles across it, a smaller h_ratio, or the compiled finder "
+            "(pair_backend='native')"
+        )
     box = padded_box(extent, periodic, cutoff + skin)
     period = jnp.asarray(np.where(periodic, extent, box))
     displacement, _ = space.periodic(jnp.asarray(box))
@@ -143,25 +160,43 @@ def pair_list(
         )
         return [(i, j) for i, j, _ in out], over
 
-    def pack(lists_, nbrs, over, rebuilds, role) -> Pairs:
+    def pack(lists_, nbrs, over, rebuilds, role, reference) -> Pairs:
         (i, j), *rest = lists_
         i_in, j_in = rest[0] if rest else (None, None)
-        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role)
+        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role, reference)
+
+    excluded = None if exclude is None else jnp.asarray(exclude, jnp.int32)
+    find = native.find_pairs(cutoff + skin, periodic, extent) if compiled else None
+
+    def found(x, role, capacities):
+        """The compiled finder's lists (as ``lists``) and whether any overflowed."""
+        split = len(capacities) > 1
+        out = find(x, role if split else None, excluded, capacities[0], capacities[-1] * split)
+        i, j, i_in, j_in, count = out
+        lists_ = [(i, j)] + ([(i_in, j_in)] if split else [])
+        return lists_, jnp.any(count[: len(capacities)] > jnp.asarray(capacities))
 
     def allocate(
         x: Array, extra_capacity: int = 0, role: Array | None = None, extra_pairs=None
     ) -> Pairs:
         """Lists with ``extra_capacity`` more slots per particle in jax-md's rows and, in
         each compacted list, ``extra_pairs`` more pair slots (default: as many per particle)."""
+        extra = 16 + (extra_capacity * x.shape[0] if extra_pairs is None else extra_pairs)
+        if compiled:
+            *_, count = find(x, role, excluded, 0, 0)  # counts only
+            counts = [int(count[0])] + ([] if role is None else [int(count[1])])
+            capacities = [int(c * pair_slack) + extra for c in counts]
+            lists_, over = found(x, role, capacities)
+            return pack(lists_, None, over, jnp.int32(0), role, x)
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
         rows, masks = listed(nbrs.idx, role)
-        extra = 16 + (extra_capacity * x.shape[0] if extra_pairs is None else extra_pairs)
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
         lists_, _ = lists(rows, nbrs.idx, masks, capacities)
-        return pack(lists_, nbrs, jnp.asarray(nbrs.did_buffer_overflow), jnp.int32(0), role)
+        over = jnp.asarray(nbrs.did_buffer_overflow)
+        return pack(lists_, nbrs, over, jnp.int32(0), role, nbrs.reference_position)
 
     def needs_rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Array:
-        dr = wrap(x - pairs.nbrs.reference_position, period, periodic)
+        dr = wrap(x - pairs.reference, period, periodic)
         moved = jnp.max(jnp.sum(dr**2, axis=-1)) > (0.5 * skin) ** 2
         if role is None or pairs.role is None:
             return moved
@@ -169,13 +204,16 @@ def pair_list(
         return moved | jnp.any(left)
 
     def rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
-        nbrs = neighbor_fn.update(x, pairs.nbrs)
         capacities = [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
         role = None if pairs.i_in is None else (pairs.role if role is None else role)
+        if compiled:
+            lists_, over = found(x, role, capacities)
+            return pack(lists_, None, pairs.overflow | over, pairs.rebuilds + 1, role, x)
+        nbrs = neighbor_fn.update(x, pairs.nbrs)
         rows, masks = listed(nbrs.idx, role)
         lists_, over = lists(rows, nbrs.idx, masks, capacities)
         over = pairs.overflow | nbrs.did_buffer_overflow | over
-        return pack(lists_, nbrs, over, pairs.rebuilds + 1, role)
+        return pack(lists_, nbrs, over, pairs.rebuilds + 1, role, nbrs.reference_position)
 
     def update(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
         return jax.lax.cond(

@@ -102,6 +102,7 @@ def platelet_fns(scene, lay, compiled: bool = False) -> PlateletFns:
         cutoff,
         scene.numerics.skin * scene.numerics.dx,
         exclude=wall_flag,
+        compiled=compiled,
     )
     glob = jnp.asarray(np.concatenate([subset, [n]]).astype(np.int32))
     is_wall_sub = jnp.asarray(np.concatenate([wall_flag, [False]]))

@@ -38,7 +38,7 @@ SCENES = {
     "vessel, diffusion": scenes.vessel(dx=2e-6, dt=None, density_diffusion=0.02),
     "poiseuille, cubic": scenes.poiseuille(12),
     "poiseuille, corrected continuity": scenes.poiseuille(12, corrected_continuity=True),
-    "taylor-green, wendland": scenes.taylor_green(12, kernel="wendland", h_ratio=2.0),
+    "taylor-green, wendland": scenes.taylor_green(16, kernel="wendland", h_ratio=2.0),
 }
 
 
@@ -166,3 +166,54 @@ def test_gradient_through_native_springs_is_the_xla_gradient():
         grads[b] = float(jax.grad(loss)(jnp.asarray(1.0)))
     assert grads["xla"] != 0.0
     assert grads["native"] == pytest.approx(grads["xla"], rel=1e-10)
+
+
+def pair_set(i, j, n):
+    i, j = np.asarray(i), np.asarray(j)
+    return set(zip(i[i < n].tolist(), j[i < n].tolist(), strict=True))
+
+
+@pytest.mark.parametrize("name", ["vessel", "poiseuille, cubic", "taylor-green, wendland"])
+def test_native_finder_lists_the_pairs_jax_md_lists(name):
+    """The same pairs, split the same way (outer and inner lists, parked particles and
+    wall-wall pairs left out), from a state that has moved off the lattice, and for the
+    platelet subset; and a particle moved past half the skin triggers the same rebuild."""
+    scene = SCENES[name]
+    sim = build(backend(scene, "xla"))
+    params = sim.params()
+    s = sim.advance(sim.init(params), params, 20).state
+    s = s._replace(x=s.x + 0.3 * scene.numerics.dx * jnp.sin(1e6 * s.x[:, ::-1]))
+    lists, subsets = {}, {}
+    for b in ("xla", "native"):
+        parts = build(backend(scene, b)).parts
+        pairs = parts.pair_fns.allocate(s.x, role=parts.roles(s))
+        lists[b] = [pair_set(pairs.i, pairs.j, len(s.x))]
+        if pairs.i_in is not None:
+            lists[b].append(pair_set(pairs.i_in, pairs.j_in, len(s.x)))
+        pf = parts.platelet_fns
+        if pf is not None:
+            pp = pf.allocate(s.x)
+            subsets[b] = pair_set(pp.i, pp.j, len(pf.subset))
+        moved = s.x.at[7].add(0.3 * scene.numerics.skin * scene.numerics.dx)
+        assert bool(parts.pair_fns.needs_rebuild(moved, pairs, parts.roles(s))) is (
+            scene.numerics.skin * 0.3 > 0.5 * scene.numerics.skin
+        )
+    assert lists["native"] == lists["xla"] and all(lists["xla"])
+    assert subsets.get("native") == subsets.get("xla")
+
+
+def test_native_finder_holds_in_a_periodic_box_of_two_cells():
+    """Below three list radii across a periodic box jax-md's cell list misses pairs (the XLA
+    path refuses such a box); the compiled finder lists exactly the brute-force set."""
+    scene = scenes.taylor_green(12, kernel="wendland", h_ratio=2.0)
+    with pytest.raises(ValueError, match="three pair-list"):
+        build(backend(scene, "xla"))
+    sim = build(backend(scene, "native"))
+    x, extent = np.asarray(sim.layout.x), sim.layout.extent
+    x = (x + 0.2 * scene.numerics.dx * np.sin(1e6 * x[:, ::-1])) % extent
+    pairs = sim.parts.pair_fns.allocate(jnp.asarray(x))
+    dr = x[:, None] - x[None]
+    dr -= extent * np.round(dr / extent)
+    radius = scene.cutoff + scene.numerics.skin * scene.numerics.dx
+    i, j = np.nonzero(np.triu(np.sum(dr**2, -1) < radius**2, 1))
+    assert pair_set(pairs.i, pairs.j, len(x)) == set(zip(i.tolist(), j.tolist(), strict=True))

@@ -44,6 +44,15 @@ def test_pairs_match_brute_force_in_a_periodic_channel():
     assert not bool(pairs.overflow)
 
 
+def moved_away(pairs):
+    """The lists with their reference positions (ours and jax-md's, if any) 1 m away: the
+    next update rebuilds them."""
+    nbrs = pairs.nbrs
+    if nbrs is not None:
+        nbrs = dataclasses.replace(nbrs, reference_position=nbrs.reference_position + 1.0)
+    return pairs._replace(nbrs=nbrs, reference=pairs.reference + 1.0)
+
+
 def test_overflow_is_detected_and_the_chunk_rerun():
     scene = scenes.poiseuille(10)
     sim = build(scene)
@@ -52,8 +61,7 @@ def test_overflow_is_detected_and_the_chunk_rerun():
     carry = sim.init(params)
     small = carry.pairs._replace(i=carry.pairs.i[:100], j=carry.pairs.j[:100])
     # the too-small list overflows at its first rebuild; force one by moving the reference
-    nbrs = dataclasses.replace(small.nbrs, reference_position=small.nbrs.reference_position + 1.0)
-    carry = carry._replace(pairs=small._replace(nbrs=nbrs))
+    carry = carry._replace(pairs=moved_away(small))
     out = sim.advance(carry, params, 50)
     assert out.pairs.i.shape[0] > 100
     assert not bool(out.pairs.overflow)
@@ -68,8 +76,7 @@ def test_an_overflowing_platelet_list_is_grown_alone():
     carry = sim.init(params)
     pp = carry.platelet_pairs
     small = pp._replace(i=pp.i[:10], j=pp.j[:10])
-    nbrs = dataclasses.replace(small.nbrs, reference_position=small.nbrs.reference_position + 1.0)
-    carry = carry._replace(platelet_pairs=small._replace(nbrs=nbrs))
+    carry = carry._replace(platelet_pairs=moved_away(small))
     out = sim.advance(carry, params, 30)
     assert out.platelet_pairs.i.shape[0] > 10 and not bool(out.platelet_pairs.overflow)
     assert out.pairs.i.shape == carry.pairs.i.shape  # the fluid list was left as it was
