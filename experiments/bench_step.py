@@ -95,9 +95,7 @@ def bench_scene(
     split["fluid_pass"] = per_iteration(fluid, 20, 20 + n_long // 2, repeats)
     check = loop(lambda p: parts.pair_fns.update(s0.x, p), pairs)
     split["neighbor_check"] = per_iteration(check, 20, 20 + n_long // 2, repeats)
-    rebuild = loop(
-        lambda p: parts.pair_fns.rebuild(s0.x + 0.0 * p.reference, p), pairs
-    )
+    rebuild = loop(lambda p: parts.pair_fns.rebuild(s0.x + 0.0 * p.reference, p), pairs)
     split["rebuild"] = per_iteration(rebuild, 2, 2 + max(n_long // 20, 4), repeats)
     amortised = np.add(split["neighbor_check"], rebuild_rate * np.asarray(split["rebuild"]))
     if parts.platelet_fns is not None:
@@ -112,9 +110,7 @@ def bench_scene(
         split["platelet_pass"] = per_iteration(plate, 20, 20 + n_long // 2, repeats)
         pcheck = loop(lambda p: pf.update(s0.x, p), pp)
         split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)
-        prebuild = loop(
-            lambda p: pf.rebuild(s0.x.at[pf.subset].add(0.0 * p.reference), p), pp
-        )
+        prebuild = loop(lambda p: pf.rebuild(s0.x.at[pf.subset].add(0.0 * p.reference), p), pp)
         split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)
         amortised += np.add(
             split["platelet_check"], rebuild_rate * np.asarray(split["platelet_rebuild"])
