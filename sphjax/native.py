@@ -107,7 +107,7 @@ def available() -> bool:
             jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")
     except (OSError, RuntimeError) as err:
         warnings.warn(
-            f"the native pair pass is unavailable, using the XLA pass (slower): {err}",
+            f"the compiled pair kernels are unavailable, using XLA and jax-md (slower): {err}",
             stacklevel=2,
         )
         return False
@@ -184,17 +184,22 @@ def pair_sums(
     return sums
 
 
-def springs(periodic: tuple[bool, ...], period, xla_springs):
-    """``springs(x, act, prm, kind, glob, is_wall, i, j) -> (acc, activation)``: the platelet
-    springs over the subset pairs (i, j) (``platelets``), ``prm`` = [K_ad, K_ag, d_ad, d_ag,
-    r0, smoothing]; ``xla_springs`` (same signature) gives the gradient."""
-    period = np.asarray(period, np.float64)
-    attrs = dict(
+def _axes(periodic: tuple[bool, ...], period) -> dict:
+    """The attributes of the two axes: periodic or not, and the period."""
+    period = np.broadcast_to(np.asarray(period, np.float64), (2,))
+    return dict(
         periodic_x=np.int64(periodic[0]),
         periodic_y=np.int64(periodic[1]),
         period_x=np.float64(period[0]),
         period_y=np.float64(period[1]),
     )
+
+
+def springs(periodic: tuple[bool, ...], period, xla_springs):
+    """``springs(x, act, prm, kind, glob, is_wall, i, j) -> (acc, activation)``: the platelet
+    springs over the subset pairs (i, j) (``platelets``), ``prm`` = [K_ad, K_ag, d_ad, d_ag,
+    r0, smoothing]; ``xla_springs`` (same signature) gives the gradient."""
+    attrs = _axes(periodic, period)
 
     def call(x, act, prm, kind, glob, is_wall, i, j):
         out = (jax.ShapeDtypeStruct(x.shape, x.dtype), jax.ShapeDtypeStruct(act.shape, act.dtype))
@@ -224,14 +229,7 @@ def find_pairs(radius: float, periodic: tuple[bool, ...], period):
     pairs within ``radius`` (``neighbors``' ordered lists, padded with N), split by ``role``
     (or None) into the outer and inner lists, none of two ``exclude``d particles (or None);
     ``count`` holds each list's full number of pairs, which may exceed its capacity."""
-    period = np.broadcast_to(np.asarray(period, np.float64), (2,))
-    attrs = dict(
-        radius=np.float64(radius),
-        periodic_x=np.int64(periodic[0]),
-        periodic_y=np.int64(periodic[1]),
-        period_x=np.float64(period[0]),
-        period_y=np.float64(period[1]),
-    )
+    attrs = dict(radius=np.float64(radius), **_axes(periodic, period))
 
     def find(x, role, exclude, capacity: int, capacity_in: int):
         none = jnp.zeros((0,), jnp.int32)

@@ -2,7 +2,9 @@
 
 jax-md's Dense list (cell list, distance-pruned, with a skin) is the source of truth; at
 each rebuild it is compacted into flat ordered pair arrays ``(i, j)`` of a fixed capacity,
-padded with ``N`` (an index past the last particle: gathers fill, scatters drop). Pairs the
+padded with ``N`` (an index past the last particle: gathers fill, scatters drop). On a CPU
+the same arrays come straight from a compiled cell list instead (``sphjax.native``,
+``compiled``), some ten times faster than jax-md's rebuild and list compaction. Pairs the
 scene never needs (wall-wall) are masked before they cost anything. Overflow of the jax-md
 list, of its cell list, or of the compacted capacity is sticky: the runner re-allocates and
 re-runs the chunk, so no pair is ever dropped silently.

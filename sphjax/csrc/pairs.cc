@@ -47,7 +47,8 @@ struct Axis {
     if (periodic) v -= period * std::floor(v / period);
     const double c = (v - lo) / size;
     if (!(c > 0.0)) return 0;  // also NaN: such a particle pairs with nothing
-    return std::min<int64_t>(static_cast<int64_t>(c), cells - 1);
+    if (!(c < static_cast<double>(cells))) return cells - 1;  // also +inf
+    return static_cast<int64_t>(c);
   }
 
   // the distinct cells next to c (c itself included)
