@@ -177,7 +177,8 @@ def pair_set(i, j, n):
 def test_native_finder_lists_the_pairs_jax_md_lists(name):
     """The same pairs, split the same way (outer and inner lists, parked particles and
     wall-wall pairs left out), from a state that has moved off the lattice, and for the
-    platelet subset; and a particle moved past half the skin triggers the same rebuild."""
+    platelet subset; and a particle moved past half the skin, and only then, triggers a
+    rebuild."""
     scene = SCENES[name]
     sim = build(backend(scene, "xla"))
     params = sim.params()
@@ -194,10 +195,10 @@ def test_native_finder_lists_the_pairs_jax_md_lists(name):
         if pf is not None:
             pp = pf.allocate(s.x)
             subsets[b] = pair_set(pp.i, pp.j, len(pf.subset))
-        moved = s.x.at[7].add(0.3 * scene.numerics.skin * scene.numerics.dx)
-        assert bool(parts.pair_fns.needs_rebuild(moved, pairs, parts.roles(s))) is (
-            scene.numerics.skin * 0.3 > 0.5 * scene.numerics.skin
-        )
+        for frac, expected in ((0.4, False), (0.6, True)):  # of the skin; half triggers
+            moved = s.x.at[7, 0].add(frac * scene.numerics.skin * scene.numerics.dx)
+            need = parts.pair_fns.needs_rebuild(moved, pairs, parts.roles(s))
+            assert bool(need) is expected, (b, frac)
     assert lists["native"] == lists["xla"] and all(lists["xla"])
     assert subsets.get("native") == subsets.get("xla")
 
