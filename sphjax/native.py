@@ -13,8 +13,8 @@ size.
 It is compiled on first use with the system's C++ compiler into a cache
 (``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
-Gradients are the XLA passes' (``custom_vjp``), so a fit differentiates exactly what the
-forward run computed, to round-off; under ``vmap`` the members are called one after the
+Derivatives are the XLA passes' (``custom_jvp``: forward and reverse mode), so a fit
+differentiates exactly what the forward run computed, to round-off; under ``vmap`` the members are called one after the
 other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
 (the vessel at dx = 1 um: two chunks on two cores), in chunks summed into buffers of their
 own and added in a fixed order, so that a machine repeats its results bit for bit (another
@@ -131,7 +131,7 @@ def pair_sums(
 ):
     """``sums(t, i, j, i_in, j_in) -> (N + 1, k)``: the pass's column sums over the outer
     pairs (i, j) and the inner pairs (i_in, j_in), from the tables ``t`` of
-    ``fluid.pair_pass``; ``xla_sums`` (same signature) gives the gradient."""
+    ``fluid.pair_pass``; ``xla_sums`` (same signature) gives the derivatives."""
     norm = NORMS[kernel_name][2]
     period = np.asarray(period, np.float64)
     attrs = dict(
@@ -168,19 +168,16 @@ def pair_sums(
             *tables, *index, flags=np.int64(flags), **attrs
         )
 
-    @jax.custom_vjp
+    @jax.custom_jvp
     def sums(t, i, j, i_in, j_in):
         return call(t, i, j, i_in, j_in)
 
-    def fwd(t, i, j, i_in, j_in):
-        return call(t, i, j, i_in, j_in), (t, i, j, i_in, j_in)
+    @sums.defjvp
+    def sums_jvp(primals, tangents):
+        t, i, j, i_in, j_in = primals
+        _, dout = jax.jvp(lambda t: xla_sums(t, i, j, i_in, j_in), (t,), (tangents[0],))
+        return call(*primals), dout
 
-    def bwd(res, g):
-        t, i, j, i_in, j_in = res
-        _, vjp = jax.vjp(lambda t: xla_sums(t, i, j, i_in, j_in), t)
-        return (*vjp(g), None, None, None, None)
-
-    sums.defvjp(fwd, bwd)
     return sums
 
 
@@ -198,7 +195,7 @@ def _axes(periodic: tuple[bool, ...], period) -> dict:
 def springs(periodic: tuple[bool, ...], period, xla_springs):
     """``springs(x, act, prm, kind, glob, is_wall, i, j) -> (acc, activation)``: the platelet
     springs over the subset pairs (i, j) (``platelets``), ``prm`` = [K_ad, K_ag, d_ad, d_ag,
-    r0, smoothing]; ``xla_springs`` (same signature) gives the gradient."""
+    r0, smoothing]; ``xla_springs`` (same signature) gives the derivatives."""
     attrs = _axes(periodic, period)
 
     def call(x, act, prm, kind, glob, is_wall, i, j):
@@ -208,19 +205,18 @@ def springs(periodic: tuple[bool, ...], period, xla_springs):
             x, ints[0], act, *ints[1:], prm, **attrs
         )
 
-    @jax.custom_vjp
+    @jax.custom_jvp
     def run(x, act, prm, kind, glob, is_wall, i, j):
         return call(x, act, prm, kind, glob, is_wall, i, j)
 
-    def fwd(x, act, prm, *ints):
-        return call(x, act, prm, *ints), (x, act, prm, ints)
+    @run.defjvp
+    def run_jvp(primals, tangents):
+        x, act, prm, *ints = primals
+        _, dout = jax.jvp(
+            lambda x, act, prm: xla_springs(x, act, prm, *ints), (x, act, prm), tuple(tangents[:3])
+        )
+        return call(*primals), dout
 
-    def bwd(res, g):
-        x, act, prm, ints = res
-        _, vjp = jax.vjp(lambda x, act, prm: xla_springs(x, act, prm, *ints), x, act, prm)
-        return (*vjp(g), *([None] * len(ints)))
-
-    run.defvjp(fwd, bwd)
     return run
 
 

@@ -218,3 +218,23 @@ def test_native_finder_holds_in_a_periodic_box_of_two_cells():
     radius = scene.cutoff + scene.numerics.skin * scene.numerics.dx
     i, j = np.nonzero(np.triu(np.sum(dr**2, -1) < radius**2, 1))
     assert pair_set(pairs.i, pairs.j, len(x)) == set(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def test_forward_mode_through_native_steps_is_the_xla_derivative():
+    """jax.jvp (and so jacfwd) runs through the compiled pass and springs: the directional
+    derivative of a loss after 5 vessel steps, in K_ag and the body force, is the XLA one."""
+    scene = SCENES["vessel"]
+    out = {}
+    for b in ("xla", "native"):
+        sim = build(backend(scene, b))
+        params = sim.params(smoothing=2e-7)
+        carry = sim.init(params)
+
+        def loss(k, sim=sim, carry=carry, params=params):
+            p = params._replace(K_ag=k * params.K_ag, inlet_velocity=k * params.inlet_velocity)
+            c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
+            return jnp.sum(c.state.v**2) + jnp.sum(c.state.activation)
+
+        out[b] = float(jax.jvp(loss, (jnp.asarray(1.0),), (jnp.asarray(1.0),))[1])
+    assert out["xla"] != 0.0
+    assert out["native"] == pytest.approx(out["xla"], rel=1e-10)
