@@ -87,22 +87,37 @@ def test_native_step_calls_the_kernel_and_xla_does_not():
         assert (native.TARGET in hlo) is expected, b
 
 
-def test_gradient_through_native_steps_is_the_xla_gradient():
-    scene = scenes.poiseuille(8)
-    grads = {}
+def grad(loss):
+    return jax.grad(loss)(jnp.asarray(1.0))
+
+
+def jvp(loss):
+    return jax.jvp(loss, (jnp.asarray(1.0),), (jnp.asarray(1.0),))[1]
+
+
+def assert_native_derivative_is_xla(scene, scaled, observe, derivative, **params):
+    """d/dk at k = 1 of ``observe(state)`` after 5 steps with the ``scaled`` parameters
+    multiplied by k: non-zero on the XLA backend, and the same to 1e-10 on the native one."""
+    out = {}
     for b in ("xla", "native"):
         sim = build(backend(scene, b))
-        params = sim.params()
-        carry = sim.init(params)
+        base = sim.params(**params)
+        carry = sim.init(base)
 
-        def loss(a, sim=sim, carry=carry, params=params):
-            p = params._replace(body_force=a * params.body_force)
+        def loss(k, sim=sim, carry=carry, base=base):
+            p = base._replace(**{name: k * getattr(base, name) for name in scaled})
             c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
-            return jnp.sum(c.state.v[:, 0] ** 2)
+            return observe(c.state)
 
-        grads[b] = float(jax.grad(loss)(jnp.asarray(1.0)))
-    assert grads["xla"] != 0.0
-    assert grads["native"] == pytest.approx(grads["xla"], rel=1e-10)
+        out[b] = float(derivative(loss))
+    assert out["xla"] != 0.0
+    assert out["native"] == pytest.approx(out["xla"], rel=1e-10)
+
+
+def test_gradient_through_native_steps_is_the_xla_gradient():
+    assert_native_derivative_is_xla(
+        scenes.poiseuille(8), ["body_force"], lambda s: jnp.sum(s.v[:, 0] ** 2), grad
+    )
 
 
 def test_native_pass_under_vmap_matches_each_member():
@@ -151,21 +166,13 @@ def test_native_springs_match_xla(smoothing):
 
 
 def test_gradient_through_native_springs_is_the_xla_gradient():
-    scene = SCENES["vessel"]
-    grads = {}
-    for b in ("xla", "native"):
-        sim = build(backend(scene, b))
-        params = sim.params(smoothing=2e-7)
-        carry = sim.init(params)
-
-        def loss(k, sim=sim, carry=carry, params=params):
-            p = params._replace(K_ad=k * params.K_ad, K_ag=k * params.K_ag)
-            c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
-            return jnp.sum(c.state.v[:, 1] ** 2) + jnp.sum(c.state.activation)
-
-        grads[b] = float(jax.grad(loss)(jnp.asarray(1.0)))
-    assert grads["xla"] != 0.0
-    assert grads["native"] == pytest.approx(grads["xla"], rel=1e-10)
+    assert_native_derivative_is_xla(
+        SCENES["vessel"],
+        ["K_ad", "K_ag"],
+        lambda s: jnp.sum(s.v[:, 1] ** 2) + jnp.sum(s.activation),
+        grad,
+        smoothing=2e-7,
+    )
 
 
 def pair_set(i, j, n):
@@ -222,19 +229,11 @@ def test_native_finder_holds_in_a_periodic_box_of_two_cells():
 
 def test_forward_mode_through_native_steps_is_the_xla_derivative():
     """jax.jvp (and so jacfwd) runs through the compiled pass and springs: the directional
-    derivative of a loss after 5 vessel steps, in K_ag and the body force, is the XLA one."""
-    scene = SCENES["vessel"]
-    out = {}
-    for b in ("xla", "native"):
-        sim = build(backend(scene, b))
-        params = sim.params(smoothing=2e-7)
-        carry = sim.init(params)
-
-        def loss(k, sim=sim, carry=carry, params=params):
-            p = params._replace(K_ag=k * params.K_ag, inlet_velocity=k * params.inlet_velocity)
-            c = jax.lax.fori_loop(0, 5, lambda _, c: sim.parts.step(c, p), carry)
-            return jnp.sum(c.state.v**2) + jnp.sum(c.state.activation)
-
-        out[b] = float(jax.jvp(loss, (jnp.asarray(1.0),), (jnp.asarray(1.0),))[1])
-    assert out["xla"] != 0.0
-    assert out["native"] == pytest.approx(out["xla"], rel=1e-10)
+    derivative of a loss after 5 vessel steps, in K_ag and the inlet velocity, is the XLA one."""
+    assert_native_derivative_is_xla(
+        SCENES["vessel"],
+        ["K_ag", "inlet_velocity"],
+        lambda s: jnp.sum(s.v**2) + jnp.sum(s.activation),
+        jvp,
+        smoothing=2e-7,
+    )
