@@ -85,6 +85,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     m0 = scene.particle_mass
     wall_side = jnp.asarray(lay.wall_side)
     is_wall = jnp.asarray(lay.kind == WALL)
+    compiled = use_native(scene)  # the pass, the springs and the lists in sphjax.native
     pair_fns = neighbors.pair_list(
         lay.extent,
         periodic,
@@ -92,7 +93,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         num.skin * dx,
         exclude=lay.kind == WALL,
         pair_slack=1.05,
-        compiled=use_native(scene),
+        compiled=compiled,
     )
     rates = fluid.pair_pass(
         kern,
@@ -104,13 +105,9 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         corrected_continuity=num.corrected_continuity,
         block=num.pair_block,
         diffusion=num.density_diffusion * h * scene.c0,
-        native=use_native(scene),
+        native=compiled,
     )
-    pfns = (
-        platelets.platelet_fns(scene, lay, use_native(scene))
-        if scene.platelets is not None
-        else None
-    )
+    pfns = platelets.platelet_fns(scene, lay, compiled) if scene.platelets is not None else None
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
     def prescribed(state: State, kind, params: Params, bsum: Array) -> Array:
