@@ -52,8 +52,9 @@ class Parts(NamedTuple):
 
 
 def use_native(scene: Scene) -> bool:
-    """Whether the pair pass runs in the compiled kernel (``sphjax.native``): float64 in 2D on
-    a CPU, where it compiles; ``pair_backend = "native"`` insists, ``"xla"`` declines."""
+    """Whether the pair pass, the springs and the pair lists run in the compiled kernels
+    (``sphjax.native``): float64 in 2D on a CPU, where they compile; ``pair_backend =
+    "native"`` insists, ``"xla"`` declines."""
     backend = scene.numerics.pair_backend
     if backend == "xla":
         return False
