@@ -1,14 +1,16 @@
-"""Error against run time: Poiseuille and Couette for every integrator, kernel and precision.
+"""Error against run time: Poiseuille and Couette for every integrator, kernel, correction
+and precision.
 
-    python experiments/bench_accuracy.py                  # everything (~20 min on 2 cores)
+    python experiments/bench_accuracy.py                  # everything (~25 min on 2 cores)
     python experiments/bench_accuracy.py --plot-only      # re-draw from the JSON
 
 For each case, resolution (particles across the channel: the peer's 10, 20, 40, 80, and
-for sphjax also 14, 28, 56 between them), integrator ("kdk", "euler"),
-kernel ("cubic" h = 1.3 dx, "wendland" h = 2 dx) and precision, the relative L2 error of
-u(y) against the series solution at t = 0.1125 s, and the wall time to get there
-(compilation and the first step excluded; ``compile_s`` reports them). float32 is run for
-the default kernel only (cubic, kdk).
+for sphjax also 12, 14, 28, 56 between them), integrator ("kdk", "euler"),
+kernel ("cubic" h = 1.3 dx, "wendland" h = 2 dx), Bonet-Kulasegaram correction (on, the
+default, or off) and precision, the relative L2 error of u(y) against the series solution
+at t = 0.1125 s, and the wall time of the stepping to get there (compilation and the first
+step excluded, ``compile_s`` reports them; the comparison with the series solution is not
+timed). float32 is run for the default settings only (cubic, kdk, corrected).
 
 The peer JAX-SPH (v0.1.0, its own Poiseuille case "pf": width 1, nu = 100, F = 1000, walls,
 quintic kernel, semi-implicit Euler, float64) runs from its own virtual environment
@@ -17,7 +19,8 @@ time nu t / width^2 (ours: nu = 1e-6 m^2/s, width = 1 mm, so its t_end = our t /
 run time is its timed loop (its compile excluded likewise).
 
 The ``comparison`` block of the JSON puts the two codes side by side, from the same run:
-per particle-step at each resolution (sphjax's default settings: cubic, kdk, float64; each
+per particle-step at each resolution (sphjax's default settings: cubic, kdk, corrected,
+float64; each
 code's step timed as the difference of a long and a short loop, so that neither carries
 its per-call overhead), and
 for each error level JAX-SPH reaches, its wall time over sphjax's wall time to the same
@@ -44,6 +47,14 @@ from sphjax import build, scenes
 from sphjax.validate import validate
 
 KERNELS = {"cubic": 1.3, "wendland": 2.0}
+DEFAULT = {"integrator": "kdk", "kernel": "cubic", "correction": True, "dtype": "float64"}
+# every integrator, kernel and correction in float64; float32 for the default only
+SETTINGS = [
+    {"integrator": i, "kernel": k, "correction": c, "dtype": "float64"}
+    for i in ("kdk", "euler")
+    for k in KERNELS
+    for c in (True, False)
+] + [{**DEFAULT, "dtype": "float32"}]
 
 
 def step_ms(case: str, resolution: int, **numerics) -> float:
@@ -62,44 +73,32 @@ def ours(cases, resolutions, t, precisions):
     validate(cases[0], resolutions[0], times=(0.1 * t,))
     for case in cases:
         for res in resolutions:
-            for integrator in ("kdk", "euler"):
-                for kernel, h_ratio in KERNELS.items():
-                    for dtype in precisions:
-                        if dtype != "float64" and (kernel, integrator) != ("cubic", "kdk"):
-                            continue
-                        r = validate(
-                            case,
-                            res,
-                            times=(t,),
-                            kernel=kernel,
-                            h_ratio=h_ratio,
-                            integrator=integrator,
-                            dtype=dtype,
-                        )
-                        row = {
-                            "code": "sphjax",
-                            "case": case,
-                            "resolution": res,
-                            "integrator": integrator,
-                            "kernel": kernel,
-                            "h_ratio": h_ratio,
-                            "dtype": dtype,
-                            "particles": r["particles"],
-                            "steps": r["steps"],
-                            "dt": r["dt"],
-                            "t": r["errors"][-1]["t"],
-                            "l2_rel": r["errors"][-1]["l2_rel"],
-                            "wall_s": r["wall_s"],
-                            "compile_s": r["compile_s"],
-                            "ms_per_step": 1e3 * r["wall_s"] / max(r["steps"] - 1, 1),
-                        }
-                        row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
-                        settings = {"integrator": integrator, "kernel": kernel, "dtype": dtype}
-                        if case == "poiseuille" and settings == DEFAULT:
-                            ms = step_ms(case, res, h_ratio=h_ratio, **settings)
-                            row["ms_per_step_loop_diff"] = ms
-                        print(json.dumps(row), flush=True)
-                        yield row
+            for settings in SETTINGS:
+                if settings["dtype"] not in precisions:
+                    continue
+                kernel = settings["kernel"]
+                r = validate(case, res, times=(t,), h_ratio=KERNELS[kernel], **settings)
+                row = {
+                    "code": "sphjax",
+                    "case": case,
+                    "resolution": res,
+                    **settings,
+                    "h_ratio": KERNELS[kernel],
+                    "particles": r["particles"],
+                    "steps": r["steps"],
+                    "dt": r["dt"],
+                    "t": r["errors"][-1]["t"],
+                    "l2_rel": r["errors"][-1]["l2_rel"],
+                    "wall_s": r["wall_s"],
+                    "compile_s": r["compile_s"],
+                    "ms_per_step": 1e3 * r["wall_s"] / max(r["steps"] - 1, 1),
+                }
+                row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
+                if case == "poiseuille" and settings == DEFAULT:
+                    ms = step_ms(case, res, h_ratio=KERNELS[kernel], **settings)
+                    row["ms_per_step_loop_diff"] = ms
+                print(json.dumps(row), flush=True)
+                yield row
 
 
 def peer(resolutions, t, python, runner):
@@ -133,9 +132,6 @@ def peer(resolutions, t, python, runner):
         row["us_per_particle_step"] = 1e3 * row["ms_per_step"] / row["particles"]
         print(json.dumps(row), flush=True)
         yield row
-
-
-DEFAULT = {"integrator": "kdk", "kernel": "cubic", "dtype": "float64"}
 
 
 def pareto(rows) -> list[dict]:
@@ -214,7 +210,8 @@ def plot(rows, path):
             if r["case"] != case:
                 continue
             if r["code"] == "sphjax":
-                key = f"sphjax {r['kernel']} {r['integrator']} {r['dtype']}"
+                plain = "" if r.get("correction", True) else " uncorrected"
+                key = f"sphjax {r['kernel']}{plain} {r['integrator']} {r['dtype']}"
             else:
                 key = r["code"]
             groups.setdefault(key, []).append(r)
@@ -225,6 +222,8 @@ def plot(rows, path):
                 style = dict(marker="s", ms=5, color="k", lw=2)
             elif "float32" in key:
                 style["ls"] = ":"
+            elif "uncorrected" in key:
+                style["ls"] = "--"
             ax.loglog([r["wall_s"] for r in rs], [r["l2_rel"] for r in rs], label=key, **style)
             for r in rs:
                 ax.annotate(str(r["resolution"]), (r["wall_s"], r["l2_rel"]), fontsize=6)
@@ -243,7 +242,7 @@ def main():
     ap.add_argument("--resolutions", default="10,20,40,80", help="the peer's (particles across)")
     ap.add_argument(
         "--sphjax-resolutions",
-        default="10,14,20,28,40,56,80",
+        default="10,12,14,20,28,40,56,80",
         help="sphjax's: the peer's and points between them, so that its front is measured "
         "where the peer's error levels fall rather than interpolated across a factor of two",
     )

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from sphjax.kernels import Kernel
-from sphjax.native import pair_sums
+from sphjax.native import pair_rates
 from sphjax.neighbors import wrap
 
 Array = jnp.ndarray
@@ -163,31 +163,53 @@ def pair_pass(
     pass's.
     """
 
-    def table(inp: PassInput) -> dict[str, Array]:
-        def pad(a, fill):
-            return jnp.concatenate([a, jnp.full((1,) + a.shape[1:], fill, a.dtype)])
-
-        inv_rho = 1.0 / inp.rho
-        t = {
-            "x": pad(inp.x, 0.0),
-            "v": pad(inp.v, 0.0),
-            "rho": pad(inp.rho, 1.0),
-            "inv_rho": pad(inv_rho, 1.0),
-            "p_rho2": pad(inp.p * inv_rho**2, 0.0),
-            "m": pad(inp.m, 0.0),
-            "vol": pad(inp.m * inv_rho, 0.0),
-        }
-        if boundaries:
-            t.update(p=pad(inp.p, 0.0), source=pad(inp.source, 0.0))
-        if inp.corr is not None:
-            t.update(L=pad(inp.corr.L, 0.0), lap=pad(inp.corr.lap, 1.0))
+    def fields(inp: PassInput) -> dict[str, Array | None]:
+        """The per-particle fields the pass reads (``native.FIELDS``), None where unused."""
+        fl = g = None
         if diffusion:
             fl = jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid
             g = jnp.zeros_like(inp.x) if inp.grad_rho is None else inp.grad_rho
-            t.update(fluid=pad(fl, 0.0), grad_rho=pad(g, 0.0))
-        if inp.wall_dist is not None:
-            d = inp.wall_dist
-            t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(inp.wall, 0.0))
+        corr = inp.corr
+        return {
+            "x": inp.x,
+            "v": inp.v,
+            "rho": inp.rho,
+            "p": inp.p,
+            "m": inp.m,
+            "source": inp.source if boundaries else None,
+            "L": None if corr is None else corr.L.reshape(-1, 4),
+            "lap": None if corr is None else corr.lap,
+            "d": inp.wall_dist,
+            "wall": inp.wall,
+            "fluid": fl,
+            "grad_rho": g,
+        }
+
+    def table(f: dict[str, Array | None]) -> dict[str, Array]:
+        """The fields and the quotients a pair reads, with the padding row N."""
+
+        def pad(a, fill):
+            return jnp.concatenate([a, jnp.full((1,) + a.shape[1:], fill, a.dtype)])
+
+        inv_rho = 1.0 / f["rho"]
+        t = {
+            "x": pad(f["x"], 0.0),
+            "v": pad(f["v"], 0.0),
+            "rho": pad(f["rho"], 1.0),
+            "inv_rho": pad(inv_rho, 1.0),
+            "p_rho2": pad(f["p"] * inv_rho**2, 0.0),
+            "m": pad(f["m"], 0.0),
+            "vol": pad(f["m"] * inv_rho, 0.0),
+        }
+        if boundaries:
+            t.update(p=pad(f["p"], 0.0), source=pad(f["source"], 0.0))
+        if f["L"] is not None:
+            t.update(L=pad(f["L"].reshape(-1, 2, 2), 0.0), lap=pad(f["lap"], 1.0))
+        if diffusion:
+            t.update(fluid=pad(f["fluid"], 0.0), grad_rho=pad(f["grad_rho"], 0.0))
+        if f["d"] is not None:
+            d = f["d"]
+            t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(f["wall"], 0.0))
         return t
 
     def block_sums(t: dict[str, Array], i: Array, j: Array, outer: bool) -> Array:
@@ -296,33 +318,42 @@ def pair_pass(
             out = out + lean
         return out
 
+    def columns(out: Array, n: int, corr: bool) -> tuple:
+        """acc, drho and the used ones of bsum, moment, grad_rho (empty if unused)."""
+        grad_at = moment_at + 3 * corr
+        empty = jnp.zeros((0,), out.dtype)
+        return (
+            out[:n, 0:2],
+            out[:n, 2],
+            out[:n, 3:9] if boundaries else empty,
+            out[:n, moment_at : moment_at + 3] if corr else empty,
+            out[:n, grad_at : grad_at + 2] if diffusion else empty,
+        )
+
+    def xla_rates(f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
+        corr = f["L"] is not None
+        k = moment_at + 3 * corr + 2 * bool(diffusion)
+        return columns(both(table(f), i, j, i_in, j_in, k), f["x"].shape[0], corr)
+
     def rates(inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
         """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
         (``neighbors.Pairs``), which skip the wall and boundary terms."""
-        n = inp.x.shape[0]
-        t = table(inp)
-        grad_at = moment_at + 3 * (inp.corr is not None)
-        k = grad_at + 2 * bool(diffusion)
+        n, corr = inp.x.shape[0], inp.corr is not None
         if i_in is None:
             i_in = j_in = jnp.zeros((0,), i.dtype)
+        f = fields(inp)
         if native:
-
-            def xla(t, i, j, i_in, j_in):
-                return both(t, i, j, i_in, j_in, k)
-
+            k = moment_at + 3 * corr + 2 * bool(diffusion)
             args = (kernel.name, h, nu, period, periodic, boundaries, beta_max)
-            fused = pair_sums(*args, corrected_continuity, diffusion, k, moment_at, grad_at, xla)
-            out = fused(t, i, j, i_in, j_in)
+            fused = pair_rates(*args, corrected_continuity, diffusion, k, moment_at,
+                               moment_at + 3 * corr, xla_rates)  # fmt: skip
+            acc, drho, bsum, moment, grad_rho = fused(f, i, j, i_in, j_in)
         else:
-            out = both(t, i, j, i_in, j_in, k)
-        out = out[:n]
-        bsum = out[:, 3:9] if boundaries else jnp.zeros((n, 6), out.dtype)
-        moment = (
-            out[:, moment_at : moment_at + 3]
-            if inp.corr is not None
-            else jnp.zeros((n, 3), out.dtype)
-        )
-        grad_rho = out[:, grad_at : grad_at + 2] if diffusion else jnp.zeros((n, 2), out.dtype)
-        return Rates(out[:, 0:2], out[:, 2], bsum, moment, grad_rho)
+            acc, drho, bsum, moment, grad_rho = xla_rates(f, i, j, i_in, j_in)
+
+        def full(a, width):
+            return a if a.shape[0] else jnp.zeros((n, width), acc.dtype)
+
+        return Rates(acc, drho, full(bsum, 6), full(moment, 3), full(grad_rho, 2))
 
     return rates

@@ -46,12 +46,9 @@ SOURCES = tuple(
 TARGET = "sphjax_pair_pass"
 SPRINGS = "sphjax_springs"
 FIND_PAIRS = "sphjax_find_pairs"
-FLAGS = ("-O3", "-march=native", "-std=c++17", "-shared", "-fPIC")
-# the per-particle tables in the kernel's argument order; absent ones are passed empty
-TABLES = (
-    "x", "v", "rho", "inv_rho", "p_rho2", "m", "vol", "p", "source",
-    "L", "lap", "d", "inv_d", "wall", "fluid", "grad_rho",
-)  # fmt: skip
+FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
+# the per-particle fields in the kernel's argument order; absent ones are passed empty
+FIELDS = ("x", "v", "rho", "p", "m", "source", "L", "lap", "d", "wall", "fluid", "grad_rho")
 # bit flags, as in csrc/pair_pass.cc
 BOUNDARIES, CORR, WALLS, DIFFUSION, CORRECTED_CONTINUITY, WENDLAND, PERIODIC_X, PERIODIC_Y = (
     1 << b for b in range(8)
@@ -114,7 +111,7 @@ def available() -> bool:
     return True
 
 
-def pair_sums(
+def pair_rates(
     kernel_name: str,
     h: float,
     nu: float,
@@ -127,11 +124,13 @@ def pair_sums(
     k: int,
     moment_at: int,
     grad_at: int,
-    xla_sums,
+    xla_rates,
 ):
-    """``sums(t, i, j, i_in, j_in) -> (N + 1, k)``: the pass's column sums over the outer
-    pairs (i, j) and the inner pairs (i_in, j_in), from the tables ``t`` of
-    ``fluid.pair_pass``; ``xla_sums`` (same signature) gives the derivatives."""
+    """``rates(f, i, j, i_in, j_in) -> (acc, drho, bsum, moment, grad_rho)``: the pass's
+    sums over the outer pairs (i, j) and the inner pairs (i_in, j_in) from the per-particle
+    fields ``f`` (``FIELDS``, absent ones None) of ``fluid.pair_pass``; the sums a scene
+    does not use come back empty. ``xla_rates`` (same signature and results) gives the
+    derivatives."""
     norm = NORMS[kernel_name][2]
     period = np.asarray(period, np.float64)
     attrs = dict(
@@ -148,12 +147,13 @@ def pair_sums(
         period_y=np.float64(period[1]),
     )
 
-    def call(t, i, j, i_in, j_in):
-        n1 = t["x"].shape[0]
+    def call(f, i, j, i_in, j_in):
+        n = f["x"].shape[0]
+        corr = f["L"] is not None
         flags = (
             BOUNDARIES * boundaries
-            | CORR * ("L" in t)
-            | WALLS * ("d" in t)
+            | CORR * corr
+            | WALLS * (f["d"] is not None)
             | DIFFUSION * bool(diffusion)
             | CORRECTED_CONTINUITY * corrected_continuity
             | WENDLAND * (kernel_name == "wendland")
@@ -161,24 +161,28 @@ def pair_sums(
             | PERIODIC_Y * bool(periodic[1])
         )
         empty = jnp.zeros((0,), jnp.float64)
-        tables = [t.get(name, empty) for name in TABLES]
+        fields = [empty if f[name] is None else f[name] for name in FIELDS]
         index = [a.astype(jnp.int32) for a in (i, j, i_in, j_in)]
-        out = jax.ShapeDtypeStruct((n1, k), jnp.float64)
-        return jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")(
-            *tables, *index, flags=np.int64(flags), **attrs
+        used = ((6, boundaries), (3, corr), (2, diffusion))
+        shapes = [(n, 2), (n,)] + [(n, w) if on else (0,) for w, on in used]
+        out = [jax.ShapeDtypeStruct(s, jnp.float64) for s in shapes]
+        return tuple(
+            jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")(
+                *fields, *index, flags=np.int64(flags), **attrs
+            )
         )
 
     @jax.custom_jvp
-    def sums(t, i, j, i_in, j_in):
-        return call(t, i, j, i_in, j_in)
+    def rates(f, i, j, i_in, j_in):
+        return call(f, i, j, i_in, j_in)
 
-    @sums.defjvp
-    def sums_jvp(primals, tangents):
-        t, i, j, i_in, j_in = primals
-        _, dout = jax.jvp(lambda t: xla_sums(t, i, j, i_in, j_in), (t,), (tangents[0],))
+    @rates.defjvp
+    def rates_jvp(primals, tangents):
+        f, i, j, i_in, j_in = primals
+        _, dout = jax.jvp(lambda f: xla_rates(f, i, j, i_in, j_in), (f,), (tangents[0],))
         return call(*primals), dout
 
-    return sums
+    return rates
 
 
 def _axes(periodic: tuple[bool, ...], period) -> dict:

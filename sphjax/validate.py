@@ -29,7 +29,9 @@ def validate(
     """Run a case and compare with its analytic solution (``progress``: a bar on a terminal).
 
     Returns {"case", "resolution", "particles", "steps", "dt", "wall_s", "compile_s",
-    "errors": [{"t", "l2_rel"}], "profiles": [...]} (Taylor-Green: decay-rate error instead).
+    "errors": [{"t", "l2_rel"}], "profiles": [...]} (Taylor-Green: decay-rate error instead);
+    ``wall_s`` is the stepping alone (each ``advance`` to its result), not the comparison
+    with the analytic solution between the compared times.
     """
     if case not in CASES:
         raise ValueError(f"unknown case {case!r}: choose one of {CASES}")
@@ -42,8 +44,7 @@ def validate(
     carry = sim.advance(carry, params, 1)
     carry.state.x.block_until_ready()
     compile_s = time.perf_counter() - t0
-    dt, done, out = scene.dt, 1, []
-    start = time.perf_counter()
+    dt, done, out, wall_s = scene.dt, 1, [], 0.0
     if case == "taylor-green":
         rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
         times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
@@ -53,7 +54,10 @@ def validate(
     bar = runner.progress_bar(round(times[-1] / dt), done, progress, case)
     for t in times:
         n = max(round(t / dt) - done, 0)
+        start = time.perf_counter()
         carry = sim.advance(carry, params, n)
+        carry.state.x.block_until_ready()
+        wall_s += time.perf_counter() - start
         done += n
         bar.update(n)
         if case == "taylor-green":
@@ -72,7 +76,6 @@ def validate(
             )
         out.append({"t": t_sim, "l2_rel": analytic.l2_rel(u, exact), "y": y, "u": u})
     bar.close()
-    wall_s = time.perf_counter() - start
     result = {
         "case": case,
         "resolution": resolution,
