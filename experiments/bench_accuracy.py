@@ -10,13 +10,14 @@ kernel ("cubic" h = 1.3 dx, "wendland" h = 2 dx), Bonet-Kulasegaram correction (
 default, or off) and precision, the relative L2 error of u(y) against the series solution
 at t = 0.1125 s, and the wall time of the stepping to get there (compilation and the first
 step excluded, ``compile_s`` reports them; the comparison with the series solution is not
-timed). float32 is run for the default settings only (cubic, kdk, corrected).
+timed), the fastest of three runs from rest. float32 is run for the default settings only
+(cubic, kdk, corrected).
 
 The peer JAX-SPH (v0.1.0, its own Poiseuille case "pf": width 1, nu = 100, F = 1000, walls,
 quintic kernel, semi-implicit Euler, float64) runs from its own virtual environment
 (``--peer-python``, ``--peer-runner``) at the same resolutions and the same dimensionless
 time nu t / width^2 (ours: nu = 1e-6 m^2/s, width = 1 mm, so its t_end = our t / 100); its
-run time is its timed loop (its compile excluded likewise).
+run time is its timed loop (its compile excluded likewise), the fastest of three likewise.
 
 The ``comparison`` block of the JSON puts the two codes side by side, from the same run:
 per particle-step at each resolution (sphjax's default settings: cubic, kdk, corrected,
@@ -47,6 +48,7 @@ from sphjax import build, scenes
 from sphjax.validate import validate
 
 KERNELS = {"cubic": 1.3, "wendland": 2.0}
+REPEATS = 3  # each code's wall time is the fastest of three runs from rest to t
 DEFAULT = {"integrator": "kdk", "kernel": "cubic", "correction": True, "dtype": "float64"}
 # every integrator, kernel and correction in float64; float32 for the default only
 SETTINGS = [
@@ -77,7 +79,9 @@ def ours(cases, resolutions, t, precisions):
                 if settings["dtype"] not in precisions:
                     continue
                 kernel = settings["kernel"]
-                r = validate(case, res, times=(t,), h_ratio=KERNELS[kernel], **settings)
+                r = validate(
+                    case, res, times=(t,), repeats=REPEATS, h_ratio=KERNELS[kernel], **settings
+                )
                 row = {
                     "code": "sphjax",
                     "case": case,
@@ -106,7 +110,7 @@ def peer(resolutions, t, python, runner):
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "peer.json"
             cmd = [python, runner, "--dx", repr(1.0 / res), "--t-end", repr(t / 100.0)]
-            cmd += ["--out-json", str(out), "--work-dir", tmp]
+            cmd += ["--out-json", str(out), "--work-dir", tmp, "--repeats", str(REPEATS)]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 print(f"peer failed at {res} across:\n{proc.stderr[-2000:]}", flush=True)
@@ -124,7 +128,8 @@ def peer(resolutions, t, python, runner):
             "dt": rec["dt"] * 100.0,  # in our time units: t_ours = 100 t_peer
             "t": rec["t_end"] * 100.0,
             "l2_rel": rec["l2_rel"],
-            "wall_s": rec["loop_s"],
+            "wall_s": rec["loop_s"],  # fastest of REPEATS timed loops from rest
+            "wall_s_first": rec.get("loop_s_first"),
             "compile_s": rec["compile_s"],
             # difference of its timed loops (long - short run): compile and start-up cancel
             "ms_per_step": rec["ms_per_step_loop_diff"],

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from sphjax import fluid, inflow, kernels, native, neighbors, platelets, walls
 from sphjax.lattice import Layout
-from sphjax.scene import Scene, SceneError
+from sphjax.scene import Numerics, Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
 
 Array = jnp.ndarray
@@ -55,10 +55,15 @@ def use_native(scene: Scene) -> bool:
     """Whether the pair pass, the springs and the pair lists run in the compiled kernels
     (``sphjax.native``): float64 in 2D on a CPU, where they compile; ``pair_backend =
     "native"`` insists, ``"xla"`` declines."""
-    backend = scene.numerics.pair_backend
+    return compiled_backend(scene.numerics, scene.dim)
+
+
+def compiled_backend(num: Numerics, dim: int) -> bool:
+    """``use_native`` from the numerics alone (for a scene still being laid out)."""
+    backend = num.pair_backend
     if backend == "xla":
         return False
-    fits = scene.numerics.dtype == "float64" and scene.dim == 2
+    fits = num.dtype == "float64" and dim == 2
     if backend == "native" and not (fits and native.available()):
         raise SceneError(
             "pair_backend='native' needs float64 in 2D on a CPU with a C++ compiler "
@@ -197,9 +202,14 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             activation=activation,
         )
 
+    # x - L floor(x / L) along the periodic axes (cheaper than a remainder), x along the others
+    period = jnp.where(jnp.asarray(periodic), extent, 0.0)
+    inv_period = jnp.where(jnp.asarray(periodic), 1.0 / extent, 0.0)
+
     def drift(x, v, is_fluid):
         """x + dt v, wrapped into periodic boxes and kept out of the walls."""
-        x = jnp.where(jnp.asarray(periodic), jnp.mod(x + dt * v, extent), x + dt * v)
+        x = x + dt * v
+        x = x - period * jnp.floor(x * inv_period)
         if has_walls:
             x, v = walls.reflect(x, v, is_fluid, lay.y_lo, lay.y_hi)
         return x, v

@@ -131,34 +131,34 @@ class Simulation:
         """n steps, re-run with larger lists on overflow, guarded against an unsound state.
 
         The loop stops stepping at the first unsound state (non-finite, or a speed above
-        c0: ``sound``), so a chunk that ends unsound ends at its first unsound step, which
+        c0: ``sound_flag``), so a chunk that ends unsound ends at its first unsound step, which
         raises ``NonFiniteError``, with the state one step before it re-run from the chunk's
         start (the same compiled loop, so the same arithmetic). The state is checked before
         the overflow flags because an exploding state can overflow any list.
         """
-        new = self._chunk(carry, params, n)
-        if not sound(new.state, self.scene.c0):
+        new, ok, starved = self._chunk(carry, params, n)
+        if not ok:
             err = unsound_error(new.state, self.scene.c0)
             before = int(new.state.step) - 1 - int(carry.state.step)
-            err.last_state = self._chunk(carry, params, before).state
+            err.last_state = self._chunk(carry, params, before)[0].state
             raise err
-        if bool(new.starved):
+        if starved:
             raise StarvedError(
                 f"the inflow park ran out of reserve particles before t = {float(new.state.t):g} s: "
                 f"increase Geometry.reserve_columns (now {self.scene.geometry.reserve_columns})"
             )
         return new
 
-    def _chunk(self, carry: Carry, params: Params, n: int) -> Carry:
-        """n steps with lists large enough; an unsound result is returned as it is. A list
-        that overflowed is grown alone, so that a growing thrombus does not widen the fluid
-        list."""
+    def _chunk(self, carry: Carry, params: Params, n: int) -> tuple[Carry, bool, bool]:
+        """n steps with lists large enough, whether the result is sound and whether the park
+        ran dry; an unsound result is returned as it is. A list that overflowed is grown
+        alone, so that a growing thrombus does not widen the fluid list."""
         run, extra = self._advance(), [0, 0]  # fluid, platelet
         while True:
             new = run(carry, params, n)
-            over = overflowed(new)
-            if not sound(new.state, self.scene.c0) or not any(over):
-                return new
+            ok, *over, starved = health(new, self.scene.c0)
+            if not ok or not any(over):
+                return new, ok, starved
             extra = [self._grow(e) if o else e for e, o in zip(extra, over, strict=True)]
             pairs, pp = self.allocate(carry.state, *extra)
             carry = carry._replace(
@@ -179,28 +179,40 @@ class Simulation:
 
 def overflowed(carry: Carry) -> tuple[bool, bool]:
     """Whether the fluid list and the platelet list overflowed."""
-    pp = carry.platelet_pairs
-    return bool(carry.pairs.overflow), pp is not None and bool(pp.overflow)
+    return tuple(health(carry, math.inf)[1:3])
+
+
+@functools.partial(jax.jit, static_argnums=5)
+def _health(x, v, rho, over, over_platelets, c_max, starved):
+    return jnp.stack([_sound(x, v, rho, c_max), over, over_platelets, starved])
+
+
+def health(carry: Carry, c_max: float) -> tuple[bool, bool, bool, bool]:
+    """(sound, fluid list overflowed, platelet list overflowed, park ran dry) of a chunk's
+    result, in one call and one transfer (a run's check between chunks)."""
+    s, pp = carry.state, carry.platelet_pairs
+    over_pl = jnp.asarray(False) if pp is None else pp.overflow
+    flags = _health(s.x, s.v, s.rho, carry.pairs.overflow, over_pl, c_max, carry.starved)
+    return tuple(bool(f) for f in np.asarray(flags))
 
 
 def sound_flag(state: State, c_max: float) -> jax.Array:
     """Every position, velocity and density finite, and every speed below ``c_max``."""
-    return (
-        jnp.all(jnp.isfinite(state.x))
-        & jnp.all(jnp.isfinite(state.rho))
-        & jnp.all(jnp.sum(state.v**2, axis=-1) < c_max**2)  # false for NaN and Inf too
+    return _sound(state.x, state.v, state.rho, c_max)
+
+
+def _sound(x, v, rho, c_max):
+    # one reduction over the particles: it runs at every step, so it should cost one kernel
+    ok = (
+        jnp.all(jnp.isfinite(x), axis=-1)
+        & jnp.isfinite(rho)
+        & (jnp.sum(v**2, axis=-1) < c_max**2)  # false for NaN and Inf too
     )
-
-
-_sound_flag = jax.jit(sound_flag, static_argnums=1)  # one call, not eight eager ones
-
-
-def sound(state: State, c_max: float) -> bool:
-    return bool(_sound_flag(state, c_max))
+    return jnp.all(ok)
 
 
 def unsound_error(state: State, c_max: float) -> NonFiniteError:
-    """The error naming the first particle that fails ``sound`` (non-finite values first)."""
+    """The error naming the first particle that fails ``sound_flag`` (non-finite values first)."""
     where = (int(state.step), float(state.t))
     for name, quantity in (("x", "position"), ("v", "velocity"), ("rho", "density")):
         a = np.asarray(getattr(state, name)).reshape(len(state.kind), -1)

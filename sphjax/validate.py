@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -14,24 +15,40 @@ POISEUILLE_TIMES = (0.0225, 0.045, 0.1125, 1.0)  # the last is steady state (err
 CASES = ("poiseuille", "couette", "taylor-green")
 
 
-def _profile(sim, carry):
+def _profile(sim, s):
     """u(y) of the fluid particles; sliced in numpy, since a jax slice of a new shape would
-    compile (~50 ms) inside the timed run."""
-    s = carry.state
+    compile (~50 ms)."""
     fluid = np.asarray(s.kind) == FLUID
     y = np.asarray(s.x)[fluid, 1] - sim.layout.y_lo
     return y, np.asarray(s.v)[fluid, 0], float(s.t)
 
 
+def _compare(scene, sim, state) -> dict:
+    """u(y) at ``state`` and its relative L2 error against the series solution."""
+    y, u, t = _profile(sim, state)
+    g, nu = scene.geometry, scene.fluid.nu
+    if scene.name == "poiseuille":
+        exact = analytic.poiseuille(y, t, g.width, float(scene.params.body_force[0]), nu)
+    else:
+        exact = analytic.couette(y, t, g.width, float(scene.params.wall_velocity), nu)
+    return {"t": t, "l2_rel": analytic.l2_rel(u, exact), "y": y, "u": u}
+
+
 def validate(
-    case: str, resolution: int | None = None, times=None, progress: bool = False, **numerics
+    case: str,
+    resolution: int | None = None,
+    times=None,
+    progress: bool = False,
+    repeats: int = 1,
+    **numerics,
 ) -> dict:
     """Run a case and compare with its analytic solution (``progress``: a bar on a terminal).
 
     Returns {"case", "resolution", "particles", "steps", "dt", "wall_s", "compile_s",
     "errors": [{"t", "l2_rel"}], "profiles": [...]} (Taylor-Green: decay-rate error instead);
     ``wall_s`` is the stepping alone (each ``advance`` to its result), not the comparison
-    with the analytic solution between the compared times.
+    with the analytic solution between the compared times; with ``repeats`` > 1 the run is
+    repeated from the same start (the same result) and ``wall_s`` is the fastest.
     """
     if case not in CASES:
         raise ValueError(f"unknown case {case!r}: choose one of {CASES}")
@@ -44,38 +61,27 @@ def validate(
     carry = sim.advance(carry, params, 1)
     carry.state.x.block_until_ready()
     compile_s = time.perf_counter() - t0
-    dt, done, out, wall_s = scene.dt, 1, [], 0.0
+    dt = scene.dt
     if case == "taylor-green":
         rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
         times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
-        ts, ke = [float(carry.state.t)], [float(np.sum(np.asarray(carry.state.v) ** 2))]
     else:
         times = times or POISEUILLE_TIMES
-    bar = runner.progress_bar(round(times[-1] / dt), done, progress, case)
-    for t in times:
-        n = max(round(t / dt) - done, 0)
-        start = time.perf_counter()
-        carry = sim.advance(carry, params, n)
-        carry.state.x.block_until_ready()
-        wall_s += time.perf_counter() - start
-        done += n
-        bar.update(n)
-        if case == "taylor-green":
-            ts.append(float(carry.state.t))
-            ke.append(float(np.sum(np.asarray(carry.state.v) ** 2)))
-            continue
-        y, u, t_sim = _profile(sim, carry)
-        g = scene.geometry
-        if case == "poiseuille":
-            exact = analytic.poiseuille(
-                y, t_sim, g.width, float(scene.params.body_force[0]), scene.fluid.nu
-            )
-        else:
-            exact = analytic.couette(
-                y, t_sim, g.width, float(scene.params.wall_velocity), scene.fluid.nu
-            )
-        out.append({"t": t_sim, "l2_rel": analytic.l2_rel(u, exact), "y": y, "u": u})
-    bar.close()
+    wall_s = math.inf
+    for rep in range(repeats):
+        bar = runner.progress_bar(round(times[-1] / dt), 1, progress and rep == 0, case)
+        c, done, elapsed, states = carry, 1, 0.0, []
+        for t in times:
+            n = max(round(t / dt) - done, 0)
+            start = time.perf_counter()
+            c = sim.advance(c, params, n)
+            c.state.x.block_until_ready()
+            elapsed += time.perf_counter() - start
+            done += n
+            bar.update(n)
+            states.append(c.state)
+        bar.close()
+        wall_s = min(wall_s, elapsed)
     result = {
         "case": case,
         "resolution": resolution,
@@ -90,11 +96,14 @@ def validate(
         "compile_s": compile_s,
     }
     if case == "taylor-green":
+        ts = [float(s.t) for s in [carry.state, *states]]
+        ke = [float(np.sum(np.asarray(s.v) ** 2)) for s in [carry.state, *states]]
         rate = -np.polyfit(ts, np.log(ke), 1)[0]
         result["decay_rate"] = float(rate)
         result["decay_rate_exact"] = float(rate_exact)
         result["errors"] = [{"t": ts[-1], "decay_rate_rel": float(rate / rate_exact - 1)}]
     else:
+        out = [_compare(scene, sim, state) for state in states]
         result["errors"] = [{"t": e["t"], "l2_rel": e["l2_rel"]} for e in out]
         result["profiles"] = [
             {"t": e["t"], "y": e["y"].tolist(), "u": e["u"].tolist()} for e in out

@@ -47,11 +47,12 @@ def mean_velocity(bsum: Array, fallback: Array) -> Array:
 
 def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
     """Mirror the ``mobile`` particles that crossed y = y_lo or y = y_hi back, normal velocity 0."""
-    y, vy = x[:, 1], v[:, 1]
-    below, above = mobile & (y < y_lo), mobile & (y > y_hi)
-    y = jnp.where(below, 2 * y_lo - y, jnp.where(above, 2 * y_hi - y, y))
-    vy = jnp.where(below | above, 0.0, vy)
-    return x.at[:, 1].set(y), v.at[:, 1].set(vy)
+    y = x[:, 1:]
+    normal = jnp.arange(x.shape[1]) == 1  # the y column, selected elementwise (one kernel)
+    below, above = (mobile[:, None] & (y < y_lo)), (mobile[:, None] & (y > y_hi))
+    mirrored = jnp.where(below, 2 * y_lo - y, 2 * y_hi - y)
+    x = jnp.where(normal & (below | above), mirrored, x)
+    return x, jnp.where(normal & (below | above), 0.0, v)
 
 
 def wall_velocity(wall_side: Array, upper_velocity: Array) -> Array:

@@ -28,16 +28,19 @@ RTOL = 1e-12
 
 
 def backend(scene, name):
+    """The scene on another backend. Channels are laid out for the XLA one (``CHANNEL``),
+    whose cell list needs a longer periodic strip than the compiled finder."""
     return dataclasses.replace(
         scene, numerics=dataclasses.replace(scene.numerics, pair_backend=name)
     )
 
 
+CHANNEL = {"pair_backend": "xla"}
 SCENES = {
     "vessel": scenes.vessel(dx=2e-6, dt=None),
     "vessel, diffusion": scenes.vessel(dx=2e-6, dt=None, density_diffusion=0.02),
-    "poiseuille, cubic": scenes.poiseuille(12),
-    "poiseuille, corrected continuity": scenes.poiseuille(12, corrected_continuity=True),
+    "poiseuille, cubic": scenes.poiseuille(12, **CHANNEL),
+    "poiseuille, corrected continuity": scenes.poiseuille(12, corrected_continuity=True, **CHANNEL),
     "taylor-green, wendland": scenes.taylor_green(16, kernel="wendland", h_ratio=2.0),
 }
 
@@ -78,7 +81,7 @@ def test_native_pass_matches_xla(name):
 
 
 def test_native_step_calls_the_kernel_and_xla_does_not():
-    scene = scenes.poiseuille(8)
+    scene = scenes.poiseuille(8, **CHANNEL)
     for b, expected in (("native", True), ("xla", False)):
         sim = build(backend(scene, b))
         params = sim.params()
@@ -116,12 +119,12 @@ def assert_native_derivative_is_xla(scene, scaled, observe, derivative, **params
 
 def test_gradient_through_native_steps_is_the_xla_gradient():
     assert_native_derivative_is_xla(
-        scenes.poiseuille(8), ["body_force"], lambda s: jnp.sum(s.v[:, 0] ** 2), grad
+        scenes.poiseuille(8, **CHANNEL), ["body_force"], lambda s: jnp.sum(s.v[:, 0] ** 2), grad
     )
 
 
 def test_native_pass_under_vmap_matches_each_member():
-    scene = scenes.poiseuille(8)
+    scene = scenes.poiseuille(8, **CHANNEL)
     sim = build(backend(scene, "native"))
     params = sim.params()
     carry = sim.init(params)
@@ -133,10 +136,11 @@ def test_native_pass_under_vmap_matches_each_member():
         np.testing.assert_array_equal(np.asarray(batched.acc[m]), np.asarray(one.acc))
 
 
-def test_native_backend_refuses_float32():
-    scene = scenes.poiseuille(8, dtype="float32", pair_backend="native")
+@pytest.mark.parametrize("scene", [scenes.poiseuille, scenes.taylor_green])
+def test_native_backend_refuses_float32(scene):
+    # a channel refuses as it is laid out (its length depends on the finder), others at build
     with pytest.raises(SceneError, match="float64"):
-        build(scene)
+        build(scene(8, dtype="float32", pair_backend="native"))
 
 
 @pytest.mark.parametrize("smoothing", [0.0, 2e-7])

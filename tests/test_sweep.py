@@ -2,9 +2,11 @@
 
 Tolerances. A member differs from its run alone only in the steps at which its pair lists
 are rebuilt (the batch rebuilds when any member needs it), which reorders the pair sums.
-Each step's velocity increment is a sum of pressure terms of size ~ c0^2 delta dt / h that
-cancel to ~1e-9 m/s; reordering costs ~eps of that per step, so after n steps
-|dv| <= n eps c0^2 delta dt / h (~1e-16 m/s here, 1e-10 of the velocity) and |dx| <= n dt |dv|.
+Each step's velocity increment is a sum of K pressure terms of size ~ c0^2 delta dt / h (K
+the neighbours within the support, ~50 here) that cancel to ~1e-9 m/s; reordering a sum of
+K terms changes it by up to ~K eps of a term, so after n steps
+|dv| <= n K eps c0^2 delta dt / h (~2e-15 m/s here, against velocities of ~1e-3 m/s)
+and |dx| <= n dt |dv|.
 Density rates are smaller still; rho gets n eps rho0. Activation is a hard rule (0 or 1):
 equal.
 """
@@ -43,7 +45,8 @@ STEPS = 240
 
 def tolerances(scene, n):
     eps = np.finfo(float).eps
-    dv = n * eps * scene.c0**2 * scene.fluid.delta * scene.dt / scene.numerics.h
+    terms = np.pi * (scene.cutoff / scene.numerics.dx) ** 2  # neighbours within the support
+    dv = n * terms * eps * scene.c0**2 * scene.fluid.delta * scene.dt / scene.numerics.h
     return {"v": dv, "x": n * scene.dt * dv, "rho": n * eps * scene.fluid.rho0, "activation": 0.0}
 
 

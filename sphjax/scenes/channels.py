@@ -9,13 +9,24 @@ from __future__ import annotations
 
 import math
 
+from sphjax import kernels
+from sphjax.integrate import compiled_backend
 from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene
 from sphjax.state import Params
 
 
-def _channel_length(resolution: int, h_ratio: float) -> int:
-    """Periodic length in spacings: enough for a cell list (3 cells of cutoff + skin)."""
-    return max(math.ceil(3.2 * (2 * h_ratio + 0.5)) + 1, 8)
+def _channel_length(num: Numerics) -> float:
+    """The periodic length (m): the shortest strip whose pairs the pair finder lists exactly.
+
+    The flow is uniform along x, so the length changes nothing but the cost (the error at
+    t = 0.1125 s is the same to five digits at 7 and 11 spacings, 10-14 across). Twice the
+    list radius (cutoff + skin) keeps each pair at one periodic image, which is all the
+    compiled finder needs; jax-md's cell list needs three cells of that radius.
+    """
+    radius = kernels.get(num.kernel).support * num.h_ratio + num.skin  # in spacings
+    if compiled_backend(num, 2):
+        return math.ceil(2.0 * radius) * num.dx
+    return max(math.ceil(3.2 * radius) + 1, 8) * num.dx
 
 
 def poiseuille(
@@ -31,7 +42,7 @@ def poiseuille(
     u_max = body_force * width**2 / (8 * nu)
     return Scene(
         name="poiseuille",
-        geometry=Geometry(length=_channel_length(resolution, num.h_ratio) * dx, width=width),
+        geometry=Geometry(length=_channel_length(num), width=width),
         numerics=num,
         scales=Scales(velocity=u_max, length=width, acceleration=body_force),
         fluid=Fluid(nu=nu),
@@ -51,7 +62,7 @@ def couette(
     num = Numerics(dx=dx, **numerics)
     return Scene(
         name="couette",
-        geometry=Geometry(length=_channel_length(resolution, num.h_ratio) * dx, width=width),
+        geometry=Geometry(length=_channel_length(num), width=width),
         numerics=num,
         scales=Scales(velocity=velocity, length=width),
         fluid=Fluid(nu=nu),
