@@ -28,7 +28,8 @@ for each error level JAX-SPH reaches, its wall time over sphjax's wall time to t
 error. sphjax's time is read off its Pareto front (the points no other setting beats in
 both error and time), interpolated linearly in log error - log time between neighbouring
 points of the front (``ratio``); ``ratio_step`` uses instead the fastest sphjax point that
-is at least as accurate, a lower bound.
+is at least as accurate, a lower bound, and ``ratio_default`` the front of the default
+settings alone.
 
 Writes results/bench_accuracy.json and results/bench_accuracy.png.
 """
@@ -165,13 +166,10 @@ def comparison(rows) -> dict:
     """sphjax against the peer on Poiseuille: per particle-step and wall time at equal error."""
     ours = [r for r in rows if r["code"] == "sphjax" and r["case"] == "poiseuille"]
     theirs = [r for r in rows if r["code"] != "sphjax"]
-    per_step, at_error, front = [], [], pareto(ours)
+    default = [r for r in ours if all(r[k] == v for k, v in DEFAULT.items())]
+    per_step, at_error, front, front_default = [], [], pareto(ours), pareto(default)
     for p in sorted(theirs, key=lambda r: r["resolution"]):
-        mine = [
-            r
-            for r in ours
-            if r["resolution"] == p["resolution"] and all(r[k] == v for k, v in DEFAULT.items())
-        ]
+        mine = [r for r in default if r["resolution"] == p["resolution"]]
         if mine:
             us = 1e3 * mine[0]["ms_per_step_loop_diff"] / mine[0]["particles"]
             per_step.append(
@@ -186,6 +184,7 @@ def comparison(rows) -> dict:
         good = [r for r in ours if r["l2_rel"] <= p["l2_rel"]]
         if good:
             best = min(good, key=lambda r: r["wall_s"])
+            mine_default = time_at_error(front_default, p["l2_rel"])
             at_error.append(
                 {
                     "resolution": p["resolution"],
@@ -197,6 +196,9 @@ def comparison(rows) -> dict:
                         k: best[k] for k in ("resolution", "l2_rel", "wall_s", *DEFAULT)
                     },
                     "ratio_step": p["wall_s"] / best["wall_s"],
+                    # the default settings alone (cubic, kdk, corrected, float64)
+                    "sphjax_wall_s_default": mine_default,
+                    "ratio_default": mine_default and p["wall_s"] / mine_default,
                 }
             )
     return {"per_particle_step": per_step, "wall_time_at_error": at_error}

@@ -159,8 +159,8 @@ def pair_pass(
     at dx = 1 um they are three quarters of the pairs, at 55 % of the cost per pair.
 
     ``native`` takes the sums in one compiled loop over both lists instead (``sphjax.native``,
-    float64 on a CPU), with the same tables and the same arithmetic; its gradient is this
-    pass's.
+    float64 on a CPU), from the same fields with the same arithmetic (it forms the quotients
+    itself and skips the padding pairs); its derivatives are this pass's.
     """
 
     def fields(inp: PassInput) -> dict[str, Array | None]:
@@ -318,9 +318,14 @@ def pair_pass(
             out = out + lean
         return out
 
+    def widths(corr: bool) -> tuple[int, int]:
+        """Where the density gradient's columns start, and the number of columns."""
+        grad_at = moment_at + 3 * corr
+        return grad_at, grad_at + 2 * bool(diffusion)
+
     def columns(out: Array, n: int, corr: bool) -> tuple:
         """acc, drho and the used ones of bsum, moment, grad_rho (empty if unused)."""
-        grad_at = moment_at + 3 * corr
+        grad_at, _ = widths(corr)
         empty = jnp.zeros((0,), out.dtype)
         return (
             out[:n, 0:2],
@@ -332,8 +337,8 @@ def pair_pass(
 
     def xla_rates(f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
         corr = f["L"] is not None
-        k = moment_at + 3 * corr + 2 * bool(diffusion)
-        return columns(both(table(f), i, j, i_in, j_in, k), f["x"].shape[0], corr)
+        out = both(table(f), i, j, i_in, j_in, widths(corr)[1])
+        return columns(out, f["x"].shape[0], corr)
 
     def rates(inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
         """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
@@ -343,11 +348,10 @@ def pair_pass(
             i_in = j_in = jnp.zeros((0,), i.dtype)
         f = fields(inp)
         if native:
-            k = moment_at + 3 * corr + 2 * bool(diffusion)
+            grad_at, k = widths(corr)
             args = (kernel.name, h, nu, period, periodic, boundaries, beta_max)
-            fused = pair_rates(*args, corrected_continuity, diffusion, k, moment_at,
-                               moment_at + 3 * corr, xla_rates)  # fmt: skip
-            acc, drho, bsum, moment, grad_rho = fused(f, i, j, i_in, j_in)
+            args += (corrected_continuity, diffusion, k, moment_at, grad_at)
+            acc, drho, bsum, moment, grad_rho = pair_rates(*args, xla_rates)(f, i, j, i_in, j_in)
         else:
             acc, drho, bsum, moment, grad_rho = xla_rates(f, i, j, i_in, j_in)
 

@@ -3,8 +3,9 @@
 XLA on a CPU runs the pair pass (``fluid.pair_pass``) as some eighty kernels: each gathered
 field and each per-pair intermediate is written to memory and read back, and at small sizes
 the cost of launching them dominates. ``csrc/pair_pass.cc`` does the same arithmetic in one
-loop over the pairs, reading the per-particle tables the pass builds and adding into the
-sums directly; it agrees with the XLA pass to round-off (``tests/test_native.py``).
+loop over the pairs, from the per-particle fields as they are (it forms the quotients
+once per particle), adding into the sums directly; it agrees with the XLA pass to
+round-off (``tests/test_native.py``).
 ``csrc/springs.cc`` does the same for the platelet springs (``platelets``), whose XLA form
 is some fifteen small kernels over the platelet pairs, and ``csrc/pairs.cc`` finds the pair
 lists with a cell list (``neighbors``), where jax-md's rebuild took ~30 ms at the vessel's
@@ -14,8 +15,8 @@ It is compiled on first use with the system's C++ compiler into a cache
 (``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
 Derivatives are the XLA passes' (``custom_jvp``: forward and reverse mode), so a fit
-differentiates exactly what the forward run computed, to round-off; under ``vmap`` the members are called one after the
-other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
+differentiates exactly what the forward run computed, to round-off; under ``vmap`` the
+members are called one after the other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
 (the vessel at dx = 1 um: two chunks on two cores), in chunks summed into buffers of their
 own and added in a fixed order, so that a machine repeats its results bit for bit (another
 thread count changes them by round-off).
