@@ -177,11 +177,6 @@ class Simulation:
         return extra
 
 
-def overflowed(carry: Carry) -> tuple[bool, bool]:
-    """Whether the fluid list and the platelet list overflowed."""
-    return tuple(health(carry, math.inf)[1:3])
-
-
 @functools.partial(jax.jit, static_argnums=5)
 def _health(x, v, rho, over, over_platelets, c_max, starved):
     return jnp.stack([_sound(x, v, rho, c_max), over, over_platelets, starved])
