@@ -66,18 +66,35 @@ def term_scales(state, rates, h):
 
 @pytest.mark.parametrize("name", SCENES)
 def test_native_pass_matches_xla(name):
-    scene = SCENES[name]
+    assert_pass_matches_xla(SCENES[name], lambda pairs, n: pairs)
+
+
+def assert_pass_matches_xla(scene, listed):
+    """The fluid pass on both backends, over ``listed(pairs, n)`` of a state that has moved,
+    agrees to round-off of each column's terms, and its accelerations are not all zero."""
     sim_x = build(backend(scene, "xla"))
     params = sim_x.params()
-    carry = sim_x.advance(sim_x.init(params), params, 20)  # a state that has moved
+    carry = sim_x.advance(sim_x.init(params), params, 20)
+    pairs = listed(carry.pairs, carry.state.x.shape[0])
     out = {}
     for b in ("xla", "native"):
         sim = build(backend(scene, b))
-        out[b] = jax.jit(sim.parts.fluid_pass)(carry.state, carry.pairs, params)
+        out[b] = jax.jit(sim.parts.fluid_pass)(carry.state, pairs, params)
     for field, scale in term_scales(carry.state, out["xla"], scene.numerics.h).items():
         a, b = (np.asarray(getattr(out[k], field)) for k in ("xla", "native"))
         assert np.all(np.abs(a - b) <= RTOL * scale), field
-    assert np.any(np.asarray(out["native"].acc))  # the rates are not trivially zero
+    assert np.any(np.asarray(out["native"].acc))
+
+
+def test_native_pass_over_padding_alone_matches_xla():
+    """An outer list of padding pairs alone (as a list or a thread's chunk can be) adds
+    nothing: the rates are the inner pairs' on both backends (which still act)."""
+
+    def padding_outside(pairs, n):
+        pad = jnp.full_like(pairs.i, n)
+        return pairs._replace(i=pad, j=pad)
+
+    assert_pass_matches_xla(SCENES["vessel"], padding_outside)
 
 
 def test_native_step_calls_the_kernel_and_xla_does_not():

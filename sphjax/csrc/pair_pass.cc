@@ -100,8 +100,11 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
   const bool cc = c.flags & kCorrectedContinuity;
   const double support2 = 4.0 * c.h * c.h;
   double acc[kSlots] = {0.0};  // the sums of the current row a (pairs come sorted by a)
-  int64_t row = n > 0 ? ii[0] : 0;
+  // the row being summed; a list (or chunk) of padding pairs alone has none, and flushes
+  // nothing (the sums hold rows 0 .. N-1 only)
+  int64_t row = n > 0 ? ii[0] : c.n;
   auto flush = [&]() {
+    if (row >= c.n) return;
     double* o = out + k * row;
     for (int64_t q = 0; q < 3; ++q) o[q] += acc[q];
     if constexpr (BND)
@@ -202,7 +205,7 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
       }
     }
   }
-  if (n > 0) flush();
+  flush();
 }
 
 template <bool WENDLAND, bool CORR, bool DIFF>
