@@ -108,9 +108,9 @@ def bench_scene(
 
         plate = loop(springs, (0.0 * s0.acc, s0.activation))
         split["platelet_pass"] = per_iteration(plate, 20, 20 + n_long // 2, repeats)
-        pcheck = loop(lambda p: pf.update(s0.x, p), pp)
+        pcheck = loop(lambda p: pf.update(s0.x, p, s0.platelet), pp)
         split["platelet_check"] = per_iteration(pcheck, 20, 20 + n_long // 2, repeats)
-        prebuild = loop(lambda p: pf.rebuild(s0.x.at[pf.subset].add(0.0 * p.reference), p), pp)
+        prebuild = loop(lambda p: pf.rebuild(s0.x + 0.0 * p.reference[0], p, s0.platelet), pp)
         split["platelet_rebuild"] = per_iteration(prebuild, 2, 2 + max(n_long // 20, 4), repeats)
         amortised += np.add(
             split["platelet_check"], rebuild_rate * np.asarray(split["platelet_rebuild"])
@@ -180,7 +180,7 @@ def cases(which: set[str], snapshot: str | None = None):
             ("vessel dx=1um, platelets", scenes.vessel(re=0.02), 40, 240),
             (
                 "vessel dx=1um, no platelets",
-                scenes.vessel(re=0.02, platelet_fraction=None),
+                scenes.vessel(re=0.02, platelet_density=None),
                 40,
                 240,
             ),
@@ -199,7 +199,7 @@ def cases(which: set[str], snapshot: str | None = None):
             ),
             (
                 "vessel dx=1um, no platelets, xla pass",
-                scenes.vessel(re=0.02, platelet_fraction=None, pair_backend="xla"),
+                scenes.vessel(re=0.02, platelet_density=None, pair_backend="xla"),
                 40,
                 240,
             ),

@@ -45,8 +45,8 @@ from sphjax.state import FLUID, RESERVE  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 CASES = {
-    "plug": (dict(platelet_fraction=None, inlet_profile="uniform"), 0.03),
-    "plasma": (dict(platelet_fraction=None), 0.03),
+    "plug": (dict(platelet_density=None, inlet_profile="uniform"), 0.03),
+    "plasma": (dict(platelet_density=None), 0.03),
     "corrected": (dict(corrected_continuity=True), 0.03),
     "default": (dict(), 0.03),
 }

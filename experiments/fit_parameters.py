@@ -33,6 +33,7 @@ SCENE = {
     "dx": 2e-6,
     "dt": 5e-7,
     "platelet_fraction": 0.3,
+    "paper_rules": True,  # platelets on the injury from t = 0 (a random start)
     "smoothing": 2e-7,
     "d_ag": 3e-6,
     "r0": 2e-6,

@@ -46,6 +46,7 @@ def scene(smoothing=2e-7):
         dx=2e-6,
         dt=5e-7,
         platelet_fraction=0.3,
+        paper_rules=True,
         smoothing=smoothing,
         K_ad=9e8,
         K_ag=4.5e8,

@@ -159,11 +159,11 @@ def occupancy(out: Path, scene) -> list[dict]:
     return rows
 
 
-def window_means(rows: list[dict], width: float) -> dict:
-    """Mean thrombus height (um) over consecutive windows [k w, (k + 1) w) that the run
-    covered completely, keyed by the window's end time."""
+def window_means(rows: list[dict], width: float, key: str = "height") -> dict:
+    """Mean of a thrombus measure (um) over consecutive windows [k w, (k + 1) w) that the
+    run covered completely, keyed by the window's end time."""
     t = np.array([r["t"] for r in rows])
-    h = np.array([r["height"] for r in rows]) * 1e6
+    h = np.array([r.get(key, np.nan) for r in rows]) * 1e6
     out = {}
     for k in range(int(t[-1] / width + 1e-4)):  # a run to 0.6 s ends within dt of it
         inside = (t >= k * width - 1e-9) & (t < (k + 1) * width - 1e-9)
@@ -187,6 +187,10 @@ def summarise(root: Path, re: float) -> dict | None:
     wall = json.loads((out / "wall.json").read_text()) if (out / "wall.json").exists() else 0.0
     every = rows[1]["t"] - rows[0]["t"] if len(rows) > 1 else 0.0
     sep = next((r for r in rows if r["embolised"] > 0), None)
+    log = out / "events.json"
+    emboli = []
+    if log.exists():
+        emboli = [e for e in json.loads(log.read_text())["events"] if e["kind"] == "embolisation"]
     entry = {
         "re": re,
         "inlet_velocity_m_s": float(scene.params.inlet_velocity),
@@ -199,10 +203,15 @@ def summarise(root: Path, re: float) -> dict | None:
         "output_interval_s": every,
         "first_separation_s": None if sep is None else sep["t"],
         "first_separation_size": None if sep is None else sep["largest_embolus"],
+        "embolisations": len(emboli),
+        "first_embolisation": emboli[0] if emboli else None,
+        "largest_embolisation": max((e["count"] for e in emboli), default=0),
         "max_adhered": max(r["adhered"] for r in rows),
         "reserve_columns": scene.geometry.reserve_columns,
         "density_diffusion": stored_numerics(out).get("density_diffusion", 0.0),
         "height_mean_um": window_means(rows, WINDOW),
+        "robust_height_mean_um": window_means(rows, WINDOW, "robust_height"),
+        "thickness_mean_um": window_means(rows, WINDOW, "thickness"),
         "occupancy": (occ := occupancy(out, scene)),
         "plasma_wall_gap_min_dx": min(r["plasma_wall_gap_dx"] for r in occ),
         "stopped": (
@@ -215,7 +224,9 @@ def summarise(root: Path, re: float) -> dict | None:
     for t in TIMES:
         row = at_time(rows, t, every)
         key = f"{t:g}s"
-        entry[f"height_um_{key}"] = None if row is None else round(row["height"] * 1e6, 3)
+        for name in ("height", "robust_height", "thickness"):
+            value = None if row is None or name not in row else round(row[name] * 1e6, 3)
+            entry[f"{name}_um_{key}"] = value
         entry[f"adhered_{key}"] = None if row is None else row["adhered"]
         entry[f"thrombus_{key}"] = None if row is None else row["thrombus"]
         entry[f"embolised_{key}"] = None if row is None else row["embolised"]
@@ -290,7 +301,14 @@ def claims(entries: list[dict]) -> dict:
     for t in TIMES:
         h = [e[f"height_um_{t:g}s"] for e in by_re]
         out[f"thinner_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)
-    sep = [e["first_separation_s"] for e in by_re]
+        h = [e.get(f"thickness_um_{t:g}s") for e in by_re]
+        out[f"thickness_smaller_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)
+    # separation: the event log's first embolisation where the runs have one, else outputs
+    logged = all("first_embolisation" in e for e in by_re)
+    sep = [
+        (e["first_embolisation"] or {}).get("t") if logged else e["first_separation_s"]
+        for e in by_re
+    ]
     reached = min(e["t_reached_s"] for e in by_re)
     late = [e["t_reached_s"] for s, e in zip(sep, by_re, strict=True) if s is None]
     if len(late) > 1 or (late and min(late) < max(s for s in sep if s is not None)):

@@ -80,7 +80,7 @@ def long_run(budget_s: float = 330.0, every: int = 500) -> None:
     """The vessel without platelets (dx = 2 um, h = 2 dx, dt = 2e-6 s), float64 and float32."""
     out = {}
     for dtype in ("float64", "float32"):
-        scene = scenes.vessel(dx=2e-6, dt=None, platelet_fraction=None, dtype=dtype)
+        scene = scenes.vessel(dx=2e-6, dt=None, platelet_density=None, dtype=dtype)
         sim = build(scene)
         params = sim.params()
         carry = sim.init(params)
@@ -205,7 +205,7 @@ def dt_sweep() -> None:
         ),
     }
     # the vessel (no platelets), dx = 1 um, h = 2 dx: is the paper's dt = 5e-7 s stable?
-    ves = short_vessel(platelet_fraction=None)
+    ves = short_vessel(platelet_density=None)
     lim = limits(ves)
     print("vessel", lim, flush=True)
     out["vessel"] = {
@@ -232,7 +232,7 @@ def h_sweep() -> None:
     """
 
     def make(f):
-        return short_vessel(platelet_fraction=None, h_ratio=2.0 / np.sqrt(f), force=True)
+        return short_vessel(platelet_density=None, h_ratio=2.0 / np.sqrt(f), force=True)
 
     res = boundary(make, 1.0, 4.0, 1000, bisect=3, grid=[1.0, 1.5, 2.0, 3.0])
     res["h_min_stable_dx"] = 2.0 / np.sqrt(res["stable_max"])
@@ -356,7 +356,7 @@ def sound_speed(factors=(0.25, 0.5, 1.0, 2.0, 4.0)) -> None:
         print("poiseuille", rows[-1], flush=True)
     out["poiseuille"] = {"c_criterion": base.c0, "t": 1.0, "rows": rows}
     # the vessel (dx = 2 um, no platelets): the pressure drop sets the criterion
-    base = scenes.vessel(dx=2e-6, dt=None, platelet_fraction=None)
+    base = scenes.vessel(dx=2e-6, dt=None, platelet_density=None)
     rows = []
     for f in factors[:-1]:
         scene = base.replace(fluid=dataclasses.replace(base.fluid, c0=f * base.c0))

@@ -36,6 +36,7 @@ SCENE = {
     "smoothing": 2.5e-7,
     "K_ad": 9e8,
     "K_ag": 4.5e8,
+    "paper_rules": True,  # a random start: platelets lie on the injury from t = 0
 }
 RE = 0.01
 STEPS = 600

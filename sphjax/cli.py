@@ -30,7 +30,11 @@ def _vessel_scene(args):
     if args.dt is not None:
         kw["dt"] = args.dt
     if args.no_platelets:
-        kw["platelet_fraction"] = None
+        kw["platelet_density"] = None
+    if args.paper_rules:
+        kw["paper_rules"] = True
+    if args.seed is not None:
+        kw["seed"] = args.seed
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -51,7 +55,18 @@ def _other_scene(args):
     return scenes.SCENES[args.scene](**kw)
 
 
-SHAPING = ("re", "dx", "dt", "resolution", "quick", "no_platelets", "inlet_profile", "force")
+SHAPING = (
+    "re",
+    "dx",
+    "dt",
+    "resolution",
+    "quick",
+    "no_platelets",
+    "paper_rules",
+    "seed",
+    "inlet_profile",
+    "force",
+)
 
 
 def _config_scene(args):
@@ -276,6 +291,15 @@ def parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
+    r.add_argument(
+        "--paper-rules",
+        action="store_true",
+        help="the paper's platelet rules, vessel: closed supply, random start, adhesion to "
+        "every injured wall particle (default: open supply, quiet start, surface adhesion)",
+    )
+    r.add_argument(
+        "--seed", type=int, default=None, help="key of the platelet draws, vessel (default 0)"
+    )
     r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(

@@ -18,7 +18,10 @@ Tafuni et al. 2018), and beyond the outlet buffer lies a park of reserve particl
 
 The park is far from the inlet, so nothing interacts across the outlet/inlet seam; the
 buffer lattice is always full, so inflowing particles never overlap; every particle keeps
-its index and its platelet identity, and a recycled platelet re-enters non-activated.
+its index and re-enters non-activated. With an open platelet supply a particle that
+re-enters is a platelet by a fresh draw (``draws``, keyed on the run's seed, the particle
+and the step), so the inflow carries the scene's platelet density whatever the thrombus
+holds; with the paper's closed supply it keeps its platelet identity.
 If the park runs dry the step raises the ``starved`` flag (the runner stops with advice).
 """
 
@@ -57,14 +60,19 @@ class Recycled(NamedTuple):
     rho: Array
     kind: Array
     activation: Array
+    platelet: Array
     starved: Array  # () bool
 
 
-def recycle(x, v, rho, kind, activation, x_in, x_out, depth, u_in, rho0) -> Recycled:
+def recycle(
+    x, v, rho, kind, activation, platelet, x_in, x_out, depth, u_in, rho0, draw=None
+) -> Recycled:
     """Apply the kind transitions of one step (after the drift).
 
     ``u_in`` (N,) is the inlet speed at each particle's height: a refilled slot takes the
-    speed of the particle that entered from its row.
+    speed of the particle that entered from its row. ``draw`` (N,) bool, for an open
+    supply: whether each particle, if it is refilled into the inlet now, is a platelet
+    (None: platelets keep their identity).
     """
     n = x.shape[0]
     enter = (kind == INLET) & (x[:, 0] >= x_in)
@@ -89,4 +97,7 @@ def recycle(x, v, rho, kind, activation, x_in, x_out, depth, u_in, rho0) -> Recy
     rho = rho.at[target].set(rho0, mode="drop")
     kind = kind.at[target].set(INLET, mode="drop")
     activation = activation.at[target].set(0.0, mode="drop")
-    return Recycled(x, v, rho, kind, activation, starved)
+    if draw is not None:
+        platelet = jnp.where(leave, False, platelet)
+        platelet = platelet.at[target].set(draw.at[target].get(mode="fill", fill_value=False))
+    return Recycled(x, v, rho, kind, activation, platelet, starved)

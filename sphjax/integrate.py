@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sphjax import fluid, inflow, kernels, native, neighbors, platelets, walls
+from sphjax import draws, events, fluid, inflow, kernels, native, neighbors, platelets, walls
 from sphjax.lattice import Layout
 from sphjax.scene import Numerics, Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
@@ -36,8 +36,9 @@ class Carry(NamedTuple):
 
     state: State
     pairs: neighbors.Pairs
-    platelet_pairs: neighbors.Pairs | None
+    platelet_pairs: platelets.PlateletPairs | None
     starved: Array  # () bool: the inflow park ran dry
+    events: events.Events | None = None  # the thrombus's event log (None: not recorded)
 
 
 class Parts(NamedTuple):
@@ -113,7 +114,10 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         diffusion=num.density_diffusion * h * scene.c0,
         native=compiled,
     )
-    pfns = platelets.platelet_fns(scene, lay, compiled) if scene.platelets is not None else None
+    pl = scene.platelets
+    pfns = platelets.platelet_fns(scene, lay, compiled) if pl is not None else None
+    open_supply = pl is not None and pl.supply == "open"
+    index = jnp.arange(len(lay.x), dtype=jnp.uint32)
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
     def prescribed(state: State, kind, params: Params, bsum: Array) -> Array:
@@ -224,14 +228,24 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
                 state.rho,
                 state.kind,
                 state.activation,
+                state.platelet,
                 lay.x_in,
                 lay.x_out,
                 g.buffer_layers * dx,
                 inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype)),
                 fl.rho0,
+                supply(state),
             )
-        state = state._replace(x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation)
+        state = state._replace(
+            x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation, platelet=rc.platelet
+        )
         return state, starved | rc.starved
+
+    def supply(state: State) -> Array | None:
+        """Which particles would enter as platelets if refilled now (open supply)."""
+        if not open_supply:
+            return None
+        return draws.uniform(state.seed, index, state.step) < pl.fraction(dx)
 
     def roles(state: State) -> Array | None:
         """Each particle's role in the fluid list (``neighbors``): pairs of two fluid
@@ -254,8 +268,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         pairs = update(pair_fns, state.x, pairs, roles(state))
         if pfns is not None:
             with jax.named_scope("platelet_pairs"):
-                ppairs = update(pfns, state.x, ppairs)
+                ppairs = update(pfns, state.x, ppairs, state.platelet)
         return pairs, ppairs
+
+    def finish(carry: Carry, s: State, pairs, ppairs, starved, params: Params) -> Carry:
+        """The links of the new state and the step's events."""
+        log = carry.events
+        if pfns is not None:
+            s = pfns.link(s, ppairs, params)
+            if log is not None:
+                log = events.record(log, carry.state, s, pl.persist)
+        return Carry(s, pairs, ppairs, starved, log)
 
     def step_kdk(carry: Carry, params: Params) -> Carry:
         s = carry.state
@@ -273,7 +296,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             t=s.t + dt,
             step=s.step + 1,
         )
-        return Carry(s, pairs, ppairs, starved)
+        return finish(carry, s, pairs, ppairs, starved, params)
 
     def step_euler(carry: Carry, params: Params) -> Carry:
         s = carry.state
@@ -283,7 +306,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         x, v = drift(s.x, v, s.kind == FLUID)
         s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
         s, starved = transitions(s, params, carry.starved)
-        return Carry(s, pairs, ppairs, starved)
+        return finish(carry, s, pairs, ppairs, starved, params)
 
     def prime(state: State, pairs, ppairs, params: Params) -> State:
         """Fill the lagged sums and the first rates (two passes at t = 0)."""

@@ -20,6 +20,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from sphjax.platelets import LINK_CAP
 from sphjax.state import State
 
 FIELDS = State._fields
@@ -67,6 +68,7 @@ def _write_state(group: h5py.Group, state: State, pressure=None) -> None:
         group.create_dataset("p", data=np.asarray(pressure))
     group.attrs["t"] = np.asarray(state.t)  # keeps its dtype: a float32 run restarts exactly
     group.attrs["step"] = int(state.step)
+    group.attrs["seed"] = np.uint32(state.seed)
 
 
 def _durable_replace(tmp: Path, path: Path) -> None:
@@ -132,7 +134,7 @@ def write_snapshot(directory, state: State, scene, pressure=None) -> Path:
 def clear_run(directory) -> None:
     """Remove the snapshots and trajectory of an earlier run (a fresh run replaces them)."""
     directory = Path(directory)
-    for p in snapshot_files(directory) + [directory / "trajectory.h5"]:
+    for p in snapshot_files(directory) + [directory / "trajectory.h5", directory / "events.json"]:
         p.unlink(missing_ok=True)
     remove_partial(directory)
 
@@ -150,8 +152,12 @@ def read_state(path, group: str = "/") -> State:
         values = {name: jnp.asarray(g[name][...]) for name in FIELDS if name in g}
         # snapshots written before density diffusion kept its gradient: it starts at zero
         values.setdefault("grad_rho", jnp.zeros_like(values["x"]))
+        # and before the links were tracked: none is linked
+        values.setdefault("hops", jnp.full(values["kind"].shape, LINK_CAP, jnp.int32))
+        values.setdefault("linked_since", jnp.full_like(values["rho"], jnp.inf))
         values["t"] = jnp.asarray(g.attrs["t"])
         values["step"] = jnp.asarray(g.attrs["step"], jnp.int32)
+        values["seed"] = jnp.asarray(g.attrs.get("seed", 0), jnp.uint32)
     return State(**values)
 
 

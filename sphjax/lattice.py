@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
+from sphjax import draws
 from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL
 
@@ -23,6 +25,7 @@ class Layout(NamedTuple):
     x_out: float  # outlet plane
     y_lo: float  # lower wall surface
     y_hi: float  # upper wall surface
+    injury: tuple[float, float] | None = None  # (x0, x1) of the injured segment of y = y_lo
 
 
 def _grid(x0, nx, y0, ny, dx):
@@ -58,12 +61,10 @@ def layout(scene: Scene) -> Layout:
         start, length = g.injury
         xs = x[:, 0] - bx
         injured = (side == 1) & (xs >= start) & (xs <= start + length)
+    span = None if g.injury is None else (bx + g.injury[0], bx + g.injury[0] + g.injury[1])
     platelet = np.zeros(len(x), bool)
     if scene.platelets is not None:
-        carrier = np.flatnonzero(kind != WALL)
-        n_p = round(scene.platelets.fraction * len(carrier))
-        rng = np.random.default_rng(scene.platelets.seed)
-        platelet[rng.choice(carrier, size=n_p, replace=False)] = True
+        platelet = placement(scene, x, kind, span, w, scene.platelets.seed)
     if g.inflow:
         extent = np.array([2 * bx + g.length + g.reserve_columns * dx, 2 * w + g.width])
     else:
@@ -75,4 +76,24 @@ def layout(scene: Scene) -> Layout:
             f"support {scene.cutoff:g} m: make it at least {2 * scene.cutoff:g} m along each "
             f"periodic axis"
         )
-    return Layout(x, kind, side, injured, platelet, extent, bx, bx + g.length, w, w + g.width)
+    return Layout(x, kind, side, injured, platelet, extent, bx, bx + g.length, w, w + g.width, span)
+
+
+def placement(scene: Scene, x, kind, span, y_lo: float, seed: int) -> np.ndarray:
+    """Which particles are platelets at t = 0: each non-wall particle with probability
+    density dx^2 (``draws`` keyed on ``seed``, counter ``INITIAL``), none within
+    d_ad + d_ag of the injured surface for a quiet start (``scene.Platelets``)."""
+    pl, p = scene.platelets, scene.params
+    n = len(x)
+    u = np.asarray(draws.uniform(seed, np.arange(n), draws.INITIAL))
+    chosen = (kind != WALL) & (u < pl.fraction(scene.numerics.dx))
+    if pl.start == "quiet" and span is not None:
+        gap = np.asarray(to_segment(x, span, y_lo))
+        chosen &= np.sqrt(np.sum(gap**2, -1)) > float(p.d_ad) + float(p.d_ag)
+    return chosen
+
+
+def to_segment(x, span, y0):
+    """(N, 2) vectors from points x to their nearest points of the segment span x [y0]."""
+    nearest_x = jnp.clip(x[:, 0], span[0], span[1])
+    return jnp.stack([nearest_x - x[:, 0], y0 - x[:, 1]], -1)

@@ -3,10 +3,27 @@
 Hard forms are what a paper reports (numpy, at output times); smooth forms are JAX
 functions with gradients, for fitting.
 
-Thrombus: the activated platelets linked to the injured wall through a chain of springs
-(platelet-platelet within d_ag, ending at a platelet within d_ad of the injured wall).
-Its height is the largest height of such a platelet above the wall surface. Activated
-platelets not linked to the wall have separated (emboli).
+The thrombus is the platelets that have been linked to the injury by an unbroken chain
+of bonds for at least ``Platelets.persist`` (3 ms by default): a link is a chain of
+bonds between activated platelets within d_ag of each other, ending at an adhered
+platelet, one within d_ad of the injured wall surface, tracked from step to step in the
+compiled loop (``State.hops``, ``platelets``). A platelet that has only just touched the
+thrombus, or a cluster that is passing by, is not part of it; a piece that broke off is
+not either. The measures of it (``thrombus``):
+
+- ``height``: the largest height of a thrombus platelet's centre above the wall surface;
+- ``robust_height``: the 90th percentile of those heights (a dangling chain moves it little);
+- ``thickness``: the thrombus's area spread over the injury, count x A / L, with A =
+  (sqrt(3)/2) r0^2 the area per platelet of a hexagonal packing at the bond length r0 and
+  L the injury's length: the height of a packed layer of the same platelets;
+- ``footprint``: the length of the injury covered by adhered thrombus platelets, each
+  covering r0 of it around its centre (the union of those intervals, within the injury);
+- ``count`` (``thrombus``), ``adhered`` (activated, within d_ad of the injured surface),
+  ``activated``, ``linked`` (linked now, however briefly), ``embolised`` (activated, not
+  linked) and ``largest_embolus`` (the largest group of those linked by steps <= d_ag).
+
+``instant_height`` is the earlier measure: the largest height of an activated platelet
+linked at that instant to an adhered one by steps <= d_ag, whatever the bonds' history.
 """
 
 from __future__ import annotations
@@ -15,9 +32,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sphjax.lattice import to_segment
+from sphjax.platelets import ACTIVE, LINK_CAP
 from sphjax.state import FLUID
-
-ACTIVE = 0.5  # activation above which a platelet counts as activated
 
 
 def _components(points: np.ndarray, seeds: np.ndarray, d: float) -> np.ndarray:
@@ -46,41 +63,73 @@ def _largest_group(points: np.ndarray, d: float) -> int:
     return best
 
 
-def thrombus(state, lay, params) -> dict:
-    """Hard thrombus observables: height (m), adhered, activated, embolised counts.
-
-    height: the largest height of a thrombus platelet's centre above the wall surface;
-    adhered: activated platelets within d_ad of an injured-wall particle; thrombus: the
-    activated platelets linked to an adhered one through steps <= d_ag; embolised: the
-    other activated platelets in the vessel; largest_embolus: the size of the largest
-    linked group among them.
-    """
+def thrombus(state, lay, params, persist: float = 3e-3) -> dict:
+    """The hard thrombus measures of the module docstring, in m and platelet counts."""
     x = np.asarray(state.x)
-    act = (
-        np.asarray(state.platelet)
-        & (np.asarray(state.activation) >= ACTIVE)
-        & (np.asarray(state.kind) == FLUID)
-    )
+    live = np.asarray(state.platelet) & (np.asarray(state.kind) == FLUID)
+    act = live & (np.asarray(state.activation) >= ACTIVE)
+    hops = np.asarray(state.hops)
+    linked = act & (hops < LINK_CAP)
+    held = linked & (float(state.t) - np.asarray(state.linked_since) >= persist)
+    d_ad, d_ag, r0 = float(params.d_ad), float(params.d_ag), float(params.r0)
+    adhered = np.zeros(len(x), bool)
+    span = lay.injury
+    if span is not None:
+        gap = np.asarray(to_segment(x, span, lay.y_lo))
+        adhered = act & (np.sum(gap**2, -1) <= d_ad**2)
+    heights = x[held, 1] - lay.y_lo
+    length = span[1] - span[0] if span is not None else np.nan
     idx = np.flatnonzero(act)
-    wall = x[np.asarray(lay.injured)]
-    pts = x[idx]
-    d_ad, d_ag = float(params.d_ad), float(params.d_ag)
-    if len(idx) and len(wall):
-        dist = np.sqrt(np.min(np.sum((pts[:, None] - wall[None]) ** 2, -1), 1))
-        adhered = dist <= d_ad
-    else:
-        adhered = np.zeros(len(idx), bool)
-    linked = _components(pts, adhered, d_ag)
-    heights = pts[linked, 1] - lay.y_lo
+    near = _components(x[idx], adhered[idx], d_ag)
+    instant = x[idx[near], 1] - lay.y_lo
+    loose = x[act & ~linked]
     return {
         "t": float(state.t),
         "height": float(heights.max()) if len(heights) else 0.0,
+        "robust_height": float(np.percentile(heights, 90)) if len(heights) else 0.0,
+        "thickness": float(held.sum() * 0.5 * np.sqrt(3.0) * r0**2 / length),
+        "footprint": _covered(x[held & adhered, 0], r0, span),
+        "thrombus": int(held.sum()),
         "adhered": int(adhered.sum()),
-        "activated": int(len(idx)),
-        "thrombus": int(linked.sum()),
-        "embolised": int((~linked).sum()),
-        "largest_embolus": _largest_group(pts[~linked], d_ag),
+        "activated": int(act.sum()),
+        "linked": int(linked.sum()),
+        "embolised": int(len(loose)),
+        "largest_embolus": _largest_group(loose, d_ag),
+        "instant_height": float(instant.max()) if len(instant) else 0.0,
     }
+
+
+def adhesion(sim, heights) -> tuple[float, float]:
+    """(rest height, pull-off) of one resting platelet above the middle of the injury of a
+    built vessel ``sim``: the spring acceleration sampled at ``heights`` (m above the wall
+    surface, increasing), with probes that do not interact (resting platelets pull nothing).
+    The rest height is where the spring changes from pushing up to pulling down; the
+    pull-off is the largest pull back to the wall, per unit mass (m/s^2)."""
+    lay, fns = sim.layout, sim.parts.platelet_fns
+    probes = np.flatnonzero(lay.kind == FLUID)[: len(heights)]
+    state = sim.initial_state()
+    dx = sim.scene.numerics.dx
+    at = np.stack([np.full(len(heights), 0.5 * sum(lay.injury) + 0.25 * dx), lay.y_lo + heights])
+    x = state.x.at[probes].set(jnp.asarray(at.T, state.x.dtype))
+    flags = jnp.zeros(len(lay.x), bool).at[probes].set(True)
+    state = state._replace(x=x, platelet=flags)
+    a = np.asarray(fns.forces(state, fns.allocate(x, 0, flags), sim.params())[0])[probes, 1]
+    k = np.flatnonzero((a[:-1] > 0) & (a[1:] <= 0))[0]
+    rest = heights[k] - a[k] * (heights[k + 1] - heights[k]) / (a[k + 1] - a[k])
+    return float(rest), float(-a.min())
+
+
+def _covered(centres: np.ndarray, width: float, span) -> float:
+    """Length of the union of intervals of ``width`` around ``centres``, within ``span``."""
+    if span is None or len(centres) == 0:
+        return 0.0
+    lo = np.clip(np.sort(centres) - 0.5 * width, *span)
+    hi = np.clip(np.sort(centres) + 0.5 * width, *span)
+    total, end = 0.0, -np.inf
+    for a, b in zip(lo, hi, strict=True):
+        total += max(b - max(a, end), 0.0)
+        end = max(end, b)
+    return float(total)
 
 
 def smooth_height(state, lay, params, tau: float) -> jnp.ndarray:

@@ -1,31 +1,49 @@
 """Platelet adhesion and aggregation springs (paper Sec. 3, Eqs. 6-7; Kamada et al. 2010).
 
-Accelerations per unit mass, n_ij the unit vector from i towards j:
+Accelerations per unit mass (K per unit mass, ``state.Params``), n the unit vector from
+the platelet i towards its partner:
 
-    adhesion    a_i = K_ad (|r_iw| - r0) n_iw    for |r_iw| <= d_ad, w an injured-wall particle
+    adhesion    a_i = K_ad (|r_is| - r0) n_is    for |r_is| <= d_ad
     aggregation a_i = K_ag (|r_ij| - r0) n_ij    for |r_ij| <= d_ag, i or j activated
                 a_j = -a_i                        (Newton's third law)
 
-The rules implemented:
+Adhesion (``Platelets.adhesion``): with ``"surface"`` (the default) s is the nearest point
+of the injured segment of the wall surface, so a platelet feels one spring, rests at r0
+above the surface and is pulled off by K_ad (d_ad - r0) per unit mass whatever the wall's
+discretisation; with the paper's ``"particles"`` there is a spring to every injured wall
+particle within d_ad (2 at dx = 2 um, 10-14 at 1 um, ~40 at 0.5 um: a stiffness that grows
+as dx^-2, with a rest height that depends on dx).
 
-- a platelet within d_ad of an injured-wall particle is pulled towards it and becomes
-  activated; an activated platelet pulls the platelets within d_ag, which become activated;
-- activation is permanent while the platelet is in the vessel; no bond is stored: a spring
-  exists while its two ends are within the cutoff, so a bond stretched past d breaks and a
-  piece of thrombus can separate and be carried downstream (an embolus; it stays activated);
-- only platelets that are fluid particles interact (not those in the inlet/outlet buffers);
-  a platelet recycled through the outlet re-enters at the inlet as a platelet, non-activated.
+The rules:
+
+- a platelet within d_ad of the injury is pulled towards it and becomes activated; an
+  activated platelet pulls the platelets within d_ag, which become activated;
+- activation is permanent while the platelet is in the vessel; a spring exists while its
+  two ends are within the cutoff, so a bond stretched past d breaks and a piece of
+  thrombus can separate and be carried downstream (an embolus; it stays activated);
+- only platelets that are fluid particles interact (not those in the inlet/outlet buffers).
 
 ``Params.smoothing`` = w > 0 replaces each indicator |r| <= d by the logistic step
-sigmoid((d - |r|) / w), and activation becomes continuous: a_i <- max(a_i, max_w s_ad(r_iw),
-max_j a_j s_ag(r_ij)); with w = 0 this is exactly the hard rule above. The springs act over
-platelet and injured-wall pairs only, from a neighbour list of that subset (~10 % of the
-particles), so their cost is a small fraction of the fluid pass.
+sigmoid((d - |r|) / w), and activation becomes continuous: a_i <- max(a_i, s_ad(r_is),
+max_j a_j s_ag(r_ij)); with w = 0 this is exactly the hard rule above.
+
+Links. Each platelet carries ``State.hops``, the number of bonds on the shortest chain that
+links it to the injury (0: adhered, an activated platelet within d_ad; a bond: two
+activated platelets within d_ag), relaxed once per step from its partners' values
+(``link``): hops_i <- 0 if adhered, else min(LINK_CAP, min_j hops_j + 1). A chain that
+breaks makes the values beyond it count up, one per step, to LINK_CAP, so a piece that
+broke off is seen as unlinked within LINK_CAP steps. ``State.linked_since`` is when the
+platelet's link began; the thrombus is what has stayed linked for ``Platelets.persist``.
+
+The pair list covers the platelets only (and the injured wall particles for
+``"particles"``): the members are taken from ``State.platelet`` at each rebuild, which an
+open supply changes as particles enter, so the list is rebuilt when they change. It is
+found by brute force over the members (~300 in the vessel at any dx, since the density is
+physical), which costs well under a millisecond at a rebuild.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -35,27 +53,42 @@ import numpy as np
 
 from sphjax import native, neighbors
 from sphjax.kernels import safe_sqrt
+from sphjax.lattice import Layout, to_segment
 from sphjax.state import FLUID, Params, State
 
 Array = jnp.ndarray
 
 
-class PlateletFns(NamedTuple):
-    allocate: Callable[..., neighbors.Pairs]
-    update: Callable[[Array, neighbors.Pairs], neighbors.Pairs]
-    rebuild: Callable[[Array, neighbors.Pairs], neighbors.Pairs]
-    forces: Callable[[State, neighbors.Pairs, Params], tuple[Array, Array]]
-    subset: np.ndarray  # global indices: platelets, then injured-wall particles
-    cutoff: float
-    needs_rebuild: Callable[[Array, neighbors.Pairs], Array]
-
-
 SPRING_PARAMS = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing")  # the order the kernel takes
+LINK_CAP = 32  # hops at which a platelet counts as unlinked (deeper than any thrombus here)
+ACTIVE = 0.5  # activation above which a platelet counts as activated (the hard observables)
 
-# free slots per particle in the compacted platelet list at allocation: in the vessel at
-# dx = 1 um, 4 give 3,324 slots for 880 pairs at t = 0; sized for a packed thrombus it had
-# 25,772, and the step was 0.3-0.5 ms (10-15 %) slower (an A/B of the two on one state)
+# free pair slots per subset particle in the list at allocation; a thrombus that packs more
+# overflows it and the runner re-runs the chunk with the list grown (``simulation``)
 PAIR_SLACK = 4
+
+
+class PlateletPairs(NamedTuple):
+    """The platelet pair list: pairs (i, j) of the subset (the members, then the injured wall
+    particles of ``"particles"`` adhesion), padded with the subset's size."""
+
+    members: Array  # (P,) int32 particle indices of the platelets, padded with N
+    i: Array  # (Q,) int32
+    j: Array  # (Q,) int32
+    flags: Array  # (N,) bool: State.platelet at the last rebuild
+    reference: Array  # (S, 2) subset positions at the last rebuild
+    overflow: Array  # () bool, sticky: more members or pairs than slots
+    rebuilds: Array  # () int32
+
+
+class PlateletFns(NamedTuple):
+    allocate: Callable[..., PlateletPairs]  # (x, extra_capacity=0, flags=None)
+    update: Callable[[Array, PlateletPairs, Array], PlateletPairs]  # (x, pairs, flags)
+    rebuild: Callable[[Array, PlateletPairs, Array], PlateletPairs]
+    needs_rebuild: Callable[[Array, PlateletPairs, Array], Array]
+    forces: Callable[[State, PlateletPairs, Params], tuple[Array, Array]]
+    link: Callable[[State, PlateletPairs, Params], State]
+    cutoff: float
 
 
 def within(r: Array, d: Array, width: Array) -> Array:
@@ -70,43 +103,18 @@ def list_cutoff(params: Params) -> float:
     return 1.5 * d + 8.0 * float(params.smoothing)
 
 
-def packed_capacity(scene, cutoff: float) -> int:
-    """Neighbours a platelet can have in a grown thrombus, beyond those it has at t = 0.
-
-    Platelets start scattered (~9 % of the particles: a few neighbours each), but a
-    thrombus packs them at the spring length r0: a hexagonal packing at spacing r0 puts
-    pi R^2 2 / (sqrt(3) r0^2) of them within R = list cutoff + skin, and a platelet on the
-    injured wall also sees (2 R / dx + 1) x wall_layers wall particles. Sizing the list for
-    that from the start keeps it from overflowing as the thrombus grows.
-    """
-    dx = scene.numerics.dx
-    reach = cutoff + scene.numerics.skin * dx
-    spacing = max(float(scene.params.r0), 0.5 * dx)
-    platelets = math.pi * reach**2 * 2.0 / (math.sqrt(3.0) * spacing**2)
-    wall = (2.0 * reach / dx + 1.0) * scene.geometry.wall_layers
-    return math.ceil(platelets + wall)
-
-
-def platelet_fns(scene, lay, compiled: bool = False) -> PlateletFns:
-    """Pair list over platelets and injured-wall particles, and their spring forces
-    (``compiled``: in the C++ loop of ``sphjax.native``, with the XLA form's gradient)."""
-    plate = np.flatnonzero(lay.platelet)
-    injured = np.flatnonzero(lay.injured)
-    subset = np.concatenate([plate, injured]).astype(np.int32)
-    n = len(lay.x)
-    wall_flag = np.concatenate([np.zeros(len(plate), bool), np.ones(len(injured), bool)])
+def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
+    """Pair list over the platelets (and the injured wall for ``"particles"`` adhesion) and
+    their spring forces (``compiled``: in the C++ loop of ``sphjax.native``, with the XLA
+    form's gradient)."""
+    surface = scene.platelets.adhesion == "surface"
+    injured = np.zeros(0, np.int32) if surface else np.flatnonzero(lay.injured).astype(np.int32)
+    n, n_wall = len(lay.x), len(injured)
     cutoff = list_cutoff(scene.params)
-    fns = neighbors.pair_list(
-        lay.extent,
-        scene.geometry.periodic,
-        cutoff,
-        scene.numerics.skin * scene.numerics.dx,
-        exclude=wall_flag,
-        compiled=compiled,
-    )
-    glob = jnp.asarray(np.concatenate([subset, [n]]).astype(np.int32))
-    is_wall_sub = jnp.asarray(np.concatenate([wall_flag, [False]]))
-    period = jnp.asarray(np.where(scene.geometry.periodic, lay.extent, 1e30))
+    radius = cutoff + scene.numerics.skin * scene.numerics.dx
+    periodic = scene.geometry.periodic
+    period = jnp.asarray(np.where(periodic, lay.extent, 1e30))
+    span, y_lo = lay.injury, lay.y_lo
 
     def xla_springs(x, act, prm, kind, glob, is_wall_sub, i, j):
         """(acceleration, activation) from the springs over the subset pairs (i, j)."""
@@ -115,10 +123,10 @@ def platelet_fns(scene, lay, compiled: bool = False) -> PlateletFns:
         dr = x.at[b_idx].get(mode="fill", fill_value=1e6) - x.at[a_idx].get(
             mode="fill", fill_value=-1e6
         )
-        dr = neighbors.wrap(dr, period, scene.geometry.periodic)
+        dr = neighbors.wrap(dr, period, periodic)
         r = safe_sqrt(jnp.sum(dr**2, -1))
         unit = dr / jnp.where(r > 0, r, 1.0)[:, None]  # from a towards b
-        wall_a, wall_b = is_wall_sub[i], is_wall_sub[j]
+        wall_a, wall_b = is_wall_sub[i] > 0, is_wall_sub[j] > 0
         live = lambda idx: kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
         act_a = act.at[a_idx].get(mode="fill", fill_value=0.0)
         act_b = act.at[b_idx].get(mode="fill", fill_value=0.0)
@@ -141,30 +149,122 @@ def platelet_fns(scene, lay, compiled: bool = False) -> PlateletFns:
         new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
         return acc, new
 
-    run = native.springs(scene.geometry.periodic, lay.extent, xla_springs) if compiled else None
+    run = native.springs(periodic, lay.extent, xla_springs) if compiled else xla_springs
 
-    def forces(state: State, pairs: neighbors.Pairs, params: Params):
+    def surface_gap(x):
+        """(N, 2) vector from each particle to the nearest point of the injured segment."""
+        return to_segment(x, span, y_lo)
+
+    def surface_springs(state: State, params: Params):
+        """Adhesion to the injured surface: (acceleration, activation source) per particle."""
+        gap = surface_gap(state.x)
+        r = safe_sqrt(jnp.sum(gap**2, -1))
+        live = state.platelet & (state.kind == FLUID)
+        s = jnp.where(live, within(r, params.d_ad, params.smoothing), 0.0)
+        pull = params.K_ad * s * (r - params.r0) / jnp.where(r > 0, r, 1.0)
+        return pull[:, None] * gap, s
+
+    def is_wall_of(members: Array) -> Array:
+        """(S + 1,) whether each subset slot (and the padding) is an injured wall particle."""
+        p, idx = members.shape[0], jnp.arange(members.shape[0] + n_wall + 1)
+        return (idx >= p) & (idx < p + n_wall)
+
+    def glob_of(pairs: PlateletPairs) -> Array:
+        return jnp.concatenate([pairs.members, jnp.asarray(injured), jnp.full(1, n, jnp.int32)])
+
+    def forces(state: State, pairs: PlateletPairs, params: Params):
         prm = jnp.stack([jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS])
-        args = (state.x, state.activation, prm, state.kind, glob, is_wall_sub, pairs.i, pairs.j)
-        return (run or xla_springs)(*args)
+        wall = is_wall_of(pairs.members).astype(jnp.int32)
+        args = (state.x, state.activation, prm, state.kind, glob_of(pairs), wall, pairs.i, pairs.j)
+        acc, act = run(*args)
+        if surface and span is not None:
+            a_ad, s_ad = surface_springs(state, params)
+            acc, act = acc + a_ad, jnp.maximum(act, s_ad)
+        return acc, act
 
-    packed = packed_capacity(scene, cutoff)
+    def link(state: State, pairs: PlateletPairs, params: Params) -> State:
+        """One relaxation of ``State.hops`` (module docstring), and ``linked_since``."""
+        x = jax.lax.stop_gradient(state.x)
+        bonded = state.platelet & (state.kind == FLUID) & (state.activation >= ACTIVE)
+        glob = glob_of(pairs)
+        a, b = glob[pairs.i], glob[pairs.j]
+        xa = x.at[a].get(mode="fill", fill_value=0.0)
+        xb = x.at[b].get(mode="fill", fill_value=0.0)
+        r2 = jnp.sum(neighbors.wrap(xb - xa, period, periodic) ** 2, -1)
+        ok = lambda idx: bonded.at[idx].get(mode="fill", fill_value=False)  # noqa: E731
+        wall = is_wall_of(pairs.members)
+        wall_a, wall_b = wall[pairs.i], wall[pairs.j]
+        if surface and span is not None:
+            adhered = bonded & (jnp.sum(surface_gap(x) ** 2, -1) <= params.d_ad**2)
+        elif surface:
+            adhered = jnp.zeros(n, bool)
+        else:
+            touch = (wall_a ^ wall_b) & (r2 <= params.d_ad**2)
+            ends = jnp.where(touch, jnp.where(wall_a, b, a), n)
+            adhered = bonded & jnp.zeros(n, bool).at[ends].set(True, mode="drop")
+        bond = ~wall_a & ~wall_b & ok(a) & ok(b) & (r2 <= params.d_ag**2)
+        hops = state.hops
+        cap = jnp.asarray(LINK_CAP, hops.dtype)
+        via_b = jnp.where(bond, hops.at[b].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
+        via_a = jnp.where(bond, hops.at[a].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
+        best = jnp.full(n, LINK_CAP, hops.dtype).at[a].min(via_b, mode="drop")
+        best = best.at[b].min(via_a, mode="drop")
+        new = jnp.where(adhered, 0, jnp.where(bonded, jnp.minimum(best, cap), cap))
+        linked, was = new < LINK_CAP, hops < LINK_CAP
+        since = jnp.where(linked, jnp.where(was, state.linked_since, state.t), jnp.inf)
+        return state._replace(hops=new.astype(hops.dtype), linked_since=since.astype(x.dtype))
 
-    def allocate(x, extra_capacity: int = 0):
-        """Rows sized for a packed thrombus (they cost only at a rebuild), and a compacted
-        list (which every step pays for, slot by slot) with ``PAIR_SLACK`` + extra_capacity
-        free slots per particle: a thrombus that outgrows it overflows the list, and the
-        runner re-runs the chunk with this list grown (``simulation``)."""
-        slack = (PAIR_SLACK + extra_capacity) * len(subset)
-        return fns.allocate(x[subset], packed + extra_capacity, extra_pairs=slack)
+    def subset_x(x, members):
+        idx = jnp.concatenate([members, jnp.asarray(injured)])
+        return jax.lax.stop_gradient(x).at[idx].get(mode="fill", fill_value=0.0)
 
-    def update(x, pairs):
-        return fns.update(x[subset], pairs)
+    def find(xs, valid, capacity: int):
+        """Pairs of valid subset particles within ``radius`` (not two wall particles), by
+        brute force: (i, j, count), padded with the subset's size."""
+        m = xs.shape[0]
+        a, b = (jnp.asarray(t, jnp.int32) for t in np.triu_indices(m, 1))
+        d2 = jnp.sum(neighbors.wrap(xs[b] - xs[a], period, periodic) ** 2, -1)
+        wall = jnp.arange(m) >= m - n_wall
+        keep = valid[a] & valid[b] & ~(wall[a] & wall[b]) & (d2 <= radius**2)
+        slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
+        i = jnp.full(capacity, m, jnp.int32).at[slot].set(a, mode="drop")
+        j = jnp.full(capacity, m, jnp.int32).at[slot].set(b, mode="drop")
+        return i, j, jnp.sum(keep)
 
-    def rebuild(x, pairs):
-        return fns.rebuild(x[subset], pairs)
+    def build_list(x, flags, n_members: int, capacity: int, overflow, rebuilds):
+        members = jnp.nonzero(flags, size=n_members, fill_value=n)[0].astype(jnp.int32)
+        xs = subset_x(x, members)
+        valid = jnp.concatenate([members < n, jnp.ones(n_wall, bool)])
+        i, j, count = find(xs, valid, capacity)
+        over = overflow | (jnp.sum(flags) > n_members) | (count > capacity)
+        return PlateletPairs(members, i, j, flags, xs, over, rebuilds)
 
-    def needs_rebuild(x, pairs):
-        return fns.needs_rebuild(x[subset], pairs)
+    def allocate(x, extra_capacity: int = 0, flags=None) -> PlateletPairs:
+        """A list with room for twice the platelets there are (an open supply keeps their
+        number near the inflow's while the thrombus holds more) and ``PAIR_SLACK`` +
+        ``extra_capacity`` free pair slots per subset particle; a list that overflows is
+        grown by the runner, which re-runs the chunk."""
+        flags = jnp.asarray(lay.platelet) if flags is None else jnp.asarray(flags)
+        n_members = 2 * int(jnp.sum(flags)) + 64 + 16 * extra_capacity
+        m = n_members + n_wall
+        first = build_list(x, flags, n_members, m * (m - 1) // 2, False, jnp.int32(0))
+        found = int(jnp.sum(first.i < m))
+        capacity = int(1.25 * found) + (PAIR_SLACK + extra_capacity) * m + 16
+        return build_list(x, flags, n_members, capacity, jnp.asarray(False), jnp.int32(0))
 
-    return PlateletFns(allocate, update, rebuild, forces, subset, cutoff, needs_rebuild)
+    def needs_rebuild(x, pairs: PlateletPairs, flags) -> Array:
+        moved = subset_x(x, pairs.members) - pairs.reference
+        far = jnp.max(jnp.sum(neighbors.wrap(moved, period, periodic) ** 2, -1))
+        half_skin = 0.5 * scene.numerics.skin * scene.numerics.dx
+        return (far > half_skin**2) | jnp.any(flags != pairs.flags)
+
+    def rebuild(x, pairs: PlateletPairs, flags) -> PlateletPairs:
+        n_members, capacity = pairs.members.shape[0], pairs.i.shape[0]
+        return build_list(x, flags, n_members, capacity, pairs.overflow, pairs.rebuilds + 1)
+
+    def update(x, pairs: PlateletPairs, flags) -> PlateletPairs:
+        return jax.lax.cond(
+            needs_rebuild(x, pairs, flags), rebuild, lambda _, p, __: p, x, pairs, flags
+        )
+
+    return PlateletFns(allocate, update, rebuild, needs_rebuild, forces, link, cutoff)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, fluid, io, observables, xdmf
+from sphjax import config, events, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError
 from sphjax.simulation import NonFiniteError, Simulation, build
@@ -24,6 +24,7 @@ class Result:
     carry: Carry
     params: Params
     observables: list = field(default_factory=list)
+    events: list = field(default_factory=list)  # the event log's rows (``sphjax.events``)
     wall_s: float = 0.0
     out: Path | None = None
 
@@ -41,7 +42,7 @@ def pressure(sim: Simulation, state):
 def observe(sim: Simulation, state, params) -> dict:
     row = {"t": float(state.t), "step": int(state.step)}
     if sim.scene.platelets is not None:
-        row.update(observables.thrombus(state, sim.layout, params))
+        row.update(observables.thrombus(state, sim.layout, params, sim.scene.platelets.persist))
     return row
 
 
@@ -70,7 +71,7 @@ def simulate(
     out = Path(out) if out is not None else None
     state = _restart_state(out, scene) if (restart and out is not None) else None
     carry = sim.init(params, state)
-    rows = []
+    rows, log = [], []
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         io.write_text(out / "scene.json", io.scene_json(scene))
@@ -80,10 +81,12 @@ def simulate(
             io.clear_run(out)
             io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
         else:
-            series = out / "observables.json"
+            done = int(carry.state.step)
+            series, stored = out / "observables.json", out / "events.json"
             if series.exists():
-                done = int(carry.state.step)
                 rows = [r for r in json.loads(series.read_text()) if r["step"] < done]
+            if stored.exists():
+                log = [r for r in json.loads(stored.read_text())["rows"] if r["step"] <= done]
     rows.append(observe(sim, carry.state, params))
     bar = progress_bar(n_total, int(carry.state.step), progress, scene.name)
     start = time.perf_counter()
@@ -92,11 +95,16 @@ def simulate(
             step = int(carry.state.step)
             n = min(n_every - step % n_every, n_total - step)
             carry = sim.advance(carry, params, n)
+            carry, new = sim.drain(carry)
+            log += new
             carry = sim.refresh(carry)
             rows.append(observe(sim, carry.state, params))
             if out is not None:
                 io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
                 io.write_text(out / "observables.json", json.dumps(rows, indent=1))
+                if carry.events is not None:
+                    record = {"events": events.merged(log), "rows": log}
+                    io.write_text(out / "events.json", json.dumps(record, indent=1))
             bar.update(n)
     except NonFiniteError as err:
         if out is not None:
@@ -108,7 +116,7 @@ def simulate(
         bar.close()
         if out is not None and io.snapshot_files(out):
             xdmf.write(io.write_trajectory(out))
-    return Result(sim, carry, params, rows, time.perf_counter() - start, out)
+    return Result(sim, carry, params, rows, log, time.perf_counter() - start, out)
 
 
 def _restart_state(out: Path, scene: Scene):

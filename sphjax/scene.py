@@ -103,12 +103,45 @@ class Geometry:
         return (not self.inflow, self.wall_layers == 0)
 
 
+SUPPLIES, STARTS, ADHESIONS = ("open", "closed"), ("quiet", "random"), ("surface", "particles")
+PAPER_RULES = {"supply": "closed", "start": "random", "adhesion": "particles"}  # the paper's
+
+
 @dataclass(frozen=True)
 class Platelets:
-    """Platelets among the fluid particles (paper Sec. 3): a ``fraction`` of the plasma."""
+    """Platelets among the fluid particles (paper Sec. 3) and the rules of the model.
 
-    fraction: float = 0.088
+    ``density``: platelets per unit area (1/m^2), a physical concentration: a particle is
+    a platelet with probability density dx^2, so a finer dx resolves the same suspension.
+    The default 8.8e10 / m^2 (0.088 per um^2) is the paper's 8.8 % of the particles at
+    dx = 1 um. ``seed`` keys every draw of the run (``draws``).
+
+    - ``supply``: ``"open"``, each particle entering through the inlet is a platelet with
+      that probability, drawn anew (the blood upstream is an unlimited reservoir); or the
+      paper's ``"closed"``, a particle keeps its identity through the outlet and the park,
+      so platelets held in the thrombus are lost to the inflow.
+    - ``start``: ``"quiet"``, no platelet lies within d_ad + d_ag of the injured surface at
+      t = 0 (one adhesion and one aggregation reach), so that what is captured is what the
+      flow brings, not random clusters that the injury swallows at t = 0+; or ``"random"``,
+      the whole vessel filled at random.
+    - ``adhesion``: ``"surface"``, a platelet within d_ad of the injured wall surface feels
+      one spring towards the nearest point of the injured segment (``platelets``); or the
+      paper's ``"particles"``, a spring to every injured wall particle within d_ad, whose
+      number grows as dx^-2.
+    - ``persist`` (s): how long a platelet must have been linked to the injury by an
+      unbroken chain of bonds to count as part of the thrombus (``observables``).
+    """
+
+    density: float = 8.8e10
     seed: int = 0
+    supply: str = "open"
+    start: str = "quiet"
+    adhesion: str = "surface"
+    persist: float = 3e-3
+
+    def fraction(self, dx: float) -> float:
+        """The probability that a particle of spacing dx is a platelet."""
+        return self.density * dx**2
 
 
 @dataclass(frozen=True)
@@ -219,6 +252,26 @@ def _tiles(name: str, extent: float, dx: float) -> None:
         )
 
 
+def _platelets(pl: Platelets, dx: float) -> None:
+    for name, value, choices in (
+        ("supply", pl.supply, SUPPLIES),
+        ("start", pl.start, STARTS),
+        ("adhesion", pl.adhesion, ADHESIONS),
+    ):
+        if value not in choices:
+            raise SceneError(f"platelet {name} {value!r} is unknown: choose one of {choices}")
+    pf = pl.fraction(dx)
+    if not (0.0 <= pf <= 1.0 + 1e-12):
+        raise SceneError(
+            f"platelet fraction must lie in [0, 1], got {pf!r} (density {pl.density:g} / m^2 "
+            f"at dx = {dx:g} m): lower the density to at most {1 / dx**2:g} / m^2"
+        )
+    if not (math.isfinite(pl.persist) and pl.persist >= 0):
+        raise SceneError(f"platelet persist must be a time >= 0 (s), got {pl.persist!r}")
+    if not isinstance(pl.seed, int) or not 0 <= pl.seed < 2**32:
+        raise SceneError(f"platelet seed must be a whole number in [0, 2^32), got {pl.seed!r}")
+
+
 def validate(scene: Scene) -> None:
     """Raise SceneError for anything that cannot be simulated as given."""
     g, n, f = scene.geometry, scene.numerics, scene.fluid
@@ -286,9 +339,7 @@ def validate(scene: Scene) -> None:
         if g.wall_layers == 0:
             raise SceneError("an injury needs a wall: set wall_layers > 0")
     if scene.platelets is not None:
-        pf = scene.platelets.fraction
-        if not (0.0 <= pf <= 1.0):
-            raise SceneError(f"platelet fraction must lie in [0, 1], got {pf!r}")
+        _platelets(scene.platelets, n.dx)
     p = scene.params
     for name in ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing"):
         value = float(getattr(p, name))

@@ -19,9 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import fluid, inflow
+from sphjax import events, fluid, inflow
 from sphjax.integrate import Carry, Parts, make_step
-from sphjax.lattice import Layout, layout
+from sphjax.lattice import Layout, layout, placement
+from sphjax.platelets import LINK_CAP
 from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, KIND_NAMES, OUTLET, Params, State
 
@@ -75,10 +76,16 @@ class Simulation:
         """The scene's parameters as arrays, with optional changes."""
         return self.scene.params._replace(**changes).asarrays(self.dtype)
 
-    def initial_state(self, params: Params | None = None) -> State:
-        """The state at t = 0 before the first pass (rates and lagged sums are zero)."""
+    def initial_state(self, params: Params | None = None, seed: int | None = None) -> State:
+        """The state at t = 0 before the first pass (rates and lagged sums are zero);
+        ``seed`` (default the scene's) keys the platelet placement and the inflow's draws."""
         params = self.params() if params is None else params
-        return initial_state(self.scene, self.layout, params, self.dtype)
+        state = initial_state(self.scene, self.layout, params, self.dtype)
+        if seed is None or self.scene.platelets is None:
+            return state
+        lay = self.layout
+        plate = placement(self.scene, lay.x, lay.kind, lay.injury, lay.y_lo, seed)
+        return state._replace(platelet=jnp.asarray(plate), seed=jnp.asarray(seed, jnp.uint32))
 
     def allocate(self, state: State, extra: int = 0, platelet_extra: int | None = None):
         """Both pair lists, ``extra`` more slots per particle (the platelet list
@@ -87,7 +94,7 @@ class Simulation:
         pp = None
         if self.parts.platelet_fns is not None:
             more = extra if platelet_extra is None else platelet_extra
-            pp = self.parts.platelet_fns.allocate(state.x, more)
+            pp = self.parts.platelet_fns.allocate(state.x, more, state.platelet)
         return pairs, pp
 
     def init(self, params: Params | None = None, state: State | None = None) -> Carry:
@@ -103,7 +110,15 @@ class Simulation:
         pairs, pp = self.allocate(state)
         if state.step == 0 and not np.any(np.asarray(state.bsum)):
             state = jax.jit(self.parts.prime)(state, pairs, pp, params)
-        return Carry(state, pairs, pp, jnp.asarray(False))
+        log = None if pp is None else events.empty(dtype=self.dtype)
+        return Carry(state, pairs, pp, jnp.asarray(False), log)
+
+    def drain(self, carry: Carry) -> tuple[Carry, list[dict]]:
+        """The carry with its event buffer emptied, and the rows it held (``events``)."""
+        if carry.events is None:
+            return carry, []
+        rows = events.rows(carry.events)
+        return carry._replace(events=carry.events._replace(n=jnp.zeros((), jnp.int32))), rows
 
     def _advance(self):
         if "advance" not in self._jit:
@@ -124,7 +139,7 @@ class Simulation:
         pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs, parts.roles(s))
         pp = carry.platelet_pairs
         if parts.platelet_fns is not None:
-            pp = jax.jit(parts.platelet_fns.rebuild)(s.x, pp)
+            pp = jax.jit(parts.platelet_fns.rebuild)(s.x, pp, s.platelet)
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
@@ -152,11 +167,15 @@ class Simulation:
     def _chunk(self, carry: Carry, params: Params, n: int) -> tuple[Carry, bool, bool]:
         """n steps with lists large enough, whether the result is sound and whether the park
         ran dry; an unsound result is returned as it is. A list that overflowed is grown
-        alone, so that a growing thrombus does not widen the fluid list."""
+        alone, so that a growing thrombus does not widen the fluid list; an event buffer
+        that overflowed is doubled."""
         run, extra = self._advance(), [0, 0]  # fluid, platelet
         while True:
             new = run(carry, params, n)
             ok, *over, starved = health(new, self.scene.c0)
+            if ok and new.events is not None and events.overflowed(new.events):
+                carry = carry._replace(events=events.grown(carry.events))
+                continue
             if not ok or not any(over):
                 return new, ok, starved
             extra = [self._grow(e) if o else e for e, o in zip(extra, over, strict=True)]
@@ -262,8 +281,11 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         kind=kind,
         platelet=jnp.asarray(lay.platelet),
         activation=zeros,
+        hops=jnp.full(n, LINK_CAP, jnp.int32),
+        linked_since=jnp.full(n, jnp.inf, dtype),
         t=jnp.asarray(0.0, dtype),
         step=jnp.asarray(0, jnp.int32),
+        seed=jnp.asarray(0 if scene.platelets is None else scene.platelets.seed, jnp.uint32),
     )
 
 

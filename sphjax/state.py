@@ -64,5 +64,10 @@ class State(NamedTuple):
     kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
     platelet: Array  # (N,) bool
     activation: Array  # (N,) in [0, 1]; 1 = activated platelet
+    # (N,) int32: bonds between this platelet and the injury along the shortest chain of
+    # bonds (0 = adhered), LINK_CAP where none; relaxed once per step (``platelets.link``)
+    hops: Array
+    linked_since: Array  # (N,) time since when hops < LINK_CAP without a break, s; inf if not
     t: Array  # () simulated time, s
     step: Array  # () int, steps taken
+    seed: Array  # () uint32: the run's key for its platelet draws (``draws``)

@@ -197,7 +197,7 @@ class Batched:
                 roles = jax.vmap(parts.roles)(states)
                 pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, roles)
                 if parts.platelet_fns is not None:
-                    pp = jax.vmap(parts.platelet_fns.rebuild)(states.x, pp)
+                    pp = jax.vmap(parts.platelet_fns.rebuild)(states.x, pp, states.platelet)
                 return pairs, pp
 
             return rebuild
@@ -222,7 +222,9 @@ class Batched:
             pairs = lists[max(lists, key=lambda k: pair_arrays(lists[k])[0].shape[0])]
             pp = None
             if pfns is not None:
-                plists = {k: pfns.allocate(jnp.asarray(xs[k]), extra) for k in distinct}
+                plists = {
+                    k: pfns.allocate(jnp.asarray(xs[k]), extra, one(k).platelet) for k in distinct
+                }
                 pp = _broadcast(plists[max(plists, key=lambda k: plists[k].i.shape[0])], len(xs))
             pairs, pp = self._rebuild_all()(states, _broadcast(pairs, len(xs)), pp)
             over = host(pairs.overflow) | (False if pp is None else host(pp.overflow))

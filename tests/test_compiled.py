@@ -60,7 +60,7 @@ def test_vessel_compiles_the_platelet_pass_only_with_platelets(backend):
         pytest.skip("no C++ compiler here")
     with_p = primitives_and_scopes(scenes.vessel(dx=2e-6, dt=None, pair_backend=backend))
     without = primitives_and_scopes(
-        scenes.vessel(dx=2e-6, dt=None, platelet_fraction=None, pair_backend=backend)
+        scenes.vessel(dx=2e-6, dt=None, platelet_density=None, pair_backend=backend)
     )
     assert {"platelet_pass", "platelet_pairs", "inflow", "walls"} <= with_p[1]
     assert "inflow" in without[1] and not {"platelet_pass", "platelet_pairs"} & without[1]

@@ -12,7 +12,7 @@ from sphjax.scene import SceneError
 
 SCENES = [
     scenes.vessel(),
-    scenes.vessel(re=0.1, dx=2e-6, dt=None, platelet_fraction=None, kernel="cubic", h_ratio=1.3),
+    scenes.vessel(re=0.1, dx=2e-6, dt=None, platelet_density=None, kernel="cubic", h_ratio=1.3),
     scenes.vessel(smoothing=2e-7, seed=3, integrator="euler", dtype="float32"),
     scenes.poiseuille(10),
     scenes.couette(16, velocity=2e-5),

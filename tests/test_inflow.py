@@ -46,7 +46,8 @@ def inlet_speed(x):
 
 
 def recycle(x, v, rho, kind, act):
-    return inflow.recycle(x, v, rho, kind, act, X_IN, X_OUT, DEPTH, inlet_speed(x), RHO0)
+    plate = jnp.zeros(len(kind), bool)
+    return inflow.recycle(x, v, rho, kind, act, plate, X_IN, X_OUT, DEPTH, inlet_speed(x), RHO0)
 
 
 def test_recycle_transitions_and_resets():
@@ -102,7 +103,7 @@ def plasma_flow(dx, dt, re, periods, t_sample=1e-3, per_period=8, density_diffus
     not a leak).
     """
     scene = scenes.vessel(
-        re=re, dx=dx, dt=dt, platelet_fraction=None, density_diffusion=density_diffusion
+        re=re, dx=dx, dt=dt, platelet_density=None, density_diffusion=density_diffusion
     )
     sim = build(scene)
     lay, params = sim.layout, sim.params()

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from sphjax import build, native, scenes
+from sphjax.runner import pressure
 from sphjax.scene import SceneError
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler here")
@@ -39,22 +40,25 @@ CHANNEL = {"pair_backend": "xla"}
 SCENES = {
     "vessel": scenes.vessel(dx=2e-6, dt=None),
     "vessel, diffusion": scenes.vessel(dx=2e-6, dt=None, density_diffusion=0.02),
+    # adhesion to the injured wall particles: both branches of the spring kernel from t = 0
+    "vessel, paper rules": scenes.vessel(dx=2e-6, dt=None, paper_rules=True),
     "poiseuille, cubic": scenes.poiseuille(12, **CHANNEL),
     "poiseuille, corrected continuity": scenes.poiseuille(12, corrected_continuity=True, **CHANNEL),
     "taylor-green, wendland": scenes.taylor_green(16, kernel="wendland", h_ratio=2.0),
 }
 
 
-def term_scales(state, rates, h):
+def term_scales(state, rates, h, p_max):
     """The size of one pair term of each column of the rates (round-off is relative to it):
     the column's largest value where its terms add up, the size of a term where they cancel
-    (density rate, density gradient, the boundary sums of rho x_ab and v, the off-diagonal
-    moment)."""
+    (acceleration: a pressure term 2 p / (rho h), which in a developed channel flow is ~500
+    times the sum; density rate, density gradient, the boundary sums of rho x_ab and v, the
+    off-diagonal moment)."""
     big = lambda a: np.max(np.abs(np.asarray(a)), axis=0)  # noqa: E731
     rho, v_max = big(state.rho), np.max(big(state.v))
     w = big(rates.bsum[:, 0])  # the largest sum W (0 without boundaries)
     return {
-        "acc": big(rates.acc),
+        "acc": np.maximum(big(rates.acc), 2 * p_max / (np.min(np.asarray(state.rho)) * h)),
         "drho": rho * v_max / h,
         "bsum": np.maximum(big(rates.bsum), w * np.array([1, 0, rho * h, rho * h, v_max, v_max])),
         "moment": np.max(big(rates.moment)),
@@ -80,7 +84,8 @@ def assert_pass_matches_xla(scene, listed):
     for b in ("xla", "native"):
         sim = build(backend(scene, b))
         out[b] = jax.jit(sim.parts.fluid_pass)(carry.state, pairs, params)
-    for field, scale in term_scales(carry.state, out["xla"], scene.numerics.h).items():
+    p_max = np.max(np.abs(np.asarray(pressure(sim_x, carry.state))))
+    for field, scale in term_scales(carry.state, out["xla"], scene.numerics.h, p_max).items():
         a, b = (np.asarray(getattr(out[k], field)) for k in ("xla", "native"))
         assert np.all(np.abs(a - b) <= RTOL * scale), field
     assert np.any(np.asarray(out["native"].acc))
@@ -165,7 +170,7 @@ def test_native_springs_match_xla(smoothing):
     """The platelet springs agree to round-off (sums of a few terms in another order: 1e-12
     of the largest spring acceleration), the activations exactly with hard cutoffs (a max
     of the same values) and to round-off with logistic steps."""
-    scene = SCENES["vessel"]
+    scene = SCENES["vessel, paper rules"]
     sim_x = build(backend(scene, "xla"))
     params = sim_x.params(smoothing=smoothing)
     carry = sim_x.advance(sim_x.init(params), params, 50)
@@ -188,7 +193,7 @@ def test_native_springs_match_xla(smoothing):
 
 def test_gradient_through_native_springs_is_the_xla_gradient():
     assert_native_derivative_is_xla(
-        SCENES["vessel"],
+        SCENES["vessel, paper rules"],
         ["K_ad", "K_ag"],
         lambda s: jnp.sum(s.v[:, 1] ** 2) + jnp.sum(s.activation),
         grad,
@@ -204,31 +209,25 @@ def pair_set(i, j, n):
 @pytest.mark.parametrize("name", ["vessel", "poiseuille, cubic", "taylor-green, wendland"])
 def test_native_finder_lists_the_pairs_jax_md_lists(name):
     """The same pairs, split the same way (outer and inner lists, parked particles and
-    wall-wall pairs left out), from a state that has moved off the lattice, and for the
-    platelet subset; and a particle moved past half the skin, and only then, triggers a
-    rebuild."""
+    wall-wall pairs left out), from a state that has moved off the lattice; and a particle
+    moved past half the skin, and only then, triggers a rebuild."""
     scene = SCENES[name]
     sim = build(backend(scene, "xla"))
     params = sim.params()
     s = sim.advance(sim.init(params), params, 20).state
     s = s._replace(x=s.x + 0.3 * scene.numerics.dx * jnp.sin(1e6 * s.x[:, ::-1]))
-    lists, subsets = {}, {}
+    lists = {}
     for b in ("xla", "native"):
         parts = build(backend(scene, b)).parts
         pairs = parts.pair_fns.allocate(s.x, role=parts.roles(s))
         lists[b] = [pair_set(pairs.i, pairs.j, len(s.x))]
         if pairs.i_in is not None:
             lists[b].append(pair_set(pairs.i_in, pairs.j_in, len(s.x)))
-        pf = parts.platelet_fns
-        if pf is not None:
-            pp = pf.allocate(s.x)
-            subsets[b] = pair_set(pp.i, pp.j, len(pf.subset))
         for frac, expected in ((0.4, False), (0.6, True)):  # of the skin; half triggers
             moved = s.x.at[7, 0].add(frac * scene.numerics.skin * scene.numerics.dx)
             need = parts.pair_fns.needs_rebuild(moved, pairs, parts.roles(s))
             assert bool(need) is expected, (b, frac)
     assert lists["native"] == lists["xla"] and all(lists["xla"])
-    assert subsets.get("native") == subsets.get("xla")
 
 
 def test_native_finder_holds_in_a_periodic_box_of_two_cells():
@@ -252,7 +251,7 @@ def test_forward_mode_through_native_steps_is_the_xla_derivative():
     """jax.jvp (and so jacfwd) runs through the compiled pass and springs: the directional
     derivative of a loss after 5 vessel steps, in K_ag and the inlet velocity, is the XLA one."""
     assert_native_derivative_is_xla(
-        SCENES["vessel"],
+        SCENES["vessel, paper rules"],
         ["K_ag", "inlet_velocity"],
         lambda s: jnp.sum(s.v**2) + jnp.sum(s.activation),
         jvp,

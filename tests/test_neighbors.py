@@ -47,10 +47,11 @@ def test_pairs_match_brute_force_in_a_periodic_channel():
 def moved_away(pairs):
     """The lists with their reference positions (ours and jax-md's, if any) 1 m away: the
     next update rebuilds them."""
-    nbrs = pairs.nbrs
+    nbrs = getattr(pairs, "nbrs", None)
     if nbrs is not None:
         nbrs = dataclasses.replace(nbrs, reference_position=nbrs.reference_position + 1.0)
-    return pairs._replace(nbrs=nbrs, reference=pairs.reference + 1.0)
+        pairs = pairs._replace(nbrs=nbrs)
+    return pairs._replace(reference=pairs.reference + 1.0)
 
 
 def test_overflow_is_detected_and_the_chunk_rerun():

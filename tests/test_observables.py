@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_platelets import UM, P, configuration
+from test_platelets import SCENE, UM, P, configuration
 
-from sphjax import observables
+from sphjax import observables, platelets
 from sphjax.state import FLUID, OUTLET, WALL
 
 
@@ -37,13 +37,29 @@ def thrombus_scene():
     platelet = [False] * nw + [True] * 7 + [False, True]
     act = [0] * nw + [1, 1, 1, 1, 1, 1, 0, 1, 1]
     return configuration(
-        pts, kind=kind, platelet=platelet, injured=[True] * nw + [False] * 9, activation=act
+        pts,
+        kind=kind,
+        platelet=platelet,
+        injured=[True] * nw + [False] * 9,
+        activation=act,
+        span=(0, 20),
     )
+
+
+def linked(lay, state):
+    """The state with its links relaxed (``platelets.link``, as the step does) and held
+    for 1 s: every linked platelet is part of the thrombus."""
+    fns = platelets.platelet_fns(SCENE, lay)
+    pairs = fns.allocate(state.x, 0, state.platelet)
+    link = jax.jit(fns.link)
+    for _ in range(platelets.LINK_CAP):
+        state = link(state, pairs, P)
+    return state._replace(t=jnp.asarray(1.0))
 
 
 def test_thrombus_counts_and_height():
     lay, state = thrombus_scene()
-    obs = observables.thrombus(state, lay, P)
+    obs = observables.thrombus(linked(lay, state), lay, P)
     assert obs["height"] == pytest.approx(6 * UM, rel=1e-12)
     assert obs["adhered"] == 1
     assert obs["thrombus"] == 3
@@ -55,14 +71,15 @@ def test_thrombus_counts_and_height():
 def test_detached_thrombus_is_embolised():
     lay, state = thrombus_scene()
     x = state.x.at[21:24, 1].add(10 * UM)  # lift the whole chain off the wall
-    obs = observables.thrombus(state._replace(x=x), lay, P)
+    obs = observables.thrombus(linked(lay, state._replace(x=x)), lay, P)
     assert obs["height"] == 0.0 and obs["adhered"] == 0 and obs["thrombus"] == 0
     assert obs["embolised"] == 6 and obs["largest_embolus"] == 3
 
 
 def test_no_platelets_activated():
     lay, state = thrombus_scene()
-    obs = observables.thrombus(state._replace(activation=jnp.zeros_like(state.activation)), lay, P)
+    rest = state._replace(activation=jnp.zeros_like(state.activation))
+    obs = observables.thrombus(linked(lay, rest), lay, P)
     assert obs["height"] == 0.0 and obs["activated"] == 0 and obs["embolised"] == 0
 
 

@@ -9,23 +9,25 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import neighbors, platelets, scenes
+from sphjax import platelets, scenes
 from sphjax.lattice import Layout
 from sphjax.state import FLUID, INLET, WALL, State
 
 UM = 1e-6
 SCENE = scenes.vessel()  # the paper's parameters: K_ad 9e9, K_ag 4.5e9, d 3 um, r0 2 um
+PAPER = scenes.vessel(paper_rules=True)  # adhesion to every injured wall particle within d_ad
 P = SCENE.params._replace(inlet_velocity=0.0).asarrays()
 
 
 N_PAD, SUBSET_PAD = 64, 48  # one array shape for every small test: each op compiles once
 
 
-def configuration(points, kind=None, platelet=None, injured=None, activation=None):
+def configuration(points, kind=None, platelet=None, injured=None, activation=None, span=None):
     """A layout and state of the given particles (um); wall particles have kind WALL.
 
     Small sets are padded to N_PAD particles (resting platelets, then plasma, 10 um apart
     far above everything: they take part in nothing) so that every test reuses one shape.
+    ``span``: the injured segment (um) of the wall surface y = 0, for surface adhesion.
     """
     x = np.asarray(points, float) * UM
     n = len(x)
@@ -54,6 +56,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         x_out=60 * UM,
         y_lo=0.0,
         y_hi=40 * UM,
+        injury=None if span is None else (span[0] * UM, span[1] * UM),
     )
     z2, z1 = jnp.zeros((n, 2)), jnp.zeros(n)
     state = State(
@@ -68,19 +71,20 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         kind=jnp.asarray(kind),
         platelet=jnp.asarray(lay.platelet),
         activation=jnp.asarray(activation),
+        hops=jnp.full(n, platelets.LINK_CAP, jnp.int32),
+        linked_since=jnp.full(n, jnp.inf),
         t=jnp.asarray(0.0),
         step=jnp.asarray(0, jnp.int32),
+        seed=jnp.asarray(0, jnp.uint32),
     )
     return lay, state
 
 
-def springs(lay, state, params=P):
-    """One spring pass over every pair of the platelet/injured-wall subset (the neighbour
-    list that feeds it in a run is tested against brute force in test_neighbors)."""
-    fns = platelets.platelet_fns(SCENE, lay)
-    i, j = np.triu_indices(len(fns.subset), 1)
-    pairs = neighbors.Pairs(jnp.asarray(i, jnp.int32), jnp.asarray(j, jnp.int32), None, False, 0)
-    acc, act = fns.forces(state, pairs, params)
+def springs(lay, state, params=P, scene=PAPER):
+    """One spring pass over the platelet list (every pair of the platelet/injured-wall subset
+    within the list radius, found by brute force)."""
+    fns = platelets.platelet_fns(scene, lay)
+    acc, act = fns.forces(state, fns.allocate(state.x, 0, state.platelet), params)
     return np.asarray(acc), np.asarray(act)
 
 
@@ -211,12 +215,29 @@ def test_list_holds_a_packed_thrombus():
     injured = [True] * len(wall) + [False] * 40
     lay, state = configuration(wall + scattered, kind=kind, injured=injured)
     lay = lay._replace(extent=np.array([80 * UM, 90 * UM]))
-    fns = platelets.platelet_fns(SCENE, lay)
-    pairs = fns.allocate(state.x)
-    packed = state.x.at[len(wall) :].set(jnp.asarray(grid) * UM)
-    rebuilt = fns.rebuild(packed, pairs)
-    assert not bool(rebuilt.nbrs.did_buffer_overflow)  # the rows held every pair
+    fns = platelets.platelet_fns(PAPER, lay)
+    packed = state.x.at[len(wall) : len(wall) + 40].set(jnp.asarray(grid) * UM)
     extra = 0
-    while bool(fns.rebuild(packed, fns.allocate(state.x, extra)).overflow):
+    while bool(fns.rebuild(packed, fns.allocate(state.x, extra), state.platelet).overflow):
         extra = max(4, 2 * extra)  # as Simulation._grow
     assert extra <= 64
+    rebuilt = fns.rebuild(packed, fns.allocate(state.x, extra), state.platelet)
+    # every pair within the list radius is listed (against a distance matrix)
+    sub = np.concatenate([np.asarray(rebuilt.members), np.flatnonzero(lay.injured)])
+    got = {
+        tuple(sorted(sub[[a, b]]))
+        for a, b in zip(rebuilt.i, rebuilt.j, strict=True)
+        if a < len(sub)
+    }
+    x = np.asarray(packed)
+    real = np.flatnonzero(lay.platelet | lay.injured)
+    radius = fns.cutoff + SCENE.numerics.skin * SCENE.numerics.dx
+    want = {
+        (a, b)
+        for a in real
+        for b in real
+        if a < b
+        and not (lay.injured[a] and lay.injured[b])
+        and np.sum((x[a] - x[b]) ** 2) <= radius**2
+    }
+    assert got == want

@@ -100,7 +100,7 @@ def short_vessel():
         injury_length=20e-6,
         dx=2e-6,
         dt=None,
-        platelet_fraction=None,
+        platelet_density=None,
     )
     sim = build(scene)
     return sim, sim.init()

@@ -39,6 +39,7 @@ TINY = dict(
     injury_length=10e-6,
     dx=2e-6,
     platelet_fraction=0.3,  # enough platelets on the injury that some adhere within the run
+    paper_rules=True,  # a random start: platelets lie on the injury from t = 0
 )
 STEPS = 240
 

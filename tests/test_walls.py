@@ -71,10 +71,13 @@ def test_a_platelet_held_on_the_wall_keeps_its_density():
     # starts at (74.5, 4.5) um expanded to 713 kg/m^3 and the run stopped with Mach > 1 at
     # step 4,832. Stopped instead of reversed, it rests on the surface and every fluid
     # density stays within 3 delta of rho0 (delta = 1 %, the variation c0 is chosen for).
-    scene = scenes.vessel(re=0.01, reserve_columns=12)
+    scene = scenes.vessel(re=0.01, reserve_columns=12, paper_rules=True)
     sim = build(scene)
     params = sim.params()
-    carry = sim.advance(sim.init(params), params, 5000)
+    state = sim.initial_state(params)
+    start = np.argmin(np.sum((sim.layout.x - np.array([74.5e-6, 4.5e-6])) ** 2, -1))
+    state = state._replace(platelet=state.platelet.at[start].set(True))  # the case above
+    carry = sim.advance(sim.init(params, state), params, 5000)
     s = carry.state
     fl = np.asarray(s.kind) == FLUID
     y = np.asarray(s.x)[:, 1] - sim.layout.y_lo

@@ -2,13 +2,13 @@
 
 Defaults (paper Sec. 4, except the inlet profile): 130 um x 20 um, dx = 1 um, 4 layers of dummy wall particles,
 injury 30 um long starting 40 um from the inlet, rho = 1000 kg/m^3, nu = 1e-6 m^2/s,
-Re = U D / nu on the inlet velocity, dt = 5e-7 s, platelets 8.8 % of the plasma particles,
+Re = U D / nu on the inlet velocity, dt = 5e-7 s, platelets 0.088 per um^2 (8.8 % of the particles at dx = 1 um),
 K_ad = 9.0e9, K_ag = 4.5e9 (1/s^2, per unit mass), d_ad = d_ag = 3 um, r0 = 2 um.
 """
 
 from __future__ import annotations
 
-from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene
+from sphjax.scene import PAPER_RULES, Fluid, Geometry, Numerics, Platelets, Scales, Scene
 from sphjax.state import Params
 
 
@@ -22,7 +22,9 @@ def vessel(
     dt: float | None = 5e-7,
     nu: float = 1e-6,
     rho0: float = 1000.0,
-    platelet_fraction: float | None = 0.088,
+    platelet_density: float | None = 8.8e10,
+    platelet_fraction: float | None = None,
+    paper_rules: bool = False,
     seed: int = 0,
     K_ad: float = 9.0e9,
     K_ag: float = 4.5e9,
@@ -38,7 +40,7 @@ def vessel(
     density_diffusion: float = 0.0,
     **numerics,
 ) -> Scene:
-    """The thrombus scene; ``platelet_fraction=None`` gives plain plasma.
+    """The thrombus scene; ``platelet_density=None`` gives plain plasma.
 
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
@@ -58,7 +60,11 @@ def vessel(
     check of tests/test_inflow.py).
     """
     u = re * nu / width
-    platelets = None if platelet_fraction is None else Platelets(platelet_fraction, seed)
+    if platelet_fraction is not None:
+        platelet_density = platelet_fraction / dx**2
+    platelets = None
+    if platelet_density is not None:
+        platelets = Platelets(platelet_density, seed, **(PAPER_RULES if paper_rules else {}))
     pressure_drop = 12.0 * rho0 * nu * u * length / width**2  # plane Poiseuille, mean U
     return Scene(
         name="vessel",

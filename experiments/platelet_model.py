@@ -1,0 +1,176 @@
+"""The thrombus model's checks, measured on the vessel: writes results/platelet_model.json.
+
+Sections (each saved as it finishes, so they can be run one at a time, in any order):
+
+- ``flux``: platelets entering through the inlet over ``--t-end`` (default 0.2 s) at
+  dx = 1 and 2 um, Re 0.01, against the scene's density: the share of entering particles
+  that are platelets, with its binomial 95 % interval, for the open supply and the paper's
+  closed one;
+- ``start``: platelets activated in the first 1 ms farther than d_ad from the injury, over
+  10 seeds, for the quiet start and the paper's random one (dx = 1 um, Re 0.01);
+- ``adhesion``: rest height and pull-off (the largest pull back to the wall, per unit mass)
+  of one platelet above the injury at dx = 0.5, 1 and 2 um, surface and paper adhesion;
+- ``vessel``: max |rho/rho0 - 1| of the fluid and the smallest fluid-to-wall-surface gap
+  (in dx) over a run of each Re of the paper at dx = 2 um, to ``--t-end``.
+
+    python experiments/platelet_model.py flux start adhesion
+    python experiments/platelet_model.py vessel --t-end 0.08
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sphjax import observables, scenes
+from sphjax.lattice import to_segment
+from sphjax.simulation import build
+from sphjax.state import FLUID
+
+OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_model.json"
+UM = 1e-6
+
+
+def save(key: str, value) -> None:
+    data = json.loads(OUT.read_text()) if OUT.exists() else {}
+    data[key] = value
+    OUT.write_text(json.dumps(data, indent=1))
+    print(json.dumps({key: value}, indent=1))
+
+
+def binomial_interval(k: int, n: int) -> tuple[float, float]:
+    """Wilson's 95 % interval of a proportion k / n."""
+    z, p = 1.959964, k / n
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    return centre - half, centre + half
+
+
+def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
+    """Entries through the inlet between outputs 1 ms apart (a particle needs more than
+    1.8 ms to cross a buffer at these speeds, so none enters twice within one output)."""
+    scene = scenes.vessel(re=0.01, dx=dx, dt=None if dx != 1e-6 else 5e-7, paper_rules=paper)
+    sim = build(scene)
+    params = sim.params()
+    carry = sim.init(params)
+    every = max(round(1e-3 / scene.dt), 1)
+    entered = platelets_in = 0
+    start = time.perf_counter()
+    while float(carry.state.t) < t_end - 0.5 * scene.dt:
+        before = np.asarray(carry.state.kind)
+        carry = sim.advance(carry, params, every)
+        carry = sim.refresh(sim.drain(carry)[0])
+        kind, plate = np.asarray(carry.state.kind), np.asarray(carry.state.platelet)
+        new = (before != FLUID) & (kind == FLUID)
+        entered += int(new.sum())
+        platelets_in += int((new & plate).sum())
+    target = scene.platelets.fraction(dx)
+    lo, hi = binomial_interval(platelets_in, entered)
+    return {
+        "dx_um": dx / UM,
+        "t_end": float(carry.state.t),
+        "entered": entered,
+        "platelets": platelets_in,
+        "share": platelets_in / entered,
+        "interval95": [lo, hi],
+        "target": target,
+        "target_inside": bool(lo <= target <= hi),
+        "wall_s": round(time.perf_counter() - start, 1),
+    }
+
+
+def flux(t_end: float) -> None:
+    out = {}
+    for dx in (2e-6, 1e-6):
+        for paper in (False, True):
+            key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}"
+            out[key] = inlet_flux(dx, t_end, paper)
+            print(key, out[key])
+    save("inlet_flux", out)
+
+
+def start() -> None:
+    out = {}
+    for paper in (False, True):
+        scene = scenes.vessel(re=0.01, paper_rules=paper)
+        sim = build(scene)
+        params, lay = sim.params(), sim.layout
+        d_ad = float(params.d_ad)
+        rows = []
+        for seed in range(10):
+            carry = sim.init(params, sim.initial_state(params, seed=seed))
+            s = sim.advance(carry, params, round(1e-3 / scene.dt)).state
+            act = np.asarray(s.activation) >= 0.5
+            gap = np.asarray(to_segment(np.asarray(s.x), lay.injury, lay.y_lo))
+            far = act & (np.sqrt(np.sum(gap**2, -1)) > d_ad * (1 + 1e-9))
+            rows.append({"seed": seed, "activated": int(act.sum()), "beyond_d_ad": int(far.sum())})
+        out["random" if paper else "quiet"] = rows
+        print(out)
+    save("activation_first_ms", out)
+
+
+def rest_and_pull_off(dx: float, paper: bool) -> dict:
+    sim = build(scenes.vessel(dx=dx, dt=None, paper_rules=paper))
+    rest, pull = observables.adhesion(sim, np.linspace(0.5, 3.5, 3001) * UM)
+    return {"dx_um": dx / UM, "rest_height_um": rest / UM, "pull_off_m_s2": pull}
+
+
+def adhesion() -> None:
+    out = {}
+    for paper in (False, True):
+        out["particles" if paper else "surface"] = [
+            rest_and_pull_off(dx, paper) for dx in (0.5e-6, 1e-6, 2e-6)
+        ]
+    save("adhesion", out)
+
+
+def vessel(t_end: float) -> None:
+    out = {}
+    for re in (0.01, 0.02, 0.03):
+        scene = scenes.vessel(re=re, dx=2e-6, dt=None)
+        sim = build(scene)
+        params, lay = sim.params(), sim.layout
+        carry = sim.init(params)
+        every = max(round(1e-3 / scene.dt), 1)
+        worst, gap = 0.0, np.inf
+        while float(carry.state.t) < t_end - 0.5 * scene.dt:
+            carry = sim.refresh(sim.drain(sim.advance(carry, params, every))[0])
+            s = carry.state
+            fluid = np.asarray(s.kind) == FLUID
+            rho = np.asarray(s.rho)[fluid] / scene.fluid.rho0
+            y = np.asarray(s.x)[fluid, 1]
+            worst = max(worst, float(np.abs(rho - 1).max()))
+            gap = min(gap, float(np.minimum(y - lay.y_lo, lay.y_hi - y).min()))
+        out[f"re{re}"] = {
+            "t_end": float(carry.state.t),
+            "max_density_deviation": worst,
+            "min_wall_gap_dx": gap / scene.numerics.dx,
+            "c0": scene.c0,
+            "dt": scene.dt,
+        }
+        print(re, out[f"re{re}"])
+    save(f"vessel_dx2_{t_end:g}s", out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("sections", nargs="+", choices=["flux", "start", "adhesion", "vessel"])
+    ap.add_argument("--t-end", type=float, default=None, help="s (flux 0.2, vessel 0.08)")
+    args = ap.parse_args()
+    for name in args.sections:
+        if name == "flux":
+            flux(args.t_end or 0.2)
+        elif name == "start":
+            start()
+        elif name == "adhesion":
+            adhesion()
+        else:
+            vessel(args.t_end or 0.08)
+
+
+if __name__ == "__main__":
+    main()
