@@ -19,6 +19,12 @@ INLET_PROFILE = (
 )
 
 
+PAPER_RULES_HELP = (
+    "the paper's platelet rules, vessel: closed supply, random start, adhesion to every "
+    "injured wall particle (default: open supply, quiet start, surface adhesion)"
+)
+
+
 def _vessel_scene(args):
     from sphjax import scenes
 
@@ -212,6 +218,8 @@ def cmd_sweep(args) -> int:
         kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
     if args.platelet_fraction is not None:
         kw["platelet_fraction"] = args.platelet_fraction
+    if args.paper_rules:
+        kw["paper_rules"] = True
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -291,12 +299,7 @@ def parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
-    r.add_argument(
-        "--paper-rules",
-        action="store_true",
-        help="the paper's platelet rules, vessel: closed supply, random start, adhesion to "
-        "every injured wall particle (default: open supply, quiet start, surface adhesion)",
-    )
+    r.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     r.add_argument(
         "--seed", type=int, default=None, help="key of the platelet draws, vessel (default 0)"
     )
@@ -403,8 +406,12 @@ def parser() -> argparse.ArgumentParser:
         help="injured segment, m from the inlet (default 40e-6 30e-6)",
     )
     w.add_argument(
-        "--platelet-fraction", type=float, default=None, help="platelet share (default 0.088)"
+        "--platelet-fraction",
+        type=float,
+        default=None,
+        help="platelets as a share of the particles at this dx (default: 0.088 per um^2)",
     )
+    w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     w.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
     )

@@ -17,10 +17,10 @@ chunk for all with larger lists. A member's trajectory therefore differs from th
 alone only by the order of round-off (its lists are rebuilt at other steps; pairs beyond the
 cutoff contribute exactly zero).
 
-Platelet placement is part of the layout (``Platelets.seed``) and the platelet pair list is
-built over that static subset, so all members share one placement; a sweep over placements
-is one sweep per seed (a batch over seeds would need the subset to be the union of the
-placements and the springs gated by ``State.platelet``).
+Platelet placement comes from the scene's seed (``Platelets.seed``), so all members share
+one placement and one stream of inflow draws. The platelet pair list is taken from
+``State.platelet`` at each rebuild and the draws from ``State.seed``, so members with their
+own seeds need only their own initial states (``Simulation.initial_state(seed=...)``).
 
 Devices. The batch axis is laid over a 1-D ``jax.sharding.Mesh`` of the devices
 (``NamedSharding(mesh, PartitionSpec("batch"))``); XLA runs each device's members and turns

@@ -185,15 +185,16 @@ def test_open_supply_carries_the_scene_density():
     assert abs(plates - entered * fraction) < 1.96 * sigma
 
 
-QUICK = scenes.vessel(re=0.03, dx=2e-6, dt=None)
+# a vessel half as long as the paper's, the injury 20 um from the inlet
+SHORT = scenes.vessel(re=0.03, dx=2e-6, dt=None, length=60e-6, injury_start=20e-6)
 
 
 def test_quiet_start_over_ten_seeds():
     # no platelet farther than d_ad from the injury is activated in the first 1 ms (10 seeds)
-    sim = build(QUICK)
+    sim = build(SHORT)
     params = sim.params()
     d_ad, lay = float(params.d_ad), sim.layout
-    n = round(1e-3 / QUICK.dt)
+    n = round(1e-3 / SHORT.dt)
     for seed in range(10):
         carry = sim.init(params, sim.initial_state(params, seed=seed))
         s = sim.advance(carry, params, n).state

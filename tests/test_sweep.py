@@ -57,7 +57,7 @@ def cli_args(out, steps=STEPS):
     argv = ["sweep", "vessel", "--re", *map(str, RE), "--t-end", repr(t_end)]
     argv += ["--every", repr(t_end / 2), "--out", str(out), "--quiet"]
     argv += ["--length", "20e-6", "--width", "10e-6", "--injury", "5e-6", "10e-6"]
-    argv += ["--dx", "2e-6", "--platelet-fraction", "0.3"]
+    argv += ["--dx", "2e-6", "--platelet-fraction", "0.3", "--paper-rules"]
     return argv
 
 
@@ -98,7 +98,8 @@ def test_members_match_runs_alone(swept):
             assert diff <= limit, (k, name, diff, limit)
         last = summary["members"][k]["observables"][-1]
         mine = observe(sim, alone, member_params(params_b, k))
-        assert abs(last.pop("height") - mine.pop("height")) <= tol["x"]
+        for name in ("height", "robust_height", "footprint", "instant_height"):  # positions
+            assert abs(last.pop(name) - mine.pop(name)) <= tol["x"], name
         assert last == mine  # counts of adhered, activated, thrombus and emboli
         adhered += mine["adhered"]
     assert adhered > 0  # the platelet springs took part in the comparison
