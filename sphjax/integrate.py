@@ -183,6 +183,9 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         r = rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
         is_fluid = state.kind == FLUID
         acc = r.acc + jnp.asarray(params.body_force, dtype)
+        if has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
+            push = walls.repulsion(state.x[:, 1], lay.y_lo, lay.y_hi, dx, scene.c0)
+            acc = acc.at[:, 1].add(push)
         if extra_acc is not None:
             acc = acc + extra_acc
         activation = state.activation if activation is None else activation

@@ -19,6 +19,24 @@ biased the continuity equation, which then saw such a particle leave the wall at
 step: a platelet that its springs held on the surface at dx = 1 um lost density every step
 (1019 to 713 kg/m^3 in 0.35 ms), its tension pulled it harder into the wall, and the step
 went faster than sound at t = 2.4 ms. Stopped instead, it sat on the surface at 1013 kg/m^3.
+
+The extrapolated pressure does not keep fluid off the surface: the wall takes the pressure
+of the fluid around it, so a particle that comes closer to the surface than its neighbours
+is pushed back only where that pressure is positive and is pulled in where it is negative
+(next to the zero-pressure outlet), and springs pull platelets onto the injured surface.
+Plasma particles were seen on the surface (0.0 dx from it) in the vessel at dx = 2 um,
+held there by the reflection. ``repulsion`` is the pressure that the particle's own
+compression against the impermeable surface would build: a fluid particle of volume dx^2
+whose centre is d < dx / 2 from the surface overlaps the wall by a fraction
+eps = (dx / 2 - d) / dx of its volume; the weakly compressible fluid answers that strain
+with dp = rho0 c0^2 eps (the linear equation of state), acting on the particle's face dx:
+
+    a_n = dp dx / (rho0 dx^2) = c0^2 (dx / 2 - d) / dx^2      for d < dx / 2, else 0,
+
+along the wall's normal into the fluid. The first lattice row sits at d = dx / 2, so a
+lattice (the validation flows) feels nothing. It is a linear spring of omega = c0 / dx:
+omega dt = 0.25 h / dx at the acoustic limit dt = 0.25 h / c0 (0.5 at the vessel's
+h = 2 dx), inside the leapfrog's omega dt < 2 wherever h <= 2 dx.
 """
 
 from __future__ import annotations
@@ -43,6 +61,15 @@ def mean_velocity(bsum: Array, fallback: Array) -> Array:
     """(N, 2) Shepard-weighted velocity of the fluid around each particle, or ``fallback``."""
     near = (bsum[:, 0] > 0)[:, None]
     return jnp.where(near, bsum[:, 4:6] * _inverse_weight(bsum)[:, None], fallback)
+
+
+def repulsion(y: Array, y_lo: float, y_hi: float, dx: float, c0: float) -> Array:
+    """(N,) wall-normal acceleration c0^2 (dx/2 - d) / dx^2 of a particle d < dx/2 from the
+    surface y_lo (upward) or y_hi (downward), 0 farther away (see the module docstring)."""
+    stiffness, d0 = (c0 / dx) ** 2, 0.5 * dx
+    below = jnp.maximum(d0 - (y - y_lo), 0.0)
+    above = jnp.maximum(d0 - (y_hi - y), 0.0)
+    return stiffness * (below - above)
 
 
 def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
