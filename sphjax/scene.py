@@ -163,7 +163,11 @@ class Scene:
 
 
 def sound_speed(scene: Scene) -> float:
-    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho) / delta."""
+    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho, K s^2) / delta.
+
+    The first four are Morris's: the flow's speed, viscous, body-force and pressure scales.
+    The last is the body-force term F L of the platelet springs (``spring_scale``).
+    """
     f, s = scene.fluid, scene.scales
     if f.c0 is not None:
         return f.c0
@@ -172,8 +176,30 @@ def sound_speed(scene: Scene) -> float:
         f.nu * s.velocity / s.length,
         s.acceleration * s.length,
         s.pressure / f.rho0,
+        spring_scale(scene),
     )
     return math.sqrt(c2 / f.delta)
+
+
+def spring_scale(scene: Scene) -> float:
+    """F L = K s^2 (m^2/s^2) of the platelet springs, 0 without platelets.
+
+    A spring bond pulls with at most F = K s per unit mass, s = max |d - r0| over the
+    adhesion and aggregation cutoffs d (a bond is cut when stretched past d), and that
+    pull is resisted over the stretch itself, L = s: the fluid balances it with a pressure
+    rho K s^2 (twice the bond's largest elastic energy per unit mass, as Morris's U^2 is
+    twice the kinetic one), i.e. a density variation K s^2 / c^2. K = max(K_ad, K_ag). For
+    the paper's K_ad = 9e9 1/s^2, s = 1 um: c0 = 0.95 m/s at delta = 1 %, above the flow's
+    own 0.44-0.76 m/s at Re 0.01-0.03, which let the densest fluid particle reach
+    |rho / rho0 - 1| = 3.5 % at Re 0.03, dx = 2 um, within 0.08 s
+    (experiments/vessel_symptoms.py).
+    """
+    if scene.platelets is None:
+        return 0.0
+    p = scene.params
+    k = max(float(p.K_ad), float(p.K_ag))
+    stretch = max(abs(float(p.d_ad) - float(p.r0)), abs(float(p.d_ag) - float(p.r0)))
+    return k * stretch**2
 
 
 SPRING_OMEGA_DT = 0.16  # the spring limit dt sqrt(K_max) (``limits``)
