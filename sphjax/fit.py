@@ -213,13 +213,14 @@ class Targets:
         parameters the fit may reach (start x span)."""
         kw = dict(self.scene)
         kw.update({k: v * self.span for k, v in self.start.items()})
-        scene = scenes.vessel(re=re, **kw)
-        if float(scene.params.smoothing) <= 0 and ({"d_ad", "d_ag"} & set(self.start)):
+        # before the scene is built: its dt check would otherwise speak first (the springs
+        # at the upper end set c0, ``scene.spring_scale``)
+        if float(kw.get("smoothing", 0.0)) <= 0 and ({"d_ad", "d_ag"} & set(self.start)):
             raise SceneError(
                 "d_ad / d_ag have no gradient with hard cutoffs: set scene.smoothing > 0 "
                 "(e.g. 0.1 dx)"
             )
-        return scene
+        return scenes.vessel(re=re, **kw)
 
     def base_params(self, scene: Scene) -> Params:
         """The scene's parameters with the fitted ones at their start values (the scene

@@ -181,8 +181,9 @@ def sound_speed(scene: Scene) -> float:
     return math.sqrt(c2 / f.delta)
 
 
-def spring_scale(scene: Scene) -> float:
-    """F L = K s^2 (m^2/s^2) of the platelet springs, 0 without platelets.
+def spring_scale(scene: Scene, params: Params | None = None) -> float:
+    """F L = K s^2 (m^2/s^2) of the platelet springs (the scene's, or ``params``), 0
+    without platelets.
 
     A spring bond pulls with at most F = K s per unit mass, s = max |d - r0| over the
     adhesion and aggregation cutoffs d (a bond is cut when stretched past d), and that
@@ -196,7 +197,7 @@ def spring_scale(scene: Scene) -> float:
     """
     if scene.platelets is None:
         return 0.0
-    p = scene.params
+    p = scene.params if params is None else params
     k = max(float(p.K_ad), float(p.K_ag))
     stretch = max(abs(float(p.d_ad) - float(p.r0)), abs(float(p.d_ag) - float(p.r0)))
     return k * stretch**2

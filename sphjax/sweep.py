@@ -35,6 +35,7 @@ with ``multihost_utils.process_allgather``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -53,7 +54,7 @@ from sphjax.integrate import Carry, Parts, make_step
 from sphjax.neighbors import pair_arrays
 from sphjax.platelets import list_cutoff
 from sphjax.runner import observe, pressure, progress_bar
-from sphjax.scene import Scene, SceneError, limits
+from sphjax.scene import Scene, SceneError, limits, spring_scale
 from sphjax.simulation import NonFiniteError, Simulation, StarvedError, build, unsound_error
 from sphjax.state import Params
 
@@ -109,8 +110,9 @@ def check(scene: Scene, params_b: Params, sim: Simulation | None = None) -> None
     pfns = sim.parts.platelet_fns
     for k in range(size(params_b)):
         p = member_params(params_b, k)
-        try:
-            lim = limits(scene.replace(params=p))
+        try:  # the member runs at the scene's c0 (the springs' term is refused below)
+            fixed = dataclasses.replace(scene.fluid, c0=scene.c0)
+            lim = limits(scene.replace(params=p, fluid=fixed))
         except SceneError as err:
             raise SceneError(f"sweep member {k}: {err}") from None
         worst = min(lim, key=lim.get)
@@ -131,6 +133,13 @@ def check(scene: Scene, params_b: Params, sim: Simulation | None = None) -> None
                 f"sweep member {k}: d_ad, d_ag and smoothing need a platelet pair list of "
                 f"radius {list_cutoff(p):g} m, beyond the scene's {pfns.cutoff:g} m: build the "
                 f"scene with the largest d_ad, d_ag and smoothing of the batch"
+            )
+        need = math.sqrt(spring_scale(scene, p) / scene.fluid.delta)
+        if scene.fluid.c0 is None and need > scene.c0 * (1 + 1e-9):
+            raise SceneError(
+                f"sweep member {k}: its springs need c0 = {need:g} m/s (scene.spring_scale), "
+                f"above the scene's {scene.c0:g} m/s: build the scene with the largest "
+                f"K_ad, K_ag and |d - r0| of the batch"
             )
 
 
