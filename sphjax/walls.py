@@ -21,11 +21,14 @@ step: a platelet that its springs held on the surface at dx = 1 um lost density 
 went faster than sound at t = 2.4 ms. Stopped instead, it sat on the surface at 1013 kg/m^3.
 
 The extrapolated pressure does not keep fluid off the surface: the wall takes the pressure
-of the fluid around it, so a particle that comes closer to the surface than its neighbours
-is pushed back only where that pressure is positive and is pulled in where it is negative
-(next to the zero-pressure outlet), and springs pull platelets onto the injured surface.
-Plasma particles were seen on the surface (0.0 dx from it) in the vessel at dx = 2 um,
-held there by the reflection. ``repulsion`` is the pressure that the particle's own
+of the fluid around it, so it barely pushes back a particle that came closer to the surface
+than its neighbours (one put 0.05 dx above it stayed there for 1,000 steps), and the
+adhesion springs pull platelets onto the injured surface. In the vessel with platelets at
+dx = 2 um, plasma particles came within 0.14-0.19 dx of a surface within 0.08 s (at
+Re 0.02 all of them 36-75 um from the inlet, over the injured segment and beside it;
+0.0 dx in the 0.6 s runs); at dx = 1 um platelets sat on the surface (3e-5 dx) from 2 ms
+on, held by the reflection. Plasma alone kept 0.47 dx (Re 0.01, dx = 2 um, 0.08 s;
+experiments/vessel_symptoms.py). ``repulsion`` is the pressure that the particle's own
 compression against the impermeable surface would build: a fluid particle of volume dx^2
 whose centre is d < dx / 2 from the surface overlaps the wall by a fraction
 eps = (dx / 2 - d) / dx of its volume; the weakly compressible fluid answers that strain
