@@ -3,9 +3,9 @@
 Sections (each saved as it finishes, so they can be run one at a time, in any order):
 
 - ``flux``: platelets entering through the inlet over ``--t-end`` (default 0.2 s) at
-  dx = 1 and 2 um, Re 0.01, against the scene's density: the share of entering particles
-  that are platelets, with its binomial 95 % interval, for the open supply and the paper's
-  closed one;
+  Re 0.01, against the scene's density: the share of entering particles that are
+  platelets, with its binomial 95 % interval, for the open supply at dx = 2 and 1 um and
+  the paper's closed one at dx = 2 um;
 - ``start``: platelets activated in the first 1 ms farther than d_ad from the injury, over
   10 seeds, for the quiet start and the paper's random one (dx = 1 um, Re 0.01);
 - ``adhesion``: rest height and pull-off (the largest pull back to the wall, per unit mass)
@@ -85,12 +85,11 @@ def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
 
 def flux(t_end: float) -> None:
     out = {}
-    for dx in (2e-6, 1e-6):
-        for paper in (False, True):
-            key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}"
-            out[key] = inlet_flux(dx, t_end, paper)
-            print(key, out[key])
-    save("inlet_flux", out)
+    for dx, paper in ((2e-6, False), (1e-6, False), (2e-6, True)):
+        key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}"
+        out[key] = inlet_flux(dx, t_end, paper)
+        print(key, out[key])
+        save("inlet_flux", out)
 
 
 def start() -> None:
@@ -115,7 +114,7 @@ def start() -> None:
 
 def rest_and_pull_off(dx: float, paper: bool) -> dict:
     sim = build(scenes.vessel(dx=dx, dt=None, paper_rules=paper))
-    rest, pull = observables.adhesion(sim, np.linspace(0.5, 3.5, 3001) * UM)
+    rest, pull = observables.adhesion(sim, np.linspace(0.5, 3.5, 601) * UM)
     return {"dx_um": dx / UM, "rest_height_um": rest / UM, "pull_off_m_s2": pull}
 
 

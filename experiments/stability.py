@@ -1,4 +1,4 @@
-"""Where the solver breaks, against the explicit limits of reference/physics.md Sec. 2.
+"""Where the solver breaks, against the explicit time-step limits (sphjax.scene.limits).
 
     python experiments/stability.py PART [PART ...]
     PART: dt, h, spring, spring_fine, disorder, sound, long, report   ("all": all, in order)

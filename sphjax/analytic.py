@@ -1,4 +1,4 @@
-"""Analytic solutions for validation (reference/physics.md Sec. 3)."""
+"""Analytic solutions for validation (Morris, Fox & Zhu 1997; Taylor-Green)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.02}
+QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.03, "re": 0.03}  # a thrombus forms by ~0.02 s
 INLET_PROFILE = (
     ("--inlet-profile",),
     {
@@ -28,7 +28,7 @@ PAPER_RULES_HELP = (
 def _vessel_scene(args):
     from sphjax import scenes
 
-    kw = {"re": 0.01 if args.re is None else args.re}
+    kw = {"re": (QUICK["re"] if args.quick else 0.01) if args.re is None else args.re}
     if args.quick:
         kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
     if args.dx is not None:
@@ -267,10 +267,10 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="Reynolds number U D / nu on the mean inlet velocity and width, vessel only "
-        "(default 0.01)",
+        "(default 0.01; --quick: 0.03)",
     )
     r.add_argument(
-        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.02)"
+        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.03)"
     )
     r.add_argument("--out", default="runs/latest", help="output directory")
     r.add_argument(
@@ -296,7 +296,9 @@ def parser() -> argparse.ArgumentParser:
         help="particles across the channel, validation scenes (default 20; Taylor-Green 32)",
     )
     r.add_argument(
-        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
+        "--quick",
+        action="store_true",
+        help="coarse preset: Re 0.03 unless --re, dx = 2 um, stable dt, t_end = 0.03 s",
     )
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
     r.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
@@ -387,7 +389,7 @@ def parser() -> argparse.ArgumentParser:
         help="Reynolds numbers, one per member (required, no default)",
     )
     w.add_argument(
-        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.02)"
+        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.03)"
     )
     w.add_argument("--out", default="runs/sweep", help="output directory")
     w.add_argument(
@@ -413,7 +415,7 @@ def parser() -> argparse.ArgumentParser:
     )
     w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     w.add_argument(
-        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.02 s"
+        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
     )
     w.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     w.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")

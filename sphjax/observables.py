@@ -34,7 +34,7 @@ import numpy as np
 
 from sphjax.lattice import to_segment
 from sphjax.platelets import ACTIVE, LINK_CAP
-from sphjax.state import FLUID
+from sphjax.state import FLUID, WALL
 
 
 def _components(points: np.ndarray, seeds: np.ndarray, d: float) -> np.ndarray:
@@ -106,8 +106,11 @@ def adhesion(sim, heights) -> tuple[float, float]:
     The rest height is where the spring changes from pushing up to pulling down; the
     pull-off is the largest pull back to the wall, per unit mass (m/s^2)."""
     lay, fns = sim.layout, sim.parts.platelet_fns
-    probes = np.flatnonzero(lay.kind == FLUID)[: len(heights)]
+    probes = np.flatnonzero(lay.kind != WALL)[: len(heights)]
+    if len(probes) < len(heights):
+        raise ValueError(f"at most {len(probes)} heights: one probe particle each")
     state = sim.initial_state()
+    state = state._replace(kind=state.kind.at[probes].set(FLUID))
     dx = sim.scene.numerics.dx
     at = np.stack([np.full(len(heights), 0.5 * sum(lay.injury) + 0.25 * dx), lay.y_lo + heights])
     x = state.x.at[probes].set(jnp.asarray(at.T, state.x.dtype))

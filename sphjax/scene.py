@@ -240,7 +240,7 @@ SPRING_OMEGA_DT = 0.16  # the spring limit dt sqrt(K_max) (``limits``)
 
 
 def limits(scene: Scene) -> dict[str, float]:
-    """The explicit time-step limits (reference/physics.md Sec. 2), in seconds.
+    """The explicit time-step limits of weakly compressible SPH, in seconds.
 
     acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
     spring 0.16 / sqrt(K_max) (``SPRING_OMEGA_DT``): measured, not the single-oscillator
@@ -379,6 +379,6 @@ def validate(scene: Scene) -> None:
             if n.dt > limit * (1 + 1e-9):
                 raise SceneError(
                     f"dt = {n.dt:g} s exceeds the {name} stability limit {limit:g} s "
-                    f"(reference/physics.md Sec. 2): use dt <= {limit:g} s, leave dt unset to "
+                    f"(sphjax.scene.limits): use dt <= {limit:g} s, leave dt unset to "
                     f"use the largest stable one, or force the run (force=True / --force)"
                 )
