@@ -11,10 +11,14 @@ Sections (each saved as it finishes, so they can be run one at a time, in any or
 - ``adhesion``: rest height and pull-off (the largest pull back to the wall, per unit mass)
   of one platelet above the injury at dx = 0.5, 1 and 2 um, surface and paper adhesion;
 - ``vessel``: max |rho/rho0 - 1| of the fluid and the smallest fluid-to-wall-surface gap
-  (in dx) over a run of each Re of the paper at dx = 2 um, to ``--t-end``.
+  (in dx) over a run of each Re of the paper at dx = 2 um, to ``--t-end``;
+- ``snapshots``: the same two from the snapshots (every output) of the runs under
+  ``--root`` (one directory per Re, as ``reproduce_paper.py run`` writes them).
 
-    python experiments/platelet_model.py flux start adhesion
+    python experiments/platelet_model.py adhesion start flux
+    python experiments/platelet_model.py flux --dx 1e-6 --t-end 0.05
     python experiments/platelet_model.py vessel --t-end 0.08
+    python experiments/platelet_model.py snapshots --root runs/reproduce_paper/dx2_model
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import observables, scenes
+from sphjax import io, observables, scenes
 from sphjax.lattice import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID
@@ -83,10 +87,11 @@ def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
     }
 
 
-def flux(t_end: float) -> None:
-    out = {}
-    for dx, paper in ((2e-6, False), (1e-6, False), (2e-6, True)):
-        key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}"
+def flux(t_end: float, dxs) -> None:
+    data = json.loads(OUT.read_text()) if OUT.exists() else {}
+    out = data.get("inlet_flux", {})
+    for dx, paper in [(dx, False) for dx in dxs] + [(2e-6, True)] * (2e-6 in dxs):
+        key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}_{t_end:g}s"
         out[key] = inlet_flux(dx, t_end, paper)
         print(key, out[key])
         save("inlet_flux", out)
@@ -155,18 +160,43 @@ def vessel(t_end: float) -> None:
     save(f"vessel_dx2_{t_end:g}s", out)
 
 
+def snapshots(root: Path) -> None:
+    out = {}
+    for run in sorted(root.glob("re*")):
+        scene = json.loads((run / "scene.json").read_text())
+        dx, rho0 = scene["numerics"]["dx"], scene["fluid"]["rho0"]
+        y_lo = scene["geometry"]["wall_layers"] * dx
+        y_hi = y_lo + scene["geometry"]["width"]
+        worst, gap, t = 0.0, np.inf, 0.0
+        for f in io.snapshot_files(run):
+            s = io.read_state(f)
+            fluid = np.asarray(s.kind) == FLUID
+            worst = max(worst, float(np.abs(np.asarray(s.rho)[fluid] / rho0 - 1).max()))
+            y = np.asarray(s.x)[fluid, 1]
+            gap = min(gap, float(np.minimum(y - y_lo, y_hi - y).min()) / dx)
+            t = float(s.t)
+        out[run.name] = {"t_end": t, "max_density_deviation": worst, "min_wall_gap_dx": gap}
+        print(run.name, out[run.name])
+    save(f"snapshots_{root.name}", out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("sections", nargs="+", choices=["flux", "start", "adhesion", "vessel"])
+    sections = ["flux", "start", "adhesion", "vessel", "snapshots"]
+    ap.add_argument("sections", nargs="+", choices=sections)
     ap.add_argument("--t-end", type=float, default=None, help="s (flux 0.2, vessel 0.08)")
+    ap.add_argument("--root", type=Path, help="run directories, for snapshots")
+    ap.add_argument("--dx", type=float, nargs="+", default=[2e-6, 1e-6], help="m, for flux")
     args = ap.parse_args()
     for name in args.sections:
         if name == "flux":
-            flux(args.t_end or 0.2)
+            flux(args.t_end or 0.2, args.dx)
         elif name == "start":
             start()
         elif name == "adhesion":
             adhesion()
+        elif name == "snapshots":
+            snapshots(args.root)
         else:
             vessel(args.t_end or 0.08)
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import io, plot, runner, scenes
+from sphjax import events, io, plot, runner, scenes
 from sphjax.lattice import layout
 from sphjax.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
@@ -63,6 +63,9 @@ class Run:
         series = self.out / "observables.json"
         self.rows = json.loads(series.read_text()) if state is not None and series.exists() else []
         self.rows = [r for r in self.rows if r["step"] <= int(self.carry.state.step)]
+        log = self.out / "events.json"
+        self.log = json.loads(log.read_text())["rows"] if state is not None and log.exists() else []
+        self.log = [r for r in self.log if r["step"] <= int(self.carry.state.step)]
         if state is None:
             self.write()
         wall = self.out / "wall.json"
@@ -85,6 +88,8 @@ class Run:
             self.rows.append(runner.observe(self.sim, s, self.params))
         io.write_snapshot(self.out, s, self.scene, runner.pressure(self.sim, s))
         (self.out / "observables.json").write_text(json.dumps(self.rows, indent=1))
+        record = {"events": events.merged(self.log), "rows": self.log}
+        (self.out / "events.json").write_text(json.dumps(record, indent=1))
 
     def advance_to(self, t: float) -> bool:
         """Step on to time t (False: the run is there already)."""
@@ -92,7 +97,9 @@ class Run:
         if n <= 0:
             return False
         start = time.perf_counter()
-        self.carry = self.sim.refresh(self.sim.advance(self.carry, self.params, n))
+        carry, new = self.sim.drain(self.sim.advance(self.carry, self.params, n))
+        self.log += new
+        self.carry = self.sim.refresh(carry)
         self.carry.state.x.block_until_ready()
         self.wall += time.perf_counter() - start
         self.write()

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sphjax.events import in_thrombus
 from sphjax.lattice import to_segment
 from sphjax.platelets import ACTIVE, LINK_CAP
 from sphjax.state import FLUID, WALL
@@ -70,7 +71,7 @@ def thrombus(state, lay, params, persist: float = 3e-3) -> dict:
     act = live & (np.asarray(state.activation) >= ACTIVE)
     hops = np.asarray(state.hops)
     linked = act & (hops < LINK_CAP)
-    held = linked & (float(state.t) - np.asarray(state.linked_since) >= persist)
+    held = act & np.asarray(in_thrombus(state, persist))
     d_ad, d_ag, r0 = float(params.d_ad), float(params.d_ag), float(params.r0)
     adhered = np.zeros(len(x), bool)
     span = lay.injury
