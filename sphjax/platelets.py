@@ -91,6 +91,12 @@ class PlateletFns(NamedTuple):
     cutoff: float
 
 
+def _rounded(n: int, step: int) -> int:
+    """n rounded up to a multiple of step: runs from other seeds or placements mostly get
+    the same list shapes, and so reuse one compiled step."""
+    return -(-n // step) * step
+
+
 def within(r: Array, d: Array, width: Array) -> Array:
     """Indicator of r <= d: hard for width 0, a logistic step of that width otherwise."""
     soft = jax.nn.sigmoid((d - r) / jnp.where(width > 0, width, 1.0))
@@ -245,11 +251,11 @@ def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
         ``extra_capacity`` free pair slots per subset particle; a list that overflows is
         grown by the runner, which re-runs the chunk."""
         flags = jnp.asarray(lay.platelet) if flags is None else jnp.asarray(flags)
-        n_members = 2 * int(jnp.sum(flags)) + 64 + 16 * extra_capacity
+        n_members = _rounded(2 * int(jnp.sum(flags)) + 64 + 16 * extra_capacity, 64)
         m = n_members + n_wall
         first = build_list(x, flags, n_members, m * (m - 1) // 2, False, jnp.int32(0))
         found = int(jnp.sum(first.i < m))
-        capacity = int(1.25 * found) + (PAIR_SLACK + extra_capacity) * m + 16
+        capacity = _rounded(int(1.25 * found) + (PAIR_SLACK + extra_capacity) * m, 1024)
         return build_list(x, flags, n_members, capacity, jnp.asarray(False), jnp.int32(0))
 
     def needs_rebuild(x, pairs: PlateletPairs, flags) -> Array:
