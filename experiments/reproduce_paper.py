@@ -310,12 +310,13 @@ def claims(entries: list[dict]) -> dict:
         out[f"thinner_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)
         h = [e.get(f"thickness_um_{t:g}s") for e in by_re]
         out[f"thickness_smaller_at_higher_re_{t:g}s"] = None if None in h else decreasing(h)
-    # separation: the event log's first embolisation where the runs have one, else outputs
-    logged = all("first_embolisation" in e for e in by_re)
-    sep = [
-        (e["first_embolisation"] or {}).get("t") if logged else e["first_separation_s"]
-        for e in by_re
-    ]
+    # separation: the earlier of the first output with a separated platelet and the event
+    # log's first embolisation (a log that began when a run was resumed misses earlier ones)
+    sep = []
+    for e in by_re:
+        seen = [e["first_separation_s"], (e.get("first_embolisation") or {}).get("t")]
+        seen = [t for t in seen if t is not None]
+        sep.append(min(seen) if seen else None)
     reached = min(e["t_reached_s"] for e in by_re)
     late = [e["t_reached_s"] for s, e in zip(sep, by_re, strict=True) if s is None]
     if len(late) > 1 or (late and min(late) < max(s for s in sep if s is not None)):
