@@ -2,7 +2,7 @@
 
 Reverse mode needs every intermediate of the forward run. Stored step by step, that is
 tens of carries per step (the per-pair arrays of the pass: 46 GiB at 1,000 steps of 6,120
-particles, ``reference/jax-md.md``), and on a CPU writing and re-reading them costs more
+particles), and on a CPU writing and re-reading them costs more
 than recomputing them (measured: 5.2 against 2.8 ms per step for 249 particles).
 ``nested(step, n, levels)`` therefore wraps every step in ``jax.checkpoint`` (its VJP
 re-runs the step from its input carry) and, above that, splits the n steps into blocks of
