@@ -20,13 +20,14 @@ to the injured wall by a chain of bonds (``observables.thrombus``). Outputs are 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from sphjax import events, io, plot, runner, scenes
+from sphjax import config, events, io, plot, runner, scenes
 from sphjax.lattice import layout
 from sphjax.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
@@ -45,20 +46,27 @@ def scene_for(
     )
 
 
-def run_dir(root: Path, re: float) -> Path:
-    return root / f"re{re:g}"
+def run_dir(root: Path, re: float, seed: int | None = None) -> Path:
+    return root / (f"re{re:g}" if seed is None else f"re{re:g}_seed{seed}")
 
 
 class Run:
-    """One Reynolds number: its simulation, carry and output directory (restartable)."""
+    """One Reynolds number (and platelet seed): its simulation, carry and output directory
+    (restartable). Runs of one Re with other seeds may share ``sim``: the seed is data."""
 
-    def __init__(self, re: float, setup: list, root: Path):
-        self.re, self.scene, self.out = re, scene_for(re, *setup), run_dir(root, re)
+    def __init__(self, re: float, setup: list, root: Path, seed: int | None = None, sim=None):
+        self.re, self.scene, self.out = re, scene_for(re, *setup), run_dir(root, re, seed)
+        if seed is not None:
+            self.scene = self.scene.replace(
+                platelets=dataclasses.replace(self.scene.platelets, seed=seed)
+            )
         self.out.mkdir(parents=True, exist_ok=True)
         state = io.last_state(self.out)
         self.check_setup(state is not None, setup)
-        self.sim = build(self.scene)
+        self.sim = build(self.scene) if sim is None else sim
         self.params = self.sim.params()
+        if state is None:
+            state = self.sim.initial_state(self.params, seed)
         self.carry = self.sim.init(self.params, state)
         series = self.out / "observables.json"
         self.rows = json.loads(series.read_text()) if state is not None and series.exists() else []
@@ -80,6 +88,7 @@ class Run:
                 f"options it was started with, or give another --root"
             )
         path.write_text(text)
+        config.save(self.out / "scene.toml", self.scene)
         (self.out / "setup.json").write_text(json.dumps(setup))
 
     def write(self) -> None:

@@ -14,8 +14,8 @@
 # Build the vessel of Al-Saad et al. (2020), run it, look at the particles and at the
 # height of the thrombus that grows on the injured wall. The settings below are small so
 # that the notebook runs in about a minute on a laptop CPU: a coarse spacing (2 µm instead
-# of the paper's 1 µm) and a few milliseconds of flow. For the figures in the README use
-# `sphjax run vessel --out runs/vessel` (the paper's resolution; see the README).
+# of the paper's 1 µm) and a few milliseconds of flow. For the figures in docs/ use
+# `sphjax run vessel --out runs/vessel` (the paper's resolution; see docs/reproducing.md).
 
 # %%
 from pathlib import Path
@@ -46,10 +46,11 @@ print(scene.params)
 #
 # `simulate` writes the run directory: a snapshot per output, `trajectory.h5` (and
 # `trajectory.xdmf` for ParaView), `observables.json` and `scene.toml`, the scene and
-# parameters it ran with.
+# parameters it ran with. `overwrite=True` lets a re-run replace the files the last one
+# wrote there (and only those); without it an earlier run is never replaced.
 
 # %%
-result = sphjax.simulate(scene, t_end=T_END, out=RUN, every=T_END / 6)
+result = sphjax.simulate(scene, t_end=T_END, out=RUN, every=T_END / 6, overwrite=True)
 print(f"{result.sim.n_particles} particles, {result.wall_s:.1f} s wall time")
 result.observables[-1]
 
@@ -74,7 +75,7 @@ fig.tight_layout()
 # chain of springs; `result.observables` has one row per output (also in
 # `observables.json`). In these few milliseconds the plasma moves about one platelet
 # spacing, so only the platelets that start beside the injury adhere; the thrombus grows
-# over tenths of a second (the README's figures).
+# over tenths of a second (the figures of docs/reproducing.md).
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.5))

@@ -19,7 +19,7 @@
 # stacks the inlet velocities of all of them.
 #
 # Small settings (2 µm spacing, 1 ms of flow) so that it runs in a minute or two on a CPU;
-# the README's height-against-time figure for the three Re is the same sweep at the paper's
+# the height-against-time figure of docs/reproducing.md for the three Re is the same sweep at the paper's
 # settings (`sphjax sweep vessel --re 0.01 0.02 0.03 ...`).
 
 # %%
@@ -37,7 +37,7 @@ print(f"dt = {scene.dt:.3g} s (set by Re = {max(RE)}), {round(T_END / scene.dt)}
 print("inlet velocities (m/s):", np.asarray(params_batch.inlet_velocity))
 
 # %%
-result = sphjax.sweep(scene, params_batch, T_END, every=T_END / 2, out="runs/sweep")
+result = sphjax.sweep(scene, params_batch, T_END, every=T_END / 2, out="runs/sweep", overwrite=True)
 print(f"{result.size} members in {result.wall_s:.1f} s")
 
 # %% [markdown]

@@ -16,7 +16,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from sphjax import config, io, scenes  # noqa: E402
+from sphjax import config, ensemble, io, scenes  # noqa: E402
 from sphjax.runner import Result, simulate  # noqa: E402
 from sphjax.scene import (  # noqa: E402
     Fluid,
@@ -46,6 +46,7 @@ __all__ = [
     "State",
     "build",
     "config",
+    "ensemble",
     "io",
     "scenes",
     "simulate",

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 QUICK = {"dx": 2e-6, "dt": None, "t_end": 0.03, "re": 0.03}  # a thrombus forms by ~0.02 s
@@ -19,6 +22,103 @@ INLET_PROFILE = (
 )
 
 
+def _number(kind, test, what: str):
+    """An argparse type: ``kind(text)`` that passes ``test``, else a one-line refusal."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        if value is None or not test(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+        return value
+
+    parse.__name__ = what
+    return parse
+
+
+POSITIVE = _number(float, lambda v: math.isfinite(v) and v > 0, "a positive finite number")
+COUNT = _number(int, lambda v: v > 0, "a positive whole number")
+SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
+FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
+TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
+
+
+class Parser(argparse.ArgumentParser):
+    """Refuses a bad command line with one line and exit status 2 (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _flags(args, names) -> list[str]:
+    return [
+        f"--{k.replace('_', '-')}" for k in names if getattr(args, k, None) not in (None, False)
+    ]
+
+
+VESSEL_OPTIONS = ("re", "dx", "quick", "no_platelets", "paper_rules", "seed", "inlet_profile")
+CHANNEL_OPTIONS = ("resolution",)
+
+
+def _uses_only(args, scene: str) -> None:
+    """Refuse options the scene does not use, naming the ones it does."""
+    from sphjax.scene import SceneError
+
+    vessel = scene == "vessel"
+    unused = _flags(args, CHANNEL_OPTIONS if vessel else VESSEL_OPTIONS)
+    if unused:
+        own = VESSEL_OPTIONS if vessel else CHANNEL_OPTIONS
+        raise SceneError(
+            f"{scene} does not use {' '.join(unused)}: its scene options are "
+            f"{' '.join(f'--{k.replace(chr(95), chr(45))}' for k in own)}, --dt and --force"
+        )
+
+
+def _directory(path: Path, option: str = "--out") -> Path:
+    """A directory that can be created or written, else SceneError (before any work)."""
+    from sphjax.scene import SceneError
+
+    if path.exists() and not path.is_dir():
+        raise SceneError(f"{option} {path} is a file: name a directory")
+    _writable(path, option)
+    return path
+
+
+def _file(path: Path, option: str, overwrite: bool = True) -> Path:
+    """A file that can be written (replaced only if ``overwrite``), else SceneError."""
+    from sphjax.scene import SceneError
+
+    if path.is_dir():
+        raise SceneError(f"{option} {path} is a directory: name a file")
+    if path.exists() and not overwrite:
+        raise SceneError(f"{option} {path} exists: name another file or pass --overwrite")
+    _writable(path, option, path.parent)
+    return path
+
+
+def _writable(path: Path, option: str, start: Path | None = None) -> None:
+    """Refuse ``path`` unless its nearest existing folder (from ``start``) takes a file."""
+    from sphjax.scene import SceneError
+
+    existing = (path if start is None else start).absolute()
+    while not existing.exists():
+        existing = existing.parent
+    try:  # an unnamed file, gone when closed: the test leaves nothing behind
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError:
+        raise SceneError(
+            f"{option} {path}: {existing} is not writable: choose another path"
+        ) from None
+
+
+def _stamp(prefix: str) -> str:
+    """The default output: runs/PREFIX-YYYYmmdd-HHMMSS, a new one for every command."""
+    return f"runs/{prefix}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
 PAPER_RULES_HELP = (
     "the paper's platelet rules, vessel: closed supply, random start, adhesion to every "
     "injured wall particle (default: open supply, quiet start, surface adhesion)"
@@ -27,7 +127,9 @@ PAPER_RULES_HELP = (
 
 def _vessel_scene(args):
     from sphjax import scenes
+    from sphjax.scene import SceneError
 
+    _uses_only(args, "vessel")
     kw = {"re": (QUICK["re"] if args.quick else 0.01) if args.re is None else args.re}
     if args.quick:
         kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
@@ -45,12 +147,22 @@ def _vessel_scene(args):
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
-    return scenes.vessel(**kw)
+    try:
+        return scenes.vessel(**kw)
+    except SceneError as err:
+        if "stability limit" not in str(err) or args.dt is not None or args.quick:
+            raise
+        stable = scenes.vessel(**{**kw, "dt": None}).dt
+        raise SceneError(
+            f"Re {kw['re']:g} needs dt <= {stable:.3g} s, shorter than the vessel's default "
+            f"5e-07 s (the paper's, for its Re): pass --dt {stable:.3g} or less"
+        ) from None
 
 
 def _other_scene(args):
     from sphjax import scenes
 
+    _uses_only(args, args.scene)
     kw = {}
     if args.resolution:
         kw["resolution"] = args.resolution
@@ -90,7 +202,7 @@ def _config_scene(args):
 
 
 def cmd_run(args) -> int:
-    from sphjax import plot, runner
+    from sphjax import io, plot, runner
     from sphjax.scene import SceneError
 
     run = {}
@@ -102,27 +214,32 @@ def cmd_run(args) -> int:
         )
     else:
         scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
-    t_end = args.t_end or run.get("t_end") or (QUICK["t_end"] if args.quick else 0.2)
-    out = Path(args.out)
+    t_end = _first(args.t_end, run.get("t_end"), QUICK["t_end"] if args.quick else 0.2)
+    every = _first(args.every, run.get("every"), t_end / 10)
+    if args.restart and args.overwrite:
+        raise SceneError("--restart continues the run in --out, --overwrite replaces it: pick one")
+    out = _directory(Path(args.out or _stamp(scene.name)))
+    args.out = str(out)
     result = runner.simulate(
         scene,
         t_end,
         out=out,
-        every=args.every or run.get("every") or t_end / 10,
+        every=every,
         progress=not args.quiet,
         restart=args.restart,
+        overwrite=args.overwrite,
     )
     plot.snapshot(
         result.state,
         result.sim.layout,
-        out / "snapshot_final.png",
+        io.own(out, out / "snapshot_final.png"),
         title=f"{scene.name}, t = {float(result.state.t):.4g} s",
     )
     if scene.platelets is not None:
         plot.series(
             result.observables,
             "height",
-            out / "thrombus_height.png",
+            io.own(out, out / "thrombus_height.png"),
             "thrombus height (µm)",
             scale=1e6,
         )
@@ -131,15 +248,23 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _first(*values):
+    """The first value that is given (not None): an option, then the file, then the default."""
+    return next(v for v in values if v is not None)
+
+
 def cmd_validate(args) -> int:
+    from sphjax import io
     from sphjax.validate import plot_profiles, validate
 
+    json_out = None if args.json is None else _file(Path(args.json), "--json")
+    png = args.png or (json_out.with_suffix(".png") if json_out else None)
+    png = None if png is None else _file(Path(png), "--png")
     result = validate(args.case, args.resolution, progress=not args.quiet)
     summary = {k: v for k, v in result.items() if k != "profiles"}
     print(json.dumps(summary, indent=1))
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=1))
-    png = args.png or (Path(args.json).with_suffix(".png") if args.json else None)
+    if json_out:
+        io.write_text(json_out, json.dumps(summary, indent=1))
     if png:
         plot_profiles(result, png)
     return 0
@@ -170,11 +295,17 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def cmd_fit(args) -> int:
-    from sphjax import fit
+    from sphjax import fit, io
+    from sphjax.scene import SceneError
 
-    targets = fit.Targets.load(args.targets)
+    try:
+        targets = fit.Targets.load(args.targets)
+    except (OSError, json.JSONDecodeError) as err:
+        raise SceneError(
+            f"--targets {args.targets}: cannot read a JSON target file ({err})"
+        ) from None
+    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite)
     objective = fit.Objective(targets, levels=args.levels)
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     result = fit.fit(
         objective,
@@ -194,7 +325,7 @@ def cmd_fit(args) -> int:
         "stopped": result.stopped,
         "wall_s": round(result.wall_s, 2),
     }
-    out.write_text(json.dumps({**summary, "history": result.history}, indent=1))
+    io.write_text(out, json.dumps({**summary, "history": result.history}, indent=1))
     print(json.dumps(summary, indent=1))
     return 0
 
@@ -205,9 +336,11 @@ def cmd_sweep(args) -> int:
         import jax
 
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    from sphjax import plot
+    from sphjax import ensemble, io, plot
     from sphjax.sweep import re_sweep, sweep
 
+    out = _directory(Path(args.out or _stamp("sweep")))
+    args.out = str(out)
     kw = {}
     if args.quick:
         kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
@@ -225,26 +358,72 @@ def cmd_sweep(args) -> int:
     if args.force:
         kw["force"] = True
     scene, params = re_sweep(args.re, **kw)
-    t_end = args.t_end if args.t_end is not None else (QUICK["t_end"] if args.quick else 0.2)
-    out = Path(args.out)
-    result = sweep(scene, params, t_end, every=args.every, out=out, progress=not args.quiet)
+    t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
+    seeds = None if args.seeds is None else list(range(args.seeds))
+    result = sweep(
+        scene,
+        params,
+        t_end,
+        every=args.every,
+        out=out,
+        progress=not args.quiet,
+        overwrite=args.overwrite,
+        seeds=seeds,
+    )
+    res = [re for re in args.re for _ in range(args.seeds or 1)]  # member-major, as the sweep
     summary = json.loads((out / "observables.json").read_text())
-    for entry, re in zip(summary["members"], args.re, strict=True):
+    for entry, re in zip(summary["members"], res, strict=True):
         entry["re"] = re
-    (out / "observables.json").write_text(json.dumps(summary, indent=1))
+    stats = ensemble.summary([out / f"member_{k:03d}" for k in range(len(res))])
+    summary["ensemble"] = stats
+    io.write_text(out / "observables.json", json.dumps(summary, indent=1))
+    ensemble.figure(stats, io.own(out, out / "ensemble.png"))
     fig, ax = plot.plt.subplots(figsize=(6, 4))
-    for rows, re in zip(result.observables, args.re, strict=True):
-        plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re:g}", ax)
+    for rows, re, seed in zip(result.observables, res, result.seeds, strict=True):
+        label = f"Re = {re:g}" + (f", seed {seed}" if seeds else "")
+        plot.series(rows, "height", None, "thrombus height (µm)", 1e6, label, ax)
     fig.tight_layout()
-    fig.savefig(out / "thrombus_height.png", dpi=120)
+    fig.savefig(io.own(out, out / "thrombus_height.png"), dpi=120)
     plot.plt.close(fig)
-    last = [{"re": re, **rows[-1]} for rows, re in zip(result.observables, args.re, strict=True)]
+    last = [
+        {"re": re, "seed": seed, **rows[-1]}
+        for rows, re, seed in zip(result.observables, res, result.seeds, strict=True)
+    ]
     print(json.dumps({"out": str(out), "wall_s": round(result.wall_s, 2), "members": last}))
     return 0
 
 
+def cmd_ensemble(args) -> int:
+    """Statistics over run directories (sphjax.ensemble), grouped by Re."""
+    from sphjax import ensemble, io
+    from sphjax.scene import SceneError
+
+    dirs = [Path(d) for d in args.runs]
+    missing = [str(d) for d in dirs if not (d / "observables.json").exists()]
+    if missing:
+        raise SceneError(f"not run directories (no observables.json): {' '.join(missing)}")
+    if args.window and len(args.window) % 2:
+        raise SceneError("--window takes pairs T0 T1 (s)")
+    windows = list(zip(args.window[::2], args.window[1::2], strict=True)) if args.window else []
+    out = _file(Path(args.out), "--out", args.overwrite)
+    stats = ensemble.summary(dirs, windows=windows, block=args.block)
+    io.write_text(out, json.dumps(stats, indent=1))
+    ensemble.figure(stats, out.with_suffix(".png"))
+    brief = [
+        {
+            "key": g["key"],
+            "members": len(g["members"]),
+            "thrombus": g["observables"]["thrombus"]["mean"][-1],
+        }
+        for g in stats["groups"]
+        if "thrombus" in g["observables"]
+    ]
+    print(json.dumps({"out": str(out), "groups": brief}))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
+    p = Parser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="verb", required=True)
     fmt = HelpFormatter
 
@@ -264,34 +443,41 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--re",
-        type=float,
+        type=POSITIVE,
         default=None,
         help="Reynolds number U D / nu on the mean inlet velocity and width, vessel only "
         "(default 0.01; --quick: 0.03)",
     )
     r.add_argument(
-        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.03)"
+        "--t-end",
+        type=POSITIVE,
+        default=None,
+        help="simulated time, s (default 0.2; --quick: 0.03)",
     )
-    r.add_argument("--out", default="runs/latest", help="output directory")
     r.add_argument(
-        "--every", type=float, default=None, help="output interval, s (default t_end/10)"
+        "--out",
+        default=None,
+        help="output directory, new or empty (default: runs/SCENE-DATE-TIME, a new one)",
+    )
+    r.add_argument(
+        "--every", type=POSITIVE, default=None, help="output interval, s (default t_end/10)"
     )
     r.add_argument(
         "--dx",
-        type=float,
+        type=POSITIVE,
         default=None,
         help="particle spacing, m, vessel (default 1e-6; --quick: 2e-6)",
     )
     r.add_argument(
         "--dt",
-        type=float,
+        type=POSITIVE,
         default=None,
         help="time step, s (default: vessel 5e-7, --quick and validation scenes the largest "
         "stable one)",
     )
     r.add_argument(
         "--resolution",
-        type=int,
+        type=COUNT,
         default=None,
         help="particles across the channel, validation scenes (default 20; Taylor-Green 32)",
     )
@@ -303,12 +489,17 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
     r.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     r.add_argument(
-        "--seed", type=int, default=None, help="key of the platelet draws, vessel (default 0)"
+        "--seed", type=SEED, default=None, help="key of the platelet draws, vessel (default 0)"
     )
     r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
+    )
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the earlier run in --out (only the files it wrote are deleted)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
@@ -321,7 +512,7 @@ def parser() -> argparse.ArgumentParser:
     )
     v.add_argument(
         "--resolution",
-        type=int,
+        type=COUNT,
         default=None,
         help="particles across the channel (Taylor-Green: along the side); default 20 / 32",
     )
@@ -347,8 +538,8 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="the animation to write, .gif or .mp4 (default: SOURCE's directory/animation.gif)",
     )
-    a.add_argument("--fps", type=float, default=8.0, help="frames (snapshots) per second")
-    a.add_argument("--dpi", type=int, default=100, help="resolution of the frames, dots per inch")
+    a.add_argument("--fps", type=POSITIVE, default=8.0, help="frames (snapshots) per second")
+    a.add_argument("--dpi", type=COUNT, default=100, help="resolution of the frames, dots per inch")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)
 
@@ -358,16 +549,23 @@ def parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     f.add_argument(
-        "--targets", required=True, help="target file, JSON (see README; required, no default)"
+        "--targets",
+        required=True,
+        help="target file, JSON (see docs/fitting.md; required, no default)",
     )
-    f.add_argument("--iterations", type=int, default=100, help="most Adam iterations")
-    f.add_argument("--lr", type=float, default=0.05, help="Adam step in log-parameter space")
+    f.add_argument("--iterations", type=COUNT, default=100, help="most Adam iterations")
+    f.add_argument("--lr", type=POSITIVE, default=0.05, help="Adam step in log-parameter space")
     f.add_argument(
-        "--levels", type=int, default=None, help="checkpoint nesting depth (default: automatic)"
+        "--levels", type=COUNT, default=None, help="checkpoint nesting depth (default: automatic)"
     )
-    f.add_argument("--loss-tol", type=float, default=1e-6, help="stop below this loss (dx^2)")
-    f.add_argument("--patience", type=int, default=15, help="stop after this many flat steps")
-    f.add_argument("--out", default="runs/fit.json", help="result JSON (+ .history.json)")
+    f.add_argument("--loss-tol", type=POSITIVE, default=1e-6, help="stop below this loss (dx^2)")
+    f.add_argument("--patience", type=COUNT, default=15, help="stop after this many flat steps")
+    f.add_argument(
+        "--out",
+        default=None,
+        help="result JSON (+ .history.json; default runs/fit-DATE-TIME.json, a new one)",
+    )
+    f.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     f.set_defaults(func=cmd_fit)
 
@@ -383,25 +581,39 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("scene", choices=["vessel"], help="the scene (Re sweeps: the vessel)")
     w.add_argument(
         "--re",
-        type=float,
+        type=POSITIVE,
         nargs="+",
         required=True,
         help="Reynolds numbers, one per member (required, no default)",
     )
     w.add_argument(
-        "--t-end", type=float, default=None, help="simulated time, s (default 0.2; --quick: 0.03)"
+        "--t-end",
+        type=POSITIVE,
+        default=None,
+        help="simulated time, s (default 0.2; --quick: 0.03)",
     )
-    w.add_argument("--out", default="runs/sweep", help="output directory")
     w.add_argument(
-        "--every", type=float, default=None, help="output interval, s (default t_end/10)"
+        "--out",
+        default=None,
+        help="output directory, new or empty (default: runs/sweep-DATE-TIME, a new one)",
     )
-    w.add_argument("--dx", type=float, default=None, help="particle spacing, m (default 1e-6)")
-    w.add_argument("--dt", type=float, default=None, help="time step, s (default 5e-7)")
-    w.add_argument("--length", type=float, default=None, help="vessel length, m (default 130e-6)")
-    w.add_argument("--width", type=float, default=None, help="vessel width, m (default 20e-6)")
+    w.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the earlier sweep in --out (only the files it wrote are deleted)",
+    )
+    w.add_argument(
+        "--every", type=POSITIVE, default=None, help="output interval, s (default t_end/10)"
+    )
+    w.add_argument("--dx", type=POSITIVE, default=None, help="particle spacing, m (default 1e-6)")
+    w.add_argument("--dt", type=POSITIVE, default=None, help="time step, s (default 5e-7)")
+    w.add_argument(
+        "--length", type=POSITIVE, default=None, help="vessel length, m (default 130e-6)"
+    )
+    w.add_argument("--width", type=POSITIVE, default=None, help="vessel width, m (default 20e-6)")
     w.add_argument(
         "--injury",
-        type=float,
+        type=POSITIVE,
         nargs=2,
         default=None,
         metavar=("START", "LENGTH"),
@@ -409,7 +621,7 @@ def parser() -> argparse.ArgumentParser:
     )
     w.add_argument(
         "--platelet-fraction",
-        type=float,
+        type=FRACTION,
         default=None,
         help="platelets as a share of the particles at this dx (default: 0.088 per um^2)",
     )
@@ -431,19 +643,51 @@ def parser() -> argparse.ArgumentParser:
         help="host:port of process 0, implies --distributed (default: detected from the cluster)",
     )
     w.add_argument(
-        "--num-processes", type=int, default=None, help="number of processes (default: detected)"
+        "--num-processes", type=COUNT, default=None, help="number of processes (default: detected)"
     )
     w.add_argument(
-        "--process-id", type=int, default=None, help="this process's index (default: detected)"
+        "--process-id", type=SEED, default=None, help="this process's index (default: detected)"
+    )
+    w.add_argument(
+        "--seeds",
+        type=COUNT,
+        default=None,
+        help="run every Re with seeds 0..N-1 (an ensemble: observables.json gets the mean "
+        "and 95 %% interval per Re, ensemble.png the bands; default: the scene's seed only)",
     )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
+
+    e = sub.add_parser(
+        "ensemble",
+        help="mean and 95 %% interval of the thrombus observables over run directories",
+        formatter_class=fmt,
+        description="Pools any run directories (sweep members, runs of other days), groups "
+        "them by Re and writes the statistics of sphjax.ensemble as JSON and a figure.",
+    )
+    e.add_argument("runs", nargs="+", help="run directories (each with observables.json)")
+    e.add_argument("--out", default="ensemble.json", help="statistics JSON (+ .png beside it)")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    e.add_argument(
+        "--window",
+        type=TIME,
+        nargs="+",
+        default=None,
+        metavar="T",
+        help="time windows T0 T1 [T0 T1 ...], s: window means with block-bootstrap intervals "
+        "(default: none)",
+    )
+    e.add_argument(
+        "--block", type=COUNT, default=4, help="outputs per block of the window bootstrap"
+    )
+    e.set_defaults(func=cmd_ensemble)
     return p
 
 
 def main(argv=None) -> int:
+    from sphjax.fit import PairOverflowError
     from sphjax.scene import SceneError
-    from sphjax.simulation import NonFiniteError, StarvedError
+    from sphjax.simulation import StarvedError
 
     args = parser().parse_args(argv)
     try:
@@ -451,9 +695,15 @@ def main(argv=None) -> int:
     except SceneError as err:
         print(f"sphjax: {err}", file=sys.stderr)
         return 2
-    except (NonFiniteError, StarvedError) as err:
+    except (FloatingPointError, StarvedError, PairOverflowError) as err:
         print(f"sphjax: {err}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        where = getattr(args, "out", None)
+        kept = f"; what was written in {where} is kept" if where else ""
+        again = " (sphjax run: continue it with --restart)" if args.verb == "run" else ""
+        print(f"sphjax: interrupted{kept}{again}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
 """Scenes as TOML files: what a run directory's ``scene.toml`` holds and ``--config`` reads.
 
 A file has the scene's top-level fields (``name``, ``initial``), one table per part
-(``[geometry]``, ``[numerics]``, ``[scales]``, ``[fluid]``, ``[params]``, ``[platelets]``)
-with the same names and SI units as the dataclasses in ``sphjax.scene``, an optional
+(``[geometry]``, ``[numerics]``, ``[scales]``, ``[fluid]``, ``[params]``, ``[platelets]``,
+and ``[bounds]`` where the program is sized beyond the params) with the same names and SI units as the dataclasses in ``sphjax.scene``, an optional
 ``[run]`` table (``t_end``, ``every``, s) and an informational ``[resolved]`` table (the
 time step, sound speed and stability limits the scene resolves to), which loading ignores.
+Every value must have its field's type (an integer where one is
+declared, true/false for a switch); ``[params]`` is required (its defaults have no flow).
 A missing key takes the dataclass default; ``None`` (e.g. ``dt`` chosen from the limits)
 is written as an absent key. Reading uses the standard library's ``tomllib``; the writer
 here handles the plain nested tables a scene needs.
@@ -21,16 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from sphjax import io
-from sphjax.scene import Fluid, Geometry, Numerics, Platelets, Scales, Scene, SceneError, limits
+from sphjax.scene import PARTS, Scene, SceneError, limits
 from sphjax.state import Params
 
-PARTS = {
-    "geometry": Geometry,
-    "numerics": Numerics,
-    "scales": Scales,
-    "fluid": Fluid,
-    "platelets": Platelets,
-}
 RUN_KEYS = ("t_end", "every")
 UNITS = {
     "length": "m",
@@ -85,6 +80,8 @@ def to_dict(scene: Scene, params: Params | None = None) -> dict:
             out[key] = {f.name: _plain(getattr(part, f.name)) for f in dataclasses.fields(part)}
     p = scene.params if params is None else params
     out["params"] = {k: _plain(v) for k, v in p._asdict().items()}
+    if scene.bounds is not None:
+        out["bounds"] = {k: _plain(v) for k, v in scene.bounds._asdict().items()}
     return out
 
 
@@ -112,14 +109,15 @@ def _part(cls, table: dict, where: str):
 
 def from_dict(data: dict) -> Scene:
     """A validated Scene from ``to_dict``'s form (also the JSON in snapshots and scene.json)."""
-    top = {"name", "initial", "params", *PARTS}
+    top = {"name", "initial", "params", "bounds", *PARTS}
     unknown = sorted(set(data) - top - {"run", "resolved"})
     if unknown:
         raise SceneError(f"unknown key(s) {unknown}: a scene file has {sorted(top)}, run, resolved")
     kw = {k: _part(cls, data[k], k) for k, cls in PARTS.items() if data.get(k) is not None}
-    if "params" in data:
-        kw["params"] = _part(Params, data["params"], "params")
-    for key in ("name", "geometry", "numerics", "scales"):
+    for key in ("params", "bounds"):
+        if data.get(key) is not None:
+            kw[key] = _part(Params, data[key], key)
+    for key in ("name", "geometry", "numerics", "scales", "params"):
         if key not in data:
             raise SceneError(f"the scene has no {key!r}: add it (see sphjax.config)")
     return Scene(name=data["name"], initial=data.get("initial", "rest"), **kw)

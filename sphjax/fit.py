@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from sphjax import gradients, observables, scenes
+from sphjax import gradients, io, observables, scenes
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError
 from sphjax.simulation import Simulation, build
@@ -64,6 +64,7 @@ class Aux(NamedTuple):
     overflow: jnp.ndarray  # () bool: a pair list overflowed (value invalid)
     starved: jnp.ndarray  # () bool: the inflow park ran dry
     final: State  # the state at the last target time (for hard observables)
+    finite: jnp.ndarray  # () bool: params, heights and the final state finite (else L = NaN)
 
 
 def target_steps(times: Sequence[float], dt: float) -> list[int]:
@@ -101,6 +102,13 @@ def _overflowed(carry: Carry):
     return over
 
 
+def _finite(params: Params, heights, state: State):
+    """Whether every parameter, height and the final state's x, v, rho are finite: a run
+    that went non-finite must not yield a plausible loss (its gradient would be NaN)."""
+    leaves = [*jax.tree.leaves(params), heights, state.x, state.v, state.rho]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+
+
 def make_loss(
     sim: Simulation,
     times: Sequence[float],
@@ -111,7 +119,8 @@ def make_loss(
 ) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
     """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
     in ``jax.value_and_grad(loss, has_aux=True)``. ``extra``: pair capacity from
-    ``capacity`` (the caller must check ``Aux.overflow``)."""
+    ``capacity`` (the caller must check ``Aux.overflow``). L is NaN, and ``Aux.finite``
+    false, where the parameters or the run are not finite."""
     if sim.scene.platelets is None:
         raise SceneError("fitting needs platelets: build the scene with a platelet fraction")
     dx = sim.scene.numerics.dx
@@ -127,8 +136,9 @@ def make_loss(
         state = sim.initial_state(params)
         carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
         carry, h = run(carry, params)
-        value = jnp.mean(((h - target) / dx) ** 2)
-        return value, Aux(h, _overflowed(carry), carry.starved, carry.state)
+        finite = _finite(params, h, carry.state)
+        value = jnp.where(finite, jnp.mean(((h - target) / dx) ** 2), jnp.nan)
+        return value, Aux(h, _overflowed(carry), carry.starved, carry.state, finite)
 
     return loss
 
@@ -140,6 +150,31 @@ class Series:
     re: float
     times: tuple[float, ...]
     heights: tuple[float, ...]
+
+
+def _number(value, what: str, positive: bool = False) -> float:
+    """``value`` as a finite float (positive if asked), else SceneError naming ``what``."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or (positive and value <= 0):
+        kind = "a positive finite number" if positive else "a finite number"
+        raise SceneError(f"{what} must be {kind}, got {value!r}")
+    return float(value)
+
+
+def _series(s, k: int) -> Series:
+    """One target series of a target file: a positive Re, times > 0 and heights >= 0."""
+    if not isinstance(s, dict) or set(s) != {"re", "times", "heights"}:
+        raise SceneError(f'series {k} must have exactly "re", "times" and "heights", got {s!r}')
+    re = _number(s["re"], f"series {k}: re", positive=True)
+    if not isinstance(s["times"], list) or not isinstance(s["heights"], list) or not s["times"]:
+        raise SceneError(f"series {k}: times and heights must be non-empty lists")
+    times = tuple(_number(t, f"series {k}: a time (s)", positive=True) for t in s["times"])
+    heights = tuple(_number(h, f"series {k}: a height (m)") for h in s["heights"])
+    if len(times) != len(heights):
+        raise SceneError(f"series {k}: {len(times)} times but {len(heights)} heights")
+    if min(heights) < 0:
+        raise SceneError(f"series {k}: heights must be >= 0 (m), got {min(heights)!r}")
+    return Series(re, times, heights)
 
 
 @dataclass(frozen=True)
@@ -169,26 +204,21 @@ class Targets:
         bad = set(d["fit"]) - set(FITTABLE)
         if bad:
             raise SceneError(f"cannot fit {sorted(bad)}: choose among {list(FITTABLE)}")
-        for name, value in d["fit"].items():
-            if not (float(value) > 0 and math.isfinite(float(value))):
-                raise SceneError(f"start value of {name} must be positive, got {value!r}")
-        series = []
-        for s in d["series"]:
-            times, heights = tuple(map(float, s["times"])), tuple(map(float, s["heights"]))
-            if len(times) != len(heights):
-                raise SceneError(
-                    f"series re={s.get('re')}: {len(times)} times but {len(heights)} heights"
-                )
-            series.append(Series(float(s["re"]), times, heights))
-        span = float(d.get("span", 2.0))
+        start = {k: _number(v, f"start value of {k}", positive=True) for k, v in d["fit"].items()}
+        if not isinstance(d["series"], list):
+            raise SceneError('"series" must be a list of {"re", "times", "heights"}')
+        series = [_series(s, k) for k, s in enumerate(d["series"])]
+        span = _number(d.get("span", 2.0), "span", positive=True)
         if not span > 1:
             raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
         tau = d.get("tau")
+        if not isinstance(d.get("scene", {}), dict):
+            raise SceneError('"scene" must be a table of sphjax.scenes.vessel keywords')
         return cls(
             tuple(series),
-            {k: float(v) for k, v in d["fit"].items()},
+            start,
             dict(d.get("scene", {})),
-            None if tau is None else float(tau),
+            None if tau is None else _number(tau, "tau", positive=True),
             span,
         )
 
@@ -240,7 +270,9 @@ class Objective:
     def __init__(self, targets: Targets, levels: int | None = None):
         self.targets, self.levels = targets, levels
         self.sims = [build(targets.scene_for(s.re)) for s in targets.series]
-        self.params0 = [targets.base_params(sim.scene).asarrays(sim.dtype) for sim in self.sims]
+        self.params0 = [
+            sim.check(targets.base_params(sim.scene)).asarrays(sim.dtype) for sim in self.sims
+        ]
         self.extra = [
             capacity(sim, p, max(target_steps(s.times, sim.scene.dt)))
             for sim, p, s in zip(self.sims, self.params0, targets.series, strict=True)
@@ -284,6 +316,12 @@ class Objective:
             if bool(aux.starved):
                 raise RuntimeError(
                     "the inflow park ran dry during the fit: increase Geometry.reserve_columns"
+                )
+            fitted = [float(value), *(float(getattr(g, n)) for n in values)]
+            if not (bool(aux.finite) and all(map(math.isfinite, fitted))):
+                raise FloatingPointError(
+                    f"series {k}: the loss or its gradient is not finite at {values}: the run "
+                    "is unstable there (reduce the span, or check the start values)"
                 )
             total += float(value)
             for n in values:
@@ -357,7 +395,7 @@ def fit(
         }
         history.append(row)
         if record is not None:
-            Path(record).write_text(json.dumps(history, indent=1))
+            io.write_text(record, json.dumps(history, indent=1))
         if progress:
             shown = " ".join(f"{n}={v:.4g}" for n, v in values.items())
             print(f"fit {it:4d}  loss {value:.4e}  |g| {gnorm:.3e}  {shown}", flush=True)

@@ -1,29 +1,47 @@
-"""HDF5 output that cannot be left half-written, and restart files.
+"""HDF5 output that cannot be left half-written, restart files, and owned run directories.
 
 A run directory holds ``snapshots/NNNNNNNNN.h5``, one complete file per output (written
 under a temporary name, flushed to disk, then renamed: a crash or a kill never leaves a
 corrupt snapshot, at worst a stray ``.tmp`` that restart removes), and at the end
-``trajectory.h5`` with every snapshot as ``/snapshots/NNNNNNNNN``. The small JSON files
-(scene, observables, error) are replaced the same way. Each snapshot has
+``trajectory.h5`` with every readable snapshot as ``/snapshots/NNNNNNNNN``. The small JSON
+files (scene, observables, error) are replaced the same way. Each snapshot has
 the full state (positions, velocities, density, pressure, kind, platelet flags, activation
 and the lagged pass sums), its time and step as attributes, and the scene as a JSON
 attribute at the root. Everything is readable with plain h5py.
+
+Run directories are owned, never clobbered. sphjax writes only into a directory that is
+missing, empty, or holds its manifest ``sphjax-run.json`` (see ``claim``): the sphjax
+version, the kind ("run", or "sweep" for a directory of member runs), a hash of the scene
+and every path sphjax wrote there, recorded by ``own`` before the file is written. A
+non-empty directory without a manifest is refused, and so is an earlier run unless it is
+continued (restart) or replaced (overwrite). Replacing a run, clearing it or cleaning up
+after a kill deletes only the files the manifest lists and their temporary files, never
+another file in the directory (a user's notes, a file copied into ``snapshots/``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import hashlib
+import importlib.metadata
 import json
 import os
+import re
+import warnings
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from sphjax.platelets import LINK_CAP
+from sphjax.scene import SceneError
 from sphjax.state import State
 
 FIELDS = State._fields
+MANIFEST = "sphjax-run.json"
+SNAPSHOT = re.compile(r"\d{9}\.h5")  # the name of a snapshot file in snapshots/
 
 
 def scene_json(scene) -> str:
@@ -59,7 +77,7 @@ def same_scene(stored: Path, scene) -> bool:
     return physics(stored.read_text()) == physics(scene_json(scene))
 
 
-def _write_state(group: h5py.Group, state: State, pressure=None) -> None:
+def _write_state(group: h5py.Group, state: State, pressure=None, capacities=None) -> None:
     for name in FIELDS:
         value = np.asarray(getattr(state, name))
         if value.ndim:
@@ -69,6 +87,11 @@ def _write_state(group: h5py.Group, state: State, pressure=None) -> None:
     group.attrs["t"] = np.asarray(state.t)  # keeps its dtype: a float32 run restarts exactly
     group.attrs["step"] = int(state.step)
     group.attrs["seed"] = np.uint32(state.seed)
+    if capacities is not None:  # the pair lists' sizes, which a restart restores
+        pairs, platelets = capacities  # ``simulation.Capacities``
+        group.attrs["pair_capacity"] = np.asarray(pairs, np.int64)
+        if platelets is not None:
+            group.attrs["platelet_capacity"] = np.asarray(platelets, np.int64)
 
 
 def _durable_replace(tmp: Path, path: Path) -> None:
@@ -111,36 +134,179 @@ def write_text(path, text: str) -> Path:
     return path
 
 
-def remove_partial(directory) -> list[Path]:
-    """Delete the ``.tmp`` files a killed run left in a run directory; return them."""
+@functools.cache
+def version() -> str:
+    """The installed sphjax version ("unknown" when it is not installed)."""
+    try:
+        return importlib.metadata.version("sphjax")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def scene_hash(scene) -> str:
+    """SHA-256 of ``scene_json(scene)``."""
+    return hashlib.sha256(scene_json(scene).encode()).hexdigest()
+
+
+def manifest(directory) -> dict | None:
+    """The manifest of a directory sphjax claimed, or None."""
+    path = Path(directory) / MANIFEST
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _save(directory: Path, record: dict) -> None:
+    write_text(directory / MANIFEST, json.dumps(record, indent=1))
+
+
+def _name(directory: Path, path: Path) -> str:
+    """``path`` relative to ``directory``, as the manifest lists it."""
+    return Path(path).absolute().relative_to(Path(directory).absolute()).as_posix()
+
+
+def _holds_files(directory: Path) -> bool:
+    """Whether ``directory`` has an entry other than the manifest a killed claim half wrote."""
+    return directory.is_dir() and any(p.name != MANIFEST + ".tmp" for p in directory.iterdir())
+
+
+def claim(
+    directory, scene, kind: str = "run", restart: bool = False, overwrite: bool = False
+) -> Path:
+    """Make ``directory`` sphjax's, for a ``kind`` ("run" or "sweep") of ``scene``; return it.
+
+    A missing or empty directory is created and gets a fresh manifest. A non-empty one
+    without a manifest is refused (``SceneError``), nothing in it touched. An earlier
+    output there is refused too, unless it is a run and ``restart`` (it continues; the
+    manifest stays as it is) or ``overwrite`` (what it wrote is deleted first, see
+    ``clear_run``).
+    """
     directory = Path(directory)
-    stray = sorted(directory.glob("*.tmp")) + sorted((directory / "snapshots").glob("*.tmp"))
+    record = manifest(directory)
+    if record is None and _holds_files(directory):
+        raise SceneError(
+            f"{directory} is not empty and was not written by sphjax: choose another --out "
+            f"(a new or empty directory)"
+        )
+    if record is not None and not overwrite:
+        if restart and record["kind"] == kind == "run":
+            return directory
+        raise SceneError(_taken(directory, record["kind"], kind))
+    clear_run(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fresh = {"sphjax": version(), "kind": kind, "scene": scene_hash(scene), "files": []}
+    _save(directory, fresh)
+    return directory
+
+
+def _taken(directory: Path, found: str, kind: str) -> str:
+    """Why an earlier output of kind ``found`` in ``directory`` stops a ``kind``."""
+    if found != kind:
+        return (
+            f"{directory} holds a sphjax {found}, not a {kind}: pass --overwrite to replace "
+            f"it or choose another --out"
+        )
+    if kind == "run":
+        return (
+            f"{directory} holds an earlier run: pass --restart to continue it or --overwrite "
+            f"to replace it"
+        )
+    return f"{directory} holds an earlier {kind}: pass --overwrite to replace it"
+
+
+def own(directory, path) -> Path:
+    """Record ``path`` in the manifest of ``directory`` as sphjax's; return ``path``.
+
+    Called before the file is written, so the temporary file a kill may leave is sphjax's
+    too. A path already listed costs one read of the manifest; in a directory without a
+    manifest (not claimed) nothing is recorded.
+    """
+    record = manifest(directory)
+    name = _name(directory, path)
+    if record is not None and name not in record["files"]:
+        record["files"].append(name)
+        _save(Path(directory), record)
+    return Path(path)
+
+
+def discard(directory, path) -> None:
+    """Delete ``path`` if sphjax wrote it (the manifest of ``directory`` lists it)."""
+    record = manifest(directory)
+    if record is not None and _name(directory, path) in record["files"]:
+        Path(path).unlink(missing_ok=True)
+
+
+def clear_run(directory) -> None:
+    """Delete what sphjax wrote in ``directory``: the files its manifest lists with their
+    temporary files, and listed member directories (a sweep's) with what they own.
+
+    The manifest stays, listing nothing; every other file stays; a directory without a
+    manifest is left alone.
+    """
+    directory = Path(directory)
+    record = manifest(directory)
+    if record is None:
+        return
+    for name in record["files"]:
+        _remove(directory / name)
+    _prune(directory / "snapshots")
+    _save(directory, {k: v for k, v in record.items() if k != "skipped"} | {"files": []})
+
+
+def _remove(path: Path) -> None:
+    """Delete a listed file; clear a listed member directory, removed if nothing else is in
+    it (else it stays claimed, for the next sweep to reuse)."""
+    if path.is_dir():
+        clear_run(path)
+        if all(p.name == MANIFEST for p in path.iterdir()):
+            (path / MANIFEST).unlink(missing_ok=True)
+            _prune(path)
+    else:
+        path.unlink(missing_ok=True)
+        Path(str(path) + ".tmp").unlink(missing_ok=True)
+
+
+def _prune(directory: Path) -> None:
+    """Remove ``directory`` if it is empty."""
+    with contextlib.suppress(OSError):
+        directory.rmdir()
+
+
+def remove_partial(directory) -> list[Path]:
+    """Delete the ``.tmp`` files a killed run left in a run directory; return them.
+
+    Only temporary files of names sphjax writes go: of the manifest, of the files it lists
+    and of snapshots (``snapshots/NNNNNNNNN.h5.tmp``); any other ``.tmp`` stays.
+    """
+    directory = Path(directory)
+    record = manifest(directory)
+    listed = {MANIFEST, *(record["files"] if record else [])}
+    top = [p for p in directory.glob("*.tmp") if p.name[:-4] in listed]
+    snaps = [
+        p
+        for p in (directory / "snapshots").glob("*.tmp")
+        if SNAPSHOT.fullmatch(p.name[:-4]) or f"snapshots/{p.name[:-4]}" in listed
+    ]
+    stray = sorted(top) + sorted(snaps)
     for p in stray:
         p.unlink()
     return stray
 
 
-def write_snapshot(directory, state: State, scene, pressure=None) -> Path:
-    """One complete snapshot file ``snapshots/<step>.h5`` in the run directory."""
+def write_snapshot(directory, state: State, scene, pressure=None, capacities=None) -> Path:
+    """One complete snapshot file ``snapshots/<step>.h5`` in the run directory (owned);
+    ``capacities`` (``Simulation.capacities`` of the run's carry) are stored for a restart."""
     snap_dir = Path(directory) / "snapshots"
     snap_dir.mkdir(parents=True, exist_ok=True)
-    path = snap_dir / f"{int(state.step):09d}.h5"
+    path = own(directory, snap_dir / f"{int(state.step):09d}.h5")
     with atomic_h5(path) as f:
         f.attrs["scene"] = scene_json(scene)
-        _write_state(f, state, pressure)
+        _write_state(f, state, pressure, capacities)
     return path
 
 
-def clear_run(directory) -> None:
-    """Remove the snapshots and trajectory of an earlier run (a fresh run replaces them)."""
-    directory = Path(directory)
-    for p in snapshot_files(directory) + [directory / "trajectory.h5", directory / "events.json"]:
-        p.unlink(missing_ok=True)
-    remove_partial(directory)
-
-
 def snapshot_files(directory) -> list[Path]:
-    return sorted((Path(directory) / "snapshots").glob("*.h5"))
+    """The snapshots of a run directory (``snapshots/NNNNNNNNN.h5``), oldest first."""
+    found = (Path(directory) / "snapshots").glob("*.h5")
+    return sorted(p for p in found if SNAPSHOT.fullmatch(p.name))
 
 
 def read_state(path, group: str = "/") -> State:
@@ -161,14 +327,24 @@ def read_state(path, group: str = "/") -> State:
     return State(**values)
 
 
+def read_capacities(path, group: str = "/") -> tuple | None:
+    """The pair-list sizes stored with a snapshot, ((fluid list slots, ...), (platelet
+    members, pair slots) or None), or None if it was written without them."""
+    with h5py.File(path, "r") as f:
+        attrs = f[group].attrs
+        if "pair_capacity" not in attrs:
+            return None
+        platelets = attrs.get("platelet_capacity")
+        pairs = tuple(int(v) for v in np.atleast_1d(attrs["pair_capacity"]))
+        return pairs, None if platelets is None else tuple(int(v) for v in platelets)
+
+
 def last_state(directory) -> State | None:
     """The state of the newest readable snapshot in a run directory, or None.
 
     Snapshots are renamed into place only when complete, so the newest is readable unless
     the disk itself failed; then the one before it is used (with a warning).
     """
-    import warnings
-
     for path in reversed(snapshot_files(directory)):
         try:
             return read_state(path)
@@ -178,21 +354,40 @@ def last_state(directory) -> State | None:
 
 
 def write_trajectory(directory) -> Path:
-    """Gather every snapshot of a run directory into ``trajectory.h5`` (atomically)."""
-    files = snapshot_files(directory)
-    path = Path(directory) / "trajectory.h5"
+    """Gather the snapshots of a run directory into ``trajectory.h5`` (atomically, owned).
+
+    An unreadable snapshot (a disk failure, a file damaged after it was written) is left
+    out with a warning and listed under "skipped" in the manifest: the trajectory holds
+    every other one.
+    """
+    directory = Path(directory)
+    path = own(directory, directory / "trajectory.h5")
+    skipped = []
     with atomic_h5(path) as out:
-        for k, src in enumerate(files):
-            with h5py.File(src, "r") as f:
-                if k == 0:
-                    out.attrs["scene"] = f.attrs["scene"]
-                g = out.create_group(f"snapshots/{src.stem}")
-                for name in f:
-                    g.create_dataset(name, data=f[name][...], compression="gzip")
-                for key, value in f.attrs.items():
-                    if key != "scene":
-                        g.attrs[key] = value
+        for src in snapshot_files(directory):
+            try:
+                data, attrs = _read_snapshot(src)
+                scene = attrs.pop("scene")
+            except (OSError, KeyError) as err:
+                warnings.warn(f"skipping unreadable snapshot {src}: {err}", stacklevel=2)
+                skipped.append(_name(directory, src))
+                continue
+            if "scene" not in out.attrs:
+                out.attrs["scene"] = scene
+            g = out.create_group(f"snapshots/{src.stem}")
+            for name, value in data.items():
+                g.create_dataset(name, data=value, compression="gzip")
+            g.attrs.update(attrs)
+    record = manifest(directory)
+    if record is not None:
+        _save(directory, record | {"skipped": skipped})
     return path
+
+
+def _read_snapshot(path: Path) -> tuple[dict, dict]:
+    """A snapshot file's datasets and attributes, read whole."""
+    with h5py.File(path, "r") as f:
+        return {name: f[name][...] for name in f}, dict(f.attrs)
 
 
 def load(path) -> dict:

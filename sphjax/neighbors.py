@@ -21,14 +21,16 @@ parked particles act on nothing; this holds as long as no particle leaves the ro
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import partition, space
 
 from sphjax import native
+
+if TYPE_CHECKING:
+    from jax_md import partition
 
 Array = jnp.ndarray
 SKIP, OUTER, INNER = 0, 1, 2  # roles of a particle in a split list
@@ -39,7 +41,7 @@ class Pairs(NamedTuple):
 
     i: Array  # (P,) int32, padded with N
     j: Array  # (P,) int32, padded with N
-    nbrs: partition.NeighborList
+    nbrs: partition.NeighborList | None  # None with the compiled finder
     overflow: Array  # () bool, sticky
     rebuilds: Array  # () int32, number of rebuilds since allocation
     i_in: Array | None = None  # (Q,) pairs of two INNER particles, padded with N; None: no split
@@ -78,6 +80,32 @@ class PairListFns(NamedTuple):
     update: Callable[..., Pairs]
 
 
+def _cell_list(box, cutoff: float, skin: float, capacity_multiplier: float, exclude):
+    """jax-md's dense cell-list neighbour list in the padded box (imported here: jax-md
+    takes seconds to import and the compiled finder does not need it)."""
+    from jax_md import partition, space
+
+    displacement, _ = space.periodic(jnp.asarray(box))
+    mask_fn = None
+    if exclude is not None:
+        excl = jnp.asarray(exclude, dtype=bool)
+        n = excl.shape[0]
+
+        def mask_fn(idx):
+            both = excl[:, None] & jnp.concatenate([excl, jnp.zeros(1, bool)])[idx]
+            return jnp.where(both, n, idx)
+
+    return partition.neighbor_list(
+        displacement,
+        jnp.asarray(box),
+        cutoff,
+        dr_threshold=skin,
+        capacity_multiplier=capacity_multiplier,
+        custom_mask_function=mask_fn,
+        format=partition.Dense,
+    )
+
+
 def pair_list(
     extent,
     periodic: tuple[bool, ...],
@@ -114,25 +142,7 @@ def pair_list(
         )
     box = padded_box(extent, periodic, cutoff + skin)
     period = jnp.asarray(np.where(periodic, extent, box))
-    displacement, _ = space.periodic(jnp.asarray(box))
-    mask_fn = None
-    if exclude is not None:
-        excl = jnp.asarray(exclude, dtype=bool)
-        n = excl.shape[0]
-
-        def mask_fn(idx):
-            both = excl[:, None] & jnp.concatenate([excl, jnp.zeros(1, bool)])[idx]
-            return jnp.where(both, n, idx)
-
-    neighbor_fn = partition.neighbor_list(
-        displacement,
-        jnp.asarray(box),
-        cutoff,
-        dr_threshold=skin,
-        capacity_multiplier=capacity_multiplier,
-        custom_mask_function=mask_fn,
-        format=partition.Dense,
-    )
+    neighbor_fn = None if compiled else _cell_list(box, cutoff, skin, capacity_multiplier, exclude)
 
     def listed(idx: Array, role: Array | None):
         """Masks of the (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""

@@ -24,6 +24,16 @@ not either. The measures of it (``thrombus``):
 
 ``instant_height`` is the earlier measure: the largest height of an activated platelet
 linked at that instant to an adhered one by steps <= d_ag, whatever the bonds' history.
+
+Differentiable counterparts (``differentiable``, and ``observable_fn`` for a run): the same
+thrombus (membership is the bonds' history, a discrete fact of the state, so it carries
+no gradient) weighted by each member's activation (1 under the hard rules, continuous in
+the smooth model), with the gradient through the members' positions, activations and r0.
+``robust_height`` and ``thickness`` equal the hard ones exactly under the hard rules (the
+percentile interpolates between sorted heights, as numpy's does: piecewise linear in the
+positions); ``height`` is a soft maximum of temperature tau, within tau ln N above the
+hard one for N members. Platelets outside the thrombus carry no weight at all, so an
+empty vessel gives 0, not the height of a resting platelet near the far wall.
 """
 
 from __future__ import annotations
@@ -134,6 +144,85 @@ def _covered(centres: np.ndarray, width: float, span) -> float:
         total += max(b - max(a, end), 0.0)
         end = max(end, b)
     return float(total)
+
+
+SMOOTH = ("height", "robust_height", "thickness", "count")
+
+
+def differentiable(state, lay, params, persist: float = 3e-3, tau: float = 2.5e-7) -> dict:
+    """The thrombus measures of ``thrombus`` as JAX scalars with gradients (module
+    docstring): ``height`` (soft maximum, temperature ``tau`` m), ``robust_height``,
+    ``thickness`` and ``count`` (sum of the members' activations)."""
+    member = in_thrombus(state, persist) & (state.activation >= ACTIVE)
+    weight = jnp.where(member, state.activation, 0.0)
+    y = state.x[:, 1] - lay.y_lo
+    count = jnp.sum(weight)
+    span = lay.injury
+    length = span[1] - span[0] if span is not None else jnp.nan
+    logits = jnp.where(member, jnp.log(jnp.where(member, weight, 1.0)) + y / tau, -jnp.inf)
+    soft_max = tau * jax.nn.logsumexp(logits)
+    return {
+        "height": jnp.where(jnp.any(member), soft_max, 0.0),
+        "robust_height": _percentile(y, member, 0.9),
+        "thickness": count * 0.5 * jnp.sqrt(3.0) * params.r0**2 / length,
+        "count": count,
+    }
+
+
+def _percentile(y, member, q: float):
+    """The q-th quantile of y over the members, linear between order statistics (numpy's
+    default); 0 without members."""
+    n = jnp.sum(member)
+    ordered = jnp.sort(jnp.where(member, y, jnp.inf))
+    at = q * jnp.maximum(n - 1, 0)
+    lo = jnp.floor(at).astype(jnp.int32)
+    hi = jnp.minimum(lo + 1, jnp.maximum(n - 1, 0))
+    a, b = ordered[lo], ordered[hi]
+    value = a + (at - lo) * jnp.where(hi > lo, b - a, 0.0)
+    return jnp.where(n > 0, value, 0.0)
+
+
+def observable_fn(
+    sim,
+    times,
+    name: str = "robust_height",
+    tau: float | None = None,
+    levels: int | None = None,
+    extra: int = 0,
+):
+    """``f(params) -> values``: the differentiable ``name`` (``SMOOTH``) of a run of ``sim``
+    from its initial state at ``params``, at each of ``times`` (s, whole numbers of dt),
+    through the whole run (``jax.grad`` it; nested checkpoints, ``gradients``). A value is
+    NaN where a pair list overflowed (give more ``extra`` slots per particle) or the run or
+    the params are not finite, never a plausible number."""
+    from sphjax import gradients
+    from sphjax.fit import target_steps
+    from sphjax.integrate import Carry
+
+    if name not in SMOOTH:
+        raise ValueError(f"observable {name!r} is unknown: choose one of {SMOOTH}")
+    if sim.scene.platelets is None:
+        raise ValueError("the thrombus observables need platelets in the scene")
+    tau = 0.25 * sim.scene.numerics.dx if tau is None else tau
+    persist, lay = sim.scene.platelets.persist, sim.layout
+    at = target_steps(times, sim.scene.dt)
+    pairs, pp = sim.allocate(sim.initial_state(), extra)
+
+    def observe(state, params):
+        return differentiable(state, lay, params, persist, tau)[name]
+
+    run = gradients.rollout(sim.parts.step, observe, at, levels)
+
+    def f(params):
+        state = sim.initial_state(params)
+        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
+        carry, values = run(carry, params)
+        over = carry.pairs.overflow | (False if pp is None else carry.platelet_pairs.overflow)
+        leaves = [*jax.tree.leaves(params), values, carry.state.x, carry.state.rho]
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+        return jnp.where(finite & ~over, values, jnp.nan)
+
+    return f
 
 
 def smooth_height(state, lay, params, tau: float) -> jnp.ndarray:

@@ -54,6 +54,7 @@ import numpy as np
 from sphjax import native, neighbors
 from sphjax.kernels import safe_sqrt
 from sphjax.lattice import Layout, to_segment
+from sphjax.scene import list_cutoff
 from sphjax.state import FLUID, Params, State
 
 Array = jnp.ndarray
@@ -103,12 +104,6 @@ def within(r: Array, d: Array, width: Array) -> Array:
     return jnp.where(width > 0, soft, (r <= d).astype(r.dtype))
 
 
-def list_cutoff(params: Params) -> float:
-    """Pair-list radius: every spring that can be non-zero, with room to fit d and w."""
-    d = max(float(params.d_ad), float(params.d_ag))
-    return 1.5 * d + 8.0 * float(params.smoothing)
-
-
 def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
     """Pair list over the platelets (and the injured wall for ``"particles"`` adhesion) and
     their spring forces (``compiled``: in the C++ loop of ``sphjax.native``, with the XLA
@@ -116,7 +111,7 @@ def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
     surface = scene.platelets.adhesion == "surface"
     injured = np.zeros(0, np.int32) if surface else np.flatnonzero(lay.injured).astype(np.int32)
     n, n_wall = len(lay.x), len(injured)
-    cutoff = list_cutoff(scene.params)
+    cutoff = list_cutoff(scene.sizing)
     radius = cutoff + scene.numerics.skin * scene.numerics.dx
     periodic = scene.geometry.periodic
     period = jnp.asarray(np.where(periodic, lay.extent, 1e30))

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,7 +14,7 @@ import numpy as np
 
 from sphjax import config, events, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
-from sphjax.scene import Scene, SceneError
+from sphjax.scene import GUARDS, Scene, SceneError
 from sphjax.simulation import NonFiniteError, Simulation, build
 from sphjax.state import Params
 
@@ -54,32 +57,43 @@ def simulate(
     params: Params | None = None,
     progress: bool = True,
     restart: bool = False,
+    overwrite: bool = False,
 ) -> Result:
     """Run ``scene`` to ``t_end`` (s), writing a snapshot every ``every`` s to ``out``.
 
-    With ``restart``, continue from the newest snapshot in ``out`` (after a crash or a
+    ``out`` is claimed as a run directory (``io.claim``): a new or empty directory, else
+    refused with a ``SceneError``, unless it holds an earlier run and ``restart`` or
+    ``overwrite`` is given; every file written there is owned (listed in its manifest).
+    With ``overwrite``, the earlier run's files are deleted first (no other file). With
+    ``restart``, continue from the newest snapshot in ``out`` (after a crash or a
     kill; stray temporary files are removed). Pair lists are rebuilt at every output, so
     with the same ``every`` the continued run repeats the uninterrupted one bit for bit. A
     run that becomes non-finite raises ``NonFiniteError``; what was written stays readable,
     ``trajectory.h5`` is assembled and the error is recorded in ``error.json``.
     """
-    sim = build(scene)
-    params = sim.params() if params is None else params
+    _times(t_end, every)
+    sim = build(_scene(scene))
+    params = sim.params() if params is None else sim.check(params)
     dt = scene.dt
     n_total = max(round(t_end / dt), 1)
     n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
     out = Path(out) if out is not None else None
-    state = _restart_state(out, scene) if (restart and out is not None) else None
-    carry = sim.init(params, state)
+    if out is not None:
+        io.claim(out, scene, "run", restart=restart, overwrite=overwrite)
+    state, capacities = _restart_state(out, scene) if (restart and out is not None) else (None,) * 2
+    carry = sim.init(params, state, capacities)  # a restart's lists: the sizes it had there
     rows, log = [], []
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        io.write_text(out / "scene.json", io.scene_json(scene))
-        config.save(out / "scene.toml", scene, params, {"t_end": t_end, "every": n_every * dt})
-        (out / "error.json").unlink(missing_ok=True)
-        if state is None:
+        if state is None:  # a fresh start, or a restart with no snapshot to continue from
             io.clear_run(out)
-            io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
+        io.discard(out, out / "error.json")
+        io.write_text(io.own(out, out / "scene.json"), io.scene_json(scene))
+        run = {"t_end": t_end, "every": n_every * dt}
+        config.save(io.own(out, out / "scene.toml"), scene, params, run)
+        if state is None:
+            io.write_snapshot(
+                out, carry.state, scene, pressure(sim, carry.state), sim.capacities(carry)
+            )
         else:
             done = int(carry.state.step)
             series, stored = out / "observables.json", out / "events.json"
@@ -100,37 +114,80 @@ def simulate(
             carry = sim.refresh(carry)
             rows.append(observe(sim, carry.state, params))
             if out is not None:
-                io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state))
-                io.write_text(out / "observables.json", json.dumps(rows, indent=1))
+                io.write_snapshot(
+                    out, carry.state, scene, pressure(sim, carry.state), sim.capacities(carry)
+                )
+                io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
                 if carry.events is not None:
                     record = {"events": events.merged(log), "rows": log}
-                    io.write_text(out / "events.json", json.dumps(record, indent=1))
+                    io.write_text(io.own(out, out / "events.json"), json.dumps(record, indent=1))
             bar.update(n)
     except NonFiniteError as err:
         if out is not None:
             record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
             record.update(kind=err.kind, quantity=err.quantity)
-            io.write_text(out / "error.json", json.dumps(record, indent=1))
+            io.write_text(io.own(out, out / "error.json"), json.dumps(record, indent=1))
         raise
     finally:
         bar.close()
-        if out is not None and io.snapshot_files(out):
-            xdmf.write(io.write_trajectory(out))
+        if out is not None:
+            assemble(out)
     return Result(sim, carry, params, rows, log, time.perf_counter() - start, out)
 
 
+def assemble(out: Path) -> None:
+    """``trajectory.h5`` and ``trajectory.xdmf`` of a run directory's snapshots (owned)."""
+    if io.snapshot_files(out):
+        trajectory = io.write_trajectory(out)
+        xdmf.write(trajectory, io.own(out, trajectory.with_suffix(".xdmf")))
+
+
+def _scene(scene) -> Scene:
+    if not isinstance(scene, Scene):
+        raise SceneError(
+            f"scene must be a sphjax Scene (e.g. sphjax.scenes.vessel()), got {scene!r}"
+        )
+    return scene
+
+
+def _times(t_end, every) -> None:
+    """Refuse a t_end or output interval that is not a positive finite time."""
+    for name, value in (("t_end", t_end), ("every", every)):
+        if value is None and name == "every":
+            continue
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        if not ok or not math.isfinite(value) or value <= 0:
+            raise SceneError(f"{name} must be a positive finite time in s, got {value!r}")
+
+
 def _restart_state(out: Path, scene: Scene):
-    """The newest snapshot of ``out`` if it was written by this scene (else SceneError)."""
+    """The newest snapshot of ``out`` if it was written by this scene (else SceneError),
+    and the sizes of the run's pair lists there (None for a snapshot stored without them:
+    the lists are then sized afresh, and the continued run may differ by round-off)."""
     if not out.exists():
-        return None
+        return None, None
     io.remove_partial(out)
     stored = out / "scene.json"
-    if stored.exists() and not io.same_scene(stored, scene):
+    if stored.exists() and not io.same_scene(stored, _with_guards_of(stored, scene)):
         raise SceneError(
             f"{out} holds a run of a different scene: restart with the same scene, or write "
             f"to another output directory"
         )
-    return io.last_state(out)
+    state = io.last_state(out)
+    if state is None:
+        return None, None
+    path = out / "snapshots" / f"{int(state.step):09d}.h5"
+    return state, io.read_capacities(path) if path.exists() else None
+
+
+def _with_guards_of(stored: Path, scene: Scene) -> Scene:
+    """``scene`` with the guards (``scene.GUARDS``) of the run stored at ``stored``: a run may
+    continue under other limits, which stop a run but change none of its values."""
+    numerics = json.loads(stored.read_text()).get("numerics", {})
+    kept = {k: numerics[k] for k in GUARDS if k in numerics}
+    if not kept:
+        return scene
+    return scene.replace(numerics=dataclasses.replace(scene.numerics, **kept))
 
 
 def progress_bar(total: int, initial: int, enabled: bool, name: str):

@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import types
+import typing
 from dataclasses import dataclass, field
 
 from sphjax import kernels
@@ -41,6 +44,7 @@ class Fluid:
 
 
 PAIR_BACKENDS = ("auto", "native", "xla")
+GUARDS = ("max_density_deviation", "max_occupancy_change")  # Numerics: stop, change nothing
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,18 @@ class Numerics:
     a thrombus forms, the density drifts from the particles' packing (by 6 % within
     0.03 s in the vessel), and particles packed closer than their density says get no
     pressure to hold them apart or out of a wall (experiments/density_drift.py).
+
+    Two guards stop a run whose state is finite and below sound but no longer the flow the
+    scene describes (``simulation.UnphysicalError``), checked at every step:
+    ``max_density_deviation``, the most any fluid particle's |rho / rho0 - 1| may reach
+    (Morris's c0 aims at 1 %, ``Fluid.delta``; the vessel with platelets at dx = 2 um
+    reaches 4.8-5.4 % over 0.6 s, at dx = 1 um 0.8 % over 0.035 s, while the vessel at
+    Re 1, unstable at its dt, passed 10 % at step 481 and 50 % by step 600); and, with
+    inflow, ``max_occupancy_change``, the most the number of fluid particles inside the
+    vessel may differ from the lattice's at t = 0, as a fraction of it (-1.7 % to +0.8 %
+    over 0.6 s at dx = 2 um, where 5 % is 32 particles, three columns of the inflow;
+    the unstable run lost 44 %). ``inf`` turns a guard off. Neither changes what a run
+    computes, so a run stopped by one may be continued with it raised (restart).
     """
 
     dx: float  # m, initial particle spacing
@@ -68,6 +84,8 @@ class Numerics:
     pair_backend: str = "auto"  # "native" (sphjax.native), "xla", or "auto": native where it runs
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
+    max_density_deviation: float = 0.1  # most |rho / rho0 - 1| of a fluid particle
+    max_occupancy_change: float = 0.05  # most |n / n0 - 1| of the fluid in the vessel (inflow)
 
     @property
     def h(self) -> float:
@@ -156,7 +174,13 @@ class Scales:
 
 @dataclass(frozen=True)
 class Scene:
-    """A complete, hashable description of a simulation."""
+    """A complete, hashable description of a simulation.
+
+    ``params`` are the default parameters of a run; a run may take any others that the
+    compiled program covers (``covers``). The program is sized by the scene and by
+    ``bounds``, the largest parameters it must cover (default: ``params`` themselves), so
+    that a fit or a sweep can range over values below them in one compiled program.
+    """
 
     name: str
     geometry: Geometry
@@ -166,6 +190,7 @@ class Scene:
     params: Params = field(default_factory=Params)
     platelets: Platelets | None = None
     initial: str = "rest"  # "rest", "taylor_green" or "poiseuille" (developed, mean inlet U)
+    bounds: Params | None = None  # the largest Params the program covers (None: ``params``)
 
     def __post_init__(self):
         validate(self)
@@ -193,6 +218,13 @@ class Scene:
     @property
     def particle_mass(self) -> float:
         return self.fluid.rho0 * self.numerics.dx**self.dim
+
+    @property
+    def sizing(self) -> Params:
+        """The Params the compiled program is sized for: the sound speed, the spring and
+        force limits of dt and the platelet list radius cover them and everything below
+        (``covers``). ``bounds`` if given, else the scene's own ``params``."""
+        return self.params if self.bounds is None else self.bounds
 
 
 def sound_speed(scene: Scene) -> float:
@@ -230,17 +262,32 @@ def spring_scale(scene: Scene, params: Params | None = None) -> float:
     """
     if scene.platelets is None:
         return 0.0
-    p = scene.params if params is None else params
+    p = scene.sizing if params is None else params
     k = max(float(p.K_ad), float(p.K_ag))
     stretch = max(abs(float(p.d_ad) - float(p.r0)), abs(float(p.d_ag) - float(p.r0)))
     return k * stretch**2
 
 
+def list_cutoff(params: Params) -> float:
+    """Platelet pair-list radius: every spring that can be non-zero, with room to fit d and
+    the smoothing width w."""
+    d = max(float(params.d_ad), float(params.d_ag))
+    return 1.5 * d + 8.0 * float(params.smoothing)
+
+
+PARTS = {
+    "geometry": Geometry,
+    "numerics": Numerics,
+    "scales": Scales,
+    "fluid": Fluid,
+    "platelets": Platelets,
+}
 SPRING_OMEGA_DT = 0.16  # the spring limit dt sqrt(K_max) (``limits``)
 
 
-def limits(scene: Scene) -> dict[str, float]:
-    """The explicit time-step limits of weakly compressible SPH, in seconds.
+def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
+    """The explicit time-step limits of weakly compressible SPH, in seconds, at the
+    scene's sound speed and the springs of ``params`` (default: the scene's ``sizing``).
 
     acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
     spring 0.16 / sqrt(K_max) (``SPRING_OMEGA_DT``): measured, not the single-oscillator
@@ -252,7 +299,7 @@ def limits(scene: Scene) -> dict[str, float]:
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
-    p = scene.params
+    p = scene.sizing if params is None else params
     f_max = scene.scales.acceleration
     if scene.platelets is not None:
         k = max(float(p.K_ad), float(p.K_ag))
@@ -299,9 +346,65 @@ def _platelets(pl: Platelets, dx: float) -> None:
         raise SceneError(f"platelet seed must be a whole number in [0, 2^32), got {pl.seed!r}")
 
 
+def _conforms(value, hint) -> bool:
+    """Whether ``value`` is of the declared type ``hint`` (no coercion: an int field refuses
+    4.5 and True, a bool field "no", a float field "2e-06")."""
+    if typing.get_origin(hint) in (types.UnionType, typing.Union):
+        return any(_conforms(value, h) for h in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        return (
+            isinstance(value, tuple)
+            and len(value) == len(args)
+            and all(_conforms(v, h) for v, h in zip(value, args, strict=True))
+        )
+    return True
+
+
+def _typed(part, where: str) -> None:
+    """Every field of a scene's part holds a value of its declared type."""
+    hints = typing.get_type_hints(type(part))
+    for f in dataclasses.fields(part):
+        value, hint = getattr(part, f.name), hints[f.name]
+        if not _conforms(value, hint):
+            want = (
+                hint.__name__ if isinstance(hint, type) else str(hint).replace("NoneType", "None")
+            )
+            raise SceneError(
+                f"{where}.{f.name} must be of type {want}, got {value!r} ({type(value).__name__})"
+            )
+
+
 def validate(scene: Scene) -> None:
     """Raise SceneError for anything that cannot be simulated as given."""
+    for name in ("geometry", "numerics", "scales", "fluid", "platelets"):
+        part = getattr(scene, name)
+        if name == "platelets" and part is None:
+            continue
+        if not isinstance(part, PARTS[name]):
+            raise SceneError(f"scene.{name} must be a {PARTS[name].__name__}, got {part!r}")
+        _typed(part, name)
+    for name in ("name", "initial"):
+        if not isinstance(getattr(scene, name), str):
+            raise SceneError(f"scene.{name} must be a string, got {getattr(scene, name)!r}")
     g, n, f = scene.geometry, scene.numerics, scene.fluid
+    for name, least in (
+        ("wall_layers", 0),
+        ("buffer_layers", 0),
+        ("reserve_columns", int(g.inflow)),
+    ):
+        if getattr(g, name) < least:
+            raise SceneError(f"{name} must be a whole number >= {least}, got {getattr(g, name)}")
     _positive("dx", n.dx)
     _positive("h_ratio", n.h_ratio)
     _positive("rho0", f.rho0)
@@ -321,6 +424,10 @@ def validate(scene: Scene) -> None:
         raise SceneError(
             f"pair_backend {n.pair_backend!r} is unknown: choose one of {PAIR_BACKENDS}"
         )
+    for name in GUARDS:
+        value = getattr(n, name)
+        if not value > 0:  # false for NaN too; inf turns the guard off
+            raise SceneError(f"{name} must be a fraction > 0 (inf: no limit), got {value!r}")
     _positive("length", g.length)
     _positive("width", g.width)
     if f.c0 is not None:
@@ -367,11 +474,10 @@ def validate(scene: Scene) -> None:
             raise SceneError("an injury needs a wall: set wall_layers > 0")
     if scene.platelets is not None:
         _platelets(scene.platelets, n.dx)
-    p = scene.params
-    for name in ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing"):
-        value = float(getattr(p, name))
-        if value < 0 or not math.isfinite(value):
-            raise SceneError(f"{name} must be finite and >= 0, got {value!r}")
+    if scene.bounds is not None:
+        _param_values(scene.bounds, "bounds")
+    p = scene.sizing
+    _param_values(p, "params" if scene.bounds is None else "bounds")
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
     if n.dt is not None and not n.force:
@@ -382,3 +488,81 @@ def validate(scene: Scene) -> None:
                     f"(sphjax.scene.limits): use dt <= {limit:g} s, leave dt unset to "
                     f"use the largest stable one, or force the run (force=True / --force)"
                 )
+    covers(scene, scene.params)
+
+
+def _param_values(p, where: str) -> None:
+    """Every field of a Params a finite number (body_force: two), the platelet constants
+    >= 0."""
+    if not isinstance(p, Params):
+        raise SceneError(
+            f"{where} must be a sphjax.Params (e.g. scene.params._replace(K_ad=...)), "
+            f"got {type(p).__name__}"
+        )
+    for name, value in p._asdict().items():
+        try:
+            values = [float(v) for v in (value if name == "body_force" else [value])]
+        except (TypeError, ValueError):
+            values = []
+        if len(values) != (2 if name == "body_force" else 1) or not all(
+            math.isfinite(v) for v in values
+        ):
+            what = "two finite numbers (x, y)" if name == "body_force" else "a finite number"
+            raise SceneError(f"{where}.{name} must be {what}, got {value!r}")
+        if name in NON_NEGATIVE and values[0] < 0:
+            raise SceneError(f"{where}.{name} must be >= 0, got {values[0]!r}")
+
+
+NON_NEGATIVE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing")
+
+
+def covers(scene: Scene, p: Params, where: str = "params") -> None:
+    """Refuse parameters that the program built for ``scene`` does not cover.
+
+    The program's static choices come from the scene and its ``sizing``: the sound speed
+    c0 (from the velocity scale and the springs' K s^2, ``spring_scale``), dt (within the
+    ``limits`` of those springs) and the platelet pair-list radius (``list_cutoff``). A run
+    at ``p`` is refused, with what to rebuild, if any field is not finite, a platelet
+    constant is negative, the inflow or wall speed exceeds the velocity scale, a body force
+    exceeds the acceleration scale, the springs need a shorter dt or a larger c0, or a
+    cutoff lies beyond the list radius. Concrete values only (call it outside ``jit``).
+    """
+    _param_values(p, where)
+    rebuild = (
+        "build the scene for it (a scene with these params, or with bounds that cover them: "
+        "scene.replace(bounds=...))"
+    )
+    s, size = scene.scales, scene.sizing
+    speed = abs(float(p.inlet_velocity)) if scene.geometry.inflow else 0.0
+    speed = max(speed, abs(float(p.wall_velocity)))
+    if speed > s.velocity * (1 + 1e-9):
+        raise SceneError(
+            f"{where}: a speed of {speed:g} m/s (inlet or wall velocity) exceeds the scene's "
+            f"velocity scale {s.velocity:g} m/s that sets c0 and dt: {rebuild}"
+        )
+    force = math.hypot(*(float(v) for v in p.body_force))
+    if force > s.acceleration * (1 + 1e-9):
+        raise SceneError(
+            f"{where}: body force {force:g} m/s^2 exceeds the scene's acceleration scale "
+            f"{s.acceleration:g} m/s^2 that sets c0 and dt: {rebuild}"
+        )
+    if scene.platelets is None:
+        return
+    if list_cutoff(p) > list_cutoff(size) * (1 + 1e-12):
+        raise SceneError(
+            f"{where}: d_ad, d_ag and smoothing need a platelet pair list of radius "
+            f"{list_cutoff(p):g} m, beyond the scene's {list_cutoff(size):g} m: {rebuild}"
+        )
+    if scene.fluid.c0 is None and spring_scale(scene, p) > spring_scale(scene) * (1 + 1e-9):
+        need = math.sqrt(spring_scale(scene, p) / scene.fluid.delta)
+        raise SceneError(
+            f"{where}: the springs (K, |d - r0|) need c0 = {need:g} m/s "
+            f"(scene.spring_scale), above the scene's {scene.c0:g} m/s: {rebuild}"
+        )
+    lim = limits(scene, p)
+    worst = min(lim, key=lim.get)
+    if scene.dt > lim[worst] * (1 + 1e-9) and not scene.numerics.force:
+        raise SceneError(
+            f"{where}: the scene's dt = {scene.dt:g} s exceeds the {worst} limit "
+            f"{lim[worst]:g} s of these springs: {rebuild}"
+        )

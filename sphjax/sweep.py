@@ -1,10 +1,11 @@
-"""Batched sweeps: B simulations of one scene, differing only in ``Params``, advanced by one
-compiled program (``jax.vmap`` of the scene's step), with the batch sharded across devices.
+"""Batched sweeps: B simulations of one scene, differing in ``Params`` and seed, advanced by
+one compiled program (``jax.vmap`` of the scene's step), with the batch sharded across
+devices.
 
-Shared by the batch (static, compiled once): the layout (particle count, kinds, platelet
-placement), dt, the sound speed c0, the pair-list radii and capacities. Per member: every
-field of ``Params`` (inlet velocity, i.e. Re; K_ad, K_ag, d_ad, d_ag, r0, smoothing, body
-force, wall velocity) and the state it leads to. dt and c0 come from the scene, so build it
+Shared by the batch (static, compiled once): the layout (particle count, kinds), dt, the
+sound speed c0, the pair-list radii and capacities. Per member: every field of ``Params``
+(inlet velocity, i.e. Re; K_ad, K_ag, d_ad, d_ag, r0, smoothing, body force, wall
+velocity), the seed of its platelet draws, and the state they lead to. dt and c0 come from the scene, so build it
 for the most demanding member (``re_sweep`` builds the vessel at the largest Re); a member
 outside what the scene's dt, c0 or platelet list radius cover is refused (``check``).
 
@@ -17,10 +18,13 @@ chunk for all with larger lists. A member's trajectory therefore differs from th
 alone only by the order of round-off (its lists are rebuilt at other steps; pairs beyond the
 cutoff contribute exactly zero).
 
-Platelet placement comes from the scene's seed (``Platelets.seed``), so all members share
-one placement and one stream of inflow draws. The platelet pair list is taken from
-``State.platelet`` at each rebuild and the draws from ``State.seed``, so members with their
-own seeds need only their own initial states (``Simulation.initial_state(seed=...)``).
+Seeds. The platelet placement and the inflow's draws are keyed on ``State.seed`` (data,
+not a static choice), so an ensemble is a batch axis: ``sweep(..., seeds=range(8))`` runs
+every member once per seed, each from its own initial state
+(``Simulation.initial_state(seed=...)``); without ``seeds`` all members share the scene's
+(``Platelets.seed``). The platelet pair list is taken from ``State.platelet`` at each
+rebuild, so members with different platelets need no common superset: one capacity, that
+of the member with the most pairs, serves all.
 
 Devices. The batch axis is laid over a 1-D ``jax.sharding.Mesh`` of the devices
 (``NamedSharding(mesh, PartitionSpec("batch"))``); XLA runs each device's members and turns
@@ -49,13 +53,19 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from sphjax import config, io, xdmf
+from sphjax import config, events, io
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.neighbors import pair_arrays
-from sphjax.platelets import list_cutoff
-from sphjax.runner import observe, pressure, progress_bar
-from sphjax.scene import Scene, SceneError, limits, spring_scale
-from sphjax.simulation import NonFiniteError, Simulation, StarvedError, build, unsound_error
+from sphjax.runner import assemble, observe, pressure, progress_bar
+from sphjax.scene import Scene, SceneError, covers
+from sphjax.simulation import (
+    NonFiniteError,
+    Simulation,
+    StarvedError,
+    build,
+    sound_flag,
+    unsound_error,
+)
 from sphjax.state import Params
 
 AXIS = "batch"
@@ -105,42 +115,10 @@ def member_params(params_b: Params, k: int) -> Params:
 
 
 def check(scene: Scene, params_b: Params, sim: Simulation | None = None) -> None:
-    """Refuse members that the scene's static choices do not cover (dt, c0, list radius)."""
-    sim = build(scene) if sim is None else sim
-    pfns = sim.parts.platelet_fns
+    """Refuse members that the scene's program does not cover (``scene.covers``: dt, c0,
+    list radius, velocity and force scales)."""
     for k in range(size(params_b)):
-        p = member_params(params_b, k)
-        try:  # the member runs at the scene's c0 (the springs' term is refused below)
-            fixed = dataclasses.replace(scene.fluid, c0=scene.c0)
-            lim = limits(scene.replace(params=p, fluid=fixed))
-        except SceneError as err:
-            raise SceneError(f"sweep member {k}: {err}") from None
-        worst = min(lim, key=lim.get)
-        if scene.dt > lim[worst] * (1 + 1e-9) and not scene.numerics.force:
-            raise SceneError(
-                f"sweep member {k}: the scene's dt = {scene.dt:g} s exceeds this member's "
-                f"{worst} limit {lim[worst]:g} s: build the scene with the stiffest parameters "
-                f"of the batch (or a smaller dt)"
-            )
-        if scene.geometry.inflow and abs(p.inlet_velocity) > scene.scales.velocity * (1 + 1e-9):
-            raise SceneError(
-                f"sweep member {k}: inlet velocity {p.inlet_velocity:g} m/s exceeds the scene's "
-                f"velocity scale {scene.scales.velocity:g} m/s that sets c0 and dt: build the "
-                f"scene at the largest velocity of the batch (re_sweep does this for the vessel)"
-            )
-        if pfns is not None and list_cutoff(p) > pfns.cutoff * (1 + 1e-12):
-            raise SceneError(
-                f"sweep member {k}: d_ad, d_ag and smoothing need a platelet pair list of "
-                f"radius {list_cutoff(p):g} m, beyond the scene's {pfns.cutoff:g} m: build the "
-                f"scene with the largest d_ad, d_ag and smoothing of the batch"
-            )
-        need = math.sqrt(spring_scale(scene, p) / scene.fluid.delta)
-        if scene.fluid.c0 is None and need > scene.c0 * (1 + 1e-9):
-            raise SceneError(
-                f"sweep member {k}: its springs need c0 = {need:g} m/s (scene.spring_scale), "
-                f"above the scene's {scene.c0:g} m/s: build the scene with the largest "
-                f"K_ad, K_ag and |d - r0| of the batch"
-            )
+        covers(scene, member_params(params_b, k), f"sweep member {k}")
 
 
 def re_sweep(re: Sequence[float], **vessel_kw) -> tuple[Scene, Params]:
@@ -217,8 +195,9 @@ class Batched:
         """Pair lists (and platelet pair lists) for a batch of states, one capacity for all:
         allocated on the member with the most pairs, then rebuilt for every member."""
         fns, pfns = self.parts.pair_fns, self.parts.platelet_fns
-        xs = host(states.x)
-        distinct = list({x.tobytes(): k for k, x in enumerate(xs)}.values())
+        xs, flags = host(states.x), host(states.platelet)
+        keys = [x.tobytes() + f.tobytes() for x, f in zip(xs, flags, strict=True)]
+        distinct = list({key: k for k, key in enumerate(keys)}.values())
 
         def one(k):
             return jax.tree.map(lambda a: jnp.asarray(host(a)[k]), states)
@@ -241,16 +220,38 @@ class Batched:
                 return self.place(pairs), self.place(pp)
             extra += 4
 
-    def init(self, params_b: Params) -> Carry:
-        """Batched carry ready to step: initial states, lists allocated, first pass taken."""
+    def init(self, params_b: Params, seeds: Sequence[int] | None = None) -> Carry:
+        """Batched carry ready to step: initial states, lists allocated, first pass taken.
+        ``seeds`` (one per member; default the scene's for all) key each member's platelet
+        placement and inflow draws."""
         sim = self.sim
         params_b = self.place(params_b)
         states = self._jitted("initial", lambda: jax.vmap(sim.initial_state))(params_b)
+        if seeds is not None and sim.scene.platelets is not None:
+            drawn = [sim.initial_state(seed=int(s)) for s in seeds]
+            states = states._replace(
+                platelet=self.place(jnp.stack([d.platelet for d in drawn])),
+                seed=self.place(jnp.asarray([d.seed for d in drawn])),
+            )
         pairs, pp = self.allocate(states)
         prime = self._jitted("prime", lambda: jax.vmap(sim.parts.prime))
         states = prime(self.place(states), pairs, pp, params_b)
         starved = self.place(jnp.zeros(size(params_b), bool))
-        return Carry(states, pairs, pp, starved)
+        log = (
+            None
+            if pp is None
+            else self.place(_broadcast(events.empty(dtype=sim.dtype), size(params_b)))
+        )
+        return Carry(states, pairs, pp, starved, log)
+
+    def drain(self, carry: Carry) -> tuple[Carry, list[list[dict]]]:
+        """The carry with every member's event buffer emptied, and each member's rows."""
+        if carry.events is None:
+            return carry, [[] for _ in range(carry.starved.shape[0])]
+        log = jax.tree.map(host, carry.events)
+        rows = [events.rows(member(log, k)) for k in range(len(log.n))]
+        emptied = carry.events._replace(n=self.place(jnp.zeros(log.n.shape, jnp.int32)))
+        return carry._replace(events=emptied), rows
 
     def _advance(self):
         def make():
@@ -266,20 +267,20 @@ class Batched:
     def advance(self, carry: Carry, params_b: Params, n: int) -> Carry:
         """n steps for all members; an overflow in any member re-runs them with larger lists.
 
-        A member that ends unsound (non-finite, or faster than sound: ``simulation.sound``)
-        is replayed alone from the chunk start to name the step and particle.
+        A member that ends unsound (non-finite, faster than sound, or outside the scene's
+        density and occupancy guards: ``simulation.sound_flag``, the check of a run alone) is
+        replayed alone from the chunk start to name the step, the particle and the fix.
         """
-        advance, extra, c0 = self._advance(), 0, self.sim.scene.c0
+        advance, extra, limits = self._advance(), 0, self.sim.guard
+        sound = self._jitted("sound", lambda: jax.vmap(lambda s: sound_flag(s, limits)))
         while True:
             new = advance(carry, params_b, n)
-            s = new.state
-            ok = host(
-                jnp.all(jnp.isfinite(s.x), (1, 2))
-                & jnp.all(jnp.isfinite(s.rho), 1)
-                & jnp.all(jnp.sum(s.v**2, -1) < c0**2, 1)
-            )
+            ok = host(sound(new.state))
             if not ok.all():
                 raise self._unsound(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
+            if new.events is not None and host(new.events.n).max() > new.events.rows.shape[1]:
+                carry = carry._replace(events=self.place(jax.vmap(events.grown)(carry.events)))
+                continue
             over = host(new.pairs.overflow)
             if new.platelet_pairs is not None:
                 over = over | host(new.platelet_pairs.overflow)
@@ -307,7 +308,8 @@ class Batched:
         one = jax.tree.map(lambda a: jnp.asarray(host(a)[k]), carry)
         try:
             self.sim.advance(one, member(jax.tree.map(host, params_b), k), n)
-            err = unsound_error(member(jax.tree.map(host, new.state), k), self.sim.scene.c0)
+            state, params = (member(jax.tree.map(host, t), k) for t in (new.state, params_b))
+            err = unsound_error(state, self.sim.guard, self.sim.scene, params)
         except NonFiniteError as e:
             err = e
         err.add_note(f"in sweep member {k}")
@@ -338,6 +340,7 @@ def rollout(bat: Batched, n_steps: int, checkpoint: bool = True):
     step = jax.checkpoint(bat.step) if checkpoint else bat.step
 
     def run(carry_b: Carry, params_b: Params) -> Carry:
+        carry_b = carry_b._replace(events=None)  # no event log in a differentiated run
         return jax.lax.scan(lambda c, _: (step(c, params_b), None), carry_b, None, n_steps)[0]
 
     return run
@@ -353,6 +356,7 @@ class SweepResult:
     observables: list  # observables[k]: member k's rows, one per output
     wall_s: float = 0.0
     out: Path | None = None
+    seeds: list = field(default_factory=list)  # seeds[k]: member k's platelet seed
 
     @property
     def size(self) -> int:
@@ -375,35 +379,44 @@ def sweep(
     out=None,
     devices: Sequence | None = None,
     progress: bool = True,
+    overwrite: bool = False,
+    seeds: Sequence[int] | None = None,
 ) -> SweepResult:
-    """Run B members of ``scene`` (``params_batch``: stacked Params) to ``t_end`` (s) at once.
+    """Run B members of ``scene`` (``params_batch``: stacked Params) to ``t_end`` (s) at once;
+    with ``seeds``, every member once per seed (B x S members, member-major: member k with
+    seed s is ``k * S + s``), an ensemble of each in the same compiled program.
 
     Outputs every ``every`` s (default t_end / 10, as ``runner.simulate``), where the pair
     lists are rebuilt and the observables of every member recorded. With ``out``: one run
     directory per member, ``out/member_KKK/`` (scene.toml with the member's parameters,
     snapshots/, trajectory.h5, as ``sphjax run`` writes them), and ``out/observables.json`` with every
-    member's parameters and observables side by side.
+    member's parameters and observables side by side. ``out`` is claimed as a sweep and each
+    member directory as a run (``io.claim``): an earlier sweep there is refused unless
+    ``overwrite``, which first deletes what it wrote (its members' files included), so no
+    snapshot of another run mixes into a member's trajectory.
     """
     bat = batched(scene, devices)
     sim = bat.sim
-    b = size(params_batch)
     check(scene, params_batch, sim)
+    params_batch, seeds = _ensemble(scene, params_batch, seeds)
+    b = size(params_batch)
     n_dev = 1 if bat.mesh is None else bat.mesh.size
     padded = math.ceil(b / n_dev) * n_dev
     params_b = jax.tree.map(
         lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - b, axis=0)]), params_batch
     )
     plain = [member_params(params_batch, k) for k in range(b)]
+    scenes = [_seeded(scene, s) for s in seeds]
     n_total = max(round(t_end / scene.dt), 1)
     n_every = max(round(every / scene.dt), 1) if every else max(n_total // 10, 1)
     out = Path(out) if out is not None else None
-    dirs = [out / f"member_{k:03d}" for k in range(b)] if out is not None else []
-    for d, p in zip(dirs, plain, strict=False):
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "scene.json").write_text(io.scene_json(scene))
-        config.save(d / "scene.toml", scene, p, {"t_end": t_end, "every": n_every * scene.dt})
+    dirs = _claim_members(out, scene, scenes, overwrite) if out is not None else []
+    run = {"t_end": t_end, "every": n_every * scene.dt}
+    for d, p, one in zip(dirs, plain, scenes, strict=False):
+        io.write_text(io.own(d, d / "scene.json"), io.scene_json(one))
+        config.save(io.own(d, d / "scene.toml"), one, p, run)
 
-    rows = [[] for _ in range(b)]
+    rows, logs = [[] for _ in range(b)], [[] for _ in range(b)]
 
     def record(carry):
         states = jax.tree.map(host, carry.state)
@@ -411,20 +424,30 @@ def sweep(
             s = member(states, k)
             rows[k].append(observe(sim, s, plain[k]))
             if out is not None:
-                io.write_snapshot(dirs[k], s, scene, pressure(sim, s))
+                io.write_snapshot(dirs[k], s, scenes[k], pressure(sim, s))
+                series = io.own(dirs[k], dirs[k] / "observables.json")
+                io.write_text(series, json.dumps(rows[k], indent=1))
+                if carry.events is not None:
+                    log = {"events": events.merged(logs[k]), "rows": logs[k]}
+                    io.write_text(io.own(dirs[k], dirs[k] / "events.json"), json.dumps(log))
         if out is not None:
             summary = {
                 "scene": scene.name,
                 "dt": scene.dt,
                 "members": [
-                    {"member": k, "params": _params_dict(plain[k]), "observables": rows[k]}
+                    {
+                        "member": k,
+                        "seed": seeds[k],
+                        "params": _params_dict(plain[k]),
+                        "observables": rows[k],
+                    }
                     for k in range(b)
                 ],
             }
-            (out / "observables.json").write_text(json.dumps(summary, indent=1))
+            io.write_text(io.own(out, out / "observables.json"), json.dumps(summary, indent=1))
 
     params_b = bat.place(params_b)
-    carry = bat.init(params_b)
+    carry = bat.init(params_b, seeds + seeds[-1:] * (padded - b))
     record(carry)
     bar = progress_bar(n_total, 0, progress, f"{scene.name} x{b}")
     start = time.perf_counter()
@@ -432,15 +455,48 @@ def sweep(
         step = 0
         while step < n_total:
             n = min(n_every - step % n_every, n_total - step)
-            carry = bat.refresh(bat.advance(carry, params_b, n))
+            carry, new = bat.drain(bat.advance(carry, params_b, n))
+            carry = bat.refresh(carry)
+            for k in range(b):
+                logs[k] += new[k]
             step += n
             record(carry)
             bar.update(n)
     finally:
         bar.close()
         for d in dirs:
-            if io.snapshot_files(d):
-                xdmf.write(io.write_trajectory(d))
+            assemble(d)
     wall = time.perf_counter() - start
     final = jax.tree.map(lambda a: host(a)[:b], carry)
-    return SweepResult(bat, final, params_batch, rows, wall, out)
+    return SweepResult(bat, final, params_batch, rows, wall, out, seeds)
+
+
+def _ensemble(scene: Scene, params_b: Params, seeds) -> tuple[Params, list[int]]:
+    """The batch with every member repeated once per seed, and each member's seed (the
+    scene's for all without ``seeds``)."""
+    if seeds is None:
+        own = 0 if scene.platelets is None else scene.platelets.seed
+        return params_b, [own] * size(params_b)
+    seeds = [int(s) for s in seeds]
+    if not seeds or any(not 0 <= s < 2**32 for s in seeds) or len(set(seeds)) < len(seeds):
+        raise SceneError(f"seeds must be distinct whole numbers in [0, 2^32), got {seeds}")
+    if scene.platelets is None:
+        raise SceneError("seeds key the platelet draws: a scene without platelets has none")
+    n = len(seeds)
+    return jax.tree.map(lambda a: jnp.repeat(a, n, axis=0), params_b), seeds * size(params_b)
+
+
+def _seeded(scene: Scene, seed: int) -> Scene:
+    """The scene with the platelet seed of one member (what its run directory records)."""
+    if scene.platelets is None or scene.platelets.seed == seed:
+        return scene
+    return scene.replace(platelets=dataclasses.replace(scene.platelets, seed=seed))
+
+
+def _claim_members(out: Path, scene: Scene, scenes: list[Scene], overwrite: bool) -> list[Path]:
+    """Claim ``out`` as a sweep, and in it ``member_KKK/`` as a run per member (listed)."""
+    io.claim(out, scene, "sweep", overwrite=overwrite)
+    dirs = [out / f"member_{k:03d}" for k in range(len(scenes))]
+    for d, one in zip(dirs, scenes, strict=True):
+        io.claim(io.own(out, d), one, "run", overwrite=overwrite)
+    return dirs

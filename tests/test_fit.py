@@ -133,3 +133,13 @@ def test_target_file_errors(tmp_path):
     hard = fit.Targets.from_dict({**good, "scene": {"smoothing": 0.0}})
     with pytest.raises(SceneError, match="smoothing"):
         hard.scene_for(0.01)
+
+
+def test_a_non_finite_parameter_gives_a_nan_loss(small):
+    # a NaN stiffness used to yield a finite, plausible loss (with NaN gradients) that a
+    # fit carried on from: the loss now says what happened
+    sim, p, probe, _ = small
+    value, aux = probe(p._replace(K_ad=jnp.asarray(jnp.nan, p.K_ad.dtype)))
+    assert math.isnan(float(value)) and not bool(aux.finite)
+    value, aux = probe(p)
+    assert math.isfinite(float(value)) and bool(aux.finite)

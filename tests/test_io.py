@@ -136,3 +136,67 @@ def test_restart_after_kill_9(tmp_path):
     assert_same_snapshots(killed, tmp_path / "ref", range(0, last + 2 * EVERY + 1, EVERY))
     steps = [r["step"] for r in resumed.observables]
     assert steps == list(range(0, last + 2 * EVERY + 1, EVERY))
+
+
+def clotting_vessel():
+    """The vessel at dx = 2 um with every particle a platelet under the paper's rules: the
+    platelets at the injury adhere at t = 0+ (random start) and the whole fluid is activated
+    within 500 steps. Its fluid pair count falls from the lattice's 11,864 to ~10,300 by
+    step 2,500 and rises to ~10,900 by 5,000, so lists sized afresh at step 2,500 overflow
+    where the uninterrupted run's did not, and the grown list is summed in two thread
+    chunks instead of one (``sphjax.native``): x 8e-20 m, v 1e-15 m/s, rho 1.5e-11 kg/m^3
+    apart at step 6,000 before the sizes were stored with the snapshots."""
+    return scenes.vessel(re=0.03, dx=2e-6, dt=None, platelet_fraction=1.0, paper_rules=True)
+
+
+def test_vessel_restart_with_a_thrombus_is_bit_exact(tmp_path):
+    """Killed at step 4,000 and, later, at 2,500 (a thrombus of 650 linked platelets), the
+    run continues to the same final state and snapshots as the uninterrupted one."""
+    scene = clotting_vessel()
+    dt, every, end = scene.dt, 500, 6000
+    out = tmp_path / "run"
+    full = runner.simulate(scene, end * dt, out=out, every=every * dt, progress=False)
+    sim = full.sim
+    assert int(np.sum(np.asarray(full.state.hops) < 32)) > 300  # a thrombus, linked
+    reference = {p.name: io.read_state(p) for p in io.snapshot_files(out)}
+    stored = io.read_capacities(out / "snapshots" / "000002500.h5")
+    assert stored == tuple(sim.capacities(full.carry))
+    fresh = sim.capacities(sim.init(state=reference["000002500.h5"]))
+    assert fresh.pairs != stored[0]  # what a restart sized afresh would have used
+    observed = list(full.observables)
+    for killed_at in (4000, 2500):
+        for p in io.snapshot_files(out):
+            if int(p.stem) > killed_at:
+                p.unlink()
+        resumed = runner.simulate(
+            scene, end * dt, out=out, every=every * dt, progress=False, restart=True
+        )
+        assert_same_state(full.state, resumed.state)
+        assert sim.capacities(resumed.carry) == sim.capacities(full.carry)
+        for name, state in reference.items():
+            assert_same_state(state, io.read_state(out / "snapshots" / name))
+        assert resumed.observables == observed
+        assert resumed.events == full.events
+
+
+def test_grown_lists_survive_the_snapshot(tmp_path):
+    """A run whose lists grew restarts with the grown sizes (and the same pairs)."""
+    scene = clotting_vessel()
+    sim = build(scene)
+    carry = sim.init()
+    pairs, pp = sim.allocate(carry.state, 4, 8)  # as after an overflow of each list
+    grown = carry._replace(pairs=pairs, platelet_pairs=pp)
+    sizes = sim.capacities(grown)
+    assert sizes != sim.capacities(carry)
+    path = io.write_snapshot(tmp_path, grown.state, scene, capacities=sizes)
+    restored = sim.init(state=io.read_state(path), capacities=io.read_capacities(path))
+    assert sim.capacities(restored) == sizes
+    for name in ("i", "j", "i_in", "j_in"):
+        assert np.array_equal(getattr(restored.pairs, name), getattr(grown.pairs, name)), name
+    for name in ("members", "i", "j"):
+        a, b = getattr(restored.platelet_pairs, name), getattr(grown.platelet_pairs, name)
+        assert np.array_equal(a, b), name
+    assert not restored.pairs.overflow and not restored.platelet_pairs.overflow
+    # a snapshot written without sizes (an older run) restarts with lists sized afresh
+    old = io.write_snapshot(tmp_path / "old", grown.state, scene)
+    assert io.read_capacities(old) is None

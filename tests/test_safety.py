@@ -13,12 +13,16 @@ import sys
 from pathlib import Path
 
 import h5py
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import runner, scenes
+from sphjax import config, runner, scenes
 from sphjax.scene import SceneError, limits
-from sphjax.simulation import NonFiniteError, build
+from sphjax.simulation import NonFiniteError, UnphysicalError, build, sound_flag, unsound_error
+from sphjax.state import FLUID, WALL
+from sphjax.sweep import batched, re_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,3 +111,95 @@ def test_a_state_of_another_scene_is_refused():
     small, large = build(scenes.poiseuille(10)), build(scenes.poiseuille(20))
     with pytest.raises(SceneError, match="same scene"):
         large.init(state=small.initial_state())
+
+
+def test_vessel_going_unstable_stops_on_its_density(tmp_path):
+    """The vessel at Re 1, dx = 2 um, goes unstable at the dt its c0 gives (c0 = 4.42 m/s
+    from its pressure drop, dt = 2.26e-7 s from the acoustic limit): its densest particle
+    passes 10 % at step ~480 (t = 0.11 ms), while every speed stays below a tenth of c0;
+    left running it lost 44 % of its fluid. The density guard stops it there, names the
+    cure, and a restart with the limit raised continues the run (the guards change no value).
+    """
+    scene = scenes.vessel(re=1, dx=2e-6, dt=None)
+    dt, rho0 = scene.dt, scene.fluid.rho0
+    with pytest.raises(UnphysicalError) as info:
+        runner.simulate(scene, 600 * dt, out=tmp_path, every=300 * dt, progress=False)
+    err = info.value
+    assert isinstance(err, NonFiniteError)
+    assert err.quantity == "density" and err.kind == "fluid" and 300 < err.step < 600
+    assert err.limit == 0.1 < err.value
+    text = str(err)
+    assert f"step {err.step}" in text and f"particle {err.particle} (fluid)" in text
+    assert "density deviation" in text and "Re 1," in text and "c0 = 4.42 m/s" in text
+    assert "reduce dt" in text and "Numerics.max_density_deviation" in text
+    last = err.last_state  # one step earlier, within the limit
+    assert int(last.step) == err.step - 1
+    fluid = np.asarray(last.kind) == FLUID
+    assert np.max(np.abs(np.asarray(last.rho)[fluid] / rho0 - 1)) <= 0.1
+    assert np.max(np.linalg.norm(np.asarray(last.v), axis=1)) < 0.1 * scene.c0
+    record = json.loads((tmp_path / "error.json").read_text())
+    assert record["quantity"] == "density" and record["step"] == err.step
+    looser = scenes.vessel(re=1, dx=2e-6, dt=None, max_density_deviation=2.0)
+    resumed = runner.simulate(
+        looser, 600 * dt, out=tmp_path, every=300 * dt, progress=False, restart=True
+    )
+    assert int(resumed.state.step) == 600 and not (tmp_path / "error.json").exists()
+
+
+def test_the_guard_flags_a_hand_made_state():
+    sim = build(scenes.vessel(re=0.03, dx=2e-6, dt=None))
+    state, limits, lay = sim.initial_state(), sim.guard, sim.layout
+    rho0 = sim.scene.fluid.rho0
+    assert limits.max_deviation == 0.1 and limits.count == 650 and limits.max_change == 0.05
+    assert bool(sound_flag(state, limits))
+    fluid = np.flatnonzero(np.asarray(state.kind) == FLUID)
+    k = int(fluid[17])
+    for ratio in (1.12, 0.88):  # denser or rarer than rho0 by 12 %
+        bad = state._replace(rho=state.rho.at[k].set(ratio * rho0))
+        assert not bool(sound_flag(bad, limits))
+        assert bool(sound_flag(bad, limits._replace(max_deviation=0.2)))
+        err = unsound_error(bad, limits, sim.scene)
+        assert isinstance(err, UnphysicalError) and err.quantity == "density"
+        assert err.particle == k and err.value == pytest.approx(0.12)
+        assert "density deviation 12 %" in str(err) and "Re 0.03" in str(err)
+    wall = int(np.flatnonzero(np.asarray(state.kind) == WALL)[0])  # not a fluid density
+    assert bool(sound_flag(state._replace(rho=state.rho.at[wall].set(1.5 * rho0)), limits))
+    # the vessel's fluid: 40 particles (6 %) pushed into the lower wall, or 30 (4.6 %)
+    below = lay.y_lo - 0.5 * sim.scene.numerics.dx
+    for lost, sound in ((40, False), (30, True)):
+        moved = state._replace(x=state.x.at[fluid[:lost], 1].set(below))
+        assert bool(sound_flag(moved, limits)) is sound
+    moved = state._replace(x=state.x.at[fluid[:40], 1].set(below))
+    err = unsound_error(moved, limits)
+    assert isinstance(err, UnphysicalError) and err.quantity == "occupancy"
+    assert err.particle == int(fluid[0]) and err.value == pytest.approx(-40 / 650)
+    assert "610 fluid particles in the vessel" in str(err)
+    # the batched check is the same function over the members
+    states = jax.tree.map(lambda a, b: jnp.stack([a, b]), state, moved)
+    assert jax.vmap(lambda s: sound_flag(s, limits))(states).tolist() == [True, False]
+
+
+def test_a_sweep_member_going_unstable_stops_on_its_density():
+    scene, params_b = re_sweep([1.0], dx=2e-6, dt=None)
+    bat = batched(scene)
+    with pytest.raises(UnphysicalError) as info:
+        bat.advance(bat.init(params_b), params_b, 600)
+    err = info.value
+    assert err.quantity == "density" and 300 < err.step < 600 and "Re 1," in str(err)
+    assert any("sweep member 0" in note for note in err.__notes__)
+
+
+@pytest.mark.parametrize("value", [0.0, -0.1, math.nan])
+def test_a_guard_limit_must_be_positive(value):
+    with pytest.raises(SceneError, match="max_density_deviation must be a fraction > 0"):
+        scenes.vessel(dx=2e-6, dt=None, max_density_deviation=value)
+    with pytest.raises(SceneError, match="max_occupancy_change must be a fraction > 0"):
+        scenes.vessel(dx=2e-6, dt=None, max_occupancy_change=value)
+
+
+def test_guard_limits_round_trip_through_the_scene_file():
+    scene = scenes.vessel(
+        dx=2e-6, dt=None, max_density_deviation=0.2, max_occupancy_change=math.inf
+    )
+    back = config.loads(config.dumps(scene))
+    assert back == scene and back.numerics.max_occupancy_change == math.inf

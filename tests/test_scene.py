@@ -19,7 +19,7 @@ from sphjax.scene import SceneError
         ({"dt": 1e-3}, "exceeds the .* stability limit"),
         ({"injury_start": 120e-6}, "injury"),
         ({"wall_layers": 2}, "wall_layers = 2 is thinner"),
-        ({"K_ad": -1.0}, "K_ad must be finite and >= 0"),
+        ({"K_ad": -1.0}, "K_ad must be >= 0"),
         ({"kernel": "gauss"}, "kernel 'gauss' is unknown"),
         ({"inlet_profile": "parabolic"}, "inlet_profile 'parabolic' is unknown: choose"),
     ],

@@ -29,7 +29,7 @@ from sphjax import cli, io
 from sphjax.observables import smooth_height
 from sphjax.runner import observe
 from sphjax.scene import SceneError
-from sphjax.sweep import batched, check, member, member_params, re_sweep, rollout
+from sphjax.sweep import batched, check, member, member_params, re_sweep, rollout, sweep
 
 RE = (0.01, 0.02, 0.03)
 TINY = dict(
@@ -133,7 +133,7 @@ def test_bad_batches_are_refused():
     with pytest.raises(ValueError, match="leading member axis"):
         check(scene, scene.params)
     too_fast = params_b._replace(inlet_velocity=params_b.inlet_velocity * 2)
-    with pytest.raises(SceneError, match="member 2: inlet velocity"):
+    with pytest.raises(SceneError, match="member 2: a speed of"):
         check(scene, too_fast)
     far = params_b._replace(d_ag=params_b.d_ag.at[1].set(5e-6))
     with pytest.raises(SceneError, match="member 1: d_ad, d_ag"):
@@ -143,7 +143,7 @@ def test_bad_batches_are_refused():
         check(scene, stiff)
     # within every limit at the scene's c0, but its springs' K s^2 needs a larger c0
     louder = params_b._replace(K_ad=params_b.K_ad.at[1].multiply(1.5))
-    with pytest.raises(SceneError, match="member 1: its springs need c0"):
+    with pytest.raises(SceneError, match="member 1: the springs .* need c0"):
         check(scene, louder)
 
 
@@ -213,3 +213,56 @@ def test_grad_of_summed_batch_loss_is_sum_of_member_grads(smooth_batch):
     assert all(abs(float(g)) > 0 for g in g_members)
     # round-off of two evaluations of the same derivative (see the module docstring)
     np.testing.assert_allclose(float(g_batch), float(sum(g_members)), rtol=1e-9)
+
+
+def test_seeds_are_a_batch_axis(tmp_path):
+    # the model's own rules (open supply, quiet start): a seed keys the placement and the
+    # inflow's draws; each member of the ensemble equals its seed's run alone
+    kw = {k: v for k, v in TINY.items() if k != "paper_rules"}
+    scene, params_b = re_sweep((0.03,), **kw)
+    seeds = [0, 7]
+    result = sweep(scene, params_b, STEPS * scene.dt, out=tmp_path, seeds=seeds, progress=False)
+    assert result.seeds == seeds and result.size == 2
+    sim = sphjax.build(scene)
+    params = jax.tree.map(jnp.asarray, member(params_b, 0))
+    tol = tolerances(scene, STEPS)
+    placed = []
+    for k, seed in enumerate(seeds):
+        start = sim.initial_state(params, seed=seed)
+        placed.append(np.asarray(start.platelet))
+        alone = sim.advance(sim.init(params, start), params, STEPS).state
+        state = result.state(k)
+        assert int(state.seed) == seed
+        for name, limit in tol.items():
+            diff = np.max(np.abs(np.asarray(getattr(alone, name)) - getattr(state, name)))
+            assert diff <= limit, (seed, name, diff, limit)
+        assert np.array_equal(np.asarray(alone.platelet), np.asarray(state.platelet))
+        stored = sphjax.config.load(tmp_path / f"member_{k:03d}" / "scene.toml")
+        assert stored.platelets.seed == seed  # the member's directory can be rerun alone
+    # the same density, different particles
+    assert placed[0].sum() > 0 and placed[1].sum() > 0 and not np.array_equal(*placed)
+    stats = sphjax.ensemble.summary([tmp_path / f"member_{k:03d}" for k in range(2)])
+    assert len(stats["groups"]) == 1 and len(stats["groups"][0]["members"]) == 2
+    assert "first_separation" in stats["groups"][0]  # every member wrote its event log
+
+
+def test_cli_ensemble_of_seeds(tmp_path):
+    argv = cli_args(tmp_path / "s", steps=40)
+    argv[argv.index("--re") + 1 : argv.index("--t-end")] = ["0.01", "0.03"]
+    assert cli.main([*argv, "--seeds", "2"]) == 0
+    summary = json.loads((tmp_path / "s" / "observables.json").read_text())
+    assert [(m["re"], m["seed"]) for m in summary["members"]] == [
+        (0.01, 0),
+        (0.01, 1),
+        (0.03, 0),
+        (0.03, 1),
+    ]
+    groups = summary["ensemble"]["groups"]
+    assert [g["key"] for g in groups] == [0.01, 0.03]
+    assert all(len(g["members"]) == 2 for g in groups)
+    assert (tmp_path / "s" / "ensemble.png").stat().st_size > 0
+    # pooled again from the run directories, as a user would from runs of other days
+    members = [str(tmp_path / "s" / f"member_{k:03d}") for k in range(4)]
+    assert cli.main(["ensemble", *members, "--out", str(tmp_path / "e.json")]) == 0
+    pooled = json.loads((tmp_path / "e.json").read_text())
+    assert pooled["groups"][1]["observables"] == groups[1]["observables"]

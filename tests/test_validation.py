@@ -1,7 +1,7 @@
 """Analytic validation at the paper's resolution (20 particles across the channel).
 
 Tolerances: the issue's 1 % relative L2 at 20 particles across (Poiseuille, Couette) and a
-2 % decay-rate error (Taylor-Green); measured values are 0.2-0.9 % (README), so these fail
+2 % decay-rate error (Taylor-Green); measured values are 0.2-0.9 % (docs/validation.md), so these fail
 on any real regression of the discretisation (a lost wall layer or a wrong viscosity
 factor gives > 5 %).
 """

@@ -1,0 +1,170 @@
+"""The paper's claims judged over an ensemble of seeds, with 95 % intervals.
+
+    python experiments/ensembles.py run --root runs/ensembles/dx2 --seeds 8 --t-end 0.2
+    python experiments/ensembles.py report --root runs/ensembles/dx2
+
+``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
+(the runs of one Re share one compiled program: the seed is data), so an interrupted run
+leaves every member at about the same time and the same command continues it from the
+newest snapshots. ``report`` pools the member directories with ``sphjax.ensemble`` and
+writes the block ``ensemble.<tag>`` (default the root's name) of
+``results/reproduce_paper.json`` and ``results/ensemble_<tag>.png``: per Re and observable
+the mean and 95 % interval at each output, the window means with block-bootstrap
+intervals, the first separation times and embolus sizes; and each of the paper's
+statements as the difference of means between adjacent Re with its 95 % interval:
+supported (every interval excludes 0 on the claimed side), contradicted (one excludes it
+on the other side) or undecided.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from reproduce_paper import RES, RESULTS, Run
+
+from sphjax import ensemble
+from sphjax.simulation import NonFiniteError, StarvedError
+
+MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
+TIMES = (0.2, 0.6)
+WINDOWS = ((0.1, 0.2), (0.5, 0.6))
+
+
+def cmd_run(args) -> None:
+    root = Path(args.root)
+    setup = [args.dx, None, args.reserve_columns, 0.0]
+    runs = []
+    for re in args.re:
+        sim = None
+        for seed in range(args.seeds):
+            run = Run(re, setup, root, seed=seed, sim=sim)
+            sim = run.sim
+            runs.append(run)
+    stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
+    for t_stop in stops:
+        for run in list(runs):
+            try:
+                if not run.advance_to(float(t_stop)):
+                    continue
+            except (StarvedError, NonFiniteError) as err:
+                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
+                print(f"{run.out.name} stopped: {err}", flush=True)
+                runs.remove(run)
+                continue
+            last = run.rows[-1]
+            print(
+                json.dumps(
+                    {"run": run.out.name, "wall_s": round(run.wall, 1), "t": last["t"]}
+                    | {k: last[k] for k in ("thrombus", "robust_height", "thickness")}
+                ),
+                flush=True,
+            )
+
+
+def verdict(rows: list[dict], sign: int = -1) -> str:
+    """supported: every adjacent pair's interval excludes 0 on the claimed side;
+    contradicted: some pair's excludes 0 on the other side; else undecided."""
+    signs = [r["sign"] for r in rows]
+    if rows and all(s == sign for s in signs):
+        return "supported"
+    return "contradicted" if any(s == -sign for s in signs) else "undecided"
+
+
+def _pairs(groups: list[dict], values) -> list[dict]:
+    """The difference of means (and its interval) between adjacent Re of ``values(g)``."""
+    return [
+        {"from": a["key"], "to": b["key"], **ensemble.difference(values(a), values(b))}
+        for a, b in zip(groups, groups[1:], strict=False)
+    ]
+
+
+def _at(g: dict, name: str, t: float) -> list[float]:
+    j = int(np.argmin(np.abs(np.asarray(g["t"]) - t)))
+    return [m[j] for m in g["observables"][name]["members"]]
+
+
+def _window(g: dict, name: str, t0: float, t1: float) -> list[float]:
+    t = np.asarray(g["t"])
+    inside = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
+    return [float(np.mean(np.asarray(m)[inside])) for m in g["observables"][name]["members"]]
+
+
+def claims(stats: dict, reached: float) -> dict:
+    """The paper's statements at 95 %: a thinner thrombus (each height measure, the
+    thickness, the count) at higher Re at 0.2 and 0.6 s and as window means, an earlier
+    first separation at higher Re, and a separated part at 0.6 s."""
+    groups, out = stats["groups"], {}
+    for name in MEASURES:
+        for t in (t for t in TIMES if t <= reached + 1e-9):
+            rows = _pairs(groups, lambda g, t=t, name=name: _at(g, name, t))
+            out[f"{name}_lower_at_higher_re_{t:g}s"] = {"verdict": verdict(rows), "pairs": rows}
+        for t0, t1 in (w for w in WINDOWS if w[1] <= reached + 1e-9):
+            rows = _pairs(groups, lambda g, a=t0, b=t1, name=name: _window(g, name, a, b))
+            key = f"{name}_lower_at_higher_re_{t0:g}_{t1:g}s_mean"
+            out[key] = {"verdict": verdict(rows), "pairs": rows}
+
+    def first(g):  # a member without a separation counts as separating when the runs end
+        return [reached if v is None else v for v in g["first_separation"]["members"]]
+
+    rows = _pairs(groups, first)
+    out["earlier_separation_at_higher_re"] = {"verdict": verdict(rows), "pairs": rows}
+    if reached >= 0.6 - 1e-9:
+        share = {
+            g["key"]: ensemble.interval([float(v > 0) for v in _at(g, "embolised", 0.6)])
+            for g in groups
+        }
+        some = all(s["lo"] is not None and s["lo"] > 0 for s in share.values())
+        out["separated_part_at_0.6s"] = {
+            "verdict": "supported" if some else "undecided",
+            "share_of_members": share,
+        }
+    return out
+
+
+def cmd_report(args) -> None:
+    root = Path(args.root)
+    tag = args.tag or root.name
+    dirs = sorted(d for d in root.iterdir() if (d / "observables.json").exists())
+    stats = ensemble.summary(dirs, windows=WINDOWS, block=4)
+    reached = min(g["t"][-1] for g in stats["groups"])
+    block = {
+        "root": str(root),
+        "members": len(dirs),
+        "seeds_per_re": {g["key"]: len(g["members"]) for g in stats["groups"]},
+        "t_reached_s": reached,
+        "claims": claims(stats, reached),
+        "statistics": stats,
+    }
+    path = RESULTS / "reproduce_paper.json"
+    blocks = json.loads(path.read_text()) if path.exists() else {}
+    blocks.setdefault("ensemble", {})[tag] = block
+    path.write_text(json.dumps(blocks, indent=1) + "\n")
+    ensemble.figure(stats, RESULTS / f"ensemble_{tag}.png")
+    print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="verb", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--root", required=True)
+    r.add_argument("--dx", type=float, default=2e-6)
+    r.add_argument("--seeds", type=int, default=8)
+    r.add_argument("--re", type=float, nargs="+", default=list(RES))
+    r.add_argument("--t-end", type=float, default=0.2)
+    r.add_argument("--every", type=float, default=0.005)
+    r.add_argument("--reserve-columns", type=int, default=3)
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("report")
+    s.add_argument("--root", required=True)
+    s.add_argument("--tag", default=None)
+    s.set_defaults(func=cmd_report)
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()

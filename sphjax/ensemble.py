@@ -1,0 +1,225 @@
+"""Ensemble statistics: the thrombus as a stochastic process, judged over seeds.
+
+Whether a platelet is caught depends on where the platelets happen to be, so one run is
+one sample. ``summary(dirs)`` pools any run directories (a sweep's members, runs made on
+other days or machines), groups them by Reynolds number (or any ``key``) and gives, for
+every observable of ``sphjax.observables.thrombus`` at every output time, the member
+values, their mean and a 95 % bootstrap confidence interval of the mean; the mean over a
+time window with an interval from a block bootstrap (members resampled, and within each
+member blocks of consecutive outputs, which keeps their correlation); and from the event
+logs the first separation time of every member and every embolus size.
+
+Bootstrap (Efron & Tibshirani 1993): the percentile interval of the statistic over
+``resamples`` resamplings with replacement, from a fixed generator seed so that the same
+runs give the same interval. With fewer than 2 members there is no interval (None).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+OBSERVABLES = (
+    "height",
+    "robust_height",
+    "thickness",
+    "footprint",
+    "thrombus",
+    "adhered",
+    "activated",
+    "linked",
+    "embolised",
+    "largest_embolus",
+    "instant_height",
+)
+LEVEL = 0.95
+RESAMPLES = 2000
+
+
+class Member:
+    """One run directory: its outputs (t and observables), events and parameters."""
+
+    def __init__(self, directory):
+        self.dir = Path(directory)
+        self.rows = json.loads((self.dir / "observables.json").read_text())
+        stored = self.dir / "events.json"
+        self.events = json.loads(stored.read_text())["events"] if stored.exists() else None
+        scene = tomllib.loads((self.dir / "scene.toml").read_text())
+        self.params, self.geometry = scene["params"], scene["geometry"]
+        self.seed = scene.get("platelets", {}).get("seed")
+        self.nu = scene.get("fluid", {}).get("nu", 1e-6)
+
+    @property
+    def re(self) -> float:
+        """U W / nu of the mean inlet velocity, to 6 significant digits."""
+        u = self.params["inlet_velocity"] * self.geometry["width"] / self.nu
+        return float(f"{u:.6g}")
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.array([r["t"] for r in self.rows])
+
+    def series(self, name: str) -> np.ndarray:
+        return np.array([r.get(name, np.nan) for r in self.rows], float)
+
+    def first_separation(self) -> float | None:
+        """The time of the first embolisation in the event log (None: none, or no log)."""
+        times = [e["t"] for e in self.events or [] if e["kind"] == "embolisation"]
+        return min(times) if times else None
+
+    def emboli(self) -> list[int]:
+        return [e["count"] for e in self.events or [] if e["kind"] == "embolisation"]
+
+
+def interval(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> dict:
+    """Mean of ``values`` (NaN dropped) and the percentile bootstrap interval of the mean."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    out = {"n": len(v), "mean": float(v.mean()) if len(v) else None, "lo": None, "hi": None}
+    if len(v) >= 2:
+        rng = np.random.default_rng(seed)
+        means = v[rng.integers(0, len(v), (resamples, len(v)))].mean(1)
+        out["lo"], out["hi"] = (float(q) for q in np.quantile(means, _tails(level)))
+    return out
+
+
+def difference(a, b, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> dict:
+    """mean(b) - mean(a) of two independent ensembles, with the percentile interval from
+    resampling each with replacement; ``sign`` is -1 or +1 where the interval excludes 0
+    (the ensembles resolve the order), else 0."""
+    a, b = (np.asarray([x for x in v if x is not None and math.isfinite(x)], float) for v in (a, b))
+    out = {"diff": None, "lo": None, "hi": None, "sign": 0}
+    if len(a) < 2 or len(b) < 2:
+        return out
+    rng = np.random.default_rng(seed)
+    draws = [v[rng.integers(0, len(v), (resamples, len(v)))].mean(1) for v in (a, b)]
+    lo, hi = np.quantile(draws[1] - draws[0], _tails(level))
+    out.update(diff=float(b.mean() - a.mean()), lo=float(lo), hi=float(hi))
+    out["sign"] = -1 if hi < 0 else (1 if lo > 0 else 0)
+    return out
+
+
+def window_interval(
+    series: np.ndarray,
+    block: int,
+    level: float = LEVEL,
+    resamples: int = RESAMPLES,
+    seed: int = 0,
+) -> dict:
+    """Mean over members and times of ``series`` (members x outputs of one window), with a
+    moving-block bootstrap interval: members resampled, and in each a series of the same
+    length made of random blocks of ``block`` consecutive outputs."""
+    s = np.asarray(series, float)
+    m, n = s.shape
+    out = {"n": m, "outputs": n, "mean": float(s.mean()), "lo": None, "hi": None}
+    block = max(1, min(block, n))
+    if m * n < 2:
+        return out
+    rng = np.random.default_rng(seed)
+    starts = np.arange(n - block + 1)
+    k = math.ceil(n / block)
+    picks = rng.integers(0, m, (resamples, m))
+    firsts = rng.choice(starts, (resamples, m, k))
+    idx = (firsts[..., None] + np.arange(block)).reshape(resamples, m, -1)[..., :n]
+    means = s[picks[..., None], idx].mean((1, 2))
+    out["lo"], out["hi"] = (float(q) for q in np.quantile(means, _tails(level)))
+    return out
+
+
+def _tails(level: float) -> tuple[float, float]:
+    return (1 - level) / 2, 1 - (1 - level) / 2
+
+
+def summary(
+    dirs: Sequence,
+    key: Callable[[Member], float] = lambda m: m.re,
+    windows: Sequence[tuple[float, float]] = (),
+    block: int = 4,
+) -> dict:
+    """Statistics of the runs in ``dirs``, grouped by ``key`` (default the Reynolds number).
+
+    Per group: the members (directory, seed), the output times common to all, and for each
+    observable the member values and mean / lo / hi at every time; the window means of
+    ``windows`` ((t0, t1) pairs, s); the first separation time of each member (None if it
+    had none; the interval is over those that had one) and every embolus size.
+    """
+    members = [Member(d) for d in dirs]
+    groups: dict[float, list[Member]] = {}
+    for m in members:
+        groups.setdefault(key(m), []).append(m)
+    return {
+        "level": LEVEL,
+        "groups": [_group(k, g, windows, block) for k, g in sorted(groups.items())],
+    }
+
+
+def _group(label, members: list[Member], windows, block: int) -> dict:
+    n = min(len(m.rows) for m in members)
+    t = members[0].t[:n]
+    out = {
+        "key": label,
+        "members": [{"dir": str(m.dir), "seed": m.seed} for m in members],
+        "t": t.tolist(),
+        "observables": {},
+        "windows": [],
+    }
+    for name in OBSERVABLES:
+        values = np.stack([m.series(name)[:n] for m in members])
+        if np.all(np.isnan(values)):
+            continue
+        stats = [interval(values[:, j]) for j in range(n)]
+        out["observables"][name] = {
+            "members": values.tolist(),
+            **{k: [s[k] for s in stats] for k in ("mean", "lo", "hi")},
+        }
+    for t0, t1 in windows:
+        inside = (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+        if not inside.any():  # the runs have not reached the window
+            continue
+        row = {"t0": t0, "t1": t1}
+        for name, obs in out["observables"].items():
+            row[name] = window_interval(np.asarray(obs["members"])[:, inside], block)
+        out["windows"].append(row)
+    if all(m.events is not None for m in members):
+        firsts = [m.first_separation() for m in members]
+        out["first_separation"] = {"members": firsts, **interval(firsts)}
+        out["separated"] = sum(f is not None for f in firsts)
+        out["emboli"] = [size for m in members for size in m.emboli()]
+    return out
+
+
+def figure(stats: dict, path, names=("robust_height", "thickness", "thrombus")) -> Path:
+    """Mean and 95 % band against time per group for ``names``, and the distributions of
+    first separation times and embolus sizes."""
+    from sphjax.plot import plt
+
+    panels = len(names) + 2
+    fig, axes = plt.subplots(1, panels, figsize=(3.6 * panels, 3.4))
+    scale = {"height": 1e6, "robust_height": 1e6, "thickness": 1e6, "footprint": 1e6}
+    for g in stats["groups"]:
+        t = np.asarray(g["t"])
+        label = f"{g['key']:g} (n = {len(g['members'])})"
+        for ax, name in zip(axes, names, strict=False):
+            obs, f = g["observables"][name], scale.get(name, 1.0)
+            mean = np.asarray(obs["mean"], float) * f
+            lo = np.asarray([np.nan if v is None else v for v in obs["lo"]], float) * f
+            hi = np.asarray([np.nan if v is None else v for v in obs["hi"]], float) * f
+            (line,) = ax.plot(t, mean, label=label)
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.25, lw=0)
+        firsts = [v for v in g.get("first_separation", {}).get("members", []) if v is not None]
+        axes[-2].hist(firsts, bins=np.linspace(0.0, t[-1], 21), alpha=0.5, label=label)
+        axes[-1].hist(g.get("emboli", []), bins=np.arange(0.5, 40.5), alpha=0.5, label=label)
+    units = {n: " (µm)" for n in scale}
+    for ax, name in zip(axes, names, strict=False):
+        ax.set(xlabel="t (s)", title=f"{name}{units.get(name, '')}, mean and 95 % CI")
+    axes[-2].set(xlabel="first separation (s)", title="first separation per member")
+    axes[-1].set(xlabel="platelets", title="embolus sizes")
+    axes[0].legend(fontsize=7, title="Re")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,53 @@
+"""Every bad input of ``experiments/red_team.py`` is refused before anything runs.
+
+The table is the experiment's (one list of cases); here each case runs in this process:
+the command line through ``cli.main``, the Python snippets against the same small
+vessel. A case passes when the exit code is the expected one, the last line of the
+message names the field, and every foreign file in its directory survives. The cases
+that simulate before they are stopped (``runs``) are left to the experiment and to
+tests/test_safety.py.
+"""
+
+import importlib.util
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from sphjax import cli
+
+SPEC = importlib.util.spec_from_file_location(
+    "red_team", Path(__file__).parent.parent / "experiments" / "red_team.py"
+)
+red_team = importlib.util.module_from_spec(SPEC)
+sys.modules["red_team"] = red_team
+SPEC.loader.exec_module(red_team)
+
+CASES = [c for c in red_team.CASES if not c.runs]
+
+
+def _run(case, where: dict) -> int:
+    if case.python:
+        code = textwrap.dedent(red_team.API).format(code=case.python)
+        try:
+            exec(compile(code, case.name, "exec"), {"__name__": "case"})
+        except SystemExit as stop:
+            return stop.code
+        return 0
+    try:
+        return cli.main([a.format(**where) for a in case.argv])
+    except SystemExit as stop:  # argparse's refusal
+        return stop.code
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_bad_input_is_refused_with_the_field_named(case, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    where = red_team.prepare(tmp_path, case)
+    before = red_team.files(tmp_path)
+    rc = _run(case, where)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == case.rc, lines
+    assert lines and case.words in lines[-1], lines
+    assert before <= red_team.files(tmp_path)

@@ -1,0 +1,78 @@
+"""Ensemble statistics on hand-built run directories with known answers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sphjax import config, ensemble, scenes
+
+
+def _member(root, name, re, seed, heights, separations=()):
+    d = root / name
+    d.mkdir()
+    scene = scenes.vessel(re=re, dx=2e-6, dt=None, seed=seed)
+    config.save(d / "scene.toml", scene)
+    rows = [
+        {"t": 0.01 * k, "step": k, "height": h, "thrombus": 10 * k} for k, h in enumerate(heights)
+    ]
+    (d / "observables.json").write_text(json.dumps(rows))
+    events = [
+        {"kind": "embolisation", "t": t, "count": 3, "step": 1, "x": 0, "y": 0} for t in separations
+    ]
+    (d / "events.json").write_text(json.dumps({"events": events, "rows": []}))
+    return d
+
+
+def test_groups_means_and_intervals(tmp_path):
+    dirs = [
+        _member(tmp_path, "a", 0.01, 0, [0.0, 1.0, 2.0], [0.02]),
+        _member(tmp_path, "b", 0.01, 1, [0.0, 3.0, 4.0]),
+        _member(tmp_path, "c", 0.03, 0, [0.0, 5.0, 5.0], [0.015, 0.02]),
+    ]
+    stats = ensemble.summary(dirs, windows=[(0.01, 0.02)], block=1)
+    low, high = stats["groups"]
+    assert low["key"] == 0.01 and high["key"] == 0.03
+    h = low["observables"]["height"]
+    assert h["mean"] == [0.0, 2.0, 3.0]
+    assert h["lo"][1] >= 1.0 and h["hi"][1] <= 3.0 and h["lo"][1] < 2.0 < h["hi"][1]
+    assert h["lo"][0] == h["hi"][0] == 0.0  # identical members: no spread
+    assert high["observables"]["height"]["lo"] == [None] * 3  # one member: no interval
+    assert low["first_separation"]["members"] == [0.02, None] and low["separated"] == 1
+    assert high["first_separation"]["mean"] == 0.015 and high["emboli"] == [3, 3]
+    window = low["windows"][0]["height"]
+    assert window["mean"] == pytest.approx(2.5) and window["outputs"] == 2
+    assert 1.0 <= window["lo"] < 2.5 < window["hi"] <= 4.0
+
+
+def test_interval_covers_the_mean_at_the_stated_rate():
+    # the percentile bootstrap of the mean of 20 normal samples: its 95 % interval holds
+    # the true mean in ~93-95 % of repetitions (the bootstrap is slightly narrow at n = 20;
+    # 400 repetitions give a binomial sd of 1.1 %), so 0.89-0.99 allows 4 sd either side
+    rng = np.random.default_rng(1)
+    hits = 0
+    for k in range(400):
+        s = ensemble.interval(rng.normal(0.0, 1.0, 20), resamples=500, seed=k)
+        hits += s["lo"] <= 0.0 <= s["hi"]
+    assert 0.89 <= hits / 400 <= 0.99
+
+
+def test_block_bootstrap_widens_for_correlated_outputs():
+    # a random walk is strongly correlated in time: blocks of consecutive outputs keep that,
+    # so the interval of its window mean is wider than with blocks of one output
+    rng = np.random.default_rng(2)
+    walks = np.cumsum(rng.normal(size=(6, 200)), axis=1)
+    narrow = ensemble.window_interval(walks, block=1)
+    wide = ensemble.window_interval(walks, block=40)
+    assert narrow["mean"] == wide["mean"]
+    assert (wide["hi"] - wide["lo"]) > (narrow["hi"] - narrow["lo"])
+
+
+def test_difference_resolves_a_clear_order_and_not_noise():
+    rng = np.random.default_rng(3)
+    low, high = rng.normal(10.0, 1.0, 12), rng.normal(7.0, 1.0, 12)
+    d = ensemble.difference(low, high)
+    assert d["sign"] == -1 and d["lo"] < d["diff"] < d["hi"] < 0
+    same = ensemble.difference(rng.normal(5.0, 1.0, 12), rng.normal(5.0, 1.0, 12))
+    assert same["sign"] == 0 and same["lo"] < 0 < same["hi"]
+    assert ensemble.difference([1.0], [2.0, 3.0])["sign"] == 0  # one member decides nothing
