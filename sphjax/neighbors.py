@@ -64,10 +64,10 @@ def wrap(dr: Array, period: Array, periodic: tuple[bool, ...]) -> Array:
 
 
 def padded_box(extent, periodic, cutoff: float) -> np.ndarray:
-    """The jax-md box: the periodic extent, or the extent plus room for a non-periodic axis."""
+    """The jax-md box: the periodic extent, or the extent plus room for a non-periodic axis
+    (at least 3.2 list radii, three cells)."""
     extent = np.asarray(extent, dtype=float)
-    pad = np.where(periodic, 0.0, 3.0 * cutoff)
-    return np.maximum(extent + pad, 3.2 * cutoff * np.ones_like(extent))
+    return np.where(periodic, extent, np.maximum(extent + 3.0 * cutoff, 3.2 * cutoff))
 
 
 class PairListFns(NamedTuple):
@@ -80,9 +80,10 @@ class PairListFns(NamedTuple):
     update: Callable[..., Pairs]
 
 
-def _cell_list(box, cutoff: float, skin: float, capacity_multiplier: float, exclude):
-    """jax-md's dense cell-list neighbour list in the padded box (imported here: jax-md
-    takes seconds to import and the compiled finder does not need it)."""
+def _cell_list(box, cutoff, skin, capacity_multiplier, exclude, all_pairs: bool = False):
+    """jax-md's dense neighbour list in the padded box, by cells or (``all_pairs``) testing
+    every pair (imported here: jax-md takes seconds to import and the compiled finder does
+    not need it)."""
     from jax_md import partition, space
 
     displacement, _ = space.periodic(jnp.asarray(box))
@@ -101,6 +102,7 @@ def _cell_list(box, cutoff: float, skin: float, capacity_multiplier: float, excl
         cutoff,
         dr_threshold=skin,
         capacity_multiplier=capacity_multiplier,
+        disable_cell_list=all_pairs,
         custom_mask_function=mask_fn,
         format=partition.Dense,
     )
@@ -131,18 +133,26 @@ def pair_list(
     jax-md's (the same pairs; ``nbrs`` is then None and ``capacity_multiplier`` unused): on
     a CPU jax-md's rebuild of the vessel's list at dx = 1 um took ~30 ms, some fifteen
     steps, for its 9 x 37 candidates per particle.
+
+    A periodic box shorter than three list radii, where jax-md's cell list misses pairs, is
+    searched without cells (every pair tested, N^2: the small validation strips), so that a
+    scene lists the same pairs on either path. Either finder needs the box at least two
+    list radii long (one periodic image per pair).
     """
-    short = np.asarray(periodic) & (np.asarray(extent, dtype=float) < 3.0 * (cutoff + skin))
-    if not compiled and np.any(short):
+    radius = cutoff + skin
+    box_extent = np.asarray(extent, dtype=float)
+    if np.any(np.asarray(periodic) & (box_extent < 2.0 * radius)):
         raise ValueError(
-            f"a periodic box of {np.asarray(extent)[short]} m is shorter than three pair-list "
-            f"radii (cutoff + skin = {cutoff + skin:.3g} m), where jax-md's cell list misses "
-            "pairs: use more particles across it, a smaller h_ratio, or the compiled finder "
-            "(pair_backend='native')"
+            f"a periodic box of {box_extent} m is shorter than two pair-list radii "
+            f"(cutoff + skin = {radius:.3g} m): a pair would meet more than one image; use "
+            "more particles across it or a smaller h_ratio"
         )
+    short = bool(np.any(np.asarray(periodic) & (box_extent < 3.0 * radius)))
     box = padded_box(extent, periodic, cutoff + skin)
     period = jnp.asarray(np.where(periodic, extent, box))
-    neighbor_fn = None if compiled else _cell_list(box, cutoff, skin, capacity_multiplier, exclude)
+    neighbor_fn = (
+        None if compiled else _cell_list(box, cutoff, skin, capacity_multiplier, exclude, short)
+    )
 
     def listed(idx: Array, role: Array | None):
         """Masks of the (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""

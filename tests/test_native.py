@@ -232,19 +232,28 @@ def test_native_finder_lists_the_pairs_jax_md_lists(name):
 
 def test_native_finder_holds_in_a_periodic_box_of_two_cells():
     """Below three list radii across a periodic box jax-md's cell list misses pairs (the XLA
-    path refuses such a box); the compiled finder lists exactly the brute-force set."""
+    path then tests every pair); the compiled finder lists exactly the brute-force set."""
     scene = scenes.taylor_green(12, kernel="wendland", h_ratio=2.0)
-    with pytest.raises(ValueError, match="three pair-list"):
-        build(backend(scene, "xla"))
-    sim = build(backend(scene, "native"))
-    x, extent = np.asarray(sim.layout.x), sim.layout.extent
-    x = (x + 0.2 * scene.numerics.dx * np.sin(1e6 * x[:, ::-1])) % extent
-    pairs = sim.parts.pair_fns.allocate(jnp.asarray(x))
-    dr = x[:, None] - x[None]
-    dr -= extent * np.round(dr / extent)
-    radius = scene.cutoff + scene.numerics.skin * scene.numerics.dx
-    i, j = np.nonzero(np.triu(np.sum(dr**2, -1) < radius**2, 1))
-    assert pair_set(pairs.i, pairs.j, len(x)) == set(zip(i.tolist(), j.tolist(), strict=True))
+    for b in ("native", "xla"):
+        sim = build(backend(scene, b))
+        x, extent = np.asarray(sim.layout.x), sim.layout.extent
+        x = (x + 0.2 * scene.numerics.dx * np.sin(1e6 * x[:, ::-1])) % extent
+        pairs = sim.parts.pair_fns.allocate(jnp.asarray(x))
+        dr = x[:, None] - x[None]
+        dr -= extent * np.round(dr / extent)
+        radius = scene.cutoff + scene.numerics.skin * scene.numerics.dx
+        i, j = np.nonzero(np.triu(np.sum(dr**2, -1) < radius**2, 1))
+        expected = set(zip(i.tolist(), j.tolist(), strict=True))
+        assert pair_set(pairs.i, pairs.j, len(x)) == expected, b
+
+
+def test_a_channel_scene_is_the_same_on_either_backend():
+    # the strip's length used to depend on whether a C++ compiler was found (7 spacings
+    # or 11), so a scene file written on one machine failed to build on another
+    for make in (scenes.poiseuille, scenes.couette):
+        native_scene, xla_scene = (make(20, pair_backend=b) for b in ("native", "xla"))
+        assert native_scene.geometry == xla_scene.geometry
+        build(xla_scene)  # lists its pairs without cells
 
 
 def test_forward_mode_through_native_steps_is_the_xla_derivative():

@@ -10,23 +10,20 @@ from __future__ import annotations
 import math
 
 from sphjax import kernels
-from sphjax.integrate import compiled_backend
 from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene
 from sphjax.state import Params
 
 
 def _channel_length(num: Numerics) -> float:
-    """The periodic length (m): the shortest strip whose pairs the pair finder lists exactly.
+    """The periodic length (m): the shortest strip whose pairs both pair finders list exactly.
 
     The flow is uniform along x, so the length changes nothing but the cost (the error at
     t = 0.1125 s is the same to five digits at 7 and 11 spacings, 10-14 across). Twice the
-    list radius (cutoff + skin) keeps each pair at one periodic image, which is all the
-    compiled finder needs; jax-md's cell list needs three cells of that radius.
+    list radius (cutoff + skin) keeps each pair at one periodic image (``neighbors``); the
+    scene is the same whichever backend runs it.
     """
     radius = kernels.get(num.kernel).support * num.h_ratio + num.skin  # in spacings
-    if compiled_backend(num, 2):
-        return math.ceil(2.0 * radius) * num.dx
-    return max(math.ceil(3.2 * radius) + 1, 8) * num.dx
+    return math.ceil(2.0 * radius) * num.dx
 
 
 def poiseuille(
