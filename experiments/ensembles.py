@@ -27,6 +27,7 @@ from reproduce_paper import RES, RESULTS, Run
 
 from sphjax import ensemble
 from sphjax.simulation import NonFiniteError, StarvedError
+from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
 TIMES = (0.2, 0.6)
@@ -124,6 +125,27 @@ def claims(stats: dict, reached: float) -> dict:
     return out
 
 
+def density(dirs: list[Path]) -> dict:
+    """The largest |rho / rho0 - 1| over every snapshot after t = 0, of plasma and of
+    platelet particles apart (a platelet in the thrombus is pressed by its springs), per Re."""
+    from sphjax import config, io
+
+    out: dict = {}
+    for d in dirs:
+        scene = config.load(d / "scene.toml")
+        re = float(f"{scene.params.inlet_velocity * scene.geometry.width / scene.fluid.nu:.6g}")
+        worst = out.setdefault(re, {"plasma": 0.0, "platelets": 0.0, "snapshots": 0})
+        for path in io.snapshot_files(d)[1:]:
+            s = io.read_state(path)
+            fluid, plate = np.asarray(s.kind) == FLUID, np.asarray(s.platelet)
+            dev = np.abs(np.asarray(s.rho) / scene.fluid.rho0 - 1.0)
+            for name, mask in (("plasma", fluid & ~plate), ("platelets", fluid & plate)):
+                if mask.any():
+                    worst[name] = max(worst[name], float(dev[mask].max()))
+            worst["snapshots"] += 1
+    return out
+
+
 def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
@@ -136,6 +158,7 @@ def cmd_report(args) -> None:
         "seeds_per_re": {g["key"]: len(g["members"]) for g in stats["groups"]},
         "t_reached_s": reached,
         "claims": claims(stats, reached),
+        "max_density_deviation": density(dirs),
         "statistics": stats,
     }
     path = RESULTS / "reproduce_paper.json"

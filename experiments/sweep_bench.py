@@ -8,6 +8,8 @@ excluded (both are warmed up first), best of ``--repeat``. Memory per member: XL
 assignment of the compiled batched chunk (arguments + temporaries), and the carry itself.
 
     PYTHONPATH=. python experiments/sweep_bench.py --steps 200 --out results/sweep_bench.json
+    PYTHONPATH=. python experiments/sweep_bench.py --axis seed --sizes 1 8 \
+        --out results/sweep_bench_seeds.json       # an ensemble of 8 seeds against 8 runs
 """
 
 from __future__ import annotations
@@ -39,13 +41,15 @@ def timed(fn, repeat: int) -> float:
     return best
 
 
-def bench(bat, b: int, steps: int, repeat: int) -> dict:
-    """B members at Re in [0.01, 0.03] on the scene built for Re = 0.03 (shared dt, c0)."""
-    re = list(np.linspace(0.01, 0.03, b)) if b > 1 else [0.03]
+def bench(bat, b: int, steps: int, repeat: int, axis: str = "re") -> dict:
+    """B members on the scene built for Re = 0.03 (shared dt, c0): at Re in [0.01, 0.03]
+    (``axis`` "re"), or at Re 0.03 with seeds 0..B-1 (``axis`` "seed": an ensemble)."""
+    seeds = list(range(b)) if axis == "seed" else None
+    re = [0.03] * b if seeds or b == 1 else list(np.linspace(0.01, 0.03, b))
     sim, scene = bat.sim, bat.sim.scene
     width, nu = scene.geometry.width, scene.fluid.nu
     params_b = stack([scene.params._replace(inlet_velocity=r * nu / width) for r in re])
-    carry_b = bat.init(params_b)
+    carry_b = bat.init(params_b, seeds)
     advance_b = bat._advance()
     jax.block_until_ready(bat.advance(carry_b, params_b, 1))  # compile
     t_batch = timed(lambda: bat.advance(carry_b, params_b, steps), repeat)
@@ -63,7 +67,9 @@ def bench(bat, b: int, steps: int, repeat: int) -> dict:
     mem = advance_b.lower(carry_b, params_b, steps).compile().memory_analysis()
     row = {
         "B": b,
+        "axis": axis,
         "re": [float(r) for r in re],
+        "seeds": seeds,
         "particles": sim.n_particles,
         "steps": steps,
         "batched_s": t_batch,
@@ -92,12 +98,13 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 3, 8])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--axis", choices=["re", "seed"], default="re", help="what members differ in")
     ap.add_argument("--out", default="results/sweep_bench.json")
     args = ap.parse_args(argv)
     load = os.getloadavg()
     scene, _ = re_sweep([0.03], dx=2e-6, dt=None)
     bat = batched(scene, devices=jax.devices()[:1])  # one program per B, one compiled alone step
-    rows = [bench(bat, b, args.steps, args.repeat) for b in args.sizes]
+    rows = [bench(bat, b, args.steps, args.repeat, args.axis) for b in args.sizes]
     sizes = np.array([r["B"] for r in rows])
     args_b = np.array([r["xla_argument_bytes"] for r in rows])
     temp_b = np.array([r["xla_temp_bytes"] for r in rows])

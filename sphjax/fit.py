@@ -360,20 +360,24 @@ def fit(
     rel_improvement: float = 1e-3,
     progress: bool = True,
     record: Path | str | None = None,
+    optimizer: optax.GradientTransformation | None = None,
 ) -> FitResult:
-    """Adam in u = log(theta / theta_start) with a cosine-decayed step size (lr to
-    lr * decay over ``iterations``), u kept within +-log(span).
+    """Gradient descent in u = log(theta / theta_start), u kept within +-log(span):
+    ``optimizer`` (any optax transformation of the vector u), by default Adam with a
+    cosine-decayed step size (lr to lr * decay over ``iterations``).
 
-    Stops when L < ``loss_tol`` (squared spacings), when the loss has not improved by a
-    relative ``rel_improvement`` for ``patience`` iterations, or after ``iterations``.
-    Every iteration (loss, parameters, gradient norm in u, heights, wall time) is
-    appended to ``record`` (JSON) as it finishes.
+    ``objective`` is anything with ``targets`` (``start``, ``span``) and
+    ``value_and_grad(values) -> (L, dL/dtheta, heights)`` (``Objective``). Stops when
+    L < ``loss_tol`` (squared spacings), when the loss has not improved by a relative
+    ``rel_improvement`` for ``patience`` iterations, or after ``iterations``. Every
+    iteration (loss, parameters, gradient norm in u, heights, wall time) is appended to
+    ``record`` (JSON) as it finishes.
     """
     start = dict(objective.targets.start)
     names = list(start)
     bound = math.log(objective.targets.span)
     schedule = optax.cosine_decay_schedule(lr, iterations, alpha=decay)
-    opt = optax.adam(schedule)
+    opt = optax.adam(schedule) if optimizer is None else optimizer
     u = jnp.zeros(len(names))
     state = opt.init(u)
     history, best, best_loss, since = [], dict(start), math.inf, 0

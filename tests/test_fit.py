@@ -143,3 +143,43 @@ def test_a_non_finite_parameter_gives_a_nan_loss(small):
     assert math.isnan(float(value)) and not bool(aux.finite)
     value, aux = probe(p)
     assert math.isfinite(float(value)) and bool(aux.finite)
+
+
+class _Bowl:
+    """A stand-in objective, L = log(K_ad / 6e9)^2, and its gradient in K_ad."""
+
+    targets = fit.Targets((fit.Series(0.01, (1e-3,), (1e-6,)),), {"K_ad": 9e9}, {}, None, 2.0)
+
+    def value_and_grad(self, values):
+        u = math.log(values["K_ad"] / 6e9)
+        return u**2, {"K_ad": 2 * u / values["K_ad"]}, [[0.0]]
+
+
+def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
+    import optax
+
+    # Adam moves u = log(K / K_start) by about its step size each iteration, so it ends
+    # within the last step, lr x decay = 0.005, of the minimum; plain gradient descent on
+    # this bowl converges geometrically, to the loss tolerance 1e-10 (|u| < 1e-5)
+    for optimizer, tol in ((None, 0.05 * 0.1), (optax.sgd(0.3), 1e-5)):
+        result = fit.fit(
+            _Bowl(),
+            iterations=200,
+            progress=False,
+            optimizer=optimizer,
+            record=tmp_path / "h.json",
+            loss_tol=1e-10,
+        )
+        assert abs(math.log(result.best["K_ad"] / 6e9)) <= tol, optimizer
+        assert (
+            json.loads((tmp_path / "h.json").read_text())[-1]["loss"] == result.history[-1]["loss"]
+        )
+    # a target outside the span: the fit stops at its edge, 9e9 / 2
+    far = _Bowl()
+    far.value_and_grad = lambda v: (
+        math.log(v["K_ad"] / 1e9) ** 2,
+        {"K_ad": 2 * math.log(v["K_ad"] / 1e9) / v["K_ad"]},
+        [[0]],
+    )
+    edge = fit.fit(far, iterations=300, progress=False, optimizer=optax.sgd(0.3))
+    assert edge.best["K_ad"] == pytest.approx(4.5e9, rel=1e-9)
