@@ -39,10 +39,20 @@ RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def scene_for(
-    re: float, dx: float, dt: float | None, reserve_columns: int = 3, diffusion: float = 0.0
+    re: float,
+    dx: float,
+    dt: float | None,
+    reserve_columns: int = 3,
+    diffusion: float = 0.0,
+    tau_act: float = 0.0,
 ):
     return scenes.vessel(
-        re=re, dx=dx, dt=dt, reserve_columns=reserve_columns, density_diffusion=diffusion
+        re=re,
+        dx=dx,
+        dt=dt,
+        reserve_columns=reserve_columns,
+        density_diffusion=diffusion,
+        tau_act=tau_act,
     )
 
 
@@ -65,9 +75,8 @@ class Run:
         self.check_setup(state is not None, setup)
         self.sim = build(self.scene) if sim is None else sim
         self.params = self.sim.params()
-        if state is None:
-            state = self.sim.initial_state(self.params, seed)
-        self.carry = self.sim.init(self.params, state)
+        start = self.sim.initial_state(self.params, seed) if state is None else state
+        self.carry = self.sim.init(self.params, start)
         series = self.out / "observables.json"
         self.rows = json.loads(series.read_text()) if state is not None and series.exists() else []
         self.rows = [r for r in self.rows if r["step"] <= int(self.carry.state.step)]

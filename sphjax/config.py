@@ -49,6 +49,7 @@ UNITS = {
     "d_ag": "m",
     "r0": "m",
     "smoothing": "m",
+    "tau_act": "s",
     "t_end": "s",
     "every": "s",
     "h": "m",

@@ -178,8 +178,9 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         if pfns is None:
             return fluid_pass(state, pairs, params)
         with jax.named_scope("platelet_pass"):
-            a_pl, activation = pfns.forces(state, ppairs, params)
-        return fluid_pass(state, pairs, params, a_pl, activation)
+            a_pl, triggered = pfns.forces(state, ppairs, params)
+            activation, contact = platelets.delay(state, triggered, params)
+        return fluid_pass(state, pairs, params, a_pl, activation)._replace(contact=contact)
 
     def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None):
         """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added."""
@@ -239,8 +240,15 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
                 fl.rho0,
                 supply(state),
             )
+        contact = jnp.where(rc.kind != state.kind, jnp.inf, state.contact)  # left: reset
         state = state._replace(
-            x=rc.x, v=rc.v, rho=rc.rho, kind=rc.kind, activation=rc.activation, platelet=rc.platelet
+            x=rc.x,
+            v=rc.v,
+            rho=rc.rho,
+            kind=rc.kind,
+            activation=rc.activation,
+            platelet=rc.platelet,
+            contact=contact,
         )
         return state, starved | rc.starved
 

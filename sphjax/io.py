@@ -66,15 +66,23 @@ SPEED_ONLY = ("pair_block", "pair_backend")
 
 
 def same_scene(stored: Path, scene) -> bool:
-    """Whether the scene.json at ``stored`` describes ``scene``, ignoring ``SPEED_ONLY``."""
+    """Whether the scene.json at ``stored`` describes ``scene``, ignoring ``SPEED_ONLY`` and
+    the guards (``scene.GUARDS``: they stop a run but change none of its values). A key
+    the stored scene lacks (written before that option existed) takes its default."""
+    from sphjax.config import from_dict
+    from sphjax.scene import GUARDS
 
     def physics(text: str) -> dict:
         d = json.loads(text)
-        for key in SPEED_ONLY:
+        for key in SPEED_ONLY + GUARDS:
             d.get("numerics", {}).pop(key, None)
         return d
 
-    return physics(stored.read_text()) == physics(scene_json(scene))
+    try:
+        old = scene_json(from_dict(json.loads(stored.read_text())))
+    except SceneError:
+        return False
+    return physics(old) == physics(scene_json(scene))
 
 
 def _write_state(group: h5py.Group, state: State, pressure=None, capacities=None) -> None:
@@ -321,6 +329,8 @@ def read_state(path, group: str = "/") -> State:
         # and before the links were tracked: none is linked
         values.setdefault("hops", jnp.full(values["kind"].shape, LINK_CAP, jnp.int32))
         values.setdefault("linked_since", jnp.full_like(values["rho"], jnp.inf))
+        # and before the activation delay: none has been triggered
+        values.setdefault("contact", jnp.full_like(values["rho"], jnp.inf))
         values["t"] = jnp.asarray(g.attrs["t"])
         values["step"] = jnp.asarray(g.attrs["step"], jnp.int32)
         values["seed"] = jnp.asarray(g.attrs.get("seed", 0), jnp.uint32)

@@ -27,6 +27,14 @@ The rules:
 sigmoid((d - |r|) / w), and activation becomes continuous: a_i <- max(a_i, s_ad(r_is),
 max_j a_j s_ag(r_ij)); with w = 0 this is exactly the hard rule above.
 
+Activation delay (``Params.tau_act`` > 0; Pivkin, Richardson & Karniadakis 2006, who
+found a maximum of growth against flow only with one): a platelet is triggered when the
+rules above would activate it, and only ``tau_act`` after its first trigger
+(``State.contact``) does it become activated: until then it is not pulled to the injured
+surface (``"surface"`` adhesion) and does not bond or activate others. A platelet that
+leaves the vessel is reset. With ``tau_act`` = 0 (the default) the rules are the
+paper's, to the bit; the delay is a hard rule also where ``smoothing`` > 0.
+
 Links. Each platelet carries ``State.hops``, the number of bonds on the shortest chain that
 links it to the injury (0: adhered, an activated platelet within d_ad; a bond: two
 activated platelets within d_ag), relaxed once per step from its partners' values
@@ -102,6 +110,17 @@ def within(r: Array, d: Array, width: Array) -> Array:
     """Indicator of r <= d: hard for width 0, a logistic step of that width otherwise."""
     soft = jax.nn.sigmoid((d - r) / jnp.where(width > 0, width, 1.0))
     return jnp.where(width > 0, soft, (r <= d).astype(r.dtype))
+
+
+def delay(state: State, triggered: Array, params: Params) -> tuple[Array, Array]:
+    """(activation, contact) of the next state under the activation delay: ``triggered``
+    is what the rules would make the activation now; a platelet's first trigger
+    (``triggered`` >= ACTIVE) starts its clock, and the activation follows ``triggered``
+    only ``tau_act`` after it (at once when ``tau_act`` = 0)."""
+    first = (triggered >= ACTIVE) & jnp.isinf(state.contact)
+    contact = jnp.where(first, state.t, state.contact)
+    ready = (params.tau_act <= 0) | (state.t - contact >= params.tau_act)
+    return jnp.where(ready, triggered, state.activation), contact
 
 
 def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
@@ -180,7 +199,8 @@ def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
         acc, act = run(*args)
         if surface and span is not None:
             a_ad, s_ad = surface_springs(state, params)
-            acc, act = acc + a_ad, jnp.maximum(act, s_ad)
+            held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed
+            acc, act = acc + held[:, None] * a_ad, jnp.maximum(act, s_ad)
         return acc, act
 
     def link(state: State, pairs: PlateletPairs, params: Params) -> State:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import numbers
@@ -14,7 +13,7 @@ import numpy as np
 
 from sphjax import config, events, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
-from sphjax.scene import GUARDS, Scene, SceneError
+from sphjax.scene import Scene, SceneError
 from sphjax.simulation import NonFiniteError, Simulation, build
 from sphjax.state import Params
 
@@ -168,7 +167,7 @@ def _restart_state(out: Path, scene: Scene):
         return None, None
     io.remove_partial(out)
     stored = out / "scene.json"
-    if stored.exists() and not io.same_scene(stored, _with_guards_of(stored, scene)):
+    if stored.exists() and not io.same_scene(stored, scene):
         raise SceneError(
             f"{out} holds a run of a different scene: restart with the same scene, or write "
             f"to another output directory"
@@ -178,16 +177,6 @@ def _restart_state(out: Path, scene: Scene):
         return None, None
     path = out / "snapshots" / f"{int(state.step):09d}.h5"
     return state, io.read_capacities(path) if path.exists() else None
-
-
-def _with_guards_of(stored: Path, scene: Scene) -> Scene:
-    """``scene`` with the guards (``scene.GUARDS``) of the run stored at ``stored``: a run may
-    continue under other limits, which stop a run but change none of its values."""
-    numerics = json.loads(stored.read_text()).get("numerics", {})
-    kept = {k: numerics[k] for k in GUARDS if k in numerics}
-    if not kept:
-        return scene
-    return scene.replace(numerics=dataclasses.replace(scene.numerics, **kept))
 
 
 def progress_bar(total: int, initial: int, enabled: bool, name: str):

@@ -513,7 +513,7 @@ def _param_values(p, where: str) -> None:
             raise SceneError(f"{where}.{name} must be >= 0, got {values[0]!r}")
 
 
-NON_NEGATIVE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing")
+NON_NEGATIVE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing", "tau_act")
 
 
 def covers(scene: Scene, p: Params, where: str = "params") -> None:

@@ -530,6 +530,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         activation=zeros,
         hops=jnp.full(n, LINK_CAP, jnp.int32),
         linked_since=jnp.full(n, jnp.inf, dtype),
+        contact=jnp.full(n, jnp.inf, dtype),
         t=jnp.asarray(0.0, dtype),
         step=jnp.asarray(0, jnp.int32),
         seed=jnp.asarray(0 if scene.platelets is None else scene.platelets.seed, jnp.uint32),

@@ -24,7 +24,10 @@ class Params(NamedTuple):
     acceleration is K (|r| - r0) n (paper Eqs. 6-7). This is the only reading of the
     paper's 9.0e9 and 4.5e9 under which its dt = 5e-7 s is stable (omega = sqrt(K)).
     ``smoothing`` (m) turns the hard cutoffs |r| <= d into logistic steps of that width;
-    0 gives the paper's hard rules.
+    0 gives the paper's hard rules. ``tau_act`` (s) delays activation: a platelet triggered
+    by contact (the injury within d_ad, an activated platelet within d_ag) becomes
+    activated, and adhesive, only ``tau_act`` after its first contact (``platelets``); 0
+    gives the paper's instantaneous activation.
     """
 
     body_force: tuple | Array = (0.0, 0.0)  # m/s^2, acts on fluid particles
@@ -36,6 +39,7 @@ class Params(NamedTuple):
     d_ag: float | Array = 3.0e-6  # m
     r0: float | Array = 2.0e-6  # m
     smoothing: float | Array = 0.0  # m
+    tau_act: float | Array = 0.0  # s, activation delay after a platelet's first contact
 
     def asarrays(self, dtype=None) -> Params:
         """The same parameters as JAX arrays (what the step consumes)."""
@@ -68,6 +72,7 @@ class State(NamedTuple):
     # bonds (0 = adhered), LINK_CAP where none; relaxed once per step (``platelets.link``)
     hops: Array
     linked_since: Array  # (N,) time since when hops < LINK_CAP without a break, s; inf if not
+    contact: Array  # (N,) time of the platelet's first trigger, s; inf if none (``tau_act``)
     t: Array  # () simulated time, s
     step: Array  # () int, steps taken
     seed: Array  # () uint32: the run's key for its platelet draws (``draws``)

@@ -203,3 +203,52 @@ def test_quiet_start_over_ten_seeds():
             np.sum(np.asarray(to_segment(np.asarray(s.x), lay.injury, lay.y_lo)) ** 2, -1)
         )
         assert not np.any(act & (gap > d_ad * (1 + 1e-9))), seed
+
+
+def test_the_activation_delay_holds_a_triggered_platelet_back():
+    # a platelet 2.5 um above the injury (within d_ad) is triggered at once; with a delay
+    # of 1 ms it is neither activated nor pulled to the surface until 1 ms after that
+    lay, state = configuration([[10, 2.5]], platelet=[True], span=(0, 20))
+    delayed = P._replace(tau_act=jnp.asarray(1e-3))
+    acc, triggered = springs(lay, state, params=delayed, scene=SCENE)
+    assert float(triggered[0]) == 1.0 and np.all(np.asarray(acc[0]) == 0.0)
+    act, contact = platelets.delay(state, triggered, delayed)
+    assert float(act[0]) == 0.0 and float(contact[0]) == float(state.t)
+    later = state._replace(contact=contact, t=state.t + 0.999e-3)
+    assert float(platelets.delay(later, triggered, delayed)[0][0]) == 0.0
+    later = state._replace(contact=contact, t=state.t + 1e-3)
+    act, again = platelets.delay(later, triggered, delayed)
+    assert float(act[0]) == 1.0 and float(again[0]) == float(contact[0])  # the first contact
+    # no delay: the paper's rule, the triggered activation itself, whatever its value
+    for a in (0.0, 0.3, 1.0):
+        t = jnp.full_like(triggered, a)
+        assert float(platelets.delay(state, t, P)[0][0]) == a
+
+
+def test_the_delay_shifts_activation_in_the_vessel():
+    # the paper's random start puts platelets on the injury at t = 0: without a delay they
+    # are activated in the first step; with a delay of 40 steps, none before step 40
+    scene = scenes.vessel(
+        re=0.03,
+        length=20e-6,
+        width=10e-6,
+        injury_start=5e-6,
+        injury_length=10e-6,
+        dx=2e-6,
+        dt=None,
+        platelet_fraction=0.3,
+        paper_rules=True,
+    )
+    sim = build(scene)
+    counts = {}
+    for tau in (0.0, 40 * scene.dt):
+        params = sim.params(tau_act=tau)
+        carry = sim.init(params)
+        seen = []
+        for n in (1, 38, 21):  # to steps 1, 39 and 60
+            carry = sim.advance(carry, params, n)
+            s = carry.state
+            seen.append(int(np.sum(np.asarray(s.platelet) & (np.asarray(s.activation) >= 0.5))))
+        counts[tau] = seen
+    undelayed, delayed = counts.values()
+    assert undelayed[0] > 0 and delayed[:2] == [0, 0] and delayed[2] > 0, counts

@@ -73,6 +73,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         activation=jnp.asarray(activation),
         hops=jnp.full(n, platelets.LINK_CAP, jnp.int32),
         linked_since=jnp.full(n, jnp.inf),
+        contact=jnp.full(n, jnp.inf),
         t=jnp.asarray(0.0),
         step=jnp.asarray(0, jnp.int32),
         seed=jnp.asarray(0, jnp.uint32),

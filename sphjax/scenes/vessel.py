@@ -32,6 +32,7 @@ def vessel(
     d_ag: float = 3e-6,
     r0: float = 2e-6,
     smoothing: float = 0.0,
+    tau_act: float = 0.0,
     wall_layers: int = 4,
     kernel: str = "wendland",
     h_ratio: float = 2.0,
@@ -89,7 +90,14 @@ def vessel(
         scales=Scales(velocity=1.5 * u, length=width, pressure=pressure_drop),
         fluid=Fluid(rho0=rho0, nu=nu),
         params=Params(
-            inlet_velocity=u, K_ad=K_ad, K_ag=K_ag, d_ad=d_ad, d_ag=d_ag, r0=r0, smoothing=smoothing
+            inlet_velocity=u,
+            K_ad=K_ad,
+            K_ag=K_ag,
+            d_ad=d_ad,
+            d_ag=d_ag,
+            r0=r0,
+            smoothing=smoothing,
+            tau_act=tau_act,
         ),
         platelets=platelets,
         initial="poiseuille",

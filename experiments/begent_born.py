@@ -1,0 +1,174 @@
+"""Thrombus growth rate against flow velocity, with and without an activation delay.
+
+    python experiments/begent_born.py run --root runs/begent_born --seeds 3 --t-end 0.05
+    python experiments/begent_born.py report --root runs/begent_born
+
+Begent & Born (Nature 227:926, 1970) found that the growth rate of a thrombus rises with
+blood velocity to a maximum and then falls; Pivkin, Richardson & Karniadakis (PNAS
+103:17164, 2006) reproduce the maximum only once each platelet has an activation delay. The
+paper's model (activation at first contact) makes capture grow with flow. Here the vessel
+at dx = 2 um (the model's rules) runs at mean velocities U from 100 to 3,000 um/s
+(Re = U W / nu = 0.002-0.06), each with ``--seeds`` seeds, without a delay and with
+``--tau-act`` (default 20 ms: near the wall a platelet crosses the 30 um injury in about
+0.04 s at U = 1,000 um/s, 0.4 s at 100, 0.013 s at 3,000, so the delay decides at which
+flows a triggered platelet is still over the injury when it becomes adhesive).
+
+``run`` advances every member in turns of ``--every`` (members of one U and delay share
+one compiled program; resumable: the same command continues from the newest snapshots).
+``report`` fits each member's growth rate, the least-squares slope of its thrombus count
+against time over [--t0, the time reached], and writes ``results/begent_born.json`` and
+``results/begent_born.png``: per U and delay the member rates, their mean and 95 %
+bootstrap interval, the rates normalised by the largest mean, and whether the curve has
+an interior maximum that the intervals resolve (the largest mean's interval lies above
+the intervals at both ends). The experimental points are not read here: the comparison is
+of shape only (a rise to a maximum, then a fall).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from reproduce_paper import RESULTS, Run
+
+from sphjax import ensemble
+from sphjax.simulation import NonFiniteError, StarvedError
+
+VELOCITIES = (100e-6, 250e-6, 500e-6, 1000e-6, 1500e-6, 3000e-6)  # m/s, mean inlet velocity
+WIDTH, NU = 20e-6, 1e-6
+
+
+def members(args):
+    """(U, tau_act, seed, root of its delay) of every member."""
+    for tau in (0.0, args.tau_act):
+        for u in args.velocities:
+            for seed in range(args.seeds):
+                yield u, tau, seed, Path(args.root) / f"tau{tau:g}"
+
+
+def cmd_run(args) -> None:
+    runs, sims = [], {}
+    for u, tau, seed, root in members(args):
+        setup = [args.dx, None, args.reserve_columns, 0.0, tau]
+        run = Run(u * WIDTH / NU, setup, root, seed=seed, sim=sims.get((u, tau)))
+        sims[(u, tau)] = run.sim
+        runs.append(run)
+    stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
+    for t_stop in stops:
+        for run in list(runs):
+            try:
+                if not run.advance_to(float(t_stop)):
+                    continue
+            except (StarvedError, NonFiniteError) as err:
+                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
+                print(f"{run.out} stopped: {err}", flush=True)
+                runs.remove(run)
+                continue
+            last = run.rows[-1]
+            print(
+                json.dumps({"run": str(run.out), "t": last["t"], "thrombus": last["thrombus"]}),
+                flush=True,
+            )
+
+
+def growth_rate(rows: list[dict], t0: float) -> float | None:
+    """Slope of the thrombus count against time over t >= t0 (platelets / s)."""
+    t = np.array([r["t"] for r in rows])
+    n = np.array([r["thrombus"] for r in rows], float)
+    inside = t >= t0 - 1e-9
+    return float(np.polyfit(t[inside], n[inside], 1)[0]) if inside.sum() >= 3 else None
+
+
+def cmd_report(args) -> None:
+    curves = {}
+    for u, tau, seed, root in members(args):
+        d = root / f"re{u * WIDTH / NU:g}_seed{seed}"
+        if not (d / "observables.json").exists():
+            continue
+        rows = json.loads((d / "observables.json").read_text())
+        curve = curves.setdefault(tau, {}).setdefault(u, {"rates": [], "t_reached": []})
+        curve["rates"].append(growth_rate(rows, args.t0))
+        curve["t_reached"].append(rows[-1]["t"])
+    out = {"t0_s": args.t0, "tau_act_s": args.tau_act, "curves": {}}
+    for tau, by_u in curves.items():
+        rows = []
+        for u in sorted(by_u):
+            rates = [r for r in by_u[u]["rates"] if r is not None]
+            rows.append(
+                {
+                    "U_um_s": u * 1e6,
+                    "re": u * WIDTH / NU,
+                    "rates": rates,
+                    **ensemble.interval(rates),
+                }
+            )
+        top = max((r["mean"] for r in rows if r["mean"] is not None), default=None)
+        for r in rows:
+            r["normalised"] = None if top in (None, 0) or r["mean"] is None else r["mean"] / top
+        out["curves"][f"{tau:g}"] = {"points": rows, "interior_maximum": interior(rows)}
+    (RESULTS / "begent_born.json").write_text(json.dumps(out, indent=1) + "\n")
+    figure(out, RESULTS / "begent_born.png")
+    print(json.dumps({k: v["interior_maximum"] for k, v in out["curves"].items()}, indent=1))
+
+
+def interior(rows: list[dict]) -> dict:
+    """Whether the largest mean rate lies inside the range and its 95 % interval above the
+    intervals of both end velocities (the maximum is resolved)."""
+    valid = [r for r in rows if r["mean"] is not None]
+    if len(valid) < 3:
+        return {"resolved": None, "why": "fewer than three velocities"}
+    k = int(np.argmax([r["mean"] for r in valid]))
+    peak, ends = valid[k], (valid[0], valid[-1])
+    inside = 0 < k < len(valid) - 1
+    resolved = inside and all(
+        peak["lo"] is not None and e["hi"] is not None and peak["lo"] > e["hi"] for e in ends
+    )
+    return {"resolved": bool(resolved), "peak_U_um_s": peak["U_um_s"], "inside": inside}
+
+
+def figure(out: dict, path: Path) -> None:
+    from sphjax.plot import plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for tau, curve in out["curves"].items():
+        pts = [p for p in curve["points"] if p["mean"] is not None]
+        top = max(p["mean"] for p in pts) or 1.0
+        u = [p["U_um_s"] for p in pts]
+        mean = np.array([p["mean"] for p in pts]) / top
+        lo = np.array([p["mean"] if p["lo"] is None else p["lo"] for p in pts]) / top
+        hi = np.array([p["mean"] if p["hi"] is None else p["hi"] for p in pts]) / top
+        label = "no delay" if float(tau) == 0 else f"tau_act = {1e3 * float(tau):g} ms"
+        ax.errorbar(u, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3, label=label)
+    ax.set(xscale="log", xlabel="mean velocity U (µm/s)", ylabel="growth rate / its maximum")
+    ax.set_title("thrombus growth rate against flow, 95 % intervals over seeds", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="verb", required=True)
+    for name, func in (("run", cmd_run), ("report", cmd_report)):
+        p = sub.add_parser(name)
+        p.add_argument("--root", required=True)
+        p.add_argument("--seeds", type=int, default=3)
+        p.add_argument("--tau-act", type=float, default=0.02)
+        p.add_argument("--velocities", type=float, nargs="+", default=list(VELOCITIES))
+        p.set_defaults(func=func)
+        if name == "run":
+            p.add_argument("--dx", type=float, default=2e-6)
+            p.add_argument("--t-end", type=float, default=0.05)
+            p.add_argument("--every", type=float, default=0.005)
+            p.add_argument("--reserve-columns", type=int, default=3)
+        else:
+            p.add_argument("--t0", type=float, default=0.01, help="start of the rate fit, s")
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
