@@ -82,7 +82,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     """
     num, g, fl = scene.numerics, scene.geometry, scene.fluid
     dt, h, dx = scene.dt, num.h, num.dx
-    dtype = jnp.float64 if num.dtype == "float64" else jnp.float32
+    dtype = jnp.dtype(num.dtype)
     kern = kernels.get(num.kernel, scene.dim)
     eos = fluid.equation_of_state(fl.rho0, scene.c0, fl.gamma)
     periodic = g.periodic

@@ -151,7 +151,7 @@ class Simulation:
 
     @property
     def dtype(self):
-        return jnp.float64 if self.scene.numerics.dtype == "float64" else jnp.float32
+        return jnp.dtype(self.scene.numerics.dtype)
 
     @property
     def n_particles(self) -> int:

@@ -130,7 +130,7 @@ def re_sweep(re: Sequence[float], **vessel_kw) -> tuple[Scene, Params]:
         raise SceneError(f"Reynolds numbers must be positive, got {re}")
     scene = vessel(re=max(re), **vessel_kw)
     width, nu = scene.geometry.width, scene.fluid.nu
-    dtype = jnp.float64 if scene.numerics.dtype == "float64" else jnp.float32
+    dtype = jnp.dtype(scene.numerics.dtype)
     members = [scene.params._replace(inlet_velocity=r * nu / width) for r in re]
     return scene, stack(members, dtype)
 

@@ -15,7 +15,7 @@ from nbclient import NotebookClient
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.py"))
 PENDING = {"sweep": "sphjax.sweep", "fitting": "sphjax.fit"}  # notebook -> module it uses
 # about a minute of CPU or more each: run with -m slow (test_validation covers the same physics)
-SLOW = {"validation", "sweep", "fitting"}
+SLOW = {"validation", "sweep", "fitting", "ensembles"}
 
 
 def _param(path):
