@@ -291,7 +291,7 @@ class Objective:
         ]
 
     def grow(self, k: int):
-        self.extra[k] += 4
+        self.extra[k] = self.sims[k].grow(self.extra[k])
         self._compile()
 
     def params(self, k: int, values: dict) -> Params:

@@ -318,15 +318,16 @@ class Simulation:
                 continue
             if not ok or not any(over):
                 return new, ok, starved
-            extra = [self._grow(e) if o else e for e, o in zip(extra, over, strict=True)]
+            extra = [self.grow(e) if o else e for e, o in zip(extra, over, strict=True)]
             pairs, pp = self.allocate(carry.state, *extra)
             carry = carry._replace(
                 pairs=pairs if over[0] else carry.pairs,
                 platelet_pairs=pp if over[1] else carry.platelet_pairs,
             )
 
-    def _grow(self, extra: int) -> int:
-        """The next extra pair capacity per particle; refuse to grow past every particle."""
+    def grow(self, extra: int) -> int:
+        """The next extra pair capacity per particle after an overflow (doubled, at least
+        4); refuse to grow past every particle. The one growth rule of every runner."""
         extra = max(4, 2 * extra)
         if extra > self.n_particles:
             raise RuntimeError(

@@ -218,7 +218,7 @@ class Batched:
             over = host(pairs.overflow) | (False if pp is None else host(pp.overflow))
             if not over.any():
                 return self.place(pairs), self.place(pp)
-            extra += 4
+            extra = self.sim.grow(extra)
 
     def init(self, params_b: Params, seeds: Sequence[int] | None = None) -> Carry:
         """Batched carry ready to step: initial states, lists allocated, first pass taken.
@@ -286,12 +286,7 @@ class Batched:
                 over = over | host(new.platelet_pairs.overflow)
             if not over.any():
                 break
-            extra = max(4, 2 * extra)
-            if extra > self.sim.n_particles:
-                raise RuntimeError(
-                    f"pair lists keep overflowing (extra capacity {extra} per particle): "
-                    "particles are piling up in some member; reduce dt"
-                )
+            extra = self.sim.grow(extra)
             pairs, pp = self.allocate(carry.state, extra)
             carry = carry._replace(pairs=pairs, platelet_pairs=pp)
         starved = host(new.starved)
