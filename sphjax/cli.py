@@ -423,10 +423,15 @@ def cmd_ensemble(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
+    """The command line: one sub-parser per verb (``_VERB_verb``)."""
     p = Parser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
     sub = p.add_subparsers(dest="verb", required=True)
-    fmt = HelpFormatter
+    for add in (_run_verb, _validate_verb, _animate_verb, _fit_verb, _sweep_verb, _ensemble_verb):
+        add(sub, HelpFormatter)
+    return p
 
+
+def _run_verb(sub, fmt) -> None:
     r = sub.add_parser("run", help="run a scene and write its outputs", formatter_class=fmt)
     r.add_argument(
         "scene",
@@ -504,6 +509,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
+
+def _validate_verb(sub, fmt) -> None:
     v = sub.add_parser(
         "validate", help="compare a case with its analytic solution", formatter_class=fmt
     )
@@ -527,6 +534,8 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_validate)
 
+
+def _animate_verb(sub, fmt) -> None:
     a = sub.add_parser(
         "animate",
         help="animate a run, one frame per snapshot (.gif, or .mp4 with ffmpeg)",
@@ -543,6 +552,8 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)
 
+
+def _fit_verb(sub, fmt) -> None:
     f = sub.add_parser(
         "fit",
         help="fit K_ad, K_ag, d_ad (d_ag, r0) to target thrombus heights",
@@ -569,6 +580,8 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     f.set_defaults(func=cmd_fit)
 
+
+def _sweep_verb(sub, fmt) -> None:
     w = sub.add_parser(
         "sweep",
         help="run several Re at once as one batched program",
@@ -658,6 +671,8 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
 
+
+def _ensemble_verb(sub, fmt) -> None:
     e = sub.add_parser(
         "ensemble",
         help="mean and 95 %% interval of the thrombus observables over run directories",
@@ -681,7 +696,6 @@ def parser() -> argparse.ArgumentParser:
         "--block", type=COUNT, default=4, help="outputs per block of the window bootstrap"
     )
     e.set_defaults(func=cmd_ensemble)
-    return p
 
 
 def main(argv=None) -> int:
