@@ -22,6 +22,12 @@ INLET_PROFILE = (
 )
 
 
+TAU_ACT_HELP = (
+    "activation delay, s: a triggered platelet activates (and adheres) this long after its "
+    "first contact, vessel (default 0, the paper's instantaneous activation)"
+)
+
+
 def _number(kind, test, what: str):
     """An argparse type: ``kind(text)`` that passes ``test``, else a one-line refusal."""
 
@@ -58,7 +64,16 @@ def _flags(args, names) -> list[str]:
     ]
 
 
-VESSEL_OPTIONS = ("re", "dx", "quick", "no_platelets", "paper_rules", "seed", "inlet_profile")
+VESSEL_OPTIONS = (
+    "re",
+    "dx",
+    "quick",
+    "no_platelets",
+    "paper_rules",
+    "seed",
+    "tau_act",
+    "inlet_profile",
+)
 CHANNEL_OPTIONS = ("resolution",)
 
 
@@ -143,6 +158,8 @@ def _vessel_scene(args):
         kw["paper_rules"] = True
     if args.seed is not None:
         kw["seed"] = args.seed
+    if args.tau_act is not None:
+        kw["tau_act"] = args.tau_act
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -182,6 +199,7 @@ SHAPING = (
     "no_platelets",
     "paper_rules",
     "seed",
+    "tau_act",
     "inlet_profile",
     "force",
 )
@@ -353,6 +371,8 @@ def cmd_sweep(args) -> int:
         kw["platelet_fraction"] = args.platelet_fraction
     if args.paper_rules:
         kw["paper_rules"] = True
+    if args.tau_act is not None:
+        kw["tau_act"] = args.tau_act
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -496,6 +516,7 @@ def _run_verb(sub, fmt) -> None:
     r.add_argument(
         "--seed", type=SEED, default=None, help="key of the platelet draws, vessel (default 0)"
     )
+    r.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
     r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(
@@ -639,6 +660,7 @@ def _sweep_verb(sub, fmt) -> None:
         help="platelets as a share of the particles at this dx (default: 0.088 per um^2)",
     )
     w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
+    w.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
     w.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
     )

@@ -51,3 +51,12 @@ def test_bad_input_is_refused_with_the_field_named(case, tmp_path, capsys, monke
     assert rc == case.rc, lines
     assert lines and case.words in lines[-1], lines
     assert before <= red_team.files(tmp_path)
+
+
+def test_the_scene_options_reach_the_scene():
+    args = cli.parser().parse_args(
+        ["run", "vessel", "--quick", "--tau-act", "0.002", "--seed", "3"]
+    )
+    scene = cli._vessel_scene(args)
+    assert float(scene.params.tau_act) == 0.002 and scene.platelets.seed == 3
+    assert scene.numerics.dx == cli.QUICK["dx"]
