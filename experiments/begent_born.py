@@ -91,7 +91,13 @@ def cmd_report(args) -> None:
         curve = curves.setdefault(tau, {}).setdefault(u, {"rates": [], "t_reached": []})
         curve["rates"].append(growth_rate(rows, args.t0))
         curve["t_reached"].append(rows[-1]["t"])
-    out = {"t0_s": args.t0, "tau_act_s": args.tau_act, "curves": {}}
+    reached = [t for by_u in curves.values() for c in by_u.values() for t in c["t_reached"]]
+    out = {
+        "t0_s": args.t0,
+        "tau_act_s": args.tau_act,
+        "t_reached_s": [min(reached), max(reached)] if reached else None,
+        "curves": {},
+    }
     for tau, by_u in curves.items():
         rows = []
         for u in sorted(by_u):
@@ -142,7 +148,11 @@ def figure(out: dict, path: Path) -> None:
         label = "no delay" if float(tau) == 0 else f"tau_act = {1e3 * float(tau):g} ms"
         ax.errorbar(u, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3, label=label)
     ax.set(xscale="log", xlabel="mean velocity U (µm/s)", ylabel="growth rate / its maximum")
-    ax.set_title("thrombus growth rate against flow, 95 % intervals over seeds", fontsize=9)
+    t0, t1 = out["t0_s"], min(out["t_reached_s"])
+    ax.set_title(
+        f"thrombus growth rate over {t0:g}-{t1:.3g} s against flow, 95 % intervals over seeds",
+        fontsize=8,
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
