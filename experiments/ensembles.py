@@ -146,6 +146,32 @@ def density(dirs: list[Path]) -> dict:
     return out
 
 
+def representative(stats: dict, path: Path) -> list[str]:
+    """The analogue of the paper's Figs. 1-2: per Re, the member whose thrombus count at
+    the last common output is the median of its group, at that output (named)."""
+    from sphjax import config, io, plot
+    from sphjax.lattice import layout
+
+    groups, chosen = stats["groups"], []
+    fig, axes = plot.plt.subplots(len(groups), 1, figsize=(10, 2.6 * len(groups)))
+    for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
+        final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
+        k = int(np.argsort(final)[len(final) // 2])
+        d = Path(g["members"][k]["dir"])
+        state = io.last_state(d)
+        scene = config.load(d / "scene.toml")
+        title = (
+            f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
+            f"the median of {len(final)} members: {final[k]:g} platelets in the thrombus)"
+        )
+        plot.snapshot(state, layout(scene), ax=ax, title=title)
+        chosen.append(d.name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plot.plt.close(fig)
+    return chosen
+
+
 def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
@@ -166,6 +192,8 @@ def cmd_report(args) -> None:
     blocks.setdefault("ensemble", {})[tag] = block
     path.write_text(json.dumps(blocks, indent=1) + "\n")
     ensemble.figure(stats, RESULTS / f"ensemble_{tag}.png")
+    block["representative"] = representative(stats, RESULTS / f"ensemble_{tag}_members.png")
+    path.write_text(json.dumps(blocks, indent=1) + "\n")
     print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
 
 
