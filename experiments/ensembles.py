@@ -8,8 +8,9 @@
 leaves every member at about the same time and the same command continues it from the
 newest snapshots. ``report`` pools the member directories with ``sphjax.ensemble`` and
 writes the block ``ensemble.<tag>`` (default the root's name) of
-``results/reproduce_paper.json`` and ``results/ensemble_<tag>.png``: per Re and observable
-the mean and 95 % interval at each output, the window means with block-bootstrap
+``results/reproduce_paper.json`` (the verdicts, the density, the members drawn), the
+statistics in ``results/ensemble_<tag>.json`` and the figures ``results/ensemble_<tag>.png``
+and ``_members.png``: per Re and observable the mean and 95 % interval at each output, the window means with block-bootstrap
 intervals, the first separation times and embolus sizes; and each of the paper's
 statements as the difference of means between adjacent Re with its 95 % interval:
 supported (every interval excludes 0 on the claimed side), contradicted (one excludes it
@@ -172,6 +173,29 @@ def representative(stats: dict, path: Path) -> list[str]:
     return chosen
 
 
+KEPT = ("height", "robust_height", "thickness", "thrombus", "embolised", "largest_embolus")
+
+
+def _kept(stats: dict) -> dict:
+    """The statistics with the observables of ``KEPT`` only (the file stays small)."""
+    groups = [
+        {**g, "observables": {k: v for k, v in g["observables"].items() if k in KEPT}}
+        for g in stats["groups"]
+    ]
+    return {**stats, "groups": groups}
+
+
+def _rounded(tree):
+    """Floats to 5 significant digits, through lists and dicts."""
+    if isinstance(tree, float):
+        return float(f"{tree:.5g}")
+    if isinstance(tree, dict):
+        return {k: _rounded(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_rounded(v) for v in tree]
+    return tree
+
+
 def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
@@ -185,8 +209,10 @@ def cmd_report(args) -> None:
         "t_reached_s": reached,
         "claims": claims(stats, reached),
         "max_density_deviation": density(dirs),
-        "statistics": stats,
+        "statistics": f"results/ensemble_{tag}.json",
     }
+    compact = json.dumps(_rounded(_kept(stats)), separators=(",", ":"))
+    (RESULTS / f"ensemble_{tag}.json").write_text(compact + "\n")
     path = RESULTS / "reproduce_paper.json"
     blocks = json.loads(path.read_text()) if path.exists() else {}
     blocks.setdefault("ensemble", {})[tag] = block
@@ -195,6 +221,29 @@ def cmd_report(args) -> None:
     block["representative"] = representative(stats, RESULTS / f"ensemble_{tag}_members.png")
     path.write_text(json.dumps(blocks, indent=1) + "\n")
     print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
+
+
+def table(block: dict) -> str:
+    """The verdicts as a markdown table: each statement, its verdict, and per adjacent pair
+    of Re the difference of means with its 95 % interval."""
+    unit = {"height": ("µm", 1e6), "robust_height": ("µm", 1e6), "thickness": ("µm", 1e6)}
+    lines = ["| statement | verdict | difference of means (95 % interval) |", "|---|---|---|"]
+    for key, claim in block["claims"].items():
+        name = key.split("_lower")[0]
+        u, f = unit.get(name, ("s" if "separation" in key else "platelets", 1.0))
+        pairs = "; ".join(
+            f"{p['from']:g} → {p['to']:g}: {f * p['diff']:+.3g} ({f * p['lo']:+.3g}, {f * p['hi']:+.3g}) {u}"
+            for p in claim.get("pairs", [])
+            if p["diff"] is not None
+        )
+        lines.append(f"| `{key}` | {claim['verdict']} | {pairs} |")
+    return "\n".join(lines)
+
+
+def cmd_table(args) -> None:
+    block = json.loads((RESULTS / "reproduce_paper.json").read_text())["ensemble"][args.tag]
+    print(f"{block['members']} members, to t = {block['t_reached_s']:.3g} s\n")
+    print(table(block))
 
 
 def main() -> None:
@@ -213,6 +262,9 @@ def main() -> None:
     s.add_argument("--root", required=True)
     s.add_argument("--tag", default=None)
     s.set_defaults(func=cmd_report)
+    t = sub.add_parser("table", help="the verdicts of a reported block as markdown")
+    t.add_argument("--tag", default="dx2")
+    t.set_defaults(func=cmd_table)
     args = ap.parse_args()
     args.func(args)
 
