@@ -54,7 +54,7 @@ def test_periodic_box_has_no_wall_terms():
     assert not {"walls", "inflow", "platelet_pass"} & scopes
 
 
-@pytest.mark.parametrize("backend", ["xla", "native"])
+@pytest.mark.parametrize("backend", [pytest.param("xla", marks=pytest.mark.slow), "native"])
 def test_vessel_compiles_the_platelet_pass_only_with_platelets(backend):
     if backend == "native" and not native.available():
         pytest.skip("no C++ compiler here")

@@ -9,7 +9,9 @@ from sphjax import fluid, kernels
 from sphjax.neighbors import pair_list
 
 
-@pytest.mark.parametrize("corrected_continuity", [False, True])
+@pytest.mark.parametrize(
+    "corrected_continuity", [False, pytest.param(True, marks=pytest.mark.slow)]
+)
 def test_continuity_rate_against_the_summation_density_rate(corrected_continuity):
     # disordered particles at a uniform density, random velocities, periodic box
     rng = np.random.default_rng(5)

@@ -68,7 +68,14 @@ def term_scales(state, rates, h, p_max):
     }
 
 
-@pytest.mark.parametrize("name", SCENES)
+# the variants beyond the plain vessel and the paper's rules run with -m slow (the suite's
+# time on 2 cores); they exercise the same kernel with other columns switched on
+SLOW_SCENES = {"vessel, diffusion", "poiseuille, cubic", "poiseuille, corrected continuity"}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_SCENES else []) for n in SCENES]
+)
 def test_native_pass_matches_xla(name):
     assert_pass_matches_xla(SCENES[name], lambda pairs, n: pairs)
 
@@ -139,6 +146,7 @@ def assert_native_derivative_is_xla(scene, scaled, observe, derivative, **params
     assert out["native"] == pytest.approx(out["xla"], rel=1e-10)
 
 
+@pytest.mark.slow  # the springs' gradient test below covers the compiled kernels' vjp
 def test_gradient_through_native_steps_is_the_xla_gradient():
     assert_native_derivative_is_xla(
         scenes.poiseuille(8, **CHANNEL), ["body_force"], lambda s: jnp.sum(s.v[:, 0] ** 2), grad
@@ -256,6 +264,7 @@ def test_a_channel_scene_is_the_same_on_either_backend():
         build(xla_scene)  # lists its pairs without cells
 
 
+@pytest.mark.slow
 def test_forward_mode_through_native_steps_is_the_xla_derivative():
     """jax.jvp (and so jacfwd) runs through the compiled pass and springs: the directional
     derivative of a loss after 5 vessel steps, in K_ag and the inlet velocity, is the XLA one."""

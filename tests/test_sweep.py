@@ -246,6 +246,7 @@ def test_seeds_are_a_batch_axis(tmp_path):
     assert "first_separation" in stats["groups"][0]  # every member wrote its event log
 
 
+@pytest.mark.slow  # the batch of seeds is tested above; this is the command line around it
 def test_cli_ensemble_of_seeds(tmp_path):
     argv = cli_args(tmp_path / "s", steps=40)
     argv[argv.index("--re") + 1 : argv.index("--t-end")] = ["0.01", "0.03"]

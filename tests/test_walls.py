@@ -113,6 +113,7 @@ def test_density_tracks_the_packing_as_the_thrombus_forms(t_end):
     assert int(np.asarray(s.activation)[fl].sum()) > 0  # a thrombus did form
 
 
+@pytest.mark.slow
 def test_a_platelet_pulled_to_the_wall_stays_off_it_and_keeps_its_density():
     # At the paper's dx = 1 um the adhesion springs of ~11 injured-wall particles (r0 = 2 dx)
     # sum to a pull whose rest point lies 0.1 um above the wall surface, so platelets of the
