@@ -31,10 +31,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from reproduce_paper import RESULTS, Run
+from reproduce_paper import RESULTS, Run, round_robin
 
 from sphjax import ensemble
-from sphjax.simulation import NonFiniteError, StarvedError
 
 VELOCITIES = (100e-6, 250e-6, 500e-6, 1000e-6, 1500e-6, 3000e-6)  # m/s, mean inlet velocity
 WIDTH, NU = 20e-6, 1e-6
@@ -56,21 +55,11 @@ def cmd_run(args) -> None:
         sims[(u, tau)] = run.sim
         runs.append(run)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
-    for t_stop in stops:
-        for run in list(runs):
-            try:
-                if not run.advance_to(float(t_stop)):
-                    continue
-            except (StarvedError, NonFiniteError) as err:
-                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
-                print(f"{run.out} stopped: {err}", flush=True)
-                runs.remove(run)
-                continue
-            last = run.rows[-1]
-            print(
-                json.dumps({"run": str(run.out), "t": last["t"], "thrombus": last["thrombus"]}),
-                flush=True,
-            )
+
+    def show(run):
+        return {"run": str(run.out), "t": run.rows[-1]["t"], "thrombus": run.rows[-1]["thrombus"]}
+
+    round_robin(runs, stops, show)
 
 
 def growth_rate(rows: list[dict], t0: float) -> float | None:

@@ -24,10 +24,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from reproduce_paper import RES, RESULTS, Run
+from reproduce_paper import RES, RESULTS, Run, round_robin
 
 from sphjax import ensemble
-from sphjax.simulation import NonFiniteError, StarvedError
 from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
@@ -46,24 +45,15 @@ def cmd_run(args) -> None:
             sim = run.sim
             runs.append(run)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
-    for t_stop in stops:
-        for run in list(runs):
-            try:
-                if not run.advance_to(float(t_stop)):
-                    continue
-            except (StarvedError, NonFiniteError) as err:
-                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
-                print(f"{run.out.name} stopped: {err}", flush=True)
-                runs.remove(run)
-                continue
-            last = run.rows[-1]
-            print(
-                json.dumps(
-                    {"run": run.out.name, "wall_s": round(run.wall, 1), "t": last["t"]}
-                    | {k: last[k] for k in ("thrombus", "robust_height", "thickness")}
-                ),
-                flush=True,
-            )
+
+    def show(run):
+        last = run.rows[-1]
+        keys = ("thrombus", "robust_height", "thickness")
+        return {"run": run.out.name, "wall_s": round(run.wall, 1), "t": last["t"]} | {
+            k: last[k] for k in keys
+        }
+
+    round_robin(runs, stops, show)
 
 
 def verdict(rows: list[dict], sign: int = -1) -> str:

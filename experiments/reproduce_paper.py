@@ -125,6 +125,22 @@ class Run:
         return True
 
 
+def round_robin(runs: list, stops, show) -> None:
+    """Advance every run to each time of ``stops`` in turn, printing ``show(run)`` (a dict)
+    after each advance; a run that fails stops alone (``stopped.json``), the others go on."""
+    for t_stop in stops:
+        for run in list(runs):
+            try:
+                if not run.advance_to(float(t_stop)):
+                    continue  # a resumed run is past this output
+            except (StarvedError, NonFiniteError) as err:
+                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
+                print(f"{run.out} stopped: {err}", flush=True)
+                runs.remove(run)
+                continue
+            print(json.dumps(show(run)), flush=True)
+
+
 def cmd_run(args) -> None:
     """Advance the Reynolds numbers in turns of one output interval, in one process."""
     root = Path(args.root)
