@@ -190,19 +190,7 @@ def _other_scene(args):
     return scenes.SCENES[args.scene](**kw)
 
 
-SHAPING = (
-    "re",
-    "dx",
-    "dt",
-    "resolution",
-    "quick",
-    "no_platelets",
-    "paper_rules",
-    "seed",
-    "tau_act",
-    "inlet_profile",
-    "force",
-)
+SHAPING = VESSEL_OPTIONS + CHANNEL_OPTIONS + ("dt", "force")  # every scene option
 
 
 def _config_scene(args):
