@@ -50,7 +50,7 @@ def members(args):
 def cmd_run(args) -> None:
     runs, sims = [], {}
     for u, tau, seed, root in members(args):
-        setup = [args.dx, None, args.reserve_columns, 0.0, tau]
+        setup = [args.dx, None, args.reserve_columns, 0.0, tau, args.c0]
         run = Run(u * WIDTH / NU, setup, root, seed=seed, sim=sims.get((u, tau)))
         sims[(u, tau)] = run.sim
         runs.append(run)
@@ -163,6 +163,7 @@ def main() -> None:
             p.add_argument("--t-end", type=float, default=0.05)
             p.add_argument("--every", type=float, default=0.005)
             p.add_argument("--reserve-columns", type=int, default=3)
+            p.add_argument("--c0", type=float, default=None, help="sound speed, m/s")
         else:
             p.add_argument("--t0", type=float, default=0.01, help="start of the rate fit, s")
     args = ap.parse_args()

@@ -36,7 +36,7 @@ WINDOWS = ((0.1, 0.2), (0.5, 0.6))
 
 def cmd_run(args) -> None:
     root = Path(args.root)
-    setup = [args.dx, None, args.reserve_columns, 0.0]
+    setup = [args.dx, None, args.reserve_columns, 0.0, 0.0, args.c0]
     runs = []
     for re in args.re:
         sim = None
@@ -247,6 +247,7 @@ def main() -> None:
     r.add_argument("--t-end", type=float, default=0.2)
     r.add_argument("--every", type=float, default=0.005)
     r.add_argument("--reserve-columns", type=int, default=3)
+    r.add_argument("--c0", type=float, default=None, help="sound speed, m/s (reproduce_paper)")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("report")
     s.add_argument("--root", required=True)

@@ -33,7 +33,7 @@ import numpy as np
 from sphjax import io, observables, scenes
 from sphjax.lattice import to_segment
 from sphjax.simulation import build
-from sphjax.state import FLUID
+from sphjax.state import FLUID, RESERVE
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_model.json"
 UM = 1e-6
@@ -160,14 +160,44 @@ def vessel(t_end: float) -> None:
     save(f"vessel_dx2_{t_end:g}s", out)
 
 
+def void(s, dx: float, y_lo: float, y_hi: float, length: float) -> dict:
+    """The largest particle-free disc in the lumen: the largest distance from a point of a
+    grid of spacing dx / 4 (5 um clear of the inlet and outlet) to the nearest particle, in
+    dx (0.71 on the square lattice), where it lies, and its distance to the nearest activated
+    platelet (um; inf with none). ``away`` is the same largest disc at least 6 um from every
+    activated platelet: the flow's own disorder, against which a void at the thrombus is
+    judged."""
+    from scipy.spatial import cKDTree
+
+    x, kind = np.asarray(s.x), np.asarray(s.kind)
+    tree = cKDTree(x[kind != RESERVE])
+    gx, gy = np.meshgrid(
+        np.arange(5 * UM, length - 5 * UM, dx / 4), np.arange(y_lo, y_hi + dx / 8, dx / 4)
+    )
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    gap = tree.query(grid)[0]
+    active = x[(np.asarray(s.activation) >= 1) & np.asarray(s.platelet) & (kind == FLUID)]
+    near = cKDTree(active).query(grid)[0] if len(active) else np.full(len(grid), np.inf)
+    worst, away = int(np.argmax(gap)), near >= 6 * UM
+    return {
+        "radius_dx": float(gap[worst] / dx),
+        "at_um": (grid[worst] / UM).round(2).tolist(),
+        "from_thrombus_um": float(near[worst] / UM),
+        "away_radius_dx": float(gap[away].max() / dx) if away.any() else 0.0,
+    }
+
+
 def snapshots(root: Path) -> None:
+    """Per run: max |rho / rho0 - 1| of the fluid, the smallest fluid-to-wall gap (dx) and
+    the largest void (``void``) over its snapshots, and where that void was."""
     out = {}
     for run in sorted(root.glob("re*")):
         scene = json.loads((run / "scene.json").read_text())
         dx, rho0 = scene["numerics"]["dx"], scene["fluid"]["rho0"]
         y_lo = scene["geometry"]["wall_layers"] * dx
         y_hi = y_lo + scene["geometry"]["width"]
-        worst, gap, t = 0.0, np.inf, 0.0
+        worst, gap, t, largest = 0.0, np.inf, 0.0, None
+        away, near_thrombus = 0.0, []
         for f in io.snapshot_files(run):
             s = io.read_state(f)
             fluid = np.asarray(s.kind) == FLUID
@@ -175,7 +205,19 @@ def snapshots(root: Path) -> None:
             y = np.asarray(s.x)[fluid, 1]
             gap = min(gap, float(np.minimum(y - y_lo, y_hi - y).min()) / dx)
             t = float(s.t)
-        out[run.name] = {"t_end": t, "max_density_deviation": worst, "min_wall_gap_dx": gap}
+            v = void(s, dx, y_lo, y_hi, scene["geometry"]["length"])
+            away = max(away, v["away_radius_dx"])
+            near_thrombus.append(v["from_thrombus_um"] < 6.0)
+            if largest is None or v["radius_dx"] > largest["radius_dx"]:
+                largest = v | {"t": t}
+        out[run.name] = {
+            "t_end": t,
+            "max_density_deviation": worst,
+            "min_wall_gap_dx": gap,
+            "largest_void": largest,
+            "largest_void_away_from_thrombus_dx": away,
+            "share_of_snapshots_with_largest_void_at_thrombus": float(np.mean(near_thrombus)),
+        }
         print(run.name, out[run.name])
     save(f"snapshots_{root.name}", out)
 

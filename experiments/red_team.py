@@ -53,7 +53,11 @@ CASES = (
     Case("re zero", ("run", "vessel", "--re", "0"), words="--re"),
     Case("re nan", ("run", "vessel", "--re", "nan"), words="--re"),
     Case("re negative", ("run", "vessel", "--re", "-1"), words="--re"),
-    Case("re 10 at the default dt", ("run", "vessel", "--re", "10", *OUT), words="dt <="),
+    Case(
+        "the paper's dt above the acoustic limit",
+        ("run", "vessel", "--dt", "5e-7", *OUT),
+        words="dt <=",
+    ),
     Case("t-end zero", ("run", "vessel", "--t-end", "0"), words="--t-end"),
     Case("t-end negative", ("run", "vessel", "--t-end", "-0.001"), words="--t-end"),
     Case("t-end nan", ("run", "vessel", "--t-end", "nan"), words="--t-end"),

@@ -45,6 +45,7 @@ def scene_for(
     reserve_columns: int = 3,
     diffusion: float = 0.0,
     tau_act: float = 0.0,
+    c0: float | None = None,
 ):
     return scenes.vessel(
         re=re,
@@ -53,6 +54,7 @@ def scene_for(
         reserve_columns=reserve_columns,
         density_diffusion=diffusion,
         tau_act=tau_act,
+        c0=c0,
     )
 
 
@@ -144,7 +146,7 @@ def round_robin(runs: list, stops, show) -> None:
 def cmd_run(args) -> None:
     """Advance the Reynolds numbers in turns of one output interval, in one process."""
     root = Path(args.root)
-    setup = [args.dx, args.dt, args.reserve_columns, args.density_diffusion]
+    setup = [args.dx, args.dt, args.reserve_columns, args.density_diffusion, 0.0, args.c0]
     runs = [Run(re, setup, root) for re in args.re]
     everyone = list(runs)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
@@ -403,7 +405,14 @@ def main() -> None:
         "--dt",
         type=float,
         default=None,
-        help="default: the paper's 5e-7 at dx = 1 um, else the limits",
+        help="default: the largest stable one (the paper's 5e-7 at dx = 1 um needs --c0 0.95)",
+    )
+    r.add_argument(
+        "--c0",
+        type=float,
+        default=None,
+        help="sound speed, m/s (default: from the flow and the springs; a run made under "
+        "an earlier rule continues with the c0 in its scene.toml's [resolved])",
     )
     r.add_argument("--t-end", type=float, default=0.6)
     r.add_argument(
@@ -429,9 +438,6 @@ def main() -> None:
     )
     s.set_defaults(func=cmd_report)
     args = p.parse_args()
-    if args.cmd == "run":
-        if args.dt is None and abs(args.dx - 1e-6) < 1e-12:
-            args.dt = 5e-7
     args.func(args)
 
 

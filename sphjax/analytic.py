@@ -1,4 +1,4 @@
-"""Analytic solutions for validation (Morris, Fox & Zhu 1997; Taylor-Green)."""
+"""Analytic solutions for validation (Morris, Fox & Zhu 1997; Womersley 1955; Taylor-Green)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,31 @@ def poiseuille(y, t, width, force, nu, terms: int = 200):
     k = (2 * n + 1) * np.pi / width
     series = 4 * force * width**2 / (nu * np.pi**3 * (2 * n + 1) ** 3) * np.sin(k * y)
     return u - np.sum(series * np.exp(-(k**2) * nu * t), axis=0)
+
+
+def womersley(y, t, width, force, nu, amplitude, period):
+    """Plane Womersley flow: the periodic state of a channel driven by F (1 + a sin omega t).
+
+    Walls at y = 0 and y = W (no slip), omega = 2 pi / T. The velocity solves
+    du/dt = F (1 + a sin omega t) + nu d^2u/dy^2, u(0, t) = u(W, t) = 0:
+
+        u(y, t) = F y (W - y) / (2 nu)
+                  + Im[(a F / (i omega)) (1 - cosh(k (y - W/2)) / cosh(k W/2)) e^{i omega t}],
+
+    k = sqrt(i omega / nu); the Womersley number alpha = (W/2) sqrt(omega / nu) = |k| W / 2
+    compares the width with the Stokes layer sqrt(2 nu / omega). At alpha << 1 the flow
+    follows the force quasi-steadily, a Poiseuille profile times 1 + a sin omega t; at
+    alpha >> 1 the core moves as a plug a F / omega a quarter period behind the force, with
+    the shear confined to the Stokes layers. a = 0 or T = 0 gives steady Poiseuille flow.
+    """
+    y = np.asarray(y, float)
+    steady = force / (2 * nu) * y * (width - y)
+    if amplitude == 0 or period <= 0:
+        return np.broadcast_to(steady, np.broadcast_shapes(steady.shape, np.shape(t)))
+    omega = 2 * np.pi / period
+    k = np.sqrt(1j * omega / nu)
+    shape = 1 - np.cosh(k * (y - width / 2)) / np.cosh(k * width / 2)
+    return steady + np.imag(amplitude * force / (1j * omega) * shape * np.exp(1j * omega * t))
 
 
 def couette(y, t, width, velocity, nu, terms: int = 200):

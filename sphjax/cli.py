@@ -28,6 +28,13 @@ TAU_ACT_HELP = (
 )
 
 
+PULSE_AMPLITUDE_HELP = (
+    "relative amplitude a of a pulsatile inflow U (1 + a sin(2 pi t / T)), at most 1, vessel "
+    "(default 0: steady; needs --pulse-period)"
+)
+PULSE_PERIOD_HELP = "period T of the pulsatile inflow, s, vessel (default 0: steady)"
+
+
 def _number(kind, test, what: str):
     """An argparse type: ``kind(text)`` that passes ``test``, else a one-line refusal."""
 
@@ -49,6 +56,7 @@ COUNT = _number(int, lambda v: v > 0, "a positive whole number")
 SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
+AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 
 
 class Parser(argparse.ArgumentParser):
@@ -72,6 +80,8 @@ VESSEL_OPTIONS = (
     "paper_rules",
     "seed",
     "tau_act",
+    "pulse_amplitude",
+    "pulse_period",
     "inlet_profile",
 )
 CHANNEL_OPTIONS = ("resolution",)
@@ -160,20 +170,15 @@ def _vessel_scene(args):
         kw["seed"] = args.seed
     if args.tau_act is not None:
         kw["tau_act"] = args.tau_act
+    if (args.pulse_amplitude is None) != (args.pulse_period is None):
+        raise SceneError("a pulsatile inflow needs both --pulse-amplitude and --pulse-period")
+    if args.pulse_period is not None:
+        kw.update(pulse_amplitude=args.pulse_amplitude, pulse_period=args.pulse_period)
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
-    try:
-        return scenes.vessel(**kw)
-    except SceneError as err:
-        if "stability limit" not in str(err) or args.dt is not None or args.quick:
-            raise
-        stable = scenes.vessel(**{**kw, "dt": None}).dt
-        raise SceneError(
-            f"Re {kw['re']:g} needs dt <= {stable:.3g} s, shorter than the vessel's default "
-            f"5e-07 s (the paper's, for its Re): pass --dt {stable:.3g} or less"
-        ) from None
+    return scenes.vessel(**kw)
 
 
 def _other_scene(args):
@@ -216,7 +221,7 @@ def cmd_run(args) -> int:
         scene, run = _config_scene(args)
     elif args.scene is None:
         raise SceneError(
-            "name a scene (vessel, poiseuille, couette, taylor-green) or --config FILE"
+            "name a scene (vessel, poiseuille, couette, taylor-green, womersley) or --config FILE"
         )
     else:
         scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
@@ -444,7 +449,7 @@ def _run_verb(sub, fmt) -> None:
     r.add_argument(
         "scene",
         nargs="?",
-        choices=["vessel", "poiseuille", "couette", "taylor-green"],
+        choices=["vessel", "poiseuille", "couette", "taylor-green", "womersley"],
         help="the scene to run (or give --config FILE)",
     )
     r.add_argument(
@@ -485,8 +490,7 @@ def _run_verb(sub, fmt) -> None:
         "--dt",
         type=POSITIVE,
         default=None,
-        help="time step, s (default: vessel 5e-7, --quick and validation scenes the largest "
-        "stable one)",
+        help="time step, s (default: the largest stable one, sphjax.scene.limits)",
     )
     r.add_argument(
         "--resolution",
@@ -505,6 +509,8 @@ def _run_verb(sub, fmt) -> None:
         "--seed", type=SEED, default=None, help="key of the platelet draws, vessel (default 0)"
     )
     r.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
+    r.add_argument("--pulse-amplitude", type=AMPLITUDE, default=None, help=PULSE_AMPLITUDE_HELP)
+    r.add_argument("--pulse-period", type=TIME, default=None, help=PULSE_PERIOD_HELP)
     r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     r.add_argument(
@@ -524,7 +530,9 @@ def _validate_verb(sub, fmt) -> None:
         "validate", help="compare a case with its analytic solution", formatter_class=fmt
     )
     v.add_argument(
-        "case", choices=["poiseuille", "couette", "taylor-green"], help="the analytic case"
+        "case",
+        choices=["poiseuille", "couette", "taylor-green", "womersley"],
+        help="the analytic case (womersley: alpha 3, amplitude 1, sphjax.validate.womersley)",
     )
     v.add_argument(
         "--resolution",
@@ -628,7 +636,9 @@ def _sweep_verb(sub, fmt) -> None:
         "--every", type=POSITIVE, default=None, help="output interval, s (default t_end/10)"
     )
     w.add_argument("--dx", type=POSITIVE, default=None, help="particle spacing, m (default 1e-6)")
-    w.add_argument("--dt", type=POSITIVE, default=None, help="time step, s (default 5e-7)")
+    w.add_argument(
+        "--dt", type=POSITIVE, default=None, help="time step, s (default: the largest stable one)"
+    )
     w.add_argument(
         "--length", type=POSITIVE, default=None, help="vessel length, m (default 130e-6)"
     )

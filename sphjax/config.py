@@ -50,6 +50,8 @@ UNITS = {
     "r0": "m",
     "smoothing": "m",
     "tau_act": "s",
+    "pulse_amplitude": "dimensionless",
+    "pulse_period": "s",
     "t_end": "s",
     "every": "s",
     "h": "m",

@@ -12,7 +12,9 @@ Two integrators, each with one pair pass per step:
       v^{n+1} = v^{1/2} + a^{n+1} dt/2,  rho^{n+1} = rho^{1/2} + rho'^{n+1} dt/2.
 
 Only fluid particles are integrated; walls, buffers and parked particles follow their
-prescribed motion (``walls``, ``inflow``).
+prescribed motion (``walls``, ``inflow``). The drive (body force, inlet velocity) acts with
+its waveform g (``drive.pulse``) at the time of the positions it acts on: g(t^n) in the
+Euler step, g(t^{n+1}) for a^{n+1} and the inflow after the drift in kick-drift-kick.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sphjax import draws, events, fluid, inflow, kernels, native, neighbors, platelets, walls
+from sphjax import draws, drive, events, fluid, inflow, kernels, native, neighbors, platelets, walls
 from sphjax.lattice import Layout
 from sphjax.scene import Numerics, Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
@@ -120,13 +122,17 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     index = jnp.arange(len(lay.x), dtype=jnp.uint32)
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
 
-    def prescribed(state: State, kind, params: Params, bsum: Array) -> Array:
-        """Velocity of the particles that are not integrated."""
+    def inlet_mean(params: Params, wave: Array) -> Array:
+        """The inlet's mean velocity U g at the waveform's value g = ``wave``."""
+        return jnp.asarray(params.inlet_velocity, dtype) * wave
+
+    def prescribed(state: State, kind, params: Params, bsum: Array, wave: Array) -> Array:
+        """Velocity of the particles that are not integrated (waveform value ``wave``)."""
         v = state.v
         if has_walls:
             v = jnp.where(is_wall[:, None], walls.wall_velocity(wall_side, params.wall_velocity), v)
         if g.inflow:
-            u_in = inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype))
+            u_in = inlet_speed(state.x[:, 1], inlet_mean(params, wave))
             v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
             # outlet: own streamwise velocity, transverse velocity of the fluid around (inflow)
             v_out = v.at[:, 1].set(walls.mean_velocity(bsum, state.v)[:, 1])
@@ -134,7 +140,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
         return v
 
-    def pass_input(state: State, params: Params) -> fluid.PassInput:
+    def pass_input(state: State, params: Params, force: Array) -> fluid.PassInput:
         kind = state.kind
         is_fluid = kind == FLUID
         m = jnp.where(kind == RESERVE, 0.0, m0).astype(dtype)
@@ -142,7 +148,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         source = is_fluid | (kind == OUTLET)
         wall_dist = wall = None
         if boundaries:
-            p_wall = walls.extrapolate(state.bsum, jnp.asarray(params.body_force, dtype))
+            p_wall = walls.extrapolate(state.bsum, force)
             p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, p_wall))
         if has_walls:
             with jax.named_scope("walls"):
@@ -173,21 +179,25 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             grad_rho,
         )
 
-    def evaluate(state: State, pairs, ppairs, params: Params) -> State:
-        """One pass: rates at the current state; boundary particles take their values."""
+    def evaluate(state: State, pairs, ppairs, params: Params, t=None) -> State:
+        """One pass: rates at the current state; boundary particles take their values.
+        The drive acts at time ``t`` (default the state's)."""
         if pfns is None:
-            return fluid_pass(state, pairs, params)
+            return fluid_pass(state, pairs, params, t=t)
         with jax.named_scope("platelet_pass"):
             a_pl, triggered = pfns.forces(state, ppairs, params)
             activation, contact = platelets.delay(state, triggered, params)
-        return fluid_pass(state, pairs, params, a_pl, activation)._replace(contact=contact)
+        return fluid_pass(state, pairs, params, a_pl, activation, t)._replace(contact=contact)
 
-    def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None):
-        """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added."""
-        inp = pass_input(state, params)
+    def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None, t=None):
+        """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added.
+        The body force and the inflow act with the waveform at ``t`` (default the state's)."""
+        wave = waveform(params, state.t if t is None else t)
+        force = jnp.asarray(params.body_force, dtype) * wave
+        inp = pass_input(state, params, force)
         r = rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
         is_fluid = state.kind == FLUID
-        acc = r.acc + jnp.asarray(params.body_force, dtype)
+        acc = r.acc + force
         if has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
             push = walls.repulsion(state.x[:, 1], lay.y_lo, lay.y_hi, dx, scene.c0)
             acc = acc.at[:, 1].add(push)
@@ -197,7 +207,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         acc = jnp.where(is_fluid[:, None], acc, 0.0)
         drho = jnp.where(is_fluid, r.drho, 0.0)
         rho = jnp.where(is_fluid, state.rho, inp.rho)
-        v = prescribed(state, state.kind, params, r.bsum)
+        v = prescribed(state, state.kind, params, r.bsum, wave)
         v = jnp.where(is_fluid[:, None], state.v, v)
         return state._replace(
             v=v,
@@ -222,7 +232,12 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             x, v = walls.reflect(x, v, is_fluid, lay.y_lo, lay.y_hi)
         return x, v
 
-    def transitions(state: State, params: Params, starved):
+    def waveform(params: Params, t) -> Array:
+        """The drive's waveform g(t) (``drive.pulse``) in the scene's dtype."""
+        return drive.pulse(params, t).astype(dtype)
+
+    def transitions(state: State, params: Params, starved, t):
+        """The inflow's kind transitions after a drift to time ``t``."""
         if not g.inflow:
             return state, starved
         with jax.named_scope("inflow"):
@@ -236,7 +251,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
                 lay.x_in,
                 lay.x_out,
                 g.buffer_layers * dx,
-                inlet_speed(state.x[:, 1], jnp.asarray(params.inlet_velocity, dtype)),
+                inlet_speed(state.x[:, 1], inlet_mean(params, waveform(params, t))),
                 fl.rho0,
                 supply(state),
             )
@@ -293,18 +308,19 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
 
     def step_kdk(carry: Carry, params: Params) -> Carry:
         s = carry.state
+        t = s.t + dt
         is_fluid = s.kind == FLUID
         v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
         x, v_half = drift(s.x, v_half, is_fluid)
         rho = s.rho + 0.5 * dt * s.drho
         s = s._replace(x=x, v=v_half, rho=rho)
-        s, starved = transitions(s, params, carry.starved)
+        s, starved = transitions(s, params, carry.starved, t)
         pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
-        s = evaluate(s, pairs, ppairs, params)
+        s = evaluate(s, pairs, ppairs, params, t)
         s = s._replace(
             v=s.v + 0.5 * dt * s.acc,
             rho=s.rho + 0.5 * dt * s.drho,
-            t=s.t + dt,
+            t=t,
             step=s.step + 1,
         )
         return finish(carry, s, pairs, ppairs, starved, params)
@@ -316,7 +332,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         v = s.v + dt * s.acc
         x, v = drift(s.x, v, s.kind == FLUID)
         s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
-        s, starved = transitions(s, params, carry.starved)
+        s, starved = transitions(s, params, carry.starved, s.t)
         return finish(carry, s, pairs, ppairs, starved, params)
 
     def prime(state: State, pairs, ppairs, params: Params) -> State:

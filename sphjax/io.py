@@ -45,7 +45,8 @@ SNAPSHOT = re.compile(r"\d{9}\.h5")  # the name of a snapshot file in snapshots/
 
 
 def scene_json(scene) -> str:
-    """The resolved scene as JSON (dataclasses and Params as nested dicts)."""
+    """The scene as JSON (dataclasses and Params as nested dicts), with the sound speed
+    and dt it resolves to (``resolved``: what a run was made with)."""
 
     def encode(obj):
         if dataclasses.is_dataclass(obj):
@@ -58,7 +59,7 @@ def scene_json(scene) -> str:
             return obj.tolist()
         return obj
 
-    return json.dumps(encode(scene))
+    return json.dumps(encode(scene) | {"resolved": {"c0": scene.c0, "dt": scene.dt}})
 
 
 # numerics that change how fast a run goes (and its round-off), not what it computes
@@ -68,21 +69,35 @@ SPEED_ONLY = ("pair_block", "pair_backend")
 def same_scene(stored: Path, scene) -> bool:
     """Whether the scene.json at ``stored`` describes ``scene``, ignoring ``SPEED_ONLY`` and
     the guards (``scene.GUARDS``: they stop a run but change none of its values). A key
-    the stored scene lacks (written before that option existed) takes its default."""
+    the stored scene lacks (written before that option existed) takes its default. The
+    sound speed and dt the run was made with (its ``resolved``, or the ``[resolved]`` table
+    of the scene.toml beside it) must be the scene's too: a derived value whose rule has
+    changed since makes a different run, continued only by giving the old value
+    (``fluid.c0``, ``numerics.dt``)."""
+    import tomllib
+
     from sphjax.config import from_dict
     from sphjax.scene import GUARDS
 
-    def physics(text: str) -> dict:
-        d = json.loads(text)
+    def physics(d: dict) -> dict:
         for key in SPEED_ONLY + GUARDS:
-            d.get("numerics", {}).pop(key, None)
+            d["numerics"].pop(key, None)
+        made = d.pop("resolved")
+        d["fluid"]["c0"], d["numerics"]["dt"] = made["c0"], made["dt"]
         return d
 
+    data = json.loads(stored.read_text())
     try:
-        old = scene_json(from_dict(json.loads(stored.read_text())))
+        old = json.loads(scene_json(from_dict(data)))
     except SceneError:
         return False
-    return physics(old) == physics(scene_json(scene))
+    toml = stored.with_name("scene.toml")
+    if "resolved" in data:
+        old["resolved"] = data["resolved"]
+    elif toml.exists():
+        made = tomllib.loads(toml.read_text()).get("resolved", {})
+        old["resolved"] = {k: made.get(k, v) for k, v in old["resolved"].items()}
+    return physics(old) == physics(json.loads(scene_json(scene)))
 
 
 def _write_state(group: h5py.Group, state: State, pressure=None, capacities=None) -> None:

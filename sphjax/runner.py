@@ -169,7 +169,9 @@ def _restart_state(out: Path, scene: Scene):
     stored = out / "scene.json"
     if stored.exists() and not io.same_scene(stored, scene):
         raise SceneError(
-            f"{out} holds a run of a different scene: restart with the same scene, or write "
+            f"{out} holds a run of a different scene, or one made with another sound speed "
+            f"or dt (its scene.toml's [resolved]): restart with the same scene (give "
+            f"fluid.c0 and numerics.dt to continue one made under an earlier rule), or write "
             f"to another output directory"
         )
     state = io.last_state(out)

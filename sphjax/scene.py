@@ -19,7 +19,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 
-from sphjax import kernels
+from sphjax import drive, kernels
 from sphjax.state import Params
 
 
@@ -229,10 +229,10 @@ class Scene:
 
 
 def sound_speed(scene: Scene) -> float:
-    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho, K s^2) / delta.
+    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho, K s d) / delta.
 
     The first four are Morris's: the flow's speed, viscous, body-force and pressure scales.
-    The last is the body-force term F L of the platelet springs (``spring_scale``).
+    The last is the tension of the platelet springs (``spring_scale``).
     """
     f, s = scene.fluid, scene.scales
     if f.c0 is not None:
@@ -248,25 +248,30 @@ def sound_speed(scene: Scene) -> float:
 
 
 def spring_scale(scene: Scene, params: Params | None = None) -> float:
-    """F L = K s^2 (m^2/s^2) of the platelet springs (the scene's, or ``params``), 0
-    without platelets.
+    """The tension per unit mass K s d (m^2/s^2) that the fluid must hold against the
+    platelet springs (the scene's, or ``params``), 0 without platelets.
 
-    A spring bond pulls with at most F = K s per unit mass, s = max |d - r0| over the
-    adhesion and aggregation cutoffs d (a bond is cut when stretched past d), and that
-    pull is resisted over the stretch itself, L = s: the fluid balances it with a pressure
-    rho K s^2 (twice the bond's largest elastic energy per unit mass, as Morris's U^2 is
-    twice the kinetic one), i.e. a density variation K s^2 / c^2. K = max(K_ad, K_ag). For
-    the paper's K_ad = 9e9 1/s^2, s = 1 um: c0 = 0.95 m/s at delta = 1 %, above the flow's
-    own 0.44-0.76 m/s at Re 0.01-0.03, which let the densest fluid particle reach
-    |rho / rho0 - 1| = 3.5 % at Re 0.03, dx = 2 um, within 0.08 s
-    (experiments/vessel_symptoms.py).
+    A bond pulls with at most K s per unit mass, s = |d - r0| (it is cut when stretched
+    past d), over a length of at most d. A bonded cluster pulls itself together with the
+    virial pressure of its bonds, rho K s r summed over the bonds of a particle (Irving &
+    Kirkwood); the fluid holds it with a density variation p / (rho c^2). One bond per
+    particle at its full stretch gives K s d, the largest over adhesion and aggregation
+    (3 x the bond's K s^2 for the paper's d = 1.5 r0). For the paper's K_ad = 9e9 1/s^2,
+    s = 1 um, d = 3 um: c0 = 1.64 m/s at delta = 1 %.
+
+    Measured on the vessel at dx = 2 um (24 runs, 8 seeds per Re, to 0.2 s): with K s^2
+    (c0 = 0.95 m/s) the densest fluid particle, a platelet pulled into the thrombus,
+    reached |rho / rho0 - 1| = 4.1, 6.3 and 5.8 % at Re 0.01, 0.02, 0.03, plasma 2.0-3.4 %;
+    a deviation falls as 1 / c^2, so K s d brings the worst to about 2.1 % (measured in
+    ``docs/stability.md``).
     """
     if scene.platelets is None:
         return 0.0
     p = scene.sizing if params is None else params
-    k = max(float(p.K_ad), float(p.K_ag))
-    stretch = max(abs(float(p.d_ad) - float(p.r0)), abs(float(p.d_ag) - float(p.r0)))
-    return k * stretch**2
+    return max(
+        float(k) * abs(float(d) - float(p.r0)) * float(d)
+        for k, d in ((p.K_ad, p.d_ad), (p.K_ag, p.d_ag))
+    )
 
 
 def list_cutoff(params: Params) -> float:
@@ -514,19 +519,31 @@ def _param_values(p, where: str) -> None:
             raise SceneError(f"{where}.{name} must be >= 0, got {values[0]!r}")
 
 
-NON_NEGATIVE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing", "tau_act")
+NON_NEGATIVE = (
+    "K_ad",
+    "K_ag",
+    "d_ad",
+    "d_ag",
+    "r0",
+    "smoothing",
+    "tau_act",
+    "pulse_amplitude",
+    "pulse_period",
+)
 
 
 def covers(scene: Scene, p: Params, where: str = "params") -> None:
     """Refuse parameters that the program built for ``scene`` does not cover.
 
     The program's static choices come from the scene and its ``sizing``: the sound speed
-    c0 (from the velocity scale and the springs' K s^2, ``spring_scale``), dt (within the
+    c0 (from the velocity scale and the springs' K s d, ``spring_scale``), dt (within the
     ``limits`` of those springs) and the platelet pair-list radius (``list_cutoff``). A run
     at ``p`` is refused, with what to rebuild, if any field is not finite, a platelet
-    constant is negative, the inflow or wall speed exceeds the velocity scale, a body force
-    exceeds the acceleration scale, the springs need a shorter dt or a larger c0, or a
-    cutoff lies beyond the list radius. Concrete values only (call it outside ``jit``).
+    constant is negative, the peak inflow speed (1 + a) |U| of a pulsatile drive
+    (``drive.peak``) or the wall speed exceeds the velocity scale, the peak body force
+    (1 + a) |F| exceeds the acceleration scale, a pulse would reverse the inflow (a > 1),
+    the springs need a shorter dt or a larger c0, or a cutoff lies beyond the list radius.
+    Concrete values only (call it outside ``jit``).
     """
     _param_values(p, where)
     rebuild = (
@@ -534,17 +551,24 @@ def covers(scene: Scene, p: Params, where: str = "params") -> None:
         "scene.replace(bounds=...))"
     )
     s, size = scene.scales, scene.sizing
-    speed = abs(float(p.inlet_velocity)) if scene.geometry.inflow else 0.0
+    a = float(p.pulse_amplitude)
+    peak = drive.peak(a, float(p.pulse_period))
+    if scene.geometry.inflow and peak > 2.0 and float(p.inlet_velocity) != 0:
+        raise SceneError(
+            f"{where}: pulse_amplitude {a:g} > 1 would run the inflow backwards part of each "
+            f"period, which the inlet cannot take: use pulse_amplitude <= 1"
+        )
+    speed = peak * abs(float(p.inlet_velocity)) if scene.geometry.inflow else 0.0
     speed = max(speed, abs(float(p.wall_velocity)))
     if speed > s.velocity * (1 + 1e-9):
         raise SceneError(
-            f"{where}: a speed of {speed:g} m/s (inlet or wall velocity) exceeds the scene's "
-            f"velocity scale {s.velocity:g} m/s that sets c0 and dt: {rebuild}"
+            f"{where}: a speed of {speed:g} m/s (peak inlet or wall velocity) exceeds the "
+            f"scene's velocity scale {s.velocity:g} m/s that sets c0 and dt: {rebuild}"
         )
-    force = math.hypot(*(float(v) for v in p.body_force))
+    force = peak * math.hypot(*(float(v) for v in p.body_force))
     if force > s.acceleration * (1 + 1e-9):
         raise SceneError(
-            f"{where}: body force {force:g} m/s^2 exceeds the scene's acceleration scale "
+            f"{where}: peak body force {force:g} m/s^2 exceeds the scene's acceleration scale "
             f"{s.acceleration:g} m/s^2 that sets c0 and dt: {rebuild}"
         )
     if scene.platelets is None:

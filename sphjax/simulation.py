@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import events, fluid, inflow
+from sphjax import drive, events, fluid, inflow
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.lattice import Layout, layout, placement
 from sphjax.platelets import LINK_CAP
@@ -489,7 +489,8 @@ def unphysical_fix(scene: Scene, params: Params | None, option: str) -> str:
 
 
 def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
-    """Particles at rest, or in the scene's initial flow (Taylor-Green, Poiseuille)."""
+    """Particles at rest, or in the scene's initial flow (Taylor-Green, Poiseuille); the
+    inlet's mean velocity is U g(0) (``drive.pulse``)."""
     x = jnp.asarray(lay.x, dtype)
     n = len(lay.x)
     kind = jnp.asarray(lay.kind)
@@ -498,6 +499,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
     v = jnp.zeros((n, 2), dtype)
     p = jnp.zeros(n, dtype)
     moving = (kind == FLUID) | (kind == OUTLET)
+    u_mean = jnp.asarray(params.inlet_velocity, dtype) * drive.pulse(params, 0.0).astype(dtype)
     if scene.initial == "taylor_green":
         u0, side = scene.scales.velocity, scene.geometry.length
         k = 2 * math.pi / side
@@ -506,14 +508,14 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         v = jnp.stack([vx, vy], -1)
         p = 0.25 * fl.rho0 * u0**2 * (jnp.cos(2 * k * x[:, 0]) + jnp.cos(2 * k * x[:, 1]))
     elif scene.initial == "poiseuille":
-        u = jnp.asarray(params.inlet_velocity, dtype)
-        vx = jnp.where(moving, inflow.profile("poiseuille", lay.y_lo, lay.y_hi)(x[:, 1], u), 0.0)
+        profile = inflow.profile("poiseuille", lay.y_lo, lay.y_hi)
+        vx = jnp.where(moving, profile(x[:, 1], u_mean), 0.0)
         v = jnp.stack([vx, jnp.zeros_like(vx)], -1)
-        grad_p = 12.0 * fl.rho0 * fl.nu * u / (lay.y_hi - lay.y_lo) ** 2
+        grad_p = 12.0 * fl.rho0 * fl.nu * u_mean / (lay.y_hi - lay.y_lo) ** 2
         p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
     if scene.geometry.inflow:
         speed = inflow.profile(scene.geometry.inlet_profile, lay.y_lo, lay.y_hi)
-        u_in = speed(x[:, 1], jnp.asarray(params.inlet_velocity, dtype))
+        u_in = speed(x[:, 1], u_mean)
         v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
     rho = eos.density(p).astype(dtype)
     zeros = jnp.zeros(n, dtype)

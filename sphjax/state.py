@@ -27,7 +27,9 @@ class Params(NamedTuple):
     0 gives the paper's hard rules. ``tau_act`` (s) delays activation: a platelet triggered
     by contact (the injury within d_ad, an activated platelet within d_ag) becomes
     activated, and adhesive, only ``tau_act`` after its first contact (``platelets``); 0
-    gives the paper's instantaneous activation.
+    gives the paper's instantaneous activation. ``pulse_amplitude`` a and ``pulse_period``
+    T (s) make the drive pulsatile: the body force and the inlet's mean velocity are
+    multiplied by g(t) = 1 + a sin(2 pi t / T) (``drive.pulse``); T = 0 is steady.
     """
 
     body_force: tuple | Array = (0.0, 0.0)  # m/s^2, acts on fluid particles
@@ -40,6 +42,8 @@ class Params(NamedTuple):
     r0: float | Array = 2.0e-6  # m
     smoothing: float | Array = 0.0  # m
     tau_act: float | Array = 0.0  # s, activation delay after a platelet's first contact
+    pulse_amplitude: float | Array = 0.0  # relative amplitude a of the drive's waveform
+    pulse_period: float | Array = 0.0  # s, period T of the drive's waveform; 0 = steady
 
     def asarrays(self, dtype=None) -> Params:
         """The same parameters as JAX arrays (what the step consumes)."""

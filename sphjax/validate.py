@@ -1,18 +1,22 @@
-"""Analytic validation cases: Poiseuille, Couette (Morris et al. 1997), Taylor-Green."""
+"""Analytic validation cases: Poiseuille, Couette (Morris et al. 1997), Womersley,
+Taylor-Green."""
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
 import numpy as np
 
 from sphjax import analytic, runner, scenes
+from sphjax.scenes import channels
 from sphjax.simulation import build
 from sphjax.state import FLUID
 
 POISEUILLE_TIMES = (0.0225, 0.045, 0.1125, 1.0)  # the last is steady state (error < 1e-4)
-CASES = ("poiseuille", "couette", "taylor-green")
+CASES = ("poiseuille", "couette", "taylor-green", "womersley")
+TRANSIENT = 1e-4  # the start-up transient left when the Womersley case samples, of the amplitude
 
 
 def _profile(sim, s):
@@ -49,9 +53,17 @@ def validate(
     ``wall_s`` is the stepping alone (each ``advance`` to its result), not the comparison
     with the analytic solution between the compared times; with ``repeats`` > 1 the run is
     repeated from the same start (the same result) and ``wall_s`` is the fastest.
+    ``"womersley"`` samples its own times (``womersley``, which takes ``numerics`` as its
+    scene options: alpha, amplitude, ...) and is run once.
     """
     if case not in CASES:
         raise ValueError(f"unknown case {case!r}: choose one of {CASES}")
+    if case == "womersley":
+        if times is not None or repeats != 1:
+            raise ValueError(
+                "the womersley case samples one period of its own: drop times, repeats"
+            )
+        return womersley(resolution or 20, progress=progress, **numerics)
     resolution = resolution or (32 if case == "taylor-green" else 20)
     scene = scenes.SCENES[case](resolution, **numerics)
     sim = build(scene)
@@ -118,6 +130,106 @@ def validate(
     return result
 
 
+def startup_periods(width, force, nu, amplitude, period, tolerance=TRANSIENT) -> int:
+    """The whole periods from rest after which the start-up transient is below ``tolerance``
+    of the oscillation's amplitude.
+
+    From rest, u = u_p + u_tr: u_p the periodic state (``analytic.womersley``), u_tr the
+    solution of du/dt = nu d^2u/dy^2, u = 0 at the walls, from -u_p(y, 0). Its L2 norm
+    over y decays at least as its slowest mode, exp(-pi^2 nu t / W^2), so n periods
+    suffice where exp(-pi^2 nu n T / W^2) ||u_p(., 0)|| <= tolerance ||A||, A(y) the
+    oscillation's amplitude (|u - u_steady| at its largest over a period). At W = 1 mm,
+    nu = 1e-6 m^2/s, a = 1: 0.90 s (1 period) at alpha = 1, 1.04 s (6) at 3, 1.30 s (83) at 10.
+    """
+    y = np.linspace(0.0, width, 401)
+    at = functools.partial(analytic.womersley, y, width=width, force=force, nu=nu)
+    steady = at(0.0, amplitude=0.0, period=period)
+    cosine, sine = (at(t, amplitude=amplitude, period=period) - steady for t in (0, period / 4))
+    ratio = np.linalg.norm(steady + cosine) / np.linalg.norm(np.hypot(cosine, sine))
+    t = width**2 / (math.pi**2 * nu) * math.log(ratio / tolerance)
+    return max(1, math.ceil(t / period))
+
+
+def womersley(resolution: int = 20, progress: bool = False, **scene_kw) -> dict:
+    """The Womersley channel (``scenes.womersley``, options ``scene_kw``) from rest against
+    ``analytic.womersley``, over one period once the start-up transient is below
+    ``TRANSIENT`` = 1e-4 of the oscillation's amplitude (``startup_periods``).
+
+    u(y) of every fluid particle is sampled at ``scenes.channels.PHASES`` = 16 equally
+    spaced phases of that period (the scene's dt puts them on steps; a dt given that does
+    not is rounded to the nearest step, and each sample is compared at its own t).
+    ``l2_rel`` = sqrt(sum over samples and particles (u - u_exact)^2 / sum u_exact^2);
+    ``l2_rel_oscillation`` the same for the oscillating part alone, u less its mean over
+    the 16 phases (u_exact's mean is the steady Poiseuille flow). Returns the keys of
+    ``validate`` and the scene's alpha, amplitude, period, steps_per_period and
+    startup_periods; ``errors`` and ``profiles`` per phase.
+    """
+    scene = scenes.womersley(resolution, **scene_kw)
+    sim = build(scene)
+    g, nu, p = scene.geometry, scene.fluid.nu, scene.params
+    force, amplitude = float(p.body_force[0]), float(p.pulse_amplitude)
+    period = float(p.pulse_period)
+    t0 = time.perf_counter()
+    params = sim.params()
+    carry = sim.advance(sim.init(), params, 1)
+    carry.state.x.block_until_ready()
+    compile_s = time.perf_counter() - t0
+    start = startup_periods(g.width, force, nu, amplitude, period)
+    phases = channels.PHASES
+    marks = [round((start + k / phases) * period / scene.dt) for k in range(phases)]
+    bar = runner.progress_bar(marks[-1], 1, progress, "womersley")
+    done, wall_s, out = 1, 0.0, []
+    for mark in marks:
+        begin = time.perf_counter()
+        carry = sim.advance(carry, params, mark - done)
+        carry.state.x.block_until_ready()
+        wall_s += time.perf_counter() - begin
+        bar.update(mark - done)
+        done = mark
+        y, u, t = _profile(sim, carry.state)
+        out.append((t, y, u, analytic.womersley(y, t, g.width, force, nu, amplitude, period)))
+    bar.close()
+    u, exact = (np.stack([o[k] for o in out]) for k in (2, 3))
+    return {
+        "case": "womersley",
+        "resolution": resolution,
+        "alpha": g.width / 2 * math.sqrt(2 * math.pi / period / nu),
+        "amplitude": amplitude,
+        "period": period,
+        "particles": sim.n_particles,
+        "steps": done,
+        "dt": scene.dt,
+        "steps_per_period": period / scene.dt,
+        "startup_periods": start,
+        "kernel": scene.numerics.kernel,
+        "h_ratio": scene.numerics.h_ratio,
+        "integrator": scene.numerics.integrator,
+        "dtype": scene.numerics.dtype,
+        "wall_s": wall_s,
+        "compile_s": compile_s,
+        "l2_rel": analytic.l2_rel(u, exact),
+        "l2_rel_oscillation": analytic.l2_rel(u - u.mean(0), exact - exact.mean(0)),
+        "errors": [{"t": t, "l2_rel": analytic.l2_rel(v, ex)} for t, _, v, ex in out],
+        "profiles": [{"t": t, "y": y.tolist(), "u": v.tolist()} for t, y, v, _ in out],
+        "width": g.width,
+        "scale": force,
+        "nu": nu,
+    }
+
+
+def exact_profile(result: dict):
+    """``u(y, t)``: the analytic solution a ``validate`` result of a channel is compared with."""
+    args = (result["width"], result["scale"], result["nu"])
+    if result["case"] == "womersley":
+        args += (result["amplitude"], result["period"])
+    exact = {
+        "poiseuille": analytic.poiseuille,
+        "couette": analytic.couette,
+        "womersley": analytic.womersley,
+    }[result["case"]]
+    return lambda y, t: exact(y, t, *args)
+
+
 def plot_profiles(result: dict, path) -> None:
     """Simulated points against the analytic curves at each compared time."""
     import matplotlib
@@ -130,11 +242,10 @@ def plot_profiles(result: dict, path) -> None:
         ax.text(0.1, 0.5, f"decay rate error {result['errors'][0]['decay_rate_rel']:.2e}")
     else:
         yy = np.linspace(0, result["width"], 200)
-        exact = analytic.poiseuille if result["case"] == "poiseuille" else analytic.couette
-        for prof in result["profiles"]:
-            line = ax.plot(
-                exact(yy, prof["t"], result["width"], result["scale"], result["nu"]), yy * 1e3
-            )
+        exact = exact_profile(result)
+        every = 4 if result["case"] == "womersley" else 1  # four of its sixteen phases
+        for prof in result["profiles"][::every]:
+            line = ax.plot(exact(yy, prof["t"]), yy * 1e3)
             ax.plot(
                 prof["u"],
                 np.asarray(prof["y"]) * 1e3,

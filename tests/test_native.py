@@ -199,6 +199,7 @@ def test_native_springs_match_xla(smoothing):
         np.testing.assert_array_equal(act_n, act_x)
 
 
+@pytest.mark.slow  # the forward springs are checked in the default suite
 def test_gradient_through_native_springs_is_the_xla_gradient():
     assert_native_derivative_is_xla(
         SCENES["vessel, paper rules"],
@@ -214,7 +215,14 @@ def pair_set(i, j, n):
     return set(zip(i[i < n].tolist(), j[i < n].tolist(), strict=True))
 
 
-@pytest.mark.parametrize("name", ["vessel", "poiseuille, cubic", "taylor-green, wendland"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "vessel",
+        pytest.param("poiseuille, cubic", marks=pytest.mark.slow),  # periodic: two-cell test
+        pytest.param("taylor-green, wendland", marks=pytest.mark.slow),
+    ],
+)
 def test_native_finder_lists_the_pairs_jax_md_lists(name):
     """The same pairs, split the same way (outer and inner lists, parked particles and
     wall-wall pairs left out), from a state that has moved off the lattice; and a particle

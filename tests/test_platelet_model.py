@@ -148,11 +148,13 @@ def test_event_rows_and_merging():
     assert emb[0]["y"] == pytest.approx((2 * 5.75 + 9) / 3 * UM)
 
 
-def test_open_supply_carries_the_scene_density():
+@pytest.mark.parametrize("spacing", [1e-6, 2e-6])
+def test_open_supply_carries_the_scene_density(spacing):
     # a synthetic inlet: 4 rows of 10 slots moving at one speed, each entering particle
     # refilled from the park; over 20,000 entries the platelet share is the scene's
-    # fraction within its binomial 95 % interval
-    fraction = SCENE.platelets.fraction(2e-6)
+    # fraction at that dx (8.8 % at 1 um, 35.2 % at 2 um) within its binomial 95 % interval
+    # (the vessel's own inlet over 0.2 s: experiments/platelet_model.py flux)
+    fraction = SCENE.platelets.fraction(spacing)
     n_rows, depth, dx = 4, 10, 1.0
     col = np.arange(depth) + 0.5
     x0 = np.stack([np.repeat(col, n_rows), np.tile(np.arange(n_rows) + 0.5, depth)], -1)

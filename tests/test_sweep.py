@@ -141,7 +141,7 @@ def test_bad_batches_are_refused():
     stiff = params_b._replace(K_ag=params_b.K_ag.at[0].set(1e12))
     with pytest.raises(SceneError, match="member 0: .*spring"):
         check(scene, stiff)
-    # within every limit at the scene's c0, but its springs' K s^2 needs a larger c0
+    # within every limit at the scene's c0, but its springs' tension needs a larger c0
     louder = params_b._replace(K_ad=params_b.K_ad.at[1].multiply(1.5))
     with pytest.raises(SceneError, match="member 1: the springs .* need c0"):
         check(scene, louder)

@@ -1,6 +1,6 @@
 """Ready-made scenes: the paper's vessel and the analytic validation cases."""
 
-from sphjax.scenes.channels import couette, poiseuille, taylor_green
+from sphjax.scenes.channels import couette, poiseuille, taylor_green, womersley
 from sphjax.scenes.vessel import vessel
 
 SCENES = {
@@ -8,6 +8,7 @@ SCENES = {
     "poiseuille": poiseuille,
     "couette": couette,
     "taylor-green": taylor_green,
+    "womersley": womersley,
 }
 
-__all__ = ["SCENES", "couette", "poiseuille", "taylor_green", "vessel"]
+__all__ = ["SCENES", "couette", "poiseuille", "taylor_green", "vessel", "womersley"]

@@ -1,16 +1,18 @@
-"""Validation scenes with analytic solutions (Morris, Fox & Zhu 1997; Taylor & Green 1937).
+"""Validation scenes with analytic solutions (Morris, Fox & Zhu 1997; Womersley 1955;
+Taylor & Green 1937).
 
 Defaults are the usual benchmark: plates 1 mm apart, nu = 1e-6 m^2/s, rho = 1000 kg/m^3,
 Re = 0.0125 (Poiseuille body force F = 1e-4 m/s^2, u_max = 1.25e-5 m/s; Couette plate speed
-V0 = 1.25e-5 m/s).
+V0 = 1.25e-5 m/s); the Womersley channel pulses that body force.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-from sphjax import kernels
-from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene
+from sphjax import drive, kernels
+from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError
 from sphjax.state import Params
 
 
@@ -45,6 +47,54 @@ def poiseuille(
         fluid=Fluid(nu=nu),
         params=Params(body_force=(body_force, 0.0)),
     )
+
+
+PHASES = 16  # the Womersley scene's dt divides its period into a multiple of this many steps
+STEPS_PER_PERIOD = 50  # the fewest steps per period of the Womersley scene
+
+
+def womersley(
+    resolution: int = 20,
+    alpha: float = 3.0,
+    amplitude: float = 1.0,
+    width: float = 1e-3,
+    body_force: float = 1e-4,
+    nu: float = 1e-6,
+    **numerics,
+) -> Scene:
+    """Pulsatile plane channel flow, periodic in x, from rest: the body force
+    F (1 + a sin(2 pi t / T)) with the period T = 2 pi / omega of the Womersley number
+    alpha = (W/2) sqrt(omega / nu), i.e. omega = nu (2 alpha / W)^2 (``analytic.womersley``).
+
+    The scales cover the peak drive: speed (1 + a) F W^2 / (8 nu), the largest Poiseuille
+    speed (the flow lies between the steady flows of the least and the largest force),
+    acceleration (1 + a) F. Unless ``dt`` is given, dt = T / n with n the smallest multiple
+    of ``PHASES`` (16) that is at least ``STEPS_PER_PERIOD`` (50) and T / (the largest
+    stable dt): at least 64 steps per period, and 16 equally spaced phases on steps.
+    """
+    if not (math.isfinite(alpha) and alpha > 0):
+        raise SceneError(f"the Womersley number alpha must be a positive number, got {alpha!r}")
+    dx = width / resolution
+    num = Numerics(dx=dx, **numerics)
+    period = 2 * math.pi / (nu * (2 * alpha / width) ** 2)
+    peak = drive.peak(amplitude, period)
+    scene = Scene(
+        name="womersley",
+        geometry=Geometry(length=_channel_length(num), width=width),
+        numerics=num,
+        scales=Scales(
+            velocity=peak * body_force * width**2 / (8 * nu),
+            length=width,
+            acceleration=peak * body_force,
+        ),
+        fluid=Fluid(nu=nu),
+        params=Params(body_force=(body_force, 0.0), pulse_amplitude=amplitude, pulse_period=period),
+    )
+    if num.dt is not None:
+        return scene
+    steps = max(STEPS_PER_PERIOD, period / scene.dt)
+    steps = PHASES * math.ceil(steps / PHASES)
+    return scene.replace(numerics=dataclasses.replace(num, dt=period / steps))
 
 
 def couette(

@@ -2,12 +2,17 @@
 
 Defaults (paper Sec. 4, except the inlet profile): 130 um x 20 um, dx = 1 um, 4 layers of dummy wall particles,
 injury 30 um long starting 40 um from the inlet, rho = 1000 kg/m^3, nu = 1e-6 m^2/s,
-Re = U D / nu on the inlet velocity, dt = 5e-7 s, platelets 0.088 per um^2 (8.8 % of the particles at dx = 1 um),
-K_ad = 9.0e9, K_ag = 4.5e9 (1/s^2, per unit mass), d_ad = d_ag = 3 um, r0 = 2 um.
+Re = U D / nu on the inlet velocity, platelets 0.088 per um^2 (8.8 % of the particles at dx = 1 um),
+K_ad = 9.0e9, K_ag = 4.5e9 (1/s^2, per unit mass), d_ad = d_ag = 3 um, r0 = 2 um. dt comes
+from the limits at the sound speed that holds the springs' tension (``scene.spring_scale``):
+3.04e-7 s at dx = 1 um, where the paper ran 5e-7 s; the paper's dt is in the acoustic
+limit for c0 <= 1 m/s (``c0=0.95, dt=5e-7``: the springs then compress the thrombus by up
+to 6 %).
 """
 
 from __future__ import annotations
 
+from sphjax import drive
 from sphjax.scene import PAPER_RULES, Fluid, Geometry, Numerics, Platelets, Scales, Scene
 from sphjax.state import Params
 
@@ -19,9 +24,10 @@ def vessel(
     injury_start: float = 40e-6,
     injury_length: float = 30e-6,
     dx: float = 1e-6,
-    dt: float | None = 5e-7,
+    dt: float | None = None,
     nu: float = 1e-6,
     rho0: float = 1000.0,
+    c0: float | None = None,
     platelet_density: float | None = 8.8e10,
     platelet_fraction: float | None = None,
     paper_rules: bool = False,
@@ -33,6 +39,8 @@ def vessel(
     r0: float = 2e-6,
     smoothing: float = 0.0,
     tau_act: float = 0.0,
+    pulse_amplitude: float = 0.0,
+    pulse_period: float = 0.0,
     wall_layers: int = 4,
     kernel: str = "wendland",
     h_ratio: float = 2.0,
@@ -45,6 +53,7 @@ def vessel(
 
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
+    ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
@@ -59,6 +68,8 @@ def vessel(
     tests/test_walls.py allows 1.021), and the flux falls slightly behind the inlet's:
     0.9986 of it at delta = 0.01, 0.992 at 0.1, against 1.003 without (dx = 2 um, the plasma
     check of tests/test_inflow.py).
+    ``pulse_amplitude`` a and ``pulse_period`` T (s) pulse the inflow, U (1 + a sin(2 pi t / T))
+    (``drive.pulse``); the scales cover its peak (1 + a) U.
     """
     u = re * nu / width
     if platelet_fraction is not None:
@@ -66,7 +77,8 @@ def vessel(
     platelets = None
     if platelet_density is not None:
         platelets = Platelets(platelet_density, seed, **(PAPER_RULES if paper_rules else {}))
-    pressure_drop = 12.0 * rho0 * nu * u * length / width**2  # plane Poiseuille, mean U
+    peak = drive.peak(pulse_amplitude, pulse_period)
+    pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2  # plane Poiseuille
     return Scene(
         name="vessel",
         geometry=Geometry(
@@ -87,8 +99,8 @@ def vessel(
             density_diffusion=density_diffusion,
             **numerics,
         ),
-        scales=Scales(velocity=1.5 * u, length=width, pressure=pressure_drop),
-        fluid=Fluid(rho0=rho0, nu=nu),
+        scales=Scales(velocity=1.5 * peak * u, length=width, pressure=pressure_drop),
+        fluid=Fluid(rho0=rho0, nu=nu, c0=c0),
         params=Params(
             inlet_velocity=u,
             K_ad=K_ad,
@@ -98,6 +110,8 @@ def vessel(
             r0=r0,
             smoothing=smoothing,
             tau_act=tau_act,
+            pulse_amplitude=pulse_amplitude,
+            pulse_period=pulse_period,
         ),
         platelets=platelets,
         initial="poiseuille",
