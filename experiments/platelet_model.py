@@ -12,13 +12,16 @@ Sections (each saved as it finishes, so they can be run one at a time, in any or
   of one platelet above the injury at dx = 0.5, 1 and 2 um, surface and paper adhesion;
 - ``vessel``: max |rho/rho0 - 1| of the fluid and the smallest fluid-to-wall-surface gap
   (in dx) over a run of each Re of the paper at dx = 2 um, to ``--t-end``;
-- ``snapshots``: the same two from the snapshots (every output) of the runs under
-  ``--root`` (one directory per Re, as ``reproduce_paper.py run`` writes them).
+- ``snapshots``: the same two (the density of plasma and platelets apart), and the largest
+  particle-free disc in the lumen with where it lay (``void``), from the snapshots (every
+  output, to ``--until``) of the runs under ``--root`` (one directory per Re, or per Re
+  and seed, as ``reproduce_paper.py run`` and ``ensembles.py run`` write them).
 
     python experiments/platelet_model.py adhesion start flux
     python experiments/platelet_model.py flux --dx 1e-6 --t-end 0.05
     python experiments/platelet_model.py vessel --t-end 0.08
     python experiments/platelet_model.py snapshots --root runs/reproduce_paper/dx2_model
+    python experiments/platelet_model.py snapshots --root runs/ensembles/dx2 --until 0.05
 """
 
 from __future__ import annotations
@@ -187,21 +190,28 @@ def void(s, dx: float, y_lo: float, y_hi: float, length: float) -> dict:
     }
 
 
-def snapshots(root: Path) -> None:
-    """Per run: max |rho / rho0 - 1| of the fluid, the smallest fluid-to-wall gap (dx) and
-    the largest void (``void``) over its snapshots, and where that void was."""
+def snapshots(root: Path, until: float = np.inf) -> None:
+    """Per run: max |rho / rho0 - 1| of the fluid (and of its plasma and platelets), the
+    smallest fluid-to-wall gap (dx) and the largest void (``void``) over its snapshots to
+    time ``until``, and where that void was."""
     out = {}
     for run in sorted(root.glob("re*")):
         scene = json.loads((run / "scene.json").read_text())
         dx, rho0 = scene["numerics"]["dx"], scene["fluid"]["rho0"]
         y_lo = scene["geometry"]["wall_layers"] * dx
         y_hi = y_lo + scene["geometry"]["width"]
-        worst, gap, t, largest = 0.0, np.inf, 0.0, None
+        worst, gap, t, largest = {"plasma": 0.0, "platelets": 0.0}, np.inf, 0.0, None
         away, near_thrombus = 0.0, []
         for f in io.snapshot_files(run):
             s = io.read_state(f)
+            if float(s.t) > until * (1 + 1e-9):
+                break
             fluid = np.asarray(s.kind) == FLUID
-            worst = max(worst, float(np.abs(np.asarray(s.rho)[fluid] / rho0 - 1).max()))
+            deviation = np.abs(np.asarray(s.rho) / rho0 - 1)
+            plate = np.asarray(s.platelet)
+            for name, which in (("plasma", fluid & ~plate), ("platelets", fluid & plate)):
+                if which.any():
+                    worst[name] = max(worst[name], float(deviation[which].max()))
             y = np.asarray(s.x)[fluid, 1]
             gap = min(gap, float(np.minimum(y - y_lo, y_hi - y).min()) / dx)
             t = float(s.t)
@@ -212,14 +222,16 @@ def snapshots(root: Path) -> None:
                 largest = v | {"t": t}
         out[run.name] = {
             "t_end": t,
-            "max_density_deviation": worst,
+            "max_density_deviation": max(worst.values()),
+            "max_density_deviation_plasma": worst["plasma"],
+            "max_density_deviation_platelets": worst["platelets"],
             "min_wall_gap_dx": gap,
             "largest_void": largest,
             "largest_void_away_from_thrombus_dx": away,
             "share_of_snapshots_with_largest_void_at_thrombus": float(np.mean(near_thrombus)),
         }
         print(run.name, out[run.name])
-    save(f"snapshots_{root.name}", out)
+    save(f"snapshots_{root.name}" + (f"_to{until:g}s" if np.isfinite(until) else ""), out)
 
 
 def main() -> None:
@@ -228,6 +240,7 @@ def main() -> None:
     ap.add_argument("sections", nargs="+", choices=sections)
     ap.add_argument("--t-end", type=float, default=None, help="s (flux 0.2, vessel 0.08)")
     ap.add_argument("--root", type=Path, help="run directories, for snapshots")
+    ap.add_argument("--until", type=float, default=np.inf, help="s, last snapshot time read")
     ap.add_argument("--dx", type=float, nargs="+", default=[2e-6, 1e-6], help="m, for flux")
     args = ap.parse_args()
     for name in args.sections:
@@ -238,7 +251,7 @@ def main() -> None:
         elif name == "adhesion":
             adhesion()
         elif name == "snapshots":
-            snapshots(args.root)
+            snapshots(args.root, args.until)
         else:
             vessel(args.t_end or 0.08)
 

@@ -148,25 +148,13 @@ def cmd_run(args) -> None:
     root = Path(args.root)
     setup = [args.dx, args.dt, args.reserve_columns, args.density_diffusion, 0.0, args.c0]
     runs = [Run(re, setup, root) for re in args.re]
-    everyone = list(runs)
     stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
-    for t_stop in stops:
-        for run in list(runs):
-            try:
-                if not run.advance_to(float(t_stop)):
-                    continue  # a resumed run is past this output
-            except (StarvedError, NonFiniteError) as err:  # keep what was written; others go on
-                (run.out / "stopped.json").write_text(json.dumps({"reason": str(err)}))
-                print(f"Re {run.re:g} stopped: {err}", flush=True)
-                runs.remove(run)
-                continue
-            print(
-                json.dumps(
-                    {"re": run.re, "dx": args.dx, "wall_s": round(run.wall, 1), **run.rows[-1]}
-                ),
-                flush=True,
-            )
-    for run in everyone:
+    round_robin(
+        list(runs),
+        stops,
+        lambda run: {"re": run.re, "dx": args.dx, "wall_s": round(run.wall, 1), **run.rows[-1]},
+    )
+    for run in runs:
         io.write_trajectory(run.out)
 
 

@@ -61,9 +61,9 @@ class Numerics:
     Two guards stop a run whose state is finite and below sound but no longer the flow the
     scene describes (``simulation.UnphysicalError``), checked at every step:
     ``max_density_deviation``, the most any fluid particle's |rho / rho0 - 1| may reach
-    (Morris's c0 aims at 1 %, ``Fluid.delta``; the vessel with platelets at dx = 2 um
-    reaches 4.8-5.4 % over 0.6 s and up to 6.3 % over 0.2 s in 24 runs of other seeds,
-    at dx = 1 um 0.8 % over 0.035 s, while the vessel at
+    (Morris's c0 aims at 1 %, ``Fluid.delta``; with the earlier c0 = 0.95 m/s the vessel
+    with platelets at dx = 2 um reached 4.8-5.4 % over 0.6 s and up to 6.3 % over 0.2 s in
+    24 runs of other seeds, at dx = 1 um 0.8 % over 0.035 s, while the vessel at
     Re 1, unstable at its dt, passed 10 % at step 481 and 50 % by step 600); and, with
     inflow, ``max_occupancy_change``, the most the number of fluid particles inside the
     vessel may differ from the lattice's at t = 0, as a fraction of it (-1.7 % to +0.8 %

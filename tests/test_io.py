@@ -77,6 +77,32 @@ def test_restart_accepts_a_setting_that_changes_only_the_speed(tmp_path):
     assert [r["step"] for r in out.observables] == [0, 1, 2, 3, 4]
 
 
+def test_restart_refuses_a_run_made_with_another_sound_speed(tmp_path):
+    """A run whose stored c0 (a derived value) differs from what the scene now resolves to,
+    as after a change of the rule that derives it, is another run; naming the old c0
+    continues it. Older run directories hold it only in scene.toml's [resolved]."""
+    scene = poiseuille()
+    runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
+    stored = tmp_path / "scene.json"
+    assert io.same_scene(stored, scene)
+    data = io.json.loads(stored.read_text())
+    made = 0.9 * scene.c0  # as if the rule of the time had given less
+    data["resolved"]["c0"] = made
+    stored.write_text(io.json.dumps(data))
+    assert not io.same_scene(stored, scene)
+    with pytest.raises(ValueError, match="another sound speed"):
+        runner.simulate(scene, 4 * scene.dt, out=tmp_path, progress=False, restart=True)
+    fluid = dataclasses.replace(scene.fluid, c0=made)
+    numerics = dataclasses.replace(scene.numerics, dt=scene.dt)
+    old = dataclasses.replace(scene, fluid=fluid, numerics=numerics)
+    data["resolved"]["dt"] = old.dt
+    stored.write_text(io.json.dumps(data))
+    assert io.same_scene(stored, old)
+    del data["resolved"]  # written before scene.json held it: scene.toml's [resolved]
+    stored.write_text(io.json.dumps(data))
+    assert io.same_scene(stored, scene) and not io.same_scene(stored, old)
+
+
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_snapshot_round_trip_keeps_values_and_dtypes(tmp_path, dtype):
     scene = scenes.vessel(dx=2e-6, dt=None, dtype=dtype)
