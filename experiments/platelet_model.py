@@ -90,10 +90,14 @@ def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
     }
 
 
-def flux(t_end: float, dxs) -> None:
+def flux(t_end: float, dxs, supplies=("open", "closed")) -> None:
+    """The inlet's platelet share for the open supply at each dx of ``dxs`` and the paper's
+    closed one at dx = 2 um (if among them), as ``supplies`` says."""
     data = json.loads(OUT.read_text()) if OUT.exists() else {}
     out = data.get("inlet_flux", {})
-    for dx, paper in [(dx, False) for dx in dxs] + [(2e-6, True)] * (2e-6 in dxs):
+    cases = [(dx, False) for dx in dxs] * ("open" in supplies)
+    cases += [(2e-6, True)] * (2e-6 in dxs and "closed" in supplies)
+    for dx, paper in cases:
         key = f"dx{dx / UM:g}_{'closed' if paper else 'open'}_{t_end:g}s"
         out[key] = inlet_flux(dx, t_end, paper)
         print(key, out[key])
@@ -242,10 +246,11 @@ def main() -> None:
     ap.add_argument("--root", type=Path, help="run directories, for snapshots")
     ap.add_argument("--until", type=float, default=np.inf, help="s, last snapshot time read")
     ap.add_argument("--dx", type=float, nargs="+", default=[2e-6, 1e-6], help="m, for flux")
+    ap.add_argument("--supply", nargs="+", choices=["open", "closed"], default=["open", "closed"])
     args = ap.parse_args()
     for name in args.sections:
         if name == "flux":
-            flux(args.t_end or 0.2, args.dx)
+            flux(args.t_end or 0.2, args.dx, args.supply)
         elif name == "start":
             start()
         elif name == "adhesion":

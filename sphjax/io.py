@@ -87,16 +87,16 @@ def same_scene(stored: Path, scene) -> bool:
         return d
 
     data = json.loads(stored.read_text())
+    toml = stored.with_name("scene.toml")
+    made = data.get("resolved")
+    if made is None and toml.exists():
+        made = tomllib.loads(toml.read_text()).get("resolved")
+    if made is not None:  # the values the run was made with, under whatever rule
+        data["fluid"]["c0"], data["numerics"]["dt"] = made["c0"], made["dt"]
     try:
         old = json.loads(scene_json(from_dict(data)))
     except SceneError:
         return False
-    toml = stored.with_name("scene.toml")
-    if "resolved" in data:
-        old["resolved"] = data["resolved"]
-    elif toml.exists():
-        made = tomllib.loads(toml.read_text()).get("resolved", {})
-        old["resolved"] = {k: made.get(k, v) for k, v in old["resolved"].items()}
     return physics(old) == physics(json.loads(scene_json(scene)))
 
 
