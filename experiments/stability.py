@@ -255,7 +255,7 @@ def spring_sweep(ks=tuple(SPRINGS), steps: int = 1000, chunk: int = 50) -> None:
     """
     scene = short_vessel()
     sim = build(scene)
-    # the guard-free chunk (``Simulation.advance`` stops stepping an unsound state, which
+    # the guard-free chunk (``Simulation.advance`` stops stepping an unhealthy state, which
     # would freeze a fast but bounded oscillation): this sweep classifies blow-ups itself
     run = jax.jit(
         lambda c, p, n: jax.lax.fori_loop(0, n, lambda _, c: sim.parts.step(c, p), c),

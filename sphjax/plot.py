@@ -12,7 +12,7 @@ if "MPLBACKEND" not in os.environ and "matplotlib.pyplot" not in sys.modules:
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sphjax.state import FLUID, WALL  # noqa: E402
+from sphjax.state import FLUID, RESERVE, WALL  # noqa: E402
 
 
 def snapshot(state, lay, path=None, title: str = "", ax=None):
@@ -21,7 +21,7 @@ def snapshot(state, lay, path=None, title: str = "", ax=None):
     kind = np.asarray(state.kind)
     plate = np.asarray(state.platelet)
     act = np.asarray(state.activation) >= 0.5
-    shown = kind != 4  # parked particles are not in the vessel
+    shown = kind != RESERVE  # parked particles are not in the vessel
     own = ax is None
     if own:
         extent = np.ptp(x[shown], axis=0)

@@ -9,8 +9,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from sphjax import config, events, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError
@@ -194,18 +192,4 @@ def progress_bar(total: int, initial: int, enabled: bool, name: str):
         desc=name,
         disable=not enabled or not sys.stderr.isatty(),
         smoothing=0.1,
-    )
-
-
-def final_profile(result: Result, bins: int | None = None):
-    """Velocity profile over the injured span (vessel) or the whole channel."""
-    lay, scene = result.sim.layout, result.sim.scene
-    g = scene.geometry
-    if g.injury is not None:
-        x0 = lay.x_in + g.injury[0]
-        x_range = (x0, x0 + g.injury[1])
-    else:
-        x_range = (-np.inf, np.inf)
-    return observables.velocity_profile(
-        result.state, lay, x_range, bins or round(g.width / scene.numerics.dx)
     )

@@ -45,7 +45,7 @@ class NonFiniteError(FloatingPointError):
     A weakly compressible scheme is meant for Mach numbers well below 1 (0.1 at the Morris
     sound speed): a particle faster than c0 means the run has blown up even while every
     value is still finite (particles flung out of each other's support stay finite for
-    ever). ``last_state`` is the last sound state, one step earlier, when it was found.
+    ever). ``last_state`` is the last healthy state, one step earlier, when it was found.
     ``UnphysicalError``, a subclass, is a finite state outside the scene's guards.
     """
 
@@ -95,7 +95,7 @@ class StarvedError(RuntimeError):
 
 
 class Guard(NamedTuple):
-    """What every step's state must keep to (``sound_flag``); static, one per scene (``guard``).
+    """What every step's state must keep to (``healthy``); static, one per scene (``guard``).
 
     Every position, velocity and density finite and every speed below ``c_max``; every
     fluid particle's |rho / rho0 - 1| at most ``max_deviation``; with a ``region`` (x_in,
@@ -263,9 +263,8 @@ class Simulation:
             step, limits = self.parts.step, self.guard
 
             def advance(carry, params, n):
-                def body(_, c):  # an unsound state is not stepped further
-                    sound = sound_flag(c.state, limits)
-                    return jax.lax.cond(sound, step, lambda c, _: c, c, params)
+                def body(_, c):  # an unhealthy state is not stepped further
+                    return jax.lax.cond(healthy(c.state, limits), step, lambda c, _: c, c, params)
 
                 return jax.lax.fori_loop(0, n, body, carry)
 
@@ -282,18 +281,18 @@ class Simulation:
         return carry._replace(pairs=pairs, platelet_pairs=pp)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
-        """n steps, re-run with larger lists on overflow, guarded against an unsound state.
+        """n steps, re-run with larger lists on overflow, guarded against an unhealthy state.
 
-        The loop stops stepping at the first unsound state (non-finite, a speed above c0, or
-        outside the scene's ``Guard``: ``sound_flag``), so a chunk that ends unsound ends at
-        its first unsound step, which raises ``NonFiniteError`` (``UnphysicalError`` for the
+        The loop stops stepping at the first unhealthy state (non-finite, a speed above c0, or
+        outside the scene's ``Guard``: ``healthy``), so a chunk that ends unhealthy ends at
+        its first unhealthy step, which raises ``NonFiniteError`` (``UnphysicalError`` for the
         density and occupancy guards), with the state one step before it re-run from the
         chunk's start (the same compiled loop, so the same arithmetic). The state is checked
         before the overflow flags because an exploding state can overflow any list.
         """
         new, ok, starved = self._chunk(carry, params, n)
         if not ok:
-            err = unsound_error(new.state, self.guard, self.scene, params)
+            err = failure(new.state, self.guard, self.scene, params)
             before = int(new.state.step) - 1 - int(carry.state.step)
             err.last_state = self._chunk(carry, params, before)[0].state
             raise err
@@ -305,8 +304,8 @@ class Simulation:
         return new
 
     def _chunk(self, carry: Carry, params: Params, n: int) -> tuple[Carry, bool, bool]:
-        """n steps with lists large enough, whether the result is sound and whether the park
-        ran dry; an unsound result is returned as it is. A list that overflowed is grown
+        """n steps with lists large enough, whether the result is healthy and whether the park
+        ran dry; an unhealthy result is returned as it is. A list that overflowed is grown
         alone, so that a growing thrombus does not widen the fluid list; an event buffer
         that overflowed is doubled."""
         run, extra = self._advance(), [0, 0]  # fluid, platelet
@@ -339,11 +338,11 @@ class Simulation:
 
 @functools.partial(jax.jit, static_argnums=6)
 def _health(x, v, rho, kind, over, over_platelets, limits, starved):
-    return jnp.stack([_sound(x, v, rho, kind, limits), over, over_platelets, starved])
+    return jnp.stack([_healthy(x, v, rho, kind, limits), over, over_platelets, starved])
 
 
 def health(carry: Carry, limits: Guard) -> tuple[bool, bool, bool, bool]:
-    """(sound, fluid list overflowed, platelet list overflowed, park ran dry) of a chunk's
+    """(healthy, fluid list overflowed, platelet list overflowed, park ran dry) of a chunk's
     result, in one call and one transfer (a run's check between chunks)."""
     s, pp = carry.state, carry.platelet_pairs
     over_pl = jnp.asarray(False) if pp is None else pp.overflow
@@ -351,18 +350,18 @@ def health(carry: Carry, limits: Guard) -> tuple[bool, bool, bool, bool]:
     return tuple(bool(f) for f in np.asarray(flags))
 
 
-def sound_flag(state: State, limits: Guard | float) -> jax.Array:
+def healthy(state: State, limits: Guard | float) -> jax.Array:
     """Whether the state keeps to ``limits`` (a ``Guard``; a number: a speed limit alone):
     every position, velocity and density finite, every speed below c_max, every fluid
     density within max_deviation of rho0 and the vessel's fluid count within max_change."""
-    return _sound(state.x, state.v, state.rho, state.kind, _guard(limits))
+    return _healthy(state.x, state.v, state.rho, state.kind, _guard(limits))
 
 
 def _guard(limits: Guard | float) -> Guard:
     return limits if isinstance(limits, Guard) else Guard(float(limits))
 
 
-def _sound(x, v, rho, kind, g: Guard):
+def _healthy(x, v, rho, kind, g: Guard):
     # one reduction over the particles: it runs at every step, so it should cost one kernel
     fluid = kind == FLUID
     ok = (
@@ -379,10 +378,10 @@ def _sound(x, v, rho, kind, g: Guard):
     return (bad == 0) & (jnp.abs(n - g.count) <= g.max_change * g.count)
 
 
-def unsound_error(
+def failure(
     state: State, limits: Guard | float, scene: Scene | None = None, params: Params | None = None
 ) -> NonFiniteError:
-    """The error naming the first particle that fails ``sound_flag`` (non-finite values
+    """The error naming the first particle that fails ``healthy`` (non-finite values
     first, then speed, density and occupancy); with ``scene`` (and the run's ``params``),
     what to change for a density or occupancy failure (``unphysical_fix``)."""
     g = _guard(limits)

@@ -63,8 +63,8 @@ from sphjax.simulation import (
     Simulation,
     StarvedError,
     build,
-    sound_flag,
-    unsound_error,
+    failure,
+    healthy,
 )
 from sphjax.state import Params
 
@@ -267,17 +267,17 @@ class Batched:
     def advance(self, carry: Carry, params_b: Params, n: int) -> Carry:
         """n steps for all members; an overflow in any member re-runs them with larger lists.
 
-        A member that ends unsound (non-finite, faster than sound, or outside the scene's
-        density and occupancy guards: ``simulation.sound_flag``, the check of a run alone) is
+        A member that ends unhealthy (non-finite, faster than sound, or outside the scene's
+        density and occupancy guards: ``simulation.healthy``, the check of a run alone) is
         replayed alone from the chunk start to name the step, the particle and the fix.
         """
         advance, extra, limits = self._advance(), 0, self.sim.guard
-        sound = self._jitted("sound", lambda: jax.vmap(lambda s: sound_flag(s, limits)))
+        checked = self._jitted("healthy", lambda: jax.vmap(lambda s: healthy(s, limits)))
         while True:
             new = advance(carry, params_b, n)
-            ok = host(sound(new.state))
+            ok = host(checked(new.state))
             if not ok.all():
-                raise self._unsound(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
+                raise self._failure(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
             if new.events is not None and host(new.events.n).max() > new.events.rows.shape[1]:
                 carry = carry._replace(events=self.place(jax.vmap(events.grown)(carry.events)))
                 continue
@@ -298,13 +298,13 @@ class Batched:
             )
         return new
 
-    def _unsound(self, carry, new, params_b, n, k) -> NonFiniteError:
+    def _failure(self, carry, new, params_b, n, k) -> NonFiniteError:
         """The error of member k, located by replaying it alone from the chunk start."""
         one = jax.tree.map(lambda a: jnp.asarray(host(a)[k]), carry)
         try:
             self.sim.advance(one, member(jax.tree.map(host, params_b), k), n)
             state, params = (member(jax.tree.map(host, t), k) for t in (new.state, params_b))
-            err = unsound_error(state, self.sim.guard, self.sim.scene, params)
+            err = failure(state, self.sim.guard, self.sim.scene, params)
         except NonFiniteError as e:
             err = e
         err.add_note(f"in sweep member {k}")

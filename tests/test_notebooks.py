@@ -1,11 +1,9 @@
 """Every notebook runs top to bottom (converted from its jupytext script, run with nbclient).
 
 The notebooks are ``notebooks/*.py`` in jupytext's percent format; each runs at a small
-setting (a minute or two on a laptop CPU; the quickstart about 40 s of CPU time). A notebook written against an API that is not in
-the package yet is listed in PENDING with the name it waits for, and is skipped until then.
+setting (a minute or two on a laptop CPU; the quickstart about 40 s of CPU time).
 """
 
-import importlib.util
 from pathlib import Path
 
 import jupytext
@@ -13,7 +11,6 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.py"))
-PENDING = {"sweep": "sphjax.sweep", "fitting": "sphjax.fit"}  # notebook -> module it uses
 # about a minute of CPU or more each: run with -m slow (test_validation covers the same physics)
 SLOW = {"validation", "sweep", "fitting", "ensembles"}
 
@@ -25,9 +22,6 @@ def _param(path):
 
 @pytest.mark.parametrize("path", [_param(p) for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
-    needs = PENDING.get(path.stem)
-    if needs and importlib.util.find_spec(needs) is None:
-        pytest.skip(f"{needs} is not in the package yet")
     notebook = jupytext.read(path)
     client = NotebookClient(
         notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": tmp_path}}

@@ -20,7 +20,7 @@ import pytest
 
 from sphjax import config, runner, scenes
 from sphjax.scene import SceneError, limits
-from sphjax.simulation import NonFiniteError, UnphysicalError, build, sound_flag, unsound_error
+from sphjax.simulation import NonFiniteError, UnphysicalError, build, failure, healthy
 from sphjax.state import FLUID, WALL
 from sphjax.sweep import batched, re_sweep
 
@@ -61,8 +61,8 @@ def test_unstable_dt_stops_with_where_and_what(tmp_path):
     assert rows[-1]["step"] == int(Path(snaps[-1]).stem)
 
 
-def test_a_long_chunk_stops_at_its_first_unsound_step():
-    # the compiled loop stops stepping once the state is unsound, so a chunk of 400 steps
+def test_a_long_chunk_stops_at_its_first_failed_step():
+    # the compiled loop stops stepping once the state is unhealthy, so a chunk of 400 steps
     # ends at the failing step (not 400 steps of garbage), and advance names that step
     scene = unstable_poiseuille()
     sim = build(scene)
@@ -151,32 +151,32 @@ def test_the_guard_flags_a_hand_made_state():
     state, limits, lay = sim.initial_state(), sim.guard, sim.layout
     rho0 = sim.scene.fluid.rho0
     assert limits.max_deviation == 0.1 and limits.count == 650 and limits.max_change == 0.05
-    assert bool(sound_flag(state, limits))
+    assert bool(healthy(state, limits))
     fluid = np.flatnonzero(np.asarray(state.kind) == FLUID)
     k = int(fluid[17])
     for ratio in (1.12, 0.88):  # denser or rarer than rho0 by 12 %
         bad = state._replace(rho=state.rho.at[k].set(ratio * rho0))
-        assert not bool(sound_flag(bad, limits))
-        assert bool(sound_flag(bad, limits._replace(max_deviation=0.2)))
-        err = unsound_error(bad, limits, sim.scene)
+        assert not bool(healthy(bad, limits))
+        assert bool(healthy(bad, limits._replace(max_deviation=0.2)))
+        err = failure(bad, limits, sim.scene)
         assert isinstance(err, UnphysicalError) and err.quantity == "density"
         assert err.particle == k and err.value == pytest.approx(0.12)
         assert "density deviation 12 %" in str(err) and "Re 0.03" in str(err)
     wall = int(np.flatnonzero(np.asarray(state.kind) == WALL)[0])  # not a fluid density
-    assert bool(sound_flag(state._replace(rho=state.rho.at[wall].set(1.5 * rho0)), limits))
+    assert bool(healthy(state._replace(rho=state.rho.at[wall].set(1.5 * rho0)), limits))
     # the vessel's fluid: 40 particles (6 %) pushed into the lower wall, or 30 (4.6 %)
     below = lay.y_lo - 0.5 * sim.scene.numerics.dx
     for lost, sound in ((40, False), (30, True)):
         moved = state._replace(x=state.x.at[fluid[:lost], 1].set(below))
-        assert bool(sound_flag(moved, limits)) is sound
+        assert bool(healthy(moved, limits)) is sound
     moved = state._replace(x=state.x.at[fluid[:40], 1].set(below))
-    err = unsound_error(moved, limits)
+    err = failure(moved, limits)
     assert isinstance(err, UnphysicalError) and err.quantity == "occupancy"
     assert err.particle == int(fluid[0]) and err.value == pytest.approx(-40 / 650)
     assert "610 fluid particles in the vessel" in str(err)
     # the batched check is the same function over the members
     states = jax.tree.map(lambda a, b: jnp.stack([a, b]), state, moved)
-    assert jax.vmap(lambda s: sound_flag(s, limits))(states).tolist() == [True, False]
+    assert jax.vmap(lambda s: healthy(s, limits))(states).tolist() == [True, False]
 
 
 def test_a_sweep_member_going_unstable_stops_on_its_density():
