@@ -61,7 +61,7 @@ class Numerics:
     Two guards stop a run whose state is finite and below sound but no longer the flow the
     scene describes (``simulation.UnphysicalError``), checked at every step:
     ``max_density_deviation``, the most any fluid particle's |rho / rho0 - 1| may reach
-    (Morris's c0 aims at 1 %, ``Fluid.delta``; with the earlier c0 = 0.95 m/s the vessel
+    (Morris's c0 aims at 1 %, ``Fluid.delta``; at c0 = 0.95 m/s (the springs' K s^2) the vessel
     with platelets at dx = 2 um reached 4.8-5.4 % over 0.6 s and up to 6.3 % over 0.2 s in
     24 runs of other seeds, at dx = 1 um 0.8 % over 0.035 s, while the vessel at
     Re 1, unstable at its dt, passed 10 % at step 481 and 50 % by step 600); and, with

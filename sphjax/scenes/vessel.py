@@ -59,15 +59,13 @@ def vessel(
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
     ``"uniform"``, which disorders the particles near the walls (``Geometry``).
     ``density_diffusion``: delta of the delta-SPH density diffusion (``fluid.pair_pass``),
-    off by default. It was a remedy for a plasma particle that lost density on the upper
-    wall surface next to the outlet (987 -> 875 kg/m^3 in 0.008 s) until Re 0.02 at
-    dx = 2 um stopped at t = 0.30 s; the cause was the wall's reflection (``walls``), and
-    since that was fixed the same restart runs on without diffusion. The term also
-    lets the density drift from the packing (summation over continuity density up to 1.029
-    within 0.02 s with platelets at delta = 0.01, 1.040 at 0.1, against 1.001 without;
-    tests/test_walls.py allows 1.021), and the flux falls slightly behind the inlet's:
-    0.9986 of it at delta = 0.01, 0.992 at 0.1, against 1.003 without (dx = 2 um, the plasma
-    check of tests/test_inflow.py).
+    off by default: the vessel needs none (its wall reflection keeps a plasma particle on
+    the surface from losing density, ``walls``), and the term lets the density drift from
+    the packing (summation over continuity density up to 1.029 within 0.02 s with
+    platelets at delta = 0.01, 1.040 at 0.1, against 1.001 without; tests/test_walls.py
+    allows 1.021), and the flux falls slightly behind the inlet's: 0.9986 of it at
+    delta = 0.01, 0.992 at 0.1, against 1.003 without (dx = 2 um, the plasma check of
+    tests/test_inflow.py).
     ``pulse_amplitude`` a and ``pulse_period`` T (s) pulse the inflow, U (1 + a sin(2 pi t / T))
     (``drive.pulse``); the scales cover its peak (1 + a) U.
     """
