@@ -117,7 +117,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         native=compiled,
     )
     pl = scene.platelets
-    pfns = platelets.platelet_fns(scene, lay, compiled) if pl is not None else None
+    platelet_fns = platelets.platelet_fns(scene, lay, compiled) if pl is not None else None
     open_supply = pl is not None and pl.supply == "open"
     index = jnp.arange(len(lay.x), dtype=jnp.uint32)
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
@@ -179,13 +179,13 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
             grad_rho,
         )
 
-    def evaluate(state: State, pairs, ppairs, params: Params, t=None) -> State:
+    def evaluate(state: State, pairs, platelet_pairs, params: Params, t=None) -> State:
         """One pass: rates at the current state; boundary particles take their values.
         The drive acts at time ``t`` (default the state's)."""
-        if pfns is None:
+        if platelet_fns is None:
             return fluid_pass(state, pairs, params, t=t)
         with jax.named_scope("platelet_pass"):
-            a_pl, triggered = pfns.forces(state, ppairs, params)
+            a_pl, triggered = platelet_fns.forces(state, platelet_pairs, params)
             activation, contact = platelets.delay(state, triggered, params)
         return fluid_pass(state, pairs, params, a_pl, activation, t)._replace(contact=contact)
 
@@ -290,21 +290,21 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
 
     update = own_update if pair_update is None else pair_update
 
-    def update_pairs(state, pairs, ppairs):
+    def update_pairs(state, pairs, platelet_pairs):
         pairs = update(pair_fns, state.x, pairs, roles(state))
-        if pfns is not None:
+        if platelet_fns is not None:
             with jax.named_scope("platelet_pairs"):
-                ppairs = update(pfns, state.x, ppairs, state.platelet)
-        return pairs, ppairs
+                platelet_pairs = update(platelet_fns, state.x, platelet_pairs, state.platelet)
+        return pairs, platelet_pairs
 
-    def finish(carry: Carry, s: State, pairs, ppairs, starved, params: Params) -> Carry:
+    def finish(carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params) -> Carry:
         """The links of the new state and the step's events."""
         log = carry.events
-        if pfns is not None:
-            s = pfns.link(s, ppairs, params)
+        if platelet_fns is not None:
+            s = platelet_fns.link(s, platelet_pairs, params)
             if log is not None:
                 log = events.record(log, carry.state, s, pl.persist)
-        return Carry(s, pairs, ppairs, starved, log)
+        return Carry(s, pairs, platelet_pairs, starved, log)
 
     def step_kdk(carry: Carry, params: Params) -> Carry:
         s = carry.state
@@ -315,29 +315,31 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         rho = s.rho + 0.5 * dt * s.drho
         s = s._replace(x=x, v=v_half, rho=rho)
         s, starved = transitions(s, params, carry.starved, t)
-        pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
-        s = evaluate(s, pairs, ppairs, params, t)
+        pairs, platelet_pairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
+        s = evaluate(s, pairs, platelet_pairs, params, t)
         s = s._replace(
             v=s.v + 0.5 * dt * s.acc,
             rho=s.rho + 0.5 * dt * s.drho,
             t=t,
             step=s.step + 1,
         )
-        return finish(carry, s, pairs, ppairs, starved, params)
+        return finish(carry, s, pairs, platelet_pairs, starved, params)
 
     def step_euler(carry: Carry, params: Params) -> Carry:
         s = carry.state
-        pairs, ppairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
-        s = evaluate(s, pairs, ppairs, params)
+        pairs, platelet_pairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
+        s = evaluate(s, pairs, platelet_pairs, params)
         v = s.v + dt * s.acc
         x, v = drift(s.x, v, s.kind == FLUID)
         s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
         s, starved = transitions(s, params, carry.starved, s.t)
-        return finish(carry, s, pairs, ppairs, starved, params)
+        return finish(carry, s, pairs, platelet_pairs, starved, params)
 
-    def prime(state: State, pairs, ppairs, params: Params) -> State:
+    def prime(state: State, pairs, platelet_pairs, params: Params) -> State:
         """Fill the lagged sums and the first rates (two passes at t = 0)."""
-        return evaluate(evaluate(state, pairs, ppairs, params), pairs, ppairs, params)
+        return evaluate(
+            evaluate(state, pairs, platelet_pairs, params), pairs, platelet_pairs, params
+        )
 
     step = step_kdk if num.integrator == "kdk" else step_euler
-    return Parts(step, prime, pair_fns, pfns, fluid_pass, roles)
+    return Parts(step, prime, pair_fns, platelet_fns, fluid_pass, roles)

@@ -206,7 +206,7 @@ def observable_fn(
     tau = 0.25 * sim.scene.numerics.dx if tau is None else tau
     persist, lay = sim.scene.platelets.persist, sim.layout
     at = target_steps(times, sim.scene.dt)
-    pairs, pp = sim.allocate(sim.initial_state(), extra)
+    pairs, platelet_pairs = sim.allocate(sim.initial_state(), extra)
 
     def observe(state, params):
         return differentiable(state, lay, params, persist, tau)[name]
@@ -215,9 +215,16 @@ def observable_fn(
 
     def f(params):
         state = sim.initial_state(params)
-        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
+        carry = Carry(
+            sim.parts.prime(state, pairs, platelet_pairs, params),
+            pairs,
+            platelet_pairs,
+            jnp.asarray(False),
+        )
         carry, values = run(carry, params)
-        over = carry.pairs.overflow | (False if pp is None else carry.platelet_pairs.overflow)
+        over = carry.pairs.overflow | (
+            False if platelet_pairs is None else carry.platelet_pairs.overflow
+        )
         leaves = [*jax.tree.leaves(params), values, carry.state.x, carry.state.rho]
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
         return jnp.where(finite & ~over, values, jnp.nan)

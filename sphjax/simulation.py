@@ -185,9 +185,13 @@ class Simulation:
 
     def capacities(self, carry: Carry) -> Capacities:
         """The sizes of the carry's pair lists (what a snapshot stores for a restart)."""
-        p, pp = carry.pairs, carry.platelet_pairs
+        p, platelet_pairs = carry.pairs, carry.platelet_pairs
         pairs = (int(p.i.shape[0]),) + (() if p.i_in is None else (int(p.i_in.shape[0]),))
-        plate = None if pp is None else (int(pp.members.shape[0]), int(pp.i.shape[0]))
+        plate = (
+            None
+            if platelet_pairs is None
+            else (int(platelet_pairs.members.shape[0]), int(platelet_pairs.i.shape[0]))
+        )
         return Capacities(pairs, plate)
 
     def allocate(
@@ -205,15 +209,15 @@ class Simulation:
         at the first chunk, as the run they come from would have grown them. (The XLA
         backend's jax-md rows are sized afresh, so a restart there may still grow a list
         where the uninterrupted run did not.)"""
-        fns, pfns = self.parts.pair_fns, self.parts.platelet_fns
+        fns, platelet_fns = self.parts.pair_fns, self.parts.platelet_fns
         roles = self.parts.roles(state)
         pairs = fns.allocate(state.x, extra, roles)
-        pp = None
-        if pfns is not None:
+        platelet_pairs = None
+        if platelet_fns is not None:
             more = extra if platelet_extra is None else platelet_extra
-            pp = pfns.allocate(state.x, more, state.platelet)
+            platelet_pairs = platelet_fns.allocate(state.x, more, state.platelet)
         if capacities is None:
-            return pairs, pp
+            return pairs, platelet_pairs
         sizes, plate = Capacities(*capacities)
         n = self.n_particles
         empty = lambda size: jnp.full(int(size), n, jnp.int32)  # noqa: E731
@@ -222,12 +226,14 @@ class Simulation:
             if pairs.i_in is not None:
                 template = template._replace(i_in=empty(sizes[1]), j_in=empty(sizes[1]))
             pairs = jax.jit(fns.rebuild)(state.x, template, roles)._replace(rebuilds=jnp.int32(0))
-        if pp is not None and plate is not None:
+        if platelet_pairs is not None and plate is not None:
             members = jnp.full(int(plate[0]), n, jnp.int32)
-            template = pp._replace(members=members, i=empty(plate[1]), j=empty(plate[1]))
-            pp = jax.jit(pfns.rebuild)(state.x, template, state.platelet)
-            pp = pp._replace(rebuilds=jnp.int32(0))
-        return pairs, pp
+            template = platelet_pairs._replace(
+                members=members, i=empty(plate[1]), j=empty(plate[1])
+            )
+            platelet_pairs = jax.jit(platelet_fns.rebuild)(state.x, template, state.platelet)
+            platelet_pairs = platelet_pairs._replace(rebuilds=jnp.int32(0))
+        return pairs, platelet_pairs
 
     def init(
         self,
@@ -245,11 +251,11 @@ class Simulation:
                 f"{self.n_particles}: restart from a state of the same scene (geometry, dx, "
                 f"reserve columns)"
             )
-        pairs, pp = self.allocate(state, capacities=capacities)
+        pairs, platelet_pairs = self.allocate(state, capacities=capacities)
         if state.step == 0 and not np.any(np.asarray(state.bsum)):
-            state = jax.jit(self.parts.prime)(state, pairs, pp, params)
-        log = None if pp is None else events.empty(dtype=self.dtype)
-        return Carry(state, pairs, pp, jnp.asarray(False), log)
+            state = jax.jit(self.parts.prime)(state, pairs, platelet_pairs, params)
+        log = None if platelet_pairs is None else events.empty(dtype=self.dtype)
+        return Carry(state, pairs, platelet_pairs, jnp.asarray(False), log)
 
     def drain(self, carry: Carry) -> tuple[Carry, list[dict]]:
         """The carry with its event buffer emptied, and the rows it held (``events``)."""
@@ -275,10 +281,10 @@ class Simulation:
         """Rebuild the pair lists at the current positions (done at every output)."""
         parts, s = self.parts, carry.state
         pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs, parts.roles(s))
-        pp = carry.platelet_pairs
+        platelet_pairs = carry.platelet_pairs
         if parts.platelet_fns is not None:
-            pp = jax.jit(parts.platelet_fns.rebuild)(s.x, pp, s.platelet)
-        return carry._replace(pairs=pairs, platelet_pairs=pp)
+            platelet_pairs = jax.jit(parts.platelet_fns.rebuild)(s.x, platelet_pairs, s.platelet)
+        return carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
         """n steps, re-run with larger lists on overflow, guarded against an unhealthy state.
@@ -318,10 +324,10 @@ class Simulation:
             if not ok or not any(over):
                 return new, ok, starved
             extra = [self.grow(e) if o else e for e, o in zip(extra, over, strict=True)]
-            pairs, pp = self.allocate(carry.state, *extra)
+            pairs, platelet_pairs = self.allocate(carry.state, *extra)
             carry = carry._replace(
                 pairs=pairs if over[0] else carry.pairs,
-                platelet_pairs=pp if over[1] else carry.platelet_pairs,
+                platelet_pairs=platelet_pairs if over[1] else carry.platelet_pairs,
             )
 
     def grow(self, extra: int) -> int:
@@ -344,8 +350,8 @@ def _health(x, v, rho, kind, over, over_platelets, limits, starved):
 def health(carry: Carry, limits: Guard) -> tuple[bool, bool, bool, bool]:
     """(healthy, fluid list overflowed, platelet list overflowed, park ran dry) of a chunk's
     result, in one call and one transfer (a run's check between chunks)."""
-    s, pp = carry.state, carry.platelet_pairs
-    over_pl = jnp.asarray(False) if pp is None else pp.overflow
+    s, platelet_pairs = carry.state, carry.platelet_pairs
+    over_pl = jnp.asarray(False) if platelet_pairs is None else platelet_pairs.overflow
     flags = _health(s.x, s.v, s.rho, s.kind, carry.pairs.overflow, over_pl, limits, carry.starved)
     return tuple(bool(f) for f in np.asarray(flags))
 
