@@ -34,7 +34,7 @@ import numpy as np
 
 import sphjax
 from sphjax import config, io, scenes
-from sphjax.integrate import use_native
+from sphjax.integrate import compiled
 from sphjax.neighbors import pair_arrays
 
 
@@ -137,7 +137,7 @@ def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebui
         else int(np.sum(np.asarray(carry.pairs.i_in) < n)),
         "pair_fill_after_long_run": fill,
         "kernel": scene.numerics.kernel,
-        "pair_pass": "native" if use_native(scene) else "xla",
+        "pair_pass": "native" if compiled(scene) else "xla",
         "h_ratio": scene.numerics.h_ratio,
         "skin_dx": scene.numerics.skin,
         "dt": scene.dt,

@@ -118,7 +118,7 @@ def pair_pass(
     corrected_continuity: bool = False,
     block: int = 32768,
     diffusion: float = 0.0,
-    native: bool = False,
+    compiled: bool = False,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
 
@@ -158,7 +158,7 @@ def pair_pass(
     unused for them (the boundary sums are read for boundary particles only); in the vessel
     at dx = 1 um they are three quarters of the pairs, at 55 % of the cost per pair.
 
-    ``native`` takes the sums in one compiled loop over both lists instead (``sphjax.native``,
+    ``compiled`` takes the sums in one compiled loop over both lists instead (``sphjax.native``,
     float64 on a CPU), from the same fields with the same arithmetic (it forms the quotients
     itself and skips the padding pairs); its derivatives are this pass's.
     """
@@ -347,7 +347,7 @@ def pair_pass(
         if i_in is None:
             i_in = j_in = jnp.zeros((0,), i.dtype)
         f = fields(inp)
-        if native:
+        if compiled:
             grad_at, k = widths(corr)
             args = (kernel.name, h, nu, period, periodic, boundaries, beta_max)
             args += (corrected_continuity, diffusion, k, moment_at, grad_at)

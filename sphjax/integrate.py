@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from sphjax import draws, drive, events, fluid, inflow, kernels, native, neighbors, platelets, walls
 from sphjax.lattice import Layout
-from sphjax.scene import Numerics, Scene, SceneError
+from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
 
 Array = jnp.ndarray
@@ -54,20 +54,15 @@ class Parts(NamedTuple):
     roles: Callable[[State], Array | None]  # the roles the fluid list is split by, or None
 
 
-def use_native(scene: Scene) -> bool:
+def compiled(scene: Scene) -> bool:
     """Whether the pair pass, the springs and the pair lists run in the compiled kernels
     (``sphjax.native``): float64 in 2D on a CPU, where they compile; ``pair_backend =
     "native"`` insists, ``"xla"`` declines."""
-    return compiled_backend(scene.numerics, scene.dim)
-
-
-def compiled_backend(num: Numerics, dim: int) -> bool:
-    """``use_native`` from the numerics alone (for a scene still being laid out)."""
-    backend = num.pair_backend
-    if backend == "xla":
+    num = scene.numerics
+    if num.pair_backend == "xla":
         return False
-    fits = num.dtype == "float64" and dim == 2
-    if backend == "native" and not (fits and native.available()):
+    fits = num.dtype == "float64" and scene.dim == 2
+    if num.pair_backend == "native" and not (fits and native.available()):
         raise SceneError(
             "pair_backend='native' needs float64 in 2D on a CPU with a C++ compiler "
             "(see the warning above, if any); use pair_backend='auto' or 'xla'"
@@ -94,7 +89,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     m0 = scene.particle_mass
     wall_side = jnp.asarray(lay.wall_side)
     is_wall = jnp.asarray(lay.kind == WALL)
-    compiled = use_native(scene)  # the pass, the springs and the lists in sphjax.native
+    on_native = compiled(scene)  # the pass, the springs and the lists in sphjax.native
     pair_fns = neighbors.pair_list(
         lay.extent,
         periodic,
@@ -102,7 +97,7 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         num.skin * dx,
         exclude=lay.kind == WALL,
         pair_slack=1.05,
-        compiled=compiled,
+        compiled=on_native,
     )
     rates = fluid.pair_pass(
         kern,
@@ -114,10 +109,10 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         corrected_continuity=num.corrected_continuity,
         block=num.pair_block,
         diffusion=num.density_diffusion * h * scene.c0,
-        native=compiled,
+        compiled=on_native,
     )
     pl = scene.platelets
-    platelet_fns = platelets.platelet_fns(scene, lay, compiled) if pl is not None else None
+    platelet_fns = platelets.platelet_fns(scene, lay, on_native) if pl is not None else None
     open_supply = pl is not None and pl.supply == "open"
     index = jnp.arange(len(lay.x), dtype=jnp.uint32)
     inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
