@@ -190,6 +190,8 @@ def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
     dirs = sorted(d for d in root.iterdir() if (d / "observables.json").exists())
+    if args.seeds is not None:  # the first seeds only (others may still be on their way)
+        dirs = [d for d in dirs if int(d.name.rsplit("_seed", 1)[1]) < args.seeds]
     stats = ensemble.summary(dirs, windows=WINDOWS, block=4)
     reached = min(g["t"][-1] for g in stats["groups"])
     block = {
@@ -252,6 +254,7 @@ def main() -> None:
     s = sub.add_parser("report")
     s.add_argument("--root", required=True)
     s.add_argument("--tag", default=None)
+    s.add_argument("--seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     s.set_defaults(func=cmd_report)
     t = sub.add_parser("table", help="the verdicts of a reported block as markdown")
     t.add_argument("--tag", default="dx2")

@@ -262,8 +262,7 @@ def spring_scale(scene: Scene, params: Params | None = None) -> float:
     Measured on the vessel at dx = 2 um (24 runs, 8 seeds per Re, to 0.2 s): with K s^2
     (c0 = 0.95 m/s) the densest fluid particle, a platelet pulled into the thrombus,
     reached |rho / rho0 - 1| = 4.1, 6.3 and 5.8 % at Re 0.01, 0.02, 0.03, plasma 2.0-3.4 %;
-    a deviation falls as 1 / c^2, so K s d brings the worst to about 2.1 % (measured in
-    ``docs/stability.md``).
+    with K s d (3 seeds per Re) 1.9, 2.4 and 2.6 %, plasma 1.0-1.6 % (``docs/stability.md``).
     """
     if scene.platelets is None:
         return 0.0

@@ -76,3 +76,8 @@ def test_difference_resolves_a_clear_order_and_not_noise():
     same = ensemble.difference(rng.normal(5.0, 1.0, 12), rng.normal(5.0, 1.0, 12))
     assert same["sign"] == 0 and same["lo"] < 0 < same["hi"]
     assert ensemble.difference([1.0], [2.0, 3.0])["sign"] == 0  # one member decides nothing
+    # a clear order of three members each is reported, but not called: too few members
+    few = ensemble.difference([1.0, 1.1, 0.9], [5.0, 5.1, 4.9])
+    assert few["lo"] > 0 and few["sign"] == 0
+    enough = ensemble.difference([1.0, 1.1, 0.9, 1.05, 0.95], [5.0, 5.1, 4.9, 5.05, 4.95])
+    assert enough["sign"] == 1
