@@ -48,8 +48,9 @@ def height_observable(lay, tau: float, threshold: float = 0.02) -> Callable:
     """h(state, params): ``observables.smooth_height`` over the platelets whose activation
     passes ACTIVE = 0.5, softly: weight sigmoid((a - 0.5) / threshold).
 
-    The soft threshold keeps the small activation tails of the smooth model (a platelet a
-    few widths beyond a cutoff has a ~ 1e-5) out of the height, as the hard observable does.
+    The soft threshold keeps the partial activations of the smooth model (0 < a < 1: a
+    platelet on the falling edge d - w < r < d of a cutoff, or activated through one) below
+    ACTIVE out of the height, as the hard observable does.
     """
 
     def h(state, params):

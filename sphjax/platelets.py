@@ -23,9 +23,24 @@ The rules:
   thrombus can separate and be carried downstream (an embolus; it stays activated);
 - only platelets that are fluid particles interact (not those in the inlet/outlet buffers).
 
-``Params.smoothing`` = w > 0 replaces each indicator |r| <= d by the logistic step
-sigmoid((d - |r|) / w), and activation becomes continuous: a_i <- max(a_i, s_ad(r_is),
-max_j a_j s_ag(r_ij)); with w = 0 this is exactly the hard rule above.
+``Params.smoothing`` = w > 0 replaces each indicator |r| <= d by the taper (``taper``)
+
+    phi(r) = 1 for r <= d - w,    S((d - r) / w) for d - w < r < d,    0 for r >= d,
+    S(u) = u^2 (3 - 2 u)    (smoothstep: phi and phi' are continuous),
+
+so that a spring's force K (r - r0) phi(r) is continuous with its slope, equals the hard
+rule's outside the edge d - w < r < d and is zero from d on (compact support: no tail).
+Activation becomes continuous: a_i <- max(a_i, phi_ad(r_is), max_j a_j phi_ag(r_ij)). On
+the edge the force's slope K (phi + (r - r0) phi') has the negative part K (r - r0) phi',
+with |phi'| = 6 u (1 - u) / w <= 1.5 / w, u = (d - r) / w. Its largest magnitude,
+max |K (r - r0) phi'| = 6 K max_u (a - u) u (1 - u) with a = (d - r0) / w, lies between
+1.5 K (d - r0 - w/2) / w (its value at the middle of the edge, r = d - w/2) and
+1.5 K (d - r0) / w, and exceeds the first by O(K w / (d - r0)); for the paper's
+d - r0 = 1 um it is 5.28 K at w = 0.25 um and 2.31 K at 0.5 um (the slope itself, with
+K phi, falls to -4.85 K and -1.97 K). A perturbation of a platelet on the edge grows
+there at a rate up to the square root of that stiffness, which limits the horizon over
+which a gradient through the springs can be trusted (``docs/fitting.md``). With w = 0 the
+rules are exactly the hard ones above, their limit as w -> 0.
 
 Activation delay (``Params.tau_act`` > 0; Pivkin, Richardson & Karniadakis 2006, who
 found a maximum of growth against flow only with one): a platelet is triggered when the
@@ -106,10 +121,19 @@ def _rounded(n: int, step: int) -> int:
     return -(-n // step) * step
 
 
-def within(r: Array, d: Array, width: Array) -> Array:
-    """Indicator of r <= d: hard for width 0, a logistic step of that width otherwise."""
-    soft = jax.nn.sigmoid((d - r) / jnp.where(width > 0, width, 1.0))
-    return jnp.where(width > 0, soft, (r <= d).astype(r.dtype))
+def taper(r: Array, d: Array, width: Array) -> Array:
+    """phi(r): the indicator of r <= d, tapered over ``width`` w > 0 (module docstring),
+
+        phi = 1 for r <= d - w,    S(u) = u^2 (3 - 2 u), u = (d - r) / w, on the edge,
+        phi = 0 for r >= d;
+
+    phi and phi' are continuous, phi vanishes from d on, and |phi'| = 6 u (1 - u) / w peaks
+    at 1.5 / w at r = d - w/2. In a spring force K (r - r0) phi(r) the edge adds the
+    negative stiffness K (r - r0) phi'(r), whose largest magnitude lies between
+    1.5 K (d - r0 - w/2) / w and 1.5 K (d - r0) / w. w = 0 gives the hard indicator
+    itself, the limit w -> 0."""
+    u = jnp.clip((d - r) / jnp.where(width > 0, width, 1.0), 0.0, 1.0)
+    return jnp.where(width > 0, u * u * (3.0 - 2.0 * u), (r <= d).astype(r.dtype))
 
 
 def delay(state: State, triggered: Array, params: Params) -> tuple[Array, Array]:
@@ -150,8 +174,8 @@ def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
         live = lambda idx: kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
         act_a = act.at[a_idx].get(mode="fill", fill_value=0.0)
         act_b = act.at[b_idx].get(mode="fill", fill_value=0.0)
-        s_ad = within(r, d_ad, w)
-        s_ag = within(r, d_ag, w)
+        s_ad = taper(r, d_ad, w)
+        s_ag = taper(r, d_ag, w)
         adhesive = wall_a ^ wall_b  # exactly one end is the injured wall
         platelet_pair = ~wall_a & ~wall_b & live(a_idx) & live(b_idx)
         either = 1.0 - (1.0 - act_a) * (1.0 - act_b)
@@ -180,7 +204,7 @@ def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
         gap = surface_gap(state.x)
         r = safe_sqrt(jnp.sum(gap**2, -1))
         live = state.platelet & (state.kind == FLUID)
-        s = jnp.where(live, within(r, params.d_ad, params.smoothing), 0.0)
+        s = jnp.where(live, taper(r, params.d_ad, params.smoothing), 0.0)
         pull = params.K_ad * s * (r - params.r0) / jnp.where(r > 0, r, 1.0)
         return pull[:, None] * gap, s
 

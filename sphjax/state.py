@@ -23,13 +23,15 @@ class Params(NamedTuple):
     K_ad and K_ag are spring stiffnesses per unit particle mass (1/s^2): the spring
     acceleration is K (|r| - r0) n (paper Eqs. 6-7). This is the only reading of the
     paper's 9.0e9 and 4.5e9 under which its dt = 5e-7 s is stable (omega = sqrt(K)).
-    ``smoothing`` (m) turns the hard cutoffs |r| <= d into logistic steps of that width;
-    0 gives the paper's hard rules. ``tau_act`` (s) delays activation: a platelet triggered
-    by contact (the injury within d_ad, an activated platelet within d_ag) becomes
-    activated, and adhesive, only ``tau_act`` after its first contact (``platelets``); 0
-    gives the paper's instantaneous activation. ``pulse_amplitude`` a and ``pulse_period``
-    T (s) make the drive pulsatile: the body force and the inlet's mean velocity are
-    multiplied by g(t) = 1 + a sin(2 pi t / T) (``drive.pulse``); T = 0 is steady.
+    ``smoothing`` w (m) tapers each hard cutoff |r| <= d over d - w < |r| < d by the
+    smoothstep phi = S((d - |r|) / w), S(u) = u^2 (3 - 2 u): 1 up to d - w, 0 from d on
+    (``platelets.taper``); 0 gives the paper's hard rules. ``tau_act`` (s) delays
+    activation: a platelet triggered by contact (the injury within d_ad, an activated
+    platelet within d_ag) becomes activated, and adhesive, only ``tau_act`` after its first
+    contact (``platelets``); 0 gives the paper's instantaneous activation.
+    ``pulse_amplitude`` a and ``pulse_period`` T (s) make the drive pulsatile: the body
+    force and the inlet's mean velocity are multiplied by g(t) = 1 + a sin(2 pi t / T)
+    (``drive.pulse``); T = 0 is steady.
     """
 
     body_force: tuple | Array = (0.0, 0.0)  # m/s^2, acts on fluid particles

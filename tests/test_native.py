@@ -177,7 +177,7 @@ def test_native_backend_refuses_float32(scene):
 def test_native_springs_match_xla(smoothing):
     """The platelet springs agree to round-off (sums of a few terms in another order: 1e-12
     of the largest spring acceleration), the activations exactly with hard cutoffs (a max
-    of the same values) and to round-off with logistic steps."""
+    of the same values) and to round-off with tapered ones."""
     scene = SCENES["vessel, paper rules"]
     sim_x = build(backend(scene, "xla"))
     params = sim_x.params(smoothing=smoothing)

@@ -2,14 +2,16 @@
 
 Each test calls the spring pass of ``sphjax.platelets`` once on a few particles placed by
 hand, so the expected forces follow from Eqs. 6-7 directly: a = K (|r| - r0) n for
-|r| <= d, zero beyond.
+|r| <= d, zero beyond; with ``Params.smoothing`` w, a = K (|r| - r0) phi(|r|) n with the
+taper phi of ``platelets.taper``.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import platelets, scenes
+from sphjax import native, platelets, scenes
 from sphjax.lattice import Layout
 from sphjax.state import FLUID, INLET, WALL, State
 
@@ -81,10 +83,10 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
     return lay, state
 
 
-def springs(lay, state, params=P, scene=PAPER):
+def springs(lay, state, params=P, scene=PAPER, compiled=False):
     """One spring pass over the platelet list (every pair of the platelet/injured-wall subset
-    within the list radius, found by brute force)."""
-    fns = platelets.platelet_fns(scene, lay)
+    within the list radius, found by brute force); ``compiled``: the C++ kernel's."""
+    fns = platelets.platelet_fns(scene, lay, compiled)
     acc, act = fns.forces(state, fns.allocate(state.x, 0, state.platelet), params)
     return np.asarray(acc), np.asarray(act)
 
@@ -183,26 +185,91 @@ def test_bond_breaks_beyond_cutoff():
     assert act[1] == 1.0 and act[3] == 0.0 and np.all(acc[3] == 0)
 
 
-def test_smooth_cutoff_is_continuous_and_tends_to_hard():
-    # 21 activated pairs at separations 2.9 ... 3.1 um, the pairs 20 um apart (their cross
-    # terms are sigmoid(-340): zero)
-    w = 0.05 * UM
-    smooth = P._replace(smoothing=jnp.asarray(w))
-    seps = np.linspace(2.9, 3.1, 21)
-    pts = [
-        [10 + 20 * (k % 5) + dr * side, 10 + 20 * (k // 5)]
+W = 0.25 * UM  # taper width of these tests (that of experiments/grad_horizon.py)
+
+
+def edge_configuration(seps, heights):
+    """Pairs of an activated and a resting platelet at separations ``seps`` (um), the pairs
+    20 um apart, and resting platelets at ``heights`` (um) above the injured surface y = 0,
+    10 um apart."""
+    pairs = [
+        [10 + 20 * (k % 5) + dr * side, 30 + 20 * (k // 5)]
         for k, dr in enumerate(seps)
         for side in (0, 1)
     ]
-    lay, state = configuration(pts, activation=np.ones(len(pts)))
-    lay = lay._replace(extent=np.array([120 * UM, 120 * UM]))
-    acc, _ = springs(lay, state, smooth)
-    pull = acc[0 : 2 * len(seps) : 2, 0]
-    # logistic step of width 0.05 um sampled every 0.01 um: neighbours differ by < 6 % of the
-    # peak pull (the hard rule jumps by 100 %)
-    assert np.abs(np.diff(pull)).max() < 0.06 * pull.max()
-    # 0.1 um = 2 widths beyond d: sigmoid(-2) = 0.12 of the stretched pull K (r - r0)
-    assert pull[-1] == pytest.approx(4.5e9 * 1.1 * UM / (1 + np.exp(2.0)), rel=1e-9)
+    above = [[5 + 10 * k, h] for k, h in enumerate(heights)]
+    act = [1.0, 0.0] * len(seps) + [0.0] * len(above)
+    lay, state = configuration(pairs + above, activation=act, span=(0, 120))
+    return lay._replace(extent=np.array([120 * UM, 120 * UM])), state
+
+
+def edge_springs(w, seps, compiled=False):
+    """(aggregation pull on the activated platelet of each pair towards its partner, the
+    partners' activations, adhesion pull of each platelet at those heights towards the
+    surface, their activations): one spring pass at taper width ``w`` (m)."""
+    lay, state = edge_configuration(seps, seps)
+    acc, act = springs(lay, state, P._replace(smoothing=jnp.asarray(w)), SCENE, compiled)
+    n, above = 2 * len(seps), slice(2 * len(seps), 3 * len(seps))
+    return acc[0:n:2, 0], act[1:n:2], -acc[above, 1], act[above]
+
+
+@pytest.mark.parametrize("w", [W, 1e-12])
+def test_taper_is_one_inside_its_edge_and_zero_from_the_cutoff_on(w):
+    d = 3.0 * UM
+    inside = np.linspace(0.0, d - w, 1001)
+    beyond = d + np.concatenate([[0.0], np.logspace(-30, -5, 200)])
+    edge = np.linspace(d - w, d, 101)[1:-1]
+    assert np.all(np.asarray(platelets.taper(inside, d, w)) == 1.0)
+    assert np.all(np.asarray(platelets.taper(beyond, d, w)) == 0.0)
+    phi = np.asarray(platelets.taper(edge, d, w))
+    assert np.all((phi > 0) & (phi < 1)) and np.all(np.diff(phi) < 0)
+    # w = 0: the hard indicator r <= d itself
+    hard = np.asarray(platelets.taper(np.concatenate([inside, beyond]), d, 0.0))
+    np.testing.assert_array_equal(hard, np.concatenate([inside, beyond]) <= d)
+
+
+def test_tapered_force_and_its_slope_are_continuous_across_both_edges():
+    # separations (and heights above the injured surface) 1e-12 relative inside and
+    # outside d - w and d
+    d, r0, eps = 3.0, 2.0, 1e-12
+    edges = [d - W / UM, d]
+    seps = [e * (1 + side * eps) for e in edges for side in (-1, 1)]
+    pull, act_ag, lift, act_ad = edge_springs(W, seps)
+    for force, act, K in ((pull, act_ag, 4.5e9), (lift, act_ad, 9.0e9)):
+        assert force[0] == pytest.approx(K * (d - W / UM - r0) * UM, rel=1e-10)  # hard value
+        assert force[3] == 0.0  # beyond d: no tail
+        jumps = np.abs(force[[1, 3]] - force[[0, 2]])
+        assert np.all(jumps <= 1e-9 * K * (d - r0) * UM), jumps  # the hard rule's is 100 %
+        assert act[0] == 1.0 and act[3] == 0.0
+        assert np.all(np.abs(act[[1, 3]] - act[[0, 2]]) < 1e-9)
+    # phi' -> 0 at both edges, so the force's slope is continuous too (max |phi'| = 1.5 / w)
+    slope = jax.vmap(jax.grad(platelets.taper), (0, None, None))(jnp.asarray(seps) * UM, d * UM, W)
+    assert np.all(np.abs(np.asarray(slope)) <= 1e-9 / W)
+    # the hard rule jumps by the whole K (d - r0) at d
+    hard = edge_springs(0.0, seps)[0]
+    assert hard[2] - hard[3] == pytest.approx(4.5e9 * (d - r0) * UM, rel=1e-9)
+
+
+def test_narrow_taper_is_the_hard_rule_away_from_the_cutoff():
+    # w = 1e-12 m: every separation and height is at least 1e-4 um = 1e8 w from d
+    seps = [1.5, 2.5, 2.9, 2.99, 2.9999, 3.0001, 3.01, 3.1]
+    narrow = edge_springs(1e-12, seps)
+    hard = edge_springs(0.0, seps)
+    for a, b in zip(narrow, hard, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.all(hard[0][:5] != 0) and np.all(hard[0][5:] == 0)  # bonds act, then break
+
+
+@pytest.mark.skipif(not native.available(), reason="no C++ compiler here")
+def test_compiled_taper_matches_xla_across_the_edge():
+    # 12 separations through the edge, 2.7 ... 3.05 um (w = 0.25 um): the C++ kernel's
+    # aggregation forces and activations to round-off of the largest (1e-12)
+    seps = np.linspace(2.7, 3.05, 12)
+    xla = edge_springs(W, seps)
+    compiled = edge_springs(W, seps, compiled=True)
+    assert np.count_nonzero((xla[1] > 0) & (xla[1] < 1)) >= 6  # most lie on the edge
+    for a, b in zip(xla, compiled, strict=True):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * np.max(np.abs(a)))
 
 
 def test_list_holds_a_packed_thrombus():

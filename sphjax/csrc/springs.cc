@@ -2,9 +2,9 @@
 //
 // The same arithmetic as the XLA pass (platelets.platelet_fns.forces), pair by pair: the
 // adhesion and aggregation springs of paper Eqs. 6-7 with their activation rules, hard
-// cutoffs or logistic steps of width w. The pairs index the platelet subset (padded with
-// its size); glob maps them to particle indices. The lists are small (a few thousand
-// pairs), so one thread does them all.
+// cutoffs or tapers of width w (platelets.taper). The pairs index the platelet subset
+// (padded with its size); glob maps them to particle indices. The lists are small (a few
+// thousand pairs), so one thread does them all.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -23,9 +23,13 @@ inline double wrap(double dr, double period, bool periodic) {
   return periodic ? dr - period * std::nearbyint(dr / period) : dr;
 }
 
-// indicator of r <= d: hard for width 0, a logistic step of that width otherwise
-inline double within(double r, double d, double width) {
-  return width > 0.0 ? 1.0 / (1.0 + std::exp(-(d - r) / width)) : (r <= d ? 1.0 : 0.0);
+// phi(r), the indicator of r <= d tapered over width w > 0 (platelets.taper): 1 for
+// r <= d - w, S(u) = u^2 (3 - 2 u) with u = (d - r) / w on the edge, 0 for r >= d; w = 0
+// gives the hard indicator
+inline double taper(double r, double d, double width) {
+  if (!(width > 0.0)) return r <= d ? 1.0 : 0.0;
+  const double u = std::clamp((d - r) / width, 0.0, 1.0);
+  return u * u * (3.0 - 2.0 * u);
 }
 
 ffi::Error SpringsImpl(F64 x, S32 kind, F64 act, S32 glob, S32 is_wall, S32 ii, S32 jj, F64 prm,
@@ -54,7 +58,7 @@ ffi::Error SpringsImpl(F64 x, S32 kind, F64 act, S32 glob, S32 is_wall, S32 ii, 
     const double rr = r > 0.0 ? r : 1.0;
     const bool live_a = k[a] == kFluid, live_b = k[b] == kFluid;
     const double act_a = pa[a], act_b = pa[b];
-    const double s_ad = within(r, d_ad, w), s_ag = within(r, d_ag, w);
+    const double s_ad = taper(r, d_ad, w), s_ag = taper(r, d_ag, w);
     const bool adhesive = wall_a != wall_b;  // exactly one end is the injured wall
     const bool gate = adhesive ? (wall_a ? live_b : live_a) : (live_a && live_b);
     if (!gate) continue;
