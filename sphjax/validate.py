@@ -19,6 +19,22 @@ CASES = ("poiseuille", "couette", "taylor-green", "womersley")
 TRANSIENT = 1e-4  # the start-up transient left when the Womersley case samples, of the amplitude
 
 
+def _record(sim, steps: int, wall_s: float, compile_s: float) -> dict:
+    """What every validation result says of its run: size, steps, dt, discretisation, time."""
+    n = sim.scene.numerics
+    return {
+        "particles": sim.n_particles,
+        "steps": steps,
+        "dt": sim.scene.dt,
+        "kernel": n.kernel,
+        "h_ratio": n.h_ratio,
+        "integrator": n.integrator,
+        "dtype": n.dtype,
+        "wall_s": wall_s,
+        "compile_s": compile_s,
+    }
+
+
 def _profile(sim, s):
     """u(y) of the fluid particles; sliced in numpy, since a jax slice of a new shape would
     compile (~50 ms)."""
@@ -97,15 +113,7 @@ def validate(
     result = {
         "case": case,
         "resolution": resolution,
-        "particles": sim.n_particles,
-        "steps": done,
-        "dt": dt,
-        "kernel": scene.numerics.kernel,
-        "h_ratio": scene.numerics.h_ratio,
-        "integrator": scene.numerics.integrator,
-        "dtype": scene.numerics.dtype,
-        "wall_s": wall_s,
-        "compile_s": compile_s,
+        **_record(sim, done, wall_s, compile_s),
     }
     if case == "taylor-green":
         ts = [float(s.t) for s in [carry.state, *states]]
@@ -196,17 +204,9 @@ def womersley(resolution: int = 20, progress: bool = False, **scene_kw) -> dict:
         "alpha": g.width / 2 * math.sqrt(2 * math.pi / period / nu),
         "amplitude": amplitude,
         "period": period,
-        "particles": sim.n_particles,
-        "steps": done,
-        "dt": scene.dt,
+        **_record(sim, done, wall_s, compile_s),
         "steps_per_period": period / scene.dt,
         "startup_periods": start,
-        "kernel": scene.numerics.kernel,
-        "h_ratio": scene.numerics.h_ratio,
-        "integrator": scene.numerics.integrator,
-        "dtype": scene.numerics.dtype,
-        "wall_s": wall_s,
-        "compile_s": compile_s,
         "l2_rel": analytic.l2_rel(u, exact),
         "l2_rel_oscillation": analytic.l2_rel(u - u.mean(0), exact - exact.mean(0)),
         "errors": [{"t": t, "l2_rel": analytic.l2_rel(v, ex)} for t, _, v, ex in out],
