@@ -552,7 +552,8 @@ def covers(scene: Scene, p: Params, where: str = "params") -> None:
     s, size = scene.scales, scene.sizing
     a = float(p.pulse_amplitude)
     peak = drive.peak(a, float(p.pulse_period))
-    if scene.geometry.inflow and peak > 2.0 and float(p.inlet_velocity) != 0:
+    pulsing = float(p.pulse_period) > 0
+    if scene.geometry.inflow and pulsing and a > 1 and float(p.inlet_velocity) != 0:
         raise SceneError(
             f"{where}: pulse_amplitude {a:g} > 1 would run the inflow backwards part of each "
             f"period, which the inlet cannot take: use pulse_amplitude <= 1"
