@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import build, fit, observables
+from sphjax import build, fit, gradients, observables
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = {
@@ -37,6 +37,7 @@ SCENE = {
     "smoothing": 2e-7,
     "d_ag": 3e-6,
     "r0": 2e-6,
+    "persist": 0.0,  # the thrombus from a platelet's first link: 1 ms is under the default 3 ms
 }
 RE = 0.05
 TRUE = {"K_ad": 9e8, "K_ag": 4.5e8, "d_ad": 3e-6}
@@ -48,23 +49,23 @@ def twin_heights(targets: fit.Targets):
     """Heights of the true model on the fit's own scene (same lists, same step)."""
     sim = build(targets.scene_for(RE))
     p = sim.params(**TRUE)
-    extra = fit.capacity(sim, p, fit.target_steps(TIMES, sim.scene.dt)[-1])
-    loss = fit.make_loss(sim, TIMES, [0.0] * len(TIMES), targets.tau, extra=extra)
+    extra = fit.capacity(sim, p, gradients.target_steps(TIMES, sim.scene.dt)[-1])
+    loss = fit.make_loss(sim, TIMES, [0.0] * len(TIMES), tau=targets.tau, extra=extra)
     _, aux = jax.jit(loss)(p)
     assert not bool(aux.overflow)
     hard = observables.thrombus(aux.final, sim.layout, p)
-    return sim, p, extra, np.asarray(aux.heights), hard
+    return sim, p, extra, np.asarray(aux.values), hard
 
 
 def gauss_newton(sim, p, extra, heights, tau):
     """J^T J of L = mean(((h - H) / dx)^2) at the truth, in log parameters (forward mode)."""
     names = list(TRUE)
-    loss = fit.make_loss(sim, TIMES, heights, tau, extra=extra)
+    loss = fit.make_loss(sim, TIMES, heights, tau=tau, extra=extra)
     dx = sim.scene.numerics.dx
 
     def residuals(u):
         q = p._replace(**{n: getattr(p, n) * jnp.exp(u[i]) for i, n in enumerate(names)})
-        return loss(q)[1].heights / dx
+        return loss(q)[1].values / dx
 
     jac = np.asarray(jax.jit(jax.jacfwd(residuals))(jnp.zeros(len(names))))
     hess = 2.0 / len(TIMES) * jac.T @ jac

@@ -97,7 +97,7 @@ def one(mode: str, n: int) -> dict:
         "wall_s": times[0],
         "cpu_s": times[1],
         "loss": float(value),
-        "height": float(aux.heights[-1]),
+        "height": float(aux.values[-1]),
         "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None,
         "levels": gradients.auto_levels(n, gradients.carry_bytes(sim.init(p, None))),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,

@@ -5,10 +5,10 @@ paper's stiffness.
         [--seeds 0 1 2 3] [--widths 2.5e-7 5e-7] [--steps taper logistic]
 
 Scene: the twin experiment's vessel (``experiments/fit_parameters.py``: 20 x 10 um,
-dx = 2 um, 30 % platelets, Re = 0.05, dt = 5e-7 s, platelets on the injury from t = 0) at
-the paper's K_ad = 9e9, K_ag = 4.5e9 1/s^2, d_ad = 3 um, one scene per placement seed.
-Loss: L = (h(T) / dx)^2, h the smooth thrombus height of ``fit.height_observable`` at the
-horizon T (``fit.make_loss`` with one target height 0). For each cutoff step, width w,
+dx = 2 um, 30 % platelets, Re = 0.05, dt = 5e-7 s, platelets on the injury from t = 0, the
+thrombus counted from a platelet's first link) at the paper's K_ad = 9e9, K_ag = 4.5e9
+1/s^2, d_ad = 3 um, one scene per placement seed. Loss: L = (h(T) / dx)^2, h the robust
+height at the horizon T, the one a run reports (``fit.make_loss`` with one target 0). For each cutoff step, width w,
 seed and horizon: the reverse-mode gradient in log parameters, g = theta dL/dtheta for
 K_ad, K_ag and d_ad (``jax.value_and_grad`` of the loss, as ``fit`` takes it), and central
 finite differences of the same loss, (L(theta (1 + e)) - L(theta (1 - e))) / 2e at
@@ -108,7 +108,7 @@ def measure(sim, forward, value_and_grad, w: float) -> dict:
         raise fit.PairOverflowError("a pair list overflowed")
     return {
         "loss": float(value),
-        "height_um": float(aux.heights[-1]) * 1e6,
+        "height_um": float(aux.values[-1]) * 1e6,
         "grad_log": {k: float(getattr(g, k)) * float(getattr(p, k)) for k in NAMES},
         "fd_log": fd,
         "wall_s_gradient": t_grad,
@@ -252,7 +252,7 @@ def main():
                 result = {
                     "scene": "vessel 20 x 10 um, dx 2 um, 30 % platelets, Re 0.05, dt 5e-7 s",
                     "params": PAPER,
-                    "loss": "(h(T) / dx)^2, h = fit.height_observable",
+                    "loss": "(h(T) / dx)^2, h = the robust height (fit.make_loss)",
                     "fd_steps": list(STEPS_FD),
                     "wall_s": time.perf_counter() - t0,
                     "summary": summary,

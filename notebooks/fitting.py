@@ -37,6 +37,7 @@ SCENE = {
     "K_ad": 9e8,
     "K_ag": 4.5e8,
     "paper_rules": True,  # a random start: platelets lie on the injury from t = 0
+    "persist": 0.0,  # the thrombus from a platelet's first link: the run is 0.3 ms
 }
 RE = 0.01
 STEPS = 600

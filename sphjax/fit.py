@@ -1,12 +1,13 @@
 """Fitting K_ad, K_ag, d_ad (and d_ag, r0) to target thrombus heights by gradient descent.
 
-The loss of one target series (a flow rate, heights H_k at times t_k) is
+The loss of one target series (a flow rate, values H_k at times t_k) is
 
     L(theta) = (1/K) sum_k ((h(t_k; theta) - H_k) / dx)^2,
 
-h the smooth thrombus height (``height_observable``) of the smooth model (Params.smoothing
-> 0), dx the particle spacing (so L is in squared spacings). Several series (flow rates)
-add their losses. The gradient is reverse mode through the whole run, with nested
+h a differentiable measure of the thrombus (``observables.differentiable``: by default the
+robust height, the one a run reports) of the smooth model (Params.smoothing > 0), dx the
+particle spacing (so L is in squared spacings; a count is compared as a number). Several
+series (flow rates) add their losses. The gradient is reverse mode through the whole run, with nested
 checkpointing (``sphjax.gradients``); pair-list capacity is fixed by a dry forward run and
 every gradient run is checked for overflow.
 
@@ -44,42 +45,12 @@ class PairOverflowError(RuntimeError):
     """A pair list overflowed during a gradient run: pairs were missing, the value is wrong."""
 
 
-def height_observable(lay, tau: float, threshold: float = 0.02) -> Callable:
-    """h(state, params): ``observables.smooth_height`` over the platelets whose activation
-    passes ACTIVE = 0.5, softly: weight sigmoid((a - 0.5) / threshold).
-
-    The soft threshold keeps the partial activations of the smooth model (0 < a < 1: a
-    platelet on the falling edge d - w < r < d of a cutoff, or activated through one) below
-    ACTIVE out of the height, as the hard observable does.
-    """
-
-    def h(state, params):
-        a = jax.nn.sigmoid((state.activation - observables.ACTIVE) / threshold)
-        return observables.smooth_height(state._replace(activation=a), lay, params, tau)
-
-    return h
-
-
 class Aux(NamedTuple):
-    heights: jnp.ndarray  # (K,) model heights at the target times, m
+    values: jnp.ndarray  # (K,) the model's observable at the target times
     overflow: jnp.ndarray  # () bool: a pair list overflowed (value invalid)
     starved: jnp.ndarray  # () bool: the inflow park ran dry
     final: State  # the state at the last target time (for hard observables)
-    finite: jnp.ndarray  # () bool: params, heights and the final state finite (else L = NaN)
-
-
-def target_steps(times: Sequence[float], dt: float) -> list[int]:
-    """Target times as step counts; each must be a whole number of steps."""
-    steps = []
-    for t in times:
-        n = round(t / dt)
-        if n <= 0 or abs(n * dt - t) > 1e-6 * dt * max(n, 1):
-            raise SceneError(
-                f"target time {t:g} s is not a positive whole number of steps dt = {dt:g} s: "
-                f"use {max(n, 1) * dt:g} s"
-            )
-        steps.append(n)
-    return steps
+    finite: jnp.ndarray  # () bool: params, values and the final state finite (else L = NaN)
 
 
 def capacity(sim: Simulation, params: Params, n_steps: int, max_extra: int = 64) -> int:
@@ -90,63 +61,50 @@ def capacity(sim: Simulation, params: Params, n_steps: int, max_extra: int = 64)
     for extra in range(0, max_extra + 1, 4):
         pairs, pp = sim.allocate(state, extra)
         carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
-        out = run(carry, params)
-        if not _overflowed(out):
+        if not gradients.overflowed(run(carry, params)):
             return extra
     raise PairOverflowError(f"pair lists still overflow with {max_extra} extra slots per particle")
-
-
-def _overflowed(carry: Carry):
-    over = carry.pairs.overflow
-    if carry.platelet_pairs is not None:
-        over = over | carry.platelet_pairs.overflow
-    return over
-
-
-def _finite(params: Params, heights, state: State):
-    """Whether every parameter, height and the final state's x, v, rho are finite: a run
-    that went non-finite must not yield a plausible loss (its gradient would be NaN)."""
-    leaves = [*jax.tree.leaves(params), heights, state.x, state.v, state.rho]
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
 
 
 def make_loss(
     sim: Simulation,
     times: Sequence[float],
-    heights: Sequence[float],
+    targets: Sequence[float],
+    observable: str = "robust_height",
     tau: float | None = None,
     levels: int | None = None,
     extra: int = 0,
 ) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
     """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
-    in ``jax.value_and_grad(loss, has_aux=True)``. ``extra``: pair capacity from
-    ``capacity`` (the caller must check ``Aux.overflow``). L is NaN, and ``Aux.finite``
-    false, where the parameters or the run are not finite."""
+    in ``jax.value_and_grad(loss, has_aux=True)``. ``observable``: the measure of the
+    thrombus fitted (``observables.SMOOTH``; the lengths in m, ``count`` a number), the
+    reported one under the hard rules (``observables.differentiable``). ``extra``: pair
+    capacity from ``capacity`` (the caller must check ``Aux.overflow``). L is NaN, and
+    ``Aux.finite`` false, where the parameters or the run are not finite."""
     if sim.scene.platelets is None:
         raise SceneError("fitting needs platelets: build the scene with a platelet fraction")
-    dx = sim.scene.numerics.dx
-    tau = 0.25 * dx if tau is None else tau
-    at = target_steps(times, sim.scene.dt)
-    target = jnp.asarray(heights, sim.dtype)
-    if target.shape != (len(at),):
-        raise SceneError(f"{len(at)} target times but {target.shape[0]} heights: give one each")
-    pairs, pp = sim.allocate(sim.initial_state(), extra)
-    run = gradients.rollout(sim.parts.step, height_observable(sim.layout, tau), at, levels)
+    if observable not in observables.SMOOTH:
+        raise SceneError(f"cannot fit {observable!r}: choose one of {observables.SMOOTH}")
+    scale = 1.0 if observable == "count" else sim.scene.numerics.dx
+    target = jnp.asarray(targets, sim.dtype)
+    if target.shape != (len(times),):
+        raise SceneError(f"{len(times)} target times but {target.shape[0]} values: give one each")
+    observe = observables.measure(sim, observable, tau)
+    run = gradients.observed_run(sim, observe, times, levels, extra)
 
     def loss(params: Params):
-        state = sim.initial_state(params)
-        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
-        carry, h = run(carry, params)
-        finite = _finite(params, h, carry.state)
-        value = jnp.where(finite, jnp.mean(((h - target) / dx) ** 2), jnp.nan)
-        return value, Aux(h, _overflowed(carry), carry.starved, carry.state, finite)
+        out = run(params)
+        value = jnp.where(out.finite, jnp.mean(((out.values - target) / scale) ** 2), jnp.nan)
+        aux = Aux(out.values, out.overflow, out.final.starved, out.final.state, out.finite)
+        return value, aux
 
     return loss
 
 
 @dataclass(frozen=True)
 class Series:
-    """Target thrombus heights (m) at times (s) for one flow rate (Reynolds number)."""
+    """Targets of the fitted observable at times (s) for one flow rate (Reynolds number):
+    heights in m (``Targets.observable``; a number for ``count``)."""
 
     re: float
     times: tuple[float, ...]
@@ -184,7 +142,8 @@ class Targets:
 
     ``scene``: keyword arguments of ``sphjax.scenes.vessel`` (Re comes from each series);
     ``start``: the fitted parameters and their starting values; the others keep the
-    scene's values. ``tau``: temperature of the soft maximum (m, default dx / 4).
+    scene's values. ``observable``: the measure the heights are of (``make_loss``, default
+    the robust height). ``tau``: temperature of the soft maximum (m, default dx / 4).
     """
 
     series: tuple[Series, ...]
@@ -192,10 +151,11 @@ class Targets:
     scene: dict = field(default_factory=dict)
     tau: float | None = None
     span: float = 2.0
+    observable: str = "robust_height"
 
     @classmethod
     def from_dict(cls, d: dict) -> Targets:
-        unknown = set(d) - {"series", "fit", "scene", "tau", "span"}
+        unknown = set(d) - {"series", "fit", "scene", "tau", "span", "observable"}
         if unknown:
             raise SceneError(f"unknown keys in the target file: {sorted(unknown)}")
         if not d.get("series"):
@@ -213,6 +173,9 @@ class Targets:
         if not span > 1:
             raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
         tau = d.get("tau")
+        observable = d.get("observable", "robust_height")
+        if observable not in observables.SMOOTH:
+            raise SceneError(f"cannot fit {observable!r}: choose one of {observables.SMOOTH}")
         if not isinstance(d.get("scene", {}), dict):
             raise SceneError('"scene" must be a table of sphjax.scenes.vessel keywords')
         return cls(
@@ -221,6 +184,7 @@ class Targets:
             dict(d.get("scene", {})),
             None if tau is None else _number(tau, "tau", positive=True),
             span,
+            observable,
         )
 
     @classmethod
@@ -237,6 +201,7 @@ class Targets:
             "fit": self.start,
             "tau": self.tau,
             "span": self.span,
+            "observable": self.observable,
         }
 
     def scene_for(self, re: float) -> Scene:
@@ -275,16 +240,17 @@ class Objective:
             sim.check(targets.base_params(sim.scene)).asarrays(sim.dtype) for sim in self.sims
         ]
         self.extra = [
-            capacity(sim, p, max(target_steps(s.times, sim.scene.dt)))
+            capacity(sim, p, max(gradients.target_steps(s.times, sim.scene.dt)))
             for sim, p, s in zip(self.sims, self.params0, targets.series, strict=True)
         ]
         self._compile()
 
     def _compile(self):
+        t = self.targets
         self.fns = [
             jax.jit(
                 jax.value_and_grad(
-                    make_loss(sim, s.times, s.heights, self.targets.tau, self.levels, extra),
+                    make_loss(sim, s.times, s.heights, t.observable, t.tau, self.levels, extra),
                     has_aux=True,
                 )
             )
@@ -327,19 +293,8 @@ class Objective:
             total += float(value)
             for n in values:
                 grad[n] += float(getattr(g, n))
-            heights.append(np.asarray(aux.heights).tolist())
+            heights.append(np.asarray(aux.values).tolist())
         return total, grad, heights
-
-
-def loss(params: Params, scene: Scene, series: Series, tau=None, levels: int | None = None):
-    """L(params) for one scene and target series (see ``make_loss``; the pair capacity
-    comes from a dry run at ``params``). Raises PairOverflowError if a list overflowed."""
-    sim = build(scene)
-    extra = capacity(sim, params, max(target_steps(series.times, scene.dt)))
-    value, aux = jax.jit(make_loss(sim, series.times, series.heights, tau, levels, extra))(params)
-    if bool(aux.overflow):
-        raise PairOverflowError("a pair list overflowed: run again with a larger capacity")
-    return value
 
 
 class FitResult(NamedTuple):

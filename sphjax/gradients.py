@@ -14,17 +14,23 @@ each step runs forward L + 1 times, then backward once. ``auto_levels`` picks th
 levels whose carries fit a memory budget (one level, a carry per step, where they fit).
 
 ``rollout`` adds observations at chosen steps (the carry holds a small array of them, and
-an observation is taken only at those steps, under ``lax.cond``).
+an observation is taken only at those steps, under ``lax.cond``); ``observed_run`` is a
+simulation's run from its parameters, observed at target times, with the checks that say
+whether its values can be trusted.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from sphjax.integrate import Carry
+from sphjax.scene import SceneError
 
 Array = jnp.ndarray
 Step = Callable  # (carry, params) -> carry
@@ -140,3 +146,60 @@ def plain(step: Step, n: int) -> Step:
         return jax.lax.scan(lambda c, _: (step(c, params), None), carry, length=n)[0]
 
     return run
+
+
+def target_steps(times: Sequence[float], dt: float) -> list[int]:
+    """Target times as step counts; each must be a whole number of steps."""
+    steps = []
+    for t in times:
+        n = round(t / dt)
+        if n <= 0 or abs(n * dt - t) > 1e-6 * dt * max(n, 1):
+            raise SceneError(
+                f"target time {t:g} s is not a positive whole number of steps dt = {dt:g} s: "
+                f"use {max(n, 1) * dt:g} s"
+            )
+        steps.append(n)
+    return steps
+
+
+def overflowed(carry: Carry) -> Array:
+    """() bool: a pair list of the carry overflowed (pairs were missing, values are wrong)."""
+    over = carry.pairs.overflow
+    if carry.platelet_pairs is not None:
+        over = over | carry.platelet_pairs.overflow
+    return over
+
+
+def finite(params, values, state) -> Array:
+    """() bool: every parameter, value and the state's x, v, rho are finite: a run that went
+    non-finite must not yield a plausible value (its gradient would be NaN)."""
+    leaves = [*jax.tree.leaves(params), values, state.x, state.v, state.rho]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+
+
+class Observed(NamedTuple):
+    """A run observed at its target times."""
+
+    values: Array  # (K,) the observation at each target time
+    final: Carry  # the carry at the last target time
+    overflow: Array  # () bool: a pair list overflowed (the values are wrong)
+    finite: Array  # () bool: the params, the values and the final state are finite
+
+
+def observed_run(sim, observe: Callable, times: Sequence[float], levels=None, extra: int = 0):
+    """``run(params) -> Observed``: ``sim`` from its initial state at ``params``, primed and
+    advanced to each of ``times`` (s, whole numbers of dt), where ``observe(state, params)``
+    (a scalar) is taken; pure and differentiable through the whole run (``rollout``). The
+    pair lists are allocated once, at the scene's parameters, with ``extra`` more slots
+    per particle (``fit.capacity`` finds how many a run needs)."""
+    at = target_steps(times, sim.scene.dt)
+    pairs, platelet_pairs = sim.allocate(sim.initial_state(), extra)
+    run = rollout(sim.parts.step, observe, at, levels)
+
+    def observed(params) -> Observed:
+        state = sim.initial_state(params)
+        state = sim.parts.prime(state, pairs, platelet_pairs, params)
+        carry, values = run(Carry(state, pairs, platelet_pairs, jnp.asarray(False)), params)
+        return Observed(values, carry, overflowed(carry), finite(params, values, carry.state))
+
+    return observed

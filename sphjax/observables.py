@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sphjax import gradients
 from sphjax.events import in_thrombus
 from sphjax.lattice import to_segment
 from sphjax.platelets import ACTIVE, LINK_CAP
@@ -182,6 +183,23 @@ def _percentile(y, member, q: float):
     return jnp.where(n > 0, value, 0.0)
 
 
+def measure(sim, name: str = "robust_height", tau: float | None = None):
+    """``observe(state, params)``: the differentiable ``name`` (``SMOOTH``) of a state of
+    ``sim``'s scene, its thrombus as ``thrombus`` counts it (``Platelets.persist``); the
+    soft maximum of ``height`` at temperature ``tau`` (m, default dx / 4)."""
+    if name not in SMOOTH:
+        raise ValueError(f"observable {name!r} is unknown: choose one of {SMOOTH}")
+    if sim.scene.platelets is None:
+        raise ValueError("the thrombus observables need platelets in the scene")
+    tau = 0.25 * sim.scene.numerics.dx if tau is None else tau
+    persist, lay = sim.scene.platelets.persist, sim.layout
+
+    def observe(state, params):
+        return differentiable(state, lay, params, persist, tau)[name]
+
+    return observe
+
+
 def observable_fn(
     sim,
     times,
@@ -190,61 +208,18 @@ def observable_fn(
     levels: int | None = None,
     extra: int = 0,
 ):
-    """``f(params) -> values``: the differentiable ``name`` (``SMOOTH``) of a run of ``sim``
+    """``f(params) -> values``: the differentiable ``name`` (``measure``) of a run of ``sim``
     from its initial state at ``params``, at each of ``times`` (s, whole numbers of dt),
     through the whole run (``jax.grad`` it; nested checkpoints, ``gradients``). A value is
     NaN where a pair list overflowed (give more ``extra`` slots per particle) or the run or
     the params are not finite, never a plausible number."""
-    from sphjax import gradients
-    from sphjax.fit import target_steps
-    from sphjax.integrate import Carry
-
-    if name not in SMOOTH:
-        raise ValueError(f"observable {name!r} is unknown: choose one of {SMOOTH}")
-    if sim.scene.platelets is None:
-        raise ValueError("the thrombus observables need platelets in the scene")
-    tau = 0.25 * sim.scene.numerics.dx if tau is None else tau
-    persist, lay = sim.scene.platelets.persist, sim.layout
-    at = target_steps(times, sim.scene.dt)
-    pairs, platelet_pairs = sim.allocate(sim.initial_state(), extra)
-
-    def observe(state, params):
-        return differentiable(state, lay, params, persist, tau)[name]
-
-    run = gradients.rollout(sim.parts.step, observe, at, levels)
+    run = gradients.observed_run(sim, measure(sim, name, tau), times, levels, extra)
 
     def f(params):
-        state = sim.initial_state(params)
-        carry = Carry(
-            sim.parts.prime(state, pairs, platelet_pairs, params),
-            pairs,
-            platelet_pairs,
-            jnp.asarray(False),
-        )
-        carry, values = run(carry, params)
-        over = carry.pairs.overflow | (
-            False if platelet_pairs is None else carry.platelet_pairs.overflow
-        )
-        leaves = [*jax.tree.leaves(params), values, carry.state.x, carry.state.rho]
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
-        return jnp.where(finite & ~over, values, jnp.nan)
+        out = run(params)
+        return jnp.where(out.finite & ~out.overflow, out.values, jnp.nan)
 
     return f
-
-
-def smooth_height(state, lay, params, tau: float) -> jnp.ndarray:
-    """Differentiable thrombus height: a soft maximum (temperature ``tau``, m) of the height
-    of platelets, weighted by activation and by a soft window over the injured span."""
-    injured = np.asarray(lay.injured)
-    x0 = float(np.min(np.asarray(lay.x)[injured, 0]))
-    x1 = float(np.max(np.asarray(lay.x)[injured, 0]))
-    x, y = state.x[:, 0], state.x[:, 1] - lay.y_lo
-    reach = params.d_ag
-    window = jax.nn.sigmoid((x - x0 + reach) / tau) * jax.nn.sigmoid((x1 + reach - x) / tau)
-    weight = state.activation * state.platelet * (state.kind == FLUID) * window
-    live = weight > 0  # plasma and resting platelets carry no weight at all
-    logits = jnp.where(live, jnp.log(jnp.where(live, weight, 1.0)) + y / tau, -jnp.inf)
-    return tau * jax.nn.logsumexp(jnp.concatenate([logits, jnp.zeros(1, logits.dtype)]))
 
 
 def velocity_profile(state, lay, x_range, bins: int):

@@ -37,6 +37,7 @@ def small():
         K_ad=9e8,
         K_ag=4.5e8,
         paper_rules=True,  # a random start: platelets lie on the injury from t = 0
+        persist=0.0,  # the thrombus from a platelet's first link: the run is 0.5 ms
     )
     sim = sphjax.build(scene)
     p = sim.params()
@@ -44,7 +45,7 @@ def small():
     probe = jax.jit(fit.make_loss(sim, TIMES(sim), [0.0, 0.0]))
     _, aux = probe(p)
     assert not bool(aux.overflow)
-    return sim, p, probe, 1.1 * np.asarray(aux.heights)  # targets 10 % above the model
+    return sim, p, probe, 1.1 * np.asarray(aux.values)  # targets 10 % above the model
 
 
 def test_gradient_matches_finite_differences(small):
@@ -61,7 +62,7 @@ def test_gradient_matches_finite_differences(small):
     assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree_util.tree_leaves(g))
 
     def value_at(q):  # the same loss from the forward heights (one compiled forward)
-        h = np.asarray(probe(q)[1].heights)
+        h = np.asarray(probe(q)[1].values)
         return np.mean(((h - target) / dx) ** 2)
 
     assert np.isclose(value_at(p), float(value), rtol=1e-12)
@@ -131,7 +132,7 @@ def test_target_file_errors(tmp_path):
         with pytest.raises(SceneError, match=words):
             fit.Targets.from_dict(bad)
     with pytest.raises(SceneError, match="whole number of steps"):
-        fit.target_steps([1.3e-7], 5e-7)
+        gradients.target_steps([1.3e-7], 5e-7)
     hard = fit.Targets.from_dict({**good, "scene": {"smoothing": 0.0}})
     with pytest.raises(SceneError, match="smoothing"):
         hard.scene_for(0.01)

@@ -83,24 +83,6 @@ def test_no_platelets_activated():
     assert obs["height"] == 0.0 and obs["activated"] == 0 and obs["embolised"] == 0
 
 
-def test_smooth_height_tends_to_hard_and_has_gradients():
-    lay, state = thrombus_scene()
-    keep = np.ones(len(state.kind), bool)
-    keep[24:27] = False  # drop the emboli: the smooth form does not test connectivity
-    act = jnp.where(jnp.asarray(keep), state.activation, 0.0)
-    state = state._replace(activation=act)
-    tau = 0.05 * UM
-    height = jax.jit(lambda x: observables.smooth_height(state._replace(x=x), lay, P, tau))
-    h = height(state.x)
-    # soft maximum over three heights 2.5 um apart: within tau log(1 + small) of 6 um
-    assert float(h) == pytest.approx(6 * UM, abs=tau)
-    # plasma and resting platelets carry no weight, however high they are
-    high = state.x.at[27, 1].set(30 * UM).at[28, 1].set(35 * UM)
-    assert float(height(high)) == pytest.approx(float(h), rel=1e-12)
-    g = jax.jit(jax.grad(height))(state.x)
-    assert float(g[23, 1]) == pytest.approx(1.0, abs=1e-6)  # d height / d y of the top one
-
-
 def test_velocity_profile_and_flux_on_a_lattice():
     # 20 rows x 30 columns, dx = 1 um, u = 6 U s (1 - s): the profile is returned exactly and
     # the flux is the midpoint rule of the parabola: U D (1 + 1/(2 n^2)) for n rows

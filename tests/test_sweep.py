@@ -26,7 +26,7 @@ import pytest
 
 import sphjax
 from sphjax import cli, io
-from sphjax.observables import smooth_height
+from sphjax.observables import differentiable
 from sphjax.runner import observe
 from sphjax.scene import SceneError
 from sphjax.sweep import batched, check, member, member_params, re_sweep, rollout, sweep
@@ -190,7 +190,7 @@ def test_sharded_over_two_devices_equals_unsharded():
 def test_grad_of_summed_batch_loss_is_sum_of_member_grads(smooth_batch):
     """One K_ad shared by all Re: d/dK sum_k L_k from the batch equals sum_k dL_k/dK from
     each member alone (the fit of one parameter against several flow rates)."""
-    steps, tau = 30, 0.5e-6
+    steps, tau = 30, 0.5e-6  # the thrombus from a platelet's first link (persist 0)
     bat, params_b, carry_b = smooth_batch
     sim, scene = bat.sim, bat.sim.scene
     run_b = rollout(bat, steps)
@@ -198,14 +198,16 @@ def test_grad_of_summed_batch_loss_is_sum_of_member_grads(smooth_batch):
     def batch_loss(k_ad):
         pb = params_b._replace(K_ad=jnp.broadcast_to(k_ad, params_b.K_ad.shape))
         final = run_b(carry_b, pb)
-        heights = jax.vmap(lambda s, p: smooth_height(s, sim.layout, p, tau))(final.state, pb)
+        heights = jax.vmap(lambda s, p: differentiable(s, sim.layout, p, 0.0, tau)["height"])(
+            final.state, pb
+        )
         return jnp.sum(heights)
 
     def member_loss(k_ad, k):
         p = member(params_b, k)._replace(K_ad=k_ad)
         c = sim.init(member(params_b, k))
         final = jax.lax.scan(lambda c, _: (sim.parts.step(c, p), None), c, None, steps)[0]
-        return smooth_height(final.state, sim.layout, p, tau)
+        return differentiable(final.state, sim.layout, p, 0.0, tau)["height"]
 
     k0 = jnp.asarray(float(scene.params.K_ad))
     g_batch = jax.grad(batch_loss)(k0)

@@ -32,6 +32,7 @@ def vessel(
     platelet_fraction: float | None = None,
     paper_rules: bool = False,
     seed: int = 0,
+    persist: float = 3e-3,
     K_ad: float = 9.0e9,
     K_ag: float = 4.5e9,
     d_ad: float = 3e-6,
@@ -53,7 +54,8 @@ def vessel(
 
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
-    ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
+    ``persist`` (s): how long a platelet stays linked before it counts as thrombus
+    (``Platelets``). ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
@@ -74,7 +76,8 @@ def vessel(
         platelet_density = platelet_fraction / dx**2
     platelets = None
     if platelet_density is not None:
-        platelets = Platelets(platelet_density, seed, **(PAPER_RULES if paper_rules else {}))
+        rules = PAPER_RULES if paper_rules else {}
+        platelets = Platelets(platelet_density, seed, persist=persist, **rules)
     peak = drive.peak(pulse_amplitude, pulse_period)
     pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2  # plane Poiseuille
     return Scene(
