@@ -719,11 +719,11 @@ def _ensemble_verb(sub, fmt) -> None:
 
 
 def main(argv=None) -> int:
+    args = parser().parse_args(argv)  # before JAX is imported: --help answers at once
     from sphjax.fit import PairOverflowError
     from sphjax.scene import SceneError
     from sphjax.simulation import StarvedError
 
-    args = parser().parse_args(argv)
     try:
         return args.func(args)
     except SceneError as err:

@@ -88,7 +88,7 @@ def size(params_b: Params) -> int:
         if len(shape) != ndim[name]:
             raise ValueError(
                 f"params_batch.{name} has shape {shape}; a batch needs a leading member axis "
-                f"on every field: build it with sphjax.sweep.stack([params, ...])"
+                f"on every field: build it with stack([params, ...]) (from sphjax.sweep import stack)"
             )
         lead.add(shape[0])
     if len(lead) != 1:
