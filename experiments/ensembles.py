@@ -2,6 +2,7 @@
 
     python experiments/ensembles.py run --root runs/ensembles/dx2 --seeds 8 --t-end 0.2
     python experiments/ensembles.py report --root runs/ensembles/dx2
+    python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05
 
 ``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
 (the runs of one Re share one compiled program: the seed is data), so an interrupted run
@@ -14,7 +15,8 @@ and ``_members.png``: per Re and observable the mean and 95 % interval at each o
 intervals, the first separation times and embolus sizes; and each of the paper's
 statements as the difference of means between adjacent Re with its 95 % interval:
 supported (every interval excludes 0 on the claimed side), contradicted (one excludes it
-on the other side) or undecided.
+on the other side) or undecided. ``resolution`` compares two ensembles of the same Re at
+two spacings (``resolution``) and writes results/ensemble_resolution.json.
 """
 
 from __future__ import annotations
@@ -186,12 +188,19 @@ def _rounded(tree):
     return tree
 
 
+def members(root: Path, seeds: int | None = None) -> list[Path]:
+    """The member directories under ``root``; with ``seeds``, those of seeds 0..seeds-1 only
+    (others may still be on their way)."""
+    dirs = sorted(d for d in root.iterdir() if (d / "observables.json").exists())
+    if seeds is not None:
+        dirs = [d for d in dirs if int(d.name.rsplit("_seed", 1)[1]) < seeds]
+    return dirs
+
+
 def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
-    dirs = sorted(d for d in root.iterdir() if (d / "observables.json").exists())
-    if args.seeds is not None:  # the first seeds only (others may still be on their way)
-        dirs = [d for d in dirs if int(d.name.rsplit("_seed", 1)[1]) < args.seeds]
+    dirs = members(root, args.seeds)
     stats = ensemble.summary(dirs, windows=WINDOWS, block=4)
     reached = min(g["t"][-1] for g in stats["groups"])
     block = {
@@ -213,6 +222,68 @@ def cmd_report(args) -> None:
     block["representative"] = representative(stats, RESULTS / f"ensemble_{tag}_members.png")
     path.write_text(json.dumps(blocks, indent=1) + "\n")
     print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
+
+
+RESOLVED = ("thickness", "thrombus", "robust_height")
+
+
+def _separated_by(g: dict, t: float) -> list[float]:
+    """1 for a member whose first separation came by ``t``, else 0."""
+    return [float(v is not None and v <= t + 1e-9) for v in g["first_separation"]["members"]]
+
+
+def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
+    """Per Re that both ensembles hold, at the output nearest ``t``: each of ``RESOLVED``
+    and the share of members separated by ``t``, fine minus coarse with its 95 % interval:
+    "no difference resolved" where the interval holds 0 (its width says how small a
+    difference could hide in it), "differs" where it excludes 0 with enough members
+    (``ensemble.MIN_MEMBERS``) on each side, else "undecided"."""
+    fines = {g["key"]: g for g in fine["groups"]}
+    rows = []
+    for gc in coarse["groups"]:
+        gf = fines.get(gc["key"])
+        if gf is None or min(gc["t"][-1], gf["t"][-1]) < t - 1e-9:
+            continue
+        for name in (*RESOLVED, "separated"):
+            if name == "separated":
+                a, b = _separated_by(gc, t), _separated_by(gf, t)
+            else:
+                a, b = _at(gc, name, t), _at(gf, name, t)
+            d = ensemble.difference(a, b)
+            same = d["lo"] is not None and d["lo"] <= 0 <= d["hi"]
+            verdict = (
+                "no difference resolved" if same else ("differs" if d["sign"] else "undecided")
+            )
+            rows.append(
+                {"re": gc["key"], "measure": name, "verdict": verdict, **d}
+                | {"coarse": ensemble.interval(a), "fine": ensemble.interval(b)}
+            )
+    return rows
+
+
+def cmd_resolution(args) -> None:
+    sides = {}
+    for side, root, seeds in (
+        ("coarse", args.coarse, args.coarse_seeds),
+        ("fine", args.fine, args.fine_seeds),
+    ):
+        dirs = members(Path(root), seeds)
+        sides[side] = {"root": root, "stats": ensemble.summary(dirs), "members": len(dirs)}
+    rows = resolution(sides["coarse"]["stats"], sides["fine"]["stats"], args.at)
+    out = {
+        "at_s": args.at,
+        "what": "fine minus coarse at fixed platelet number density (the default 8.8e10 / m^2)",
+        **{f"{k}_root": v["root"] for k, v in sides.items()},
+        **{f"{k}_members": v["members"] for k, v in sides.items()},
+        "rows": rows,
+    }
+    (RESULTS / "ensemble_resolution.json").write_text(json.dumps(_rounded(out), indent=1) + "\n")
+    for r in rows:
+        print(
+            f"Re {r['re']:g} {r['measure']:14s} coarse {r['coarse']['mean']:.4g} "
+            f"fine {r['fine']['mean']:.4g} diff {r['diff']:.3g} ({r['lo']:.3g}, {r['hi']:.3g}) "
+            f"{r['verdict']}"
+        )
 
 
 def table(block: dict) -> str:
@@ -256,6 +327,13 @@ def main() -> None:
     s.add_argument("--tag", default=None)
     s.add_argument("--seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     s.set_defaults(func=cmd_report)
+    v = sub.add_parser("resolution", help="one ensemble against a finer one at a time")
+    v.add_argument("--coarse", required=True, help="root of the dx = 2 um ensemble")
+    v.add_argument("--fine", required=True, help="root of the dx = 1 um ensemble")
+    v.add_argument("--at", type=float, default=0.2, help="time compared, s")
+    v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
+    v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
+    v.set_defaults(func=cmd_resolution)
     t = sub.add_parser("table", help="the verdicts of a reported block as markdown")
     t.add_argument("--tag", default="dx2")
     t.set_defaults(func=cmd_table)
