@@ -74,13 +74,18 @@ def make_loss(
     tau: float | None = None,
     levels: int | None = None,
     extra: int = 0,
+    seeds: Sequence[int] | None = None,
 ) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
     """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
     in ``jax.value_and_grad(loss, has_aux=True)``. ``observable``: the measure of the
     thrombus fitted (``observables.SMOOTH``; the lengths in m, ``count`` a number), the
     reported one under the hard rules (``observables.differentiable``). ``extra``: pair
     capacity from ``capacity`` (the caller must check ``Aux.overflow``). L is NaN, and
-    ``Aux.finite`` false, where the parameters or the run are not finite."""
+    ``Aux.finite`` false, where the parameters or the run are not finite.
+
+    With ``seeds``, the targets are ensemble means: L compares the mean over one run per
+    seed (batched, ``gradients.observed_run``) with them; ``Aux.values`` is that mean, its
+    flags hold for any member, and ``Aux.final`` holds every member's state."""
     if sim.scene.platelets is None:
         raise SceneError("fitting needs platelets: build the scene with a platelet fraction")
     if observable not in observables.SMOOTH:
@@ -90,13 +95,15 @@ def make_loss(
     if target.shape != (len(times),):
         raise SceneError(f"{len(times)} target times but {target.shape[0]} values: give one each")
     observe = observables.measure(sim, observable, tau)
-    run = gradients.observed_run(sim, observe, times, levels, extra)
+    run = gradients.observed_run(sim, observe, times, levels, extra, seeds)
 
     def loss(params: Params):
         out = run(params)
-        value = jnp.where(out.finite, jnp.mean(((out.values - target) / scale) ** 2), jnp.nan)
-        aux = Aux(out.values, out.overflow, out.final.starved, out.final.state, out.finite)
-        return value, aux
+        values = out.values if seeds is None else jnp.mean(out.values, 0)
+        finite, overflow = jnp.all(out.finite), jnp.any(out.overflow)
+        starved = jnp.any(out.final.starved)
+        value = jnp.where(finite, jnp.mean(((values - target) / scale) ** 2), jnp.nan)
+        return value, Aux(values, overflow, starved, out.final.state, finite)
 
     return loss
 
@@ -136,6 +143,24 @@ def _series(s, k: int) -> Series:
     return Series(re, times, heights)
 
 
+def _seeds(value) -> tuple[int, ...] | None:
+    """The target file's ``seeds``: a count n (seeds 0..n-1) or a list of distinct seeds."""
+    if value is None:
+        return None
+    seeds = list(range(value)) if isinstance(value, int) and not isinstance(value, bool) else value
+    ok = (
+        isinstance(seeds, list)
+        and seeds
+        and all(isinstance(k, int) and not isinstance(k, bool) and 0 <= k < 2**32 for k in seeds)
+    )
+    if not ok or len(set(seeds)) < len(seeds):
+        raise SceneError(
+            f'"seeds" must be a count >= 1 or a list of distinct whole numbers in [0, 2^32), '
+            f"got {value!r}"
+        )
+    return tuple(seeds)
+
+
 @dataclass(frozen=True)
 class Targets:
     """What to fit and against what; ``Targets.load`` reads the JSON file of the CLI.
@@ -144,6 +169,7 @@ class Targets:
     ``start``: the fitted parameters and their starting values; the others keep the
     scene's values. ``observable``: the measure the heights are of (``make_loss``, default
     the robust height). ``tau``: temperature of the soft maximum (m, default dx / 4).
+    ``seeds``: with them, each target is the mean of one run per seed (``make_loss``).
     """
 
     series: tuple[Series, ...]
@@ -152,10 +178,11 @@ class Targets:
     tau: float | None = None
     span: float = 2.0
     observable: str = "robust_height"
+    seeds: tuple[int, ...] | None = None
 
     @classmethod
     def from_dict(cls, d: dict) -> Targets:
-        unknown = set(d) - {"series", "fit", "scene", "tau", "span", "observable"}
+        unknown = set(d) - {"series", "fit", "scene", "tau", "span", "observable", "seeds"}
         if unknown:
             raise SceneError(f"unknown keys in the target file: {sorted(unknown)}")
         if not d.get("series"):
@@ -185,6 +212,7 @@ class Targets:
             None if tau is None else _number(tau, "tau", positive=True),
             span,
             observable,
+            _seeds(d.get("seeds")),
         )
 
     @classmethod
@@ -202,6 +230,7 @@ class Targets:
             "tau": self.tau,
             "span": self.span,
             "observable": self.observable,
+            "seeds": None if self.seeds is None else list(self.seeds),
         }
 
     def scene_for(self, re: float) -> Scene:
@@ -250,7 +279,9 @@ class Objective:
         self.fns = [
             jax.jit(
                 jax.value_and_grad(
-                    make_loss(sim, s.times, s.heights, t.observable, t.tau, self.levels, extra),
+                    make_loss(
+                        sim, s.times, s.heights, t.observable, t.tau, self.levels, extra, t.seeds
+                    ),
                     has_aux=True,
                 )
             )
@@ -295,6 +326,53 @@ class Objective:
                 grad[n] += float(getattr(g, n))
             heights.append(np.asarray(aux.values).tolist())
         return total, grad, heights
+
+
+class Sensitivity(NamedTuple):
+    """What a target series can determine of the fitted parameters (``sensitivity``)."""
+
+    names: tuple[str, ...]
+    jacobian: np.ndarray  # (K, P) d (value_k / sigma) / d log theta_p
+    fisher: np.ndarray  # (P, P) J^T J: the Fisher information of the log parameters
+
+
+def sensitivity(
+    sim: Simulation,
+    times: Sequence[float],
+    params: Params,
+    names: Sequence[str],
+    observable: str = "robust_height",
+    sigma: float | None = None,
+    tau: float | None = None,
+    extra: int = 0,
+) -> Sensitivity:
+    """The Jacobian of a target series in log parameters (forward mode, one pass per
+    parameter) and its Fisher information J^T J for independent Gaussian errors of
+    ``sigma`` on each value (default: dx / 10 for a length, one platelet for ``count``).
+    Fisher matrices of independent series add (``standard_errors``)."""
+    if sigma is None:
+        sigma = 1.0 if observable == "count" else 0.1 * sim.scene.numerics.dx
+    run = gradients.observed_run(sim, observables.measure(sim, observable, tau), times, extra=extra)
+
+    def values(u):
+        q = params._replace(**{n: getattr(params, n) * jnp.exp(u[i]) for i, n in enumerate(names)})
+        out = run(q)
+        return jnp.where(out.finite & ~out.overflow, out.values, jnp.nan) / sigma
+
+    jac = np.asarray(jax.jit(jax.jacfwd(values))(jnp.zeros(len(names), sim.dtype)))
+    return Sensitivity(tuple(names), jac, jac.T @ jac)
+
+
+def standard_errors(fisher: np.ndarray) -> np.ndarray:
+    """Standard errors of the log parameters, sqrt(diag(F^-1)) (the Cramer-Rao bound; a
+    relative error for small values); inf along a direction the data do not determine
+    (an eigenvalue below 1e-12 of the largest)."""
+    w, v = np.linalg.eigh(fisher)
+    keep = w > 1e-12 * max(float(w.max()), 1e-300)
+    inverse = (v[:, keep] / w[keep]) @ v[:, keep].T
+    err = np.sqrt(np.diag(inverse))
+    undetermined = np.any(np.abs(v[:, ~keep]) > 1e-6, axis=1)
+    return np.where(undetermined, np.inf, err)
 
 
 class FitResult(NamedTuple):

@@ -31,6 +31,7 @@ import numpy as np
 
 from sphjax.integrate import Carry
 from sphjax.scene import SceneError
+from sphjax.state import State
 
 Array = jnp.ndarray
 Step = Callable  # (carry, params) -> carry
@@ -186,20 +187,43 @@ class Observed(NamedTuple):
     finite: Array  # () bool: the params, the values and the final state are finite
 
 
-def observed_run(sim, observe: Callable, times: Sequence[float], levels=None, extra: int = 0):
+def observed_run(
+    sim,
+    observe: Callable,
+    times: Sequence[float],
+    levels=None,
+    extra: int = 0,
+    seeds: Sequence[int] | None = None,
+):
     """``run(params) -> Observed``: ``sim`` from its initial state at ``params``, primed and
     advanced to each of ``times`` (s, whole numbers of dt), where ``observe(state, params)``
     (a scalar) is taken; pure and differentiable through the whole run (``rollout``). The
     pair lists are allocated once, at the scene's parameters, with ``extra`` more slots
-    per particle (``fit.capacity`` finds how many a run needs)."""
+    per particle (``fit.capacity`` finds how many a run needs).
+
+    With ``seeds``, one run per seed (its platelet placement and inflow draws,
+    ``Simulation.initial_state(seed=...)``) batched by ``jax.vmap``: every field of the
+    ``Observed`` gains a leading seed axis; the lists of every seed have the sizes of the
+    largest."""
     at = target_steps(times, sim.scene.dt)
-    pairs, platelet_pairs = sim.allocate(sim.initial_state(), extra)
     run = rollout(sim.parts.step, observe, at, levels)
 
-    def observed(params) -> Observed:
-        state = sim.initial_state(params)
+    def observed(params, drawn: State, pairs, platelet_pairs) -> Observed:
+        state = sim.initial_state(params)._replace(platelet=drawn.platelet, seed=drawn.seed)
         state = sim.parts.prime(state, pairs, platelet_pairs, params)
         carry, values = run(Carry(state, pairs, platelet_pairs, jnp.asarray(False)), params)
         return Observed(values, carry, overflowed(carry), finite(params, values, carry.state))
 
-    return observed
+    if seeds is None:
+        drawn = sim.initial_state()
+        lists = sim.allocate(drawn, extra)
+        return lambda params: observed(params, drawn, *lists)
+    drawn = [sim.initial_state(seed=int(s)) for s in seeds]
+    sizes = [sim.capacities(Carry(d, *sim.allocate(d, extra), None)) for d in drawn]
+    largest = jax.tree.map(max, *sizes) if len(sizes) > 1 else sizes[0]
+    lists = [sim.allocate(d, capacities=largest) for d in drawn]
+    stacked = jax.tree.map(
+        lambda *a: jnp.stack(a), *[(d, *l) for d, l in zip(drawn, lists, strict=True)]
+    )
+    batched = jax.vmap(observed, in_axes=(None, 0, 0, 0))
+    return lambda params: batched(params, *stacked)

@@ -123,11 +123,16 @@ def test_target_file_errors(tmp_path):
     path.write_text(json.dumps(good))
     t = fit.Targets.load(path)
     assert t.start == {"K_ad": 6e9, "d_ad": 2e-6} and t.series[0].heights == (3e-6,)
+    assert t.observable == "robust_height" and t.seeds is None
+    assert fit.Targets.from_dict({**good, "seeds": 3}).seeds == (0, 1, 2)
     for bad, words in [
         ({**good, "fit": {"rho0": 1.0}}, "cannot fit"),
         ({**good, "fit": {"K_ad": -1.0}}, "positive"),
         ({**good, "series": [{"re": 0.01, "times": [1e-4], "heights": []}]}, "heights"),
         ({**good, "extra": 1}, "unknown"),
+        ({**good, "seeds": 0}, "seeds"),
+        ({**good, "seeds": [1, 1]}, "seeds"),
+        ({**good, "observable": "volume"}, "cannot fit"),
     ]:
         with pytest.raises(SceneError, match=words):
             fit.Targets.from_dict(bad)
@@ -186,3 +191,45 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
     )
     edge = fit.fit(far, iterations=300, progress=False, optimizer=optax.sgd(0.3))
     assert edge.best["K_ad"] == pytest.approx(4.5e9, rel=1e-9)
+
+
+def _ensemble_scene(seed: int = 0):
+    # the twin experiment's vessel (249 particles), the thrombus from a platelet's first link
+    return sphjax.scenes.vessel(
+        re=0.05,
+        length=20e-6,
+        width=10e-6,
+        injury_start=5e-6,
+        injury_length=10e-6,
+        dx=2e-6,
+        dt=5e-7,
+        platelet_fraction=0.3,
+        paper_rules=True,
+        smoothing=2e-7,
+        K_ad=9e8,
+        K_ag=4.5e8,
+        persist=0.0,
+        seed=seed,
+    )
+
+
+@pytest.mark.slow  # three programs to compile: ~200 s on a loaded CPU
+def test_an_ensemble_loss_compares_the_members_mean():
+    # one run per seed batched by vmap: each member is its seed's run alone (the same
+    # arithmetic in a batch: round-off of the order of 1e-12 of a height over 200 steps),
+    # and the loss is that of the members' mean
+    times, target = [5e-5, 1e-4], [3e-6, 3e-6]
+    sims = {k: sphjax.build(_ensemble_scene(k)) for k in (0, 3)}
+    alone = {}
+    for k, sim in sims.items():
+        _, aux = jax.jit(fit.make_loss(sim, times, target, extra=8))(sim.params())
+        alone[k] = np.asarray(aux.values)
+    assert not np.array_equal(alone[0], alone[3])  # two placements, two thrombi
+    sim = sims[0]
+    value, aux = jax.jit(fit.make_loss(sim, times, target, extra=8, seeds=[0, 3]))(sim.params())
+    mean = 0.5 * (alone[0] + alone[3])
+    np.testing.assert_allclose(np.asarray(aux.values), mean, rtol=1e-9, atol=1e-15)
+    dx = sim.scene.numerics.dx
+    expected = np.mean(((mean - np.asarray(target)) / dx) ** 2)
+    assert float(value) == pytest.approx(expected, rel=1e-9)
+    assert aux.final.x.shape[0] == 2 and not bool(aux.overflow)
