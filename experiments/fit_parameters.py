@@ -53,7 +53,7 @@ def twin_heights(targets: fit.Targets):
     loss = fit.make_loss(sim, TIMES, [0.0] * len(TIMES), tau=targets.tau, extra=extra)
     _, aux = jax.jit(loss)(p)
     assert not bool(aux.overflow)
-    hard = observables.thrombus(aux.final, sim.layout, p)
+    hard = observables.thrombus(aux.final, sim.layout, p, sim.scene.platelets.persist)
     return sim, p, extra, np.asarray(aux.values), hard
 
 
