@@ -1,4 +1,4 @@
-"""Kernel properties: normalisation, compact support, symmetry, gradient."""
+"""Kernel properties: normalisation, compact support, monotonic decrease, gradient."""
 
 import jax
 import jax.numpy as jnp
@@ -22,14 +22,18 @@ def test_normalised(name, dim):
 
 
 @pytest.mark.parametrize("name", ["cubic", "wendland"])
-def test_compact_support_and_symmetry(name):
+def test_compact_support_positive_and_decreasing_inside(name):
     k = kernels.get(name)
     h = 1.3
     r2 = jnp.asarray([(2 * h) ** 2, (2.5 * h) ** 2, 100.0])
     assert np.all(np.asarray(k.w(r2, h)) == 0)
     assert np.all(np.asarray(k.f(r2, h)) == 0)
-    # W depends on |r| only: W(x_ab) = W(x_ba) holds by construction; check values positive inside
-    assert float(k.w(jnp.asarray(0.5), h)) > 0
+    # a function of r^2 alone (so W(x_ab) = W(x_ba)), positive and strictly decreasing in r
+    # inside the support, and (1/r) dW/dr < 0 there
+    r = np.linspace(0.01, 2 * h - 1e-3, 400)
+    w = np.asarray(k.w(jnp.asarray(r**2), h))
+    assert np.all(w > 0) and np.all(np.diff(w) < 0)
+    assert np.all(np.asarray(k.f(jnp.asarray(r**2), h)) < 0)
 
 
 @pytest.mark.parametrize("name", ["cubic", "wendland"])

@@ -164,9 +164,15 @@ def test_activation_rules():
 
 
 def test_activation_is_permanent():
-    lay, state = configuration([[10, 10], [30, 10]], activation=[1, 0])
+    # an activated platelet 2.5 um from a resting one activates it (within d_ag = 3 um);
+    # the pair then pulled 20 um apart, the bond is gone (no force) but both stay activated
+    lay, state = configuration([[10, 10], [12.5, 10]], activation=[1, 0])
     _, act = springs(lay, state)
-    np.testing.assert_array_equal(act[:2], [1, 0])
+    np.testing.assert_array_equal(act[:2], [1, 1])
+    lay, state = configuration([[10, 10], [30, 10]], activation=act[:2])
+    acc, act = springs(lay, state)
+    assert np.all(acc[:2] == 0)
+    np.testing.assert_array_equal(act[:2], [1, 1])
 
 
 def test_bond_breaks_beyond_cutoff():

@@ -121,11 +121,10 @@ def test_inflow_conserves_particles_and_mass(steps, speed):
     after = counts(kind)
     # the first inlet column (half a spacing upstream) crosses within ~150 steps at 0.6 U
     assert np.any(np.asarray(kind) != np.asarray(carry.state.kind))
-    assert after[WALL] == before[WALL] and after[INLET] == before[INLET]
-    mobile = (FLUID, OUTLET, RESERVE)
-    assert sum(after[k] for k in mobile) == sum(before[k] for k in mobile)
-    # mass: every particle but the parked ones carries m, so the mass is a count times m
-    m = sim.scene.particle_mass
-    assert (sim.n_particles - after[RESERVE]) * m == m * sum(
-        after[k] for k in (FLUID, WALL, INLET, OUTLET)
-    )
+    # the walls are the same particles; the inlet buffer holds as many as before (one
+    # refilled from the park for each that entered the vessel); the park takes what left
+    was, now = np.asarray(carry.state.kind), np.asarray(kind)
+    assert np.array_equal(was == WALL, now == WALL) and after[INLET] == before[INLET]
+    entered = np.count_nonzero((was == INLET) & (now != INLET))
+    refilled = np.count_nonzero((was != INLET) & (now == INLET))
+    assert entered == refilled > 0
