@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import math
 import sys
@@ -33,6 +34,11 @@ PULSE_AMPLITUDE_HELP = (
     "(default 0: steady; needs --pulse-period)"
 )
 PULSE_PERIOD_HELP = "period T of the pulsatile inflow, s, vessel (default 0: steady)"
+SET_HELP = (
+    "set a number field of the scene's Params (sphjax.state.Params: K_ad, K_ag, d_ad, d_ag, "
+    "r0, smoothing, tau_act, ...) for this run, VALUE in SI units; repeatable, the last "
+    "value of a name counts (default: the scene's params)"
+)
 
 
 def _number(kind, test, what: str):
@@ -57,6 +63,22 @@ SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
 AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
+
+
+class Version(argparse.Action):
+    """``--version``: prints ``sphjax VERSION`` (the installed distribution's) and exits 0."""
+
+    def __init__(self, option_strings, dest, **kw):
+        kw.update(nargs=0, default=argparse.SUPPRESS)
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        try:
+            number = importlib.metadata.version("sphjax")
+        except importlib.metadata.PackageNotFoundError:
+            number = "unknown (not installed: pip install -e .)"
+        print(f"sphjax {number}")
+        parser.exit()
 
 
 class Parser(argparse.ArgumentParser):
@@ -150,6 +172,62 @@ PAPER_RULES_HELP = (
 )
 
 
+def _settings(args) -> dict[str, float]:
+    """The ``--set NAME=VALUE`` of the command line as {NAME: VALUE}, the last value of a
+    name counting; a NAME that is not a number field of ``Params`` (``body_force``, a pair,
+    is not one), or a VALUE that is not a finite number, is refused."""
+    from sphjax.state import Params
+
+    names = [k for k, v in Params._field_defaults.items() if isinstance(v, float)]
+    return dict(_setting(item, names) for item in args.set or ())
+
+
+def _setting(item: str, names: list[str]) -> tuple[str, float]:
+    """(NAME, VALUE) of one ``--set NAME=VALUE``, NAME one of ``names``, else SceneError."""
+    from sphjax.scene import SceneError
+
+    name, _, text = item.partition("=")
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if name in names and math.isfinite(value):
+        return name, value
+    why = f"{text!r} is not a finite number" if name in names else f"no Params field {name!r}"
+    raise SceneError(
+        f"--set {item}: {why}; give NAME=VALUE, VALUE in SI units, NAME one of {' '.join(names)}"
+    )
+
+
+def _vessel_settings(kw: dict, settings: dict) -> dict:
+    """Put the settings that are keywords of ``scenes.vessel`` into its ``kw``, so that the
+    vessel is built with them (its velocity scale, c0 and dt follow from them); return the
+    others. A value given by its own option too is refused."""
+    import inspect
+
+    from sphjax import scenes
+    from sphjax.scene import SceneError
+
+    own = inspect.signature(scenes.vessel).parameters
+    rest = {}
+    for name, value in settings.items():
+        if name not in own:
+            rest[name] = value
+        elif name in kw:
+            option = f"--{name.replace('_', '-')}"
+            raise SceneError(f"{name} is given by {option} and by --set {name}: keep one")
+        else:
+            kw[name] = value
+    return rest
+
+
+def _with_params(scene, settings: dict):
+    """``scene`` with the ``settings`` replacing fields of its params (validated again)."""
+    if not settings:
+        return scene
+    return scene.replace(params=scene.params._replace(**settings))
+
+
 def _vessel_scene(args):
     from sphjax import scenes
     from sphjax.scene import SceneError
@@ -178,7 +256,8 @@ def _vessel_scene(args):
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
-    return scenes.vessel(**kw)
+    rest = _vessel_settings(kw, _settings(args))
+    return _with_params(scenes.vessel(**kw), rest)
 
 
 def _other_scene(args):
@@ -192,7 +271,7 @@ def _other_scene(args):
         kw["dt"] = args.dt
     if args.force:
         kw["force"] = True
-    return scenes.SCENES[args.scene](**kw)
+    return _with_params(scenes.SCENES[args.scene](**kw), _settings(args))
 
 
 SHAPING = VESSEL_OPTIONS + CHANNEL_OPTIONS + ("dt", "force")  # every scene option
@@ -209,7 +288,8 @@ def _config_scene(args):
         raise SceneError(
             f"--config gives the whole scene: drop {extra} (edit {args.config} instead)"
         )
-    return config.load(args.config), config.run_settings(args.config)
+    scene = _with_params(config.load(args.config), _settings(args))
+    return scene, config.run_settings(args.config)
 
 
 def cmd_run(args) -> int:
@@ -348,6 +428,7 @@ def cmd_sweep(args) -> int:
 
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     from sphjax import ensemble, io, plot
+    from sphjax.scene import SceneError
     from sphjax.sweep import re_sweep, sweep
 
     out = _directory(Path(args.out or _stamp("sweep")))
@@ -370,6 +451,12 @@ def cmd_sweep(args) -> int:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
+    rest = _vessel_settings(kw, _settings(args))
+    if rest:
+        raise SceneError(
+            f"sweep: --set {' '.join(rest)} is not a keyword of sphjax.scenes.vessel, which "
+            f"builds every member (inlet_velocity comes from --re): drop it"
+        )
     scene, params = re_sweep(args.re, **kw)
     t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
     seeds = None if args.seeds is None else list(range(args.seeds))
@@ -438,6 +525,7 @@ def cmd_ensemble(args) -> int:
 def parser() -> argparse.ArgumentParser:
     """The command line: one sub-parser per verb (``_VERB_verb``)."""
     p = Parser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--version", action=Version, help="print sphjax VERSION and exit")
     sub = p.add_subparsers(dest="verb", required=True)
     for add in (_run_verb, _validate_verb, _animate_verb, _fit_verb, _sweep_verb, _ensemble_verb):
         add(sub, HelpFormatter)
@@ -513,6 +601,7 @@ def _run_verb(sub, fmt) -> None:
     r.add_argument("--pulse-period", type=TIME, default=None, help=PULSE_PERIOD_HELP)
     r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
+    r.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
     r.add_argument(
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
     )
@@ -664,6 +753,7 @@ def _sweep_verb(sub, fmt) -> None:
     )
     w.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
     w.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
+    w.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
     w.add_argument(
         "--distributed",
         action="store_true",

@@ -6,8 +6,12 @@ corrupt snapshot, at worst a stray ``.tmp`` that restart removes), and at the en
 ``trajectory.h5`` with every readable snapshot as ``/snapshots/NNNNNNNNN``. The small JSON
 files (scene, observables, error) are replaced the same way. Each snapshot has
 the full state (positions, velocities, density, pressure, kind, platelet flags, activation
-and the lagged pass sums), its time and step as attributes, and the scene as a JSON
-attribute at the root. Everything is readable with plain h5py.
+and the lagged pass sums), its time (s) and step as attributes, and the scene as a JSON
+attribute at the root. Every dataset has a ``units`` attribute (SI, ``UNITS``; "1" for a
+pure number, a flag or a count), and every snapshot (a snapshot file's root, a group of
+the trajectory, and the trajectory's root) a ``kind_names`` attribute: the name of each
+particle kind, indexed by the code that ``kind`` holds (``kind_names[kind]``). Files
+written before these attributes read the same. Everything is readable with plain h5py.
 
 Run directories are owned, never clobbered. sphjax writes only into a directory that is
 missing, empty, or holds its manifest ``sphjax-run.json`` (see ``claim``): the sphjax
@@ -37,11 +41,30 @@ import numpy as np
 
 from sphjax.platelets import LINK_CAP
 from sphjax.scene import SceneError
-from sphjax.state import State
+from sphjax.state import KIND_NAMES, State
 
 FIELDS = State._fields
 MANIFEST = "sphjax-run.json"
 SNAPSHOT = re.compile(r"\d{9}\.h5")  # the name of a snapshot file in snapshots/
+UNITS = {  # of each dataset of a snapshot; a column list where the columns differ
+    "x": "m",
+    "v": "m/s",
+    "rho": "kg/m^3",
+    "acc": "m/s^2",
+    "drho": "kg/(m^3 s)",
+    # sum W, sum W p, sum W rho x_ab (2), sum W v (2), with the 2-D kernel W in 1/m^2
+    "bsum": "1/m^2, Pa/m^2, kg/m^4, kg/m^4, 1/(m s), 1/(m s)",
+    "moment": "1",
+    "grad_rho": "kg/m^4",
+    "kind": "1",
+    "platelet": "1",
+    "activation": "1",
+    "hops": "1",
+    "linked_since": "s",
+    "contact": "s",
+    "p": "Pa",
+}
+KINDS = np.array([KIND_NAMES[code] for code in range(len(KIND_NAMES))], dtype=object)
 
 
 def scene_json(scene) -> str:
@@ -100,13 +123,22 @@ def same_scene(stored: Path, scene) -> bool:
     return physics(old) == physics(json.loads(scene_json(scene)))
 
 
+def _dataset(group: h5py.Group, name: str, value, **options) -> None:
+    """The dataset ``name`` of a snapshot, with its ``units`` (none for a name ``UNITS``
+    does not know: a dataset of an older snapshot, copied into a trajectory)."""
+    group.create_dataset(name, data=value, **options)
+    if name in UNITS:
+        group[name].attrs["units"] = UNITS[name]
+
+
 def _write_state(group: h5py.Group, state: State, pressure=None, capacities=None) -> None:
     for name in FIELDS:
         value = np.asarray(getattr(state, name))
         if value.ndim:
-            group.create_dataset(name, data=value)
+            _dataset(group, name, value)
     if pressure is not None:
-        group.create_dataset("p", data=np.asarray(pressure))
+        _dataset(group, "p", np.asarray(pressure))
+    group.attrs["kind_names"] = KINDS
     group.attrs["t"] = np.asarray(state.t)  # keeps its dtype: a float32 run restarts exactly
     group.attrs["step"] = int(state.step)
     group.attrs["seed"] = np.uint32(state.seed)
@@ -399,10 +431,11 @@ def write_trajectory(directory) -> Path:
                 continue
             if "scene" not in out.attrs:
                 out.attrs["scene"] = scene
+                out.attrs["kind_names"] = KINDS
             g = out.create_group(f"snapshots/{src.stem}")
             for name, value in data.items():
-                g.create_dataset(name, data=value, compression="gzip")
-            g.attrs.update(attrs)
+                _dataset(g, name, value, compression="gzip")
+            g.attrs.update(attrs | {"kind_names": KINDS})
     record = manifest(directory)
     if record is not None:
         _save(directory, record | {"skipped": skipped})

@@ -16,24 +16,32 @@ from sphjax.state import FLUID, RESERVE, WALL  # noqa: E402
 
 
 def snapshot(state, lay, path=None, title: str = "", ax=None):
-    """Plasma light grey, platelets dark grey, activated platelets red, walls (injury) black."""
+    """The particles (µm) with a legend of what is shown: plasma light grey, resting
+    platelets dark grey, activated platelets red, the wall grey and its injured part brick
+    red (squares). Reserve particles, parked beyond the outlet, are not in the vessel and
+    not drawn. Drawn on ``ax``, or on a new figure saved to ``path`` (if given)."""
     x = np.asarray(state.x) * 1e6
     kind = np.asarray(state.kind)
     plate = np.asarray(state.platelet)
     act = np.asarray(state.activation) >= 0.5
-    shown = kind != RESERVE  # parked particles are not in the vessel
+    shown = kind != RESERVE
     own = ax is None
     if own:
         extent = np.ptp(x[shown], axis=0)
         fig, ax = plt.subplots(figsize=(10, 10 * extent[1] / extent[0] + 0.8))
     wall = kind == WALL
     injured = np.asarray(lay.injured)
-    ax.scatter(*x[wall & ~injured].T, s=4, c="#9ea7b3", marker="s", lw=0)
-    ax.scatter(*x[injured].T, s=4, c="#b03a2e", marker="s", lw=0)
-    plasma = shown & ~wall & ~plate
-    ax.scatter(*x[plasma].T, s=6, c="#d9d9d9", lw=0)
-    ax.scatter(*x[shown & plate & ~act].T, s=12, c="#404040", lw=0)
-    ax.scatter(*x[shown & plate & act & (kind == FLUID)].T, s=14, c="#c0392b", lw=0)
+    layers = (
+        ("wall", wall & ~injured, {"s": 4, "c": "#9ea7b3", "marker": "s"}),
+        ("injury", injured, {"s": 4, "c": "#b03a2e", "marker": "s"}),
+        ("plasma", shown & ~wall & ~plate, {"s": 6, "c": "#d9d9d9"}),
+        ("platelet, resting", shown & plate & ~act, {"s": 12, "c": "#404040"}),
+        ("platelet, activated", shown & plate & act & (kind == FLUID), {"s": 14, "c": "#c0392b"}),
+    )
+    for label, mask, style in layers:
+        if mask.any():
+            ax.scatter(*x[mask].T, lw=0, label=label, **style)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False, markerscale=2)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,7 +67,9 @@ def simulate(
     kill; stray temporary files are removed). Pair lists are rebuilt at every output, so
     with the same ``every`` the continued run repeats the uninterrupted one bit for bit. A
     run that becomes non-finite raises ``NonFiniteError``; what was written stays readable,
-    ``trajectory.h5`` is assembled and the error is recorded in ``error.json``.
+    ``trajectory.h5`` is assembled and the error is recorded in ``error.json``. With
+    ``progress``, a bar (``progress_bar``) shows the simulated time and, with platelets,
+    the thrombus's robust height at each output.
     """
     _times(t_end, every)
     sim = build(_scene(scene))
@@ -99,7 +102,7 @@ def simulate(
             if stored.exists():
                 log = [r for r in json.loads(stored.read_text())["rows"] if r["step"] <= done]
     rows.append(observe(sim, carry.state, params))
-    bar = progress_bar(n_total, int(carry.state.step), progress, scene.name)
+    bar = progress_bar(n_total, int(carry.state.step), progress, scene.name, compiling=True)
     start = time.perf_counter()
     try:
         while int(carry.state.step) < n_total:
@@ -118,7 +121,7 @@ def simulate(
                 if carry.events is not None:
                     record = {"events": events.merged(log), "rows": log}
                     io.write_text(io.own(out, out / "events.json"), json.dumps(record, indent=1))
-            bar.update(n)
+            report(bar, n, scene.name, rows[-1:])
     except NonFiniteError as err:
         if out is not None:
             record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
@@ -179,17 +182,39 @@ def _restart_state(out: Path, scene: Scene):
     return state, io.read_capacities(path) if path.exists() else None
 
 
-def progress_bar(total: int, initial: int, enabled: bool, name: str):
-    """A tqdm bar in steps, shown only when enabled and stderr is a terminal."""
-    import sys
-
-    from tqdm import tqdm
+def progress_bar(total: int, initial: int, enabled: bool, name: str, compiling: bool = False):
+    """A ``tqdm.auto`` bar in steps, named ``name``: a widget in a Jupyter notebook (with
+    ipywidgets; else tqdm's text bar there), a text bar on a terminal's stderr. Hidden
+    unless ``enabled``, and where stderr is no terminal outside Jupyter (a pipe, a CI log:
+    no bar lines in it). With ``compiling``, the description says so until the first
+    ``report`` (the first chunk of steps compiles the program)."""
+    from tqdm.auto import tqdm
 
     return tqdm(
         total=total,
         initial=initial,
         unit="step",
-        desc=name,
-        disable=not enabled or not sys.stderr.isatty(),
+        desc=f"{name} (compiling)" if compiling else name,
+        disable=not enabled or not (sys.stderr.isatty() or _jupyter()),
         smoothing=0.1,
     )
+
+
+def _jupyter() -> bool:
+    """Whether this process is a Jupyter kernel (the test ``tqdm.auto`` makes)."""
+    return "ipykernel.zmqshell" in sys.modules
+
+
+def report(bar, steps: int, name: str, rows: list[dict]) -> None:
+    """Advance ``bar`` by ``steps`` to an output and put it there: the description ``name``
+    (compiled by now), and as postfix the simulated time (ms) and, where the rows
+    (``observe``'s, one per member of a run) have a thrombus, its robust height (µm; the
+    members' range for several)."""
+    text = f"t {rows[0]['t'] * 1e3:.3f} ms"
+    heights = [r["robust_height"] * 1e6 for r in rows if "robust_height" in r]
+    if heights:
+        low, high = min(heights), max(heights)
+        text += f", height {high:.2f} µm" if low == high else f", height {low:.2f}-{high:.2f} µm"
+    bar.set_description_str(name, refresh=False)
+    bar.set_postfix_str(text, refresh=False)
+    bar.update(steps)

@@ -56,7 +56,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from sphjax import config, events, io
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.neighbors import pair_arrays
-from sphjax.runner import assemble, observe, pressure, progress_bar
+from sphjax.runner import assemble, observe, pressure, progress_bar, report
 from sphjax.scene import Scene, SceneError, covers
 from sphjax.simulation import (
     NonFiniteError,
@@ -444,7 +444,8 @@ def sweep(
     params_b = bat.place(params_b)
     carry = bat.init(params_b, seeds + seeds[-1:] * (padded - b))
     record(carry)
-    bar = progress_bar(n_total, 0, progress, f"{scene.name} x{b}")
+    name = f"{scene.name} x{b}"
+    bar = progress_bar(n_total, 0, progress, name, compiling=True)
     start = time.perf_counter()
     try:
         step = 0
@@ -456,7 +457,7 @@ def sweep(
                 logs[k] += new[k]
             step += n
             record(carry)
-            bar.update(n)
+            report(bar, n, name, [r[-1] for r in rows])
     finally:
         bar.close()
         for d in dirs:

@@ -1,6 +1,9 @@
 """Every verb's help gives each option a description and its default."""
 
 import argparse
+import importlib.metadata
+import subprocess
+import sys
 
 import pytest
 
@@ -28,3 +31,14 @@ def test_main_help_lists_verbs(capsys):
         cli.main(["--help"])
     out = capsys.readouterr().out
     assert all(verb in out for verb in VERBS)
+
+
+def test_version_prints_the_installed_version_without_jax():
+    code = (
+        "import sys; from sphjax import cli\n"
+        "try: cli.main(['--version'])\n"
+        "except SystemExit as e: print(e.code, 'jax' in sys.modules, file=sys.stderr)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout == f"sphjax {importlib.metadata.version('sphjax')}\n"
+    assert out.stderr.strip() == "0 False", out.stderr[-2000:]

@@ -17,7 +17,7 @@ import pytest
 
 from sphjax import io, runner, scenes
 from sphjax.simulation import build
-from sphjax.state import State
+from sphjax.state import KIND_NAMES, State
 
 ROOT = Path(__file__).resolve().parents[1]
 EVERY = 20  # steps between outputs
@@ -226,3 +226,32 @@ def test_grown_lists_survive_the_snapshot(tmp_path):
     # a snapshot written without sizes (an older run) restarts with lists sized afresh
     old = io.write_snapshot(tmp_path / "old", grown.state, scene)
     assert io.read_capacities(old) is None
+
+
+def test_snapshots_and_trajectories_carry_units_and_kind_names(tmp_path):
+    """Every dataset says its units, every snapshot what its kind codes mean; a file
+    written before these attributes reads the same."""
+    scene = poiseuille()
+    runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
+    names = [KIND_NAMES[code] for code in range(len(KIND_NAMES))]
+    snapshot = tmp_path / "snapshots" / "000000002.h5"
+    with h5py.File(tmp_path / "trajectory.h5", "r") as traj, h5py.File(snapshot, "r") as snap:
+        assert list(traj.attrs["kind_names"]) == names
+        groups = [snap, *traj["snapshots"].values()]
+        for g in groups:
+            assert list(g.attrs["kind_names"]) == names
+            assert {name: g[name].attrs["units"] for name in ("x", "v", "rho", "p")} == {
+                "x": "m",
+                "v": "m/s",
+                "rho": "kg/m^3",
+                "p": "Pa",
+            }
+            assert all("units" in g[name].attrs for name in g), sorted(g)
+        assert len(groups) == 4
+    state = io.read_state(snapshot)
+    with h5py.File(snapshot, "r+") as f:  # as written before the attributes
+        del f.attrs["kind_names"]
+        for name in f:
+            del f[name].attrs["units"]
+    assert_same_state(state, io.read_state(snapshot))
+    assert io.write_trajectory(tmp_path).exists()
