@@ -28,6 +28,7 @@ round-off by construction.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -107,6 +108,22 @@ def correction(moment: Array, use: Array) -> Correction:
     return Correction(L, lap)
 
 
+class PassConfig(NamedTuple):
+    """The static settings of a scene's pair pass, as ``pair_pass`` takes them."""
+
+    kernel: Kernel
+    h: float
+    nu: float
+    period: Array  # (2,) the box along the periodic axes
+    periodic: tuple[bool, ...]
+    boundaries: bool  # boundary particles: the extrapolation sums and the source field
+    beta_max: float  # the most no-slip factor beta (Morris, Fox & Zhu 1997, Eq. 28)
+    corrected_continuity: bool
+    block: int  # the most pairs per block (0 = all at once)
+    diffusion: float  # delta h c0 of delta-SPH; 0 = none
+    compiled: bool  # the sums in the compiled loop (sphjax.native)
+
+
 def pair_pass(
     kernel: Kernel,
     h: float,
@@ -162,202 +179,295 @@ def pair_pass(
     float64 on a CPU), from the same fields with the same arithmetic (it forms the quotients
     itself and skips the padding pairs); its derivatives are this pass's.
     """
+    cfg = PassConfig(
+        kernel,
+        h,
+        nu,
+        period,
+        periodic,
+        boundaries,
+        beta_max,
+        corrected_continuity,
+        block,
+        diffusion,
+        compiled,
+    )
+    return functools.partial(_rates, cfg)
 
-    def fields(inp: PassInput) -> dict[str, Array | None]:
-        """The per-particle fields the pass reads (``native.FIELDS``), None where unused."""
-        fl = g = None
-        if diffusion:
-            fl = jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid
-            g = jnp.zeros_like(inp.x) if inp.grad_rho is None else inp.grad_rho
-        corr = inp.corr
-        return {
-            "x": inp.x,
-            "v": inp.v,
-            "rho": inp.rho,
-            "p": inp.p,
-            "m": inp.m,
-            "source": inp.source if boundaries else None,
-            "L": None if corr is None else corr.L.reshape(-1, 4),
-            "lap": None if corr is None else corr.lap,
-            "d": inp.wall_dist,
-            "wall": inp.wall,
-            "fluid": fl,
-            "grad_rho": g,
-        }
 
-    def table(f: dict[str, Array | None]) -> dict[str, Array]:
-        """The fields and the quotients a pair reads, with the padding row N."""
+def _fields(cfg: PassConfig, inp: PassInput) -> dict[str, Array | None]:
+    """The per-particle fields the pass reads (``native.FIELDS``), None where unused."""
+    fl = g = None
+    if cfg.diffusion:
+        fl = jnp.ones_like(inp.rho) if inp.fluid is None else inp.fluid
+        g = jnp.zeros_like(inp.x) if inp.grad_rho is None else inp.grad_rho
+    corr = inp.corr
+    return {
+        "x": inp.x,
+        "v": inp.v,
+        "rho": inp.rho,
+        "p": inp.p,
+        "m": inp.m,
+        "source": inp.source if cfg.boundaries else None,
+        "L": None if corr is None else corr.L.reshape(-1, 4),
+        "lap": None if corr is None else corr.lap,
+        "d": inp.wall_dist,
+        "wall": inp.wall,
+        "fluid": fl,
+        "grad_rho": g,
+    }
 
-        def pad(a, fill):
-            return jnp.concatenate([a, jnp.full((1,) + a.shape[1:], fill, a.dtype)])
 
-        inv_rho = 1.0 / f["rho"]
-        t = {
-            "x": pad(f["x"], 0.0),
-            "v": pad(f["v"], 0.0),
-            "rho": pad(f["rho"], 1.0),
-            "inv_rho": pad(inv_rho, 1.0),
-            "p_rho2": pad(f["p"] * inv_rho**2, 0.0),
-            "m": pad(f["m"], 0.0),
-            "vol": pad(f["m"] * inv_rho, 0.0),
-        }
-        if boundaries:
-            t.update(p=pad(f["p"], 0.0), source=pad(f["source"], 0.0))
-        if f["L"] is not None:
-            t.update(L=pad(f["L"].reshape(-1, 2, 2), 0.0), lap=pad(f["lap"], 1.0))
-        if diffusion:
-            t.update(fluid=pad(f["fluid"], 0.0), grad_rho=pad(f["grad_rho"], 0.0))
-        if f["d"] is not None:
-            d = f["d"]
-            t.update(d=pad(d, 1.0), inv_d=pad(1.0 / d, 1.0), wall=pad(f["wall"], 0.0))
-        return t
+def _pad(a: Array, fill: float) -> Array:
+    """``a`` with one more row of ``fill`` (the padding pairs' row N)."""
+    return jnp.concatenate([a, jnp.full((1,) + a.shape[1:], fill, a.dtype)])
 
-    def block_sums(t: dict[str, Array], i: Array, j: Array, outer: bool) -> Array:
-        """(N + 1, k) sums over the pairs (i, j), columns as in ``rates``; without the wall
-        and boundary terms unless ``outer``."""
-        n1 = t["x"].shape[0]
 
-        def a(name):
-            return t[name].at[i].get(mode="promise_in_bounds")
+def _table(cfg: PassConfig, f: dict[str, Array | None]) -> dict[str, Array]:
+    """The fields and the quotients a pair reads, with the padding row N."""
+    inv_rho = 1.0 / f["rho"]
+    t = {
+        "x": _pad(f["x"], 0.0),
+        "v": _pad(f["v"], 0.0),
+        "rho": _pad(f["rho"], 1.0),
+        "inv_rho": _pad(inv_rho, 1.0),
+        "p_rho2": _pad(f["p"] * inv_rho**2, 0.0),
+        "m": _pad(f["m"], 0.0),
+        "vol": _pad(f["m"] * inv_rho, 0.0),
+    }
+    if cfg.boundaries:
+        t.update(p=_pad(f["p"], 0.0), source=_pad(f["source"], 0.0))
+    if f["L"] is not None:
+        t.update(L=_pad(f["L"].reshape(-1, 2, 2), 0.0), lap=_pad(f["lap"], 1.0))
+    if cfg.diffusion:
+        t.update(fluid=_pad(f["fluid"], 0.0), grad_rho=_pad(f["grad_rho"], 0.0))
+    if f["d"] is not None:
+        d = f["d"]
+        t.update(d=_pad(d, 1.0), inv_d=_pad(1.0 / d, 1.0), wall=_pad(f["wall"], 0.0))
+    return t
 
-        def b(name):
-            return t[name].at[j].get(mode="promise_in_bounds")
 
-        dr = wrap(a("x") - b("x"), period, periodic)
-        r2 = jnp.sum(dr**2, axis=-1)
-        w = kernel.w(r2, h)
-        f = kernel.f(r2, h)  # (1/r) dW/dr <= 0
-        grad = dr * f[:, None]  # grad_a W_ab
-        if "L" in t:
-            lsym = 0.5 * (a("L") + b("L"))
-            grad_c = jnp.sum(lsym * grad[:, None, :], axis=-1)
-        else:
-            grad_c = grad
-        # pressure: a_a = -m_b (p_a/rho_a^2 + p_b/rho_b^2) grad
-        press = -(a("p_rho2") + b("p_rho2"))[:, None] * grad_c
-        # Morris viscosity, per unit mass of the partner
-        va, vb = a("v"), b("v")
-        dvv = va - vb
-        if "d" in t and outer:  # no slip at the wall surface (Morris et al. 1997)
-            with jax.named_scope("walls"):
-                w_a, w_b = a("wall"), b("wall")
-                ratio = jnp.where(
-                    w_b > w_a,
-                    b("d") * a("inv_d"),
-                    jnp.where(w_a > w_b, a("d") * b("inv_d"), 0.0),
-                )
-                dvv = jnp.minimum(1.0 + ratio, beta_max)[:, None] * dvv
-        visc_c = nu * (a("inv_rho") + b("inv_rho")) * f
-        if "lap" in t:
-            visc_c = visc_c * 0.5 * (a("lap") + b("lap"))
-        force = press + visc_c[:, None] * dvv  # per unit partner mass
-        # continuity
-        s = jnp.sum((va - vb) * (grad_c if corrected_continuity else grad), axis=-1)
-        rho_a, rho_b, vol_a, vol_b = a("rho"), b("rho"), a("vol"), b("vol")
-        div_a, div_b = rho_a * s, rho_b * s
-        if diffusion:  # delta-SPH, between integrated particles only
-            g_ab = jnp.sum((a("grad_rho") + b("grad_rho")) * dr, axis=-1)
-            spread = diffusion * a("fluid") * b("fluid") * (2.0 * (rho_b - rho_a) + g_ab) * f
-            div_a, div_b = div_a - spread, div_b + spread
-        cols_a = [b("m")[:, None] * force, (vol_b * div_a)[:, None]]
-        cols_b = [-a("m")[:, None] * force, (vol_a * div_b)[:, None]]
-        if boundaries and outer:  # extrapolation sums, fed by source particles only
-            wb, wa = w * b("source"), w * a("source")  # a receives from b, b from a
-            cols_a += [
-                wb[:, None],
-                (wb * b("p"))[:, None],
-                (wb * rho_b)[:, None] * dr,
-                wb[:, None] * vb,
-            ]
-            cols_b += [
-                wa[:, None],
-                (wa * a("p"))[:, None],
-                -(wa * rho_a)[:, None] * dr,
-                wa[:, None] * va,
-            ]
-        if "L" in t:
-            moment_ab = -f[:, None] * jnp.stack(
-                [dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1
-            )
-            cols_a.append(vol_b[:, None] * moment_ab)
-            cols_b.append(vol_a[:, None] * moment_ab)
-        if diffusion:  # sum_b V_b (rho_b - rho_a) grad_a W_ab, the same for b
-            cols_a.append((vol_b * (rho_b - rho_a))[:, None] * grad)
-            cols_b.append((vol_a * (rho_b - rho_a))[:, None] * grad)
-        ca, cb = jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
-        out = jax.ops.segment_sum(ca, i, n1, indices_are_sorted=True)  # i is sorted
-        return out.at[j].add(cb, mode="promise_in_bounds")
+def _side(t: dict[str, Array], index: Array) -> Callable[[str], Array]:
+    """``get(name)``: the table's field ``name`` at the particles ``index``, gathered once."""
 
-    def sums(t: dict[str, Array], i: Array, j: Array, outer: bool, k: int) -> Array:
-        """``block_sums`` over all pairs, ``block`` at a time."""
-        n1, count = t["x"].shape[0], i.shape[0]
-        if block <= 0 or count <= block:
-            return block_sums(t, i, j, outer)
-        blocks = -(-count // block)
-        size = -(-count // blocks)  # equal blocks of at most ``block`` pairs, little padding
-        fill = jnp.full(blocks * size - count, n1 - 1, i.dtype)
-        ii = jnp.concatenate([i, fill]).reshape(blocks, size)
-        jj = jnp.concatenate([j, fill]).reshape(blocks, size)
+    @functools.cache
+    def get(name: str) -> Array:
+        return t[name].at[index].get(mode="promise_in_bounds")
 
-        def add(acc, ij):
-            return acc + block_sums(t, *ij, outer), None
+    return get
 
-        out, _ = jax.lax.scan(add, jnp.zeros((n1, k), t["x"].dtype), (ii, jj))
-        return out
 
-    # columns: acc (2), drho, [bsum (6)], [moment (3)], [grad_rho (2)]
-    moment_at = 9 if boundaries else 3
+class Pair(NamedTuple):
+    """A block of pairs (a, b): the fields of either side and the kernel at x_ab."""
 
-    def both(t: dict[str, Array], i: Array, j: Array, i_in: Array, j_in: Array, k: int):
-        """(N + 1, k) sums over the outer pairs and the lean inner ones."""
-        out = sums(t, i, j, True, k)
-        if i_in.shape[0]:
-            lean = sums(t, i_in, j_in, False, k - 6 * boundaries)
-            if boundaries:  # no boundary sums among inner pairs
-                lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
-            out = out + lean
-        return out
+    a: Callable[[str], Array]  # a("rho"): the field at each pair's first particle
+    b: Callable[[str], Array]  # the same at its second
+    dr: Array  # (P, 2) x_ab = x_a - x_b, wrapped across periodic axes
+    w: Array  # (P,) W_ab
+    f: Array  # (P,) F_ab = (1/r) dW/dr <= 0
+    grad: Array  # (P, 2) grad_a W_ab = x_ab F_ab
+    grad_c: Array  # (P, 2) (L_a + L_b) / 2 grad_a W_ab with the correction, else grad
 
-    def widths(corr: bool) -> tuple[int, int]:
-        """Where the density gradient's columns start, and the number of columns."""
-        grad_at = moment_at + 3 * corr
-        return grad_at, grad_at + 2 * bool(diffusion)
 
-    def columns(out: Array, n: int, corr: bool) -> tuple:
-        """acc, drho and the used ones of bsum, moment, grad_rho (empty if unused)."""
-        grad_at, _ = widths(corr)
-        empty = jnp.zeros((0,), out.dtype)
-        return (
-            out[:n, 0:2],
-            out[:n, 2],
-            out[:n, 3:9] if boundaries else empty,
-            out[:n, moment_at : moment_at + 3] if corr else empty,
-            out[:n, grad_at : grad_at + 2] if diffusion else empty,
+def _pair(cfg: PassConfig, t: dict[str, Array], i: Array, j: Array) -> Pair:
+    """The pairs (i, j) of the table ``t``."""
+    a, b = _side(t, i), _side(t, j)
+    dr = wrap(a("x") - b("x"), cfg.period, cfg.periodic)
+    r2 = jnp.sum(dr**2, axis=-1)
+    w = cfg.kernel.w(r2, cfg.h)
+    f = cfg.kernel.f(r2, cfg.h)
+    grad = dr * f[:, None]
+    grad_c = grad
+    if "L" in t:
+        lsym = 0.5 * (a("L") + b("L"))
+        grad_c = jnp.sum(lsym * grad[:, None, :], axis=-1)
+    return Pair(a, b, dr, w, f, grad, grad_c)
+
+
+def _pressure(pr: Pair) -> Array:
+    """-(p_a / rho_a^2 + p_b / rho_b^2) grad_a W_ab per unit partner mass (Monaghan 1992)."""
+    return -(pr.a("p_rho2") + pr.b("p_rho2"))[:, None] * pr.grad_c
+
+
+def _no_slip(cfg: PassConfig, pr: Pair, dv: Array) -> Array:
+    """beta v_ab, beta = min(1 + d_w / d_a, beta_max) between a fluid particle a and a wall
+    particle w, 1 between two of a kind (Morris, Fox & Zhu 1997, Eq. 28)."""
+    a, b = pr.a, pr.b
+    with jax.named_scope("walls"):
+        w_a, w_b = a("wall"), b("wall")
+        ratio = jnp.where(
+            w_b > w_a,
+            b("d") * a("inv_d"),
+            jnp.where(w_a > w_b, a("d") * b("inv_d"), 0.0),
         )
+        return jnp.minimum(1.0 + ratio, cfg.beta_max)[:, None] * dv
 
-    def xla_rates(f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
-        corr = f["L"] is not None
-        out = both(table(f), i, j, i_in, j_in, widths(corr)[1])
-        return columns(out, f["x"].shape[0], corr)
 
-    def rates(inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
-        """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
-        (``neighbors.Pairs``), which skip the wall and boundary terms."""
-        n, corr = inp.x.shape[0], inp.corr is not None
-        if i_in is None:
-            i_in = j_in = jnp.zeros((0,), i.dtype)
-        f = fields(inp)
-        if compiled:
-            grad_at, k = widths(corr)
-            args = (kernel.name, h, nu, period, periodic, boundaries, beta_max)
-            args += (corrected_continuity, diffusion, k, moment_at, grad_at)
-            acc, drho, bsum, moment, grad_rho = pair_rates(*args, xla_rates)(f, i, j, i_in, j_in)
-        else:
-            acc, drho, bsum, moment, grad_rho = xla_rates(f, i, j, i_in, j_in)
+def _viscous(cfg: PassConfig, pr: Pair, dv: Array, lap: bool) -> Array:
+    """nu (1 / rho_a + 1 / rho_b) F_ab dv per unit partner mass (Morris, Fox & Zhu 1997),
+    times (lap_a + lap_b) / 2 where the Laplacian is normalised (``lap``)."""
+    visc_c = cfg.nu * (pr.a("inv_rho") + pr.b("inv_rho")) * pr.f
+    if lap:
+        visc_c = visc_c * 0.5 * (pr.a("lap") + pr.b("lap"))
+    return visc_c[:, None] * dv
 
-        def full(a, width):
-            return a if a.shape[0] else jnp.zeros((n, width), acc.dtype)
 
-        return Rates(acc, drho, full(bsum, 6), full(moment, 3), full(grad_rho, 2))
+def _spread(cfg: PassConfig, pr: Pair) -> Array:
+    """-delta h c0 psi_ab . grad_a W_ab = delta h c0 (2 (rho_b - rho_a) + (G_a + G_b) . x_ab)
+    F_ab, between integrated particles only (Antuono et al. 2010, Eq. 9)."""
+    a, b = pr.a, pr.b
+    g_ab = jnp.sum((a("grad_rho") + b("grad_rho")) * pr.dr, axis=-1)
+    return cfg.diffusion * a("fluid") * b("fluid") * (2.0 * (b("rho") - a("rho")) + g_ab) * pr.f
 
-    return rates
+
+def _continuity(cfg: PassConfig, pr: Pair) -> tuple[Array, Array]:
+    """The pair's D rho / Dt of a and of b per unit partner volume: rho (v_a - v_b) .
+    grad_a W_ab (paper Eq. 5), less / plus the density diffusion."""
+    # its own v_a - v_b: one shared with the viscous term would add up the cotangents of
+    # v in another order, and reverse-mode derivatives would change in the last bits
+    dv = pr.a("v") - pr.b("v")
+    s = jnp.sum(dv * (pr.grad_c if cfg.corrected_continuity else pr.grad), axis=-1)
+    div_a, div_b = pr.a("rho") * s, pr.b("rho") * s
+    if cfg.diffusion:
+        spread = _spread(cfg, pr)
+        div_a, div_b = div_a - spread, div_b + spread
+    return div_a, div_b
+
+
+def _boundary_terms(pr: Pair) -> tuple[list[Array], list[Array]]:
+    """The extrapolation sums' terms W, W p, W rho x_ab, W v of a from b and of b from a, fed
+    by source particles only (Adami, Hu & Adams 2012)."""
+    a, b = pr.a, pr.b
+    wb, wa = pr.w * b("source"), pr.w * a("source")  # a receives from b, b from a
+    cols_a = [wb[:, None], (wb * b("p"))[:, None], (wb * b("rho"))[:, None] * pr.dr]
+    cols_b = [wa[:, None], (wa * a("p"))[:, None], -(wa * a("rho"))[:, None] * pr.dr]
+    return cols_a + [wb[:, None] * b("v")], cols_b + [wa[:, None] * a("v")]
+
+
+def _moment(pr: Pair) -> Array:
+    """-F_ab [x^2, x y, y^2] of x_ab: a pair's term of M per unit partner volume (Bonet &
+    Kulasegaram 2000), the same for a and b."""
+    dr = pr.dr
+    return -pr.f[:, None] * jnp.stack([dr[:, 0] ** 2, dr[:, 0] * dr[:, 1], dr[:, 1] ** 2], -1)
+
+
+def _pair_columns(
+    cfg: PassConfig, t: dict[str, Array], i: Array, j: Array, outer: bool
+) -> tuple[Array, Array]:
+    """Each pair's columns (as in ``_columns``) for a and for b; without the wall and
+    boundary terms unless ``outer``."""
+    pr = _pair(cfg, t, i, j)
+    a, b = pr.a, pr.b
+    press = _pressure(pr)
+    dv = a("v") - b("v")
+    dvv = _no_slip(cfg, pr, dv) if "d" in t and outer else dv
+    force = press + _viscous(cfg, pr, dvv, "lap" in t)  # per unit partner mass
+    div_a, div_b = _continuity(cfg, pr)
+    vol_a, vol_b = a("vol"), b("vol")
+    cols_a = [b("m")[:, None] * force, (vol_b * div_a)[:, None]]
+    cols_b = [-a("m")[:, None] * force, (vol_a * div_b)[:, None]]
+    if cfg.boundaries and outer:
+        terms_a, terms_b = _boundary_terms(pr)
+        cols_a += terms_a
+        cols_b += terms_b
+    if "L" in t:
+        moment_ab = _moment(pr)
+        cols_a.append(vol_b[:, None] * moment_ab)
+        cols_b.append(vol_a[:, None] * moment_ab)
+    if cfg.diffusion:  # sum_b V_b (rho_b - rho_a) grad_a W_ab, the same for b
+        # (each column its own rho_b - rho_a, as _continuity its own v_a - v_b)
+        cols_a.append((vol_b * (b("rho") - a("rho")))[:, None] * pr.grad)
+        cols_b.append((vol_a * (b("rho") - a("rho")))[:, None] * pr.grad)
+    return jnp.concatenate(cols_a, -1), jnp.concatenate(cols_b, -1)
+
+
+def _block_sums(cfg: PassConfig, t: dict[str, Array], i: Array, j: Array, outer: bool) -> Array:
+    """(N + 1, k) sums over the pairs (i, j), columns as in ``_columns``."""
+    ca, cb = _pair_columns(cfg, t, i, j, outer)
+    out = jax.ops.segment_sum(ca, i, t["x"].shape[0], indices_are_sorted=True)  # i is sorted
+    return out.at[j].add(cb, mode="promise_in_bounds")
+
+
+def _sums(cfg: PassConfig, t: dict[str, Array], i: Array, j: Array, outer: bool, k: int) -> Array:
+    """``_block_sums`` over all pairs, ``cfg.block`` at a time."""
+    n1, count, block = t["x"].shape[0], i.shape[0], cfg.block
+    if block <= 0 or count <= block:
+        return _block_sums(cfg, t, i, j, outer)
+    blocks = -(-count // block)
+    size = -(-count // blocks)  # equal blocks of at most ``block`` pairs, little padding
+    fill = jnp.full(blocks * size - count, n1 - 1, i.dtype)
+    ii = jnp.concatenate([i, fill]).reshape(blocks, size)
+    jj = jnp.concatenate([j, fill]).reshape(blocks, size)
+
+    def add(acc, ij):
+        return acc + _block_sums(cfg, t, *ij, outer), None
+
+    out, _ = jax.lax.scan(add, jnp.zeros((n1, k), t["x"].dtype), (ii, jj))
+    return out
+
+
+def _both(cfg: PassConfig, t: dict[str, Array], i, j, i_in, j_in, k: int) -> Array:
+    """(N + 1, k) sums over the outer pairs and the lean inner ones."""
+    out = _sums(cfg, t, i, j, True, k)
+    if i_in.shape[0]:
+        lean = _sums(cfg, t, i_in, j_in, False, k - 6 * cfg.boundaries)
+        if cfg.boundaries:  # no boundary sums among inner pairs
+            lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
+        out = out + lean
+    return out
+
+
+def _moment_at(cfg: PassConfig) -> int:
+    """Where the moment's columns start: after acc (2), drho and, if any, bsum (6)."""
+    return 9 if cfg.boundaries else 3
+
+
+def _widths(cfg: PassConfig, corr: bool) -> tuple[int, int]:
+    """Where the density gradient's columns start, and the number of columns."""
+    grad_at = _moment_at(cfg) + 3 * corr
+    return grad_at, grad_at + 2 * bool(cfg.diffusion)
+
+
+def _columns(cfg: PassConfig, out: Array, n: int, corr: bool) -> tuple:
+    """acc (2), drho and the used ones of bsum (6), moment (3), grad_rho (2), in this order
+    (empty if unused)."""
+    grad_at, _ = _widths(cfg, corr)
+    moment_at = _moment_at(cfg)
+    empty = jnp.zeros((0,), out.dtype)
+    return (
+        out[:n, 0:2],
+        out[:n, 2],
+        out[:n, 3:9] if cfg.boundaries else empty,
+        out[:n, moment_at : moment_at + 3] if corr else empty,
+        out[:n, grad_at : grad_at + 2] if cfg.diffusion else empty,
+    )
+
+
+def _xla_rates(cfg: PassConfig, f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
+    """The columns of ``_columns`` from the fields ``f``, in XLA."""
+    corr = f["L"] is not None
+    out = _both(cfg, _table(cfg, f), i, j, i_in, j_in, _widths(cfg, corr)[1])
+    return _columns(cfg, out, f["x"].shape[0], corr)
+
+
+def _native_rates(cfg: PassConfig, f: dict, i: Array, j: Array, i_in: Array, j_in: Array):
+    """The columns of ``_columns`` from the compiled loop, its derivatives ``_xla_rates``'."""
+    grad_at, k = _widths(cfg, f["L"] is not None)
+    args = (cfg.kernel.name, cfg.h, cfg.nu, cfg.period, cfg.periodic, cfg.boundaries)
+    args += (cfg.beta_max, cfg.corrected_continuity, cfg.diffusion, k, _moment_at(cfg), grad_at)
+    return pair_rates(*args, functools.partial(_xla_rates, cfg))(f, i, j, i_in, j_in)
+
+
+def _rates(cfg: PassConfig, inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
+    """Rates over the pairs (i, j) and, if given, the inner pairs (i_in, j_in)
+    (``neighbors.Pairs``), which skip the wall and boundary terms."""
+    n = inp.x.shape[0]
+    if i_in is None:
+        i_in = j_in = jnp.zeros((0,), i.dtype)
+    sums = _native_rates if cfg.compiled else _xla_rates
+    acc, drho, bsum, moment, grad_rho = sums(cfg, _fields(cfg, inp), i, j, i_in, j_in)
+
+    def full(a, width):
+        return a if a.shape[0] else jnp.zeros((n, width), acc.dtype)
+
+    return Rates(acc, drho, full(bsum, 6), full(moment, 3), full(grad_rho, 2))

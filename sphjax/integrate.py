@@ -19,6 +19,7 @@ Euler step, g(t^{n+1}) for a^{n+1} and the inflow after the drift in kick-drift-
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -70,29 +71,55 @@ def compiled(scene: Scene) -> bool:
     return fits and native.available()
 
 
-def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
-    """Build the pure ``step(carry, params) -> carry`` for a scene and its layout.
+class Context(NamedTuple):
+    """What a scene's step reads that stays the same over a run: its constants, its layout's
+    arrays, its switches and its pair functions (``context``; the first argument of the
+    step's functions below)."""
 
-    ``pair_update(fns, x, pairs, *role) -> pairs`` replaces each pair list's own ``fns.update``
-    (rebuild when a particle moved half a skin); a batched step passes one that takes the
-    rebuild decision once for the whole batch (``sphjax.sweep``).
-    """
+    dt: float
+    dx: float
+    c0: float
+    rho0: float
+    m0: float  # particle mass
+    dtype: jnp.dtype
+    eos: fluid.EOS
+    rates: Callable  # the pair pass (``fluid.pair_pass``)
+    pair_fns: neighbors.PairListFns
+    platelet_fns: platelets.PlateletFns | None
+    update: Callable  # ``update(fns, x, pairs, *role) -> pairs``, a pair list's rebuild rule
+    has_walls: bool
+    inflow: bool
+    boundaries: bool  # walls or inflow: boundary particles take extrapolated values
+    correction: bool  # Bonet-Kulasegaram correction (``fluid.correction``)
+    diffusion: bool  # delta-SPH density diffusion
+    lay: Layout
+    buffer: float  # depth of the inflow buffers (m)
+    wall_side: Array  # (N,) int8 (``Layout``)
+    is_wall: Array  # (N,) bool
+    index: Array  # (N,) uint32 particle numbers, keying the inflow's draws
+    period: Array  # (2,) the period along the periodic axes, 0 along the others
+    inv_period: Array  # (2,) its inverse, 0 along the others
+    inlet_speed: Callable[[Array, Array], Array]  # ``inflow.profile``
+    share: float | None  # platelet share of the particles entering (open supply), or None
+    persist: float  # s, a thrombus link's persistence (``events``)
+
+
+def _own_update(fns, x, pairs, *role):
+    """Each list's own rebuild rule (``fns.update``)."""
+    return fns.update(x, pairs, *role)
+
+
+def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Context:
+    """The step's ``Context`` for a scene and its layout (``make_step``)."""
     num, g, fl = scene.numerics, scene.geometry, scene.fluid
-    dt, h, dx = scene.dt, num.h, num.dx
+    h, dx = num.h, num.dx
     dtype = jnp.dtype(num.dtype)
-    kern = kernels.get(num.kernel, scene.dim)
-    eos = fluid.equation_of_state(fl.rho0, scene.c0, fl.gamma)
-    periodic = g.periodic
     extent = jnp.asarray(lay.extent, dtype)
-    has_walls = g.wall_layers > 0
-    boundaries = has_walls or g.inflow
-    m0 = scene.particle_mass
-    wall_side = jnp.asarray(lay.wall_side)
-    is_wall = jnp.asarray(lay.kind == WALL)
+    boundaries = g.wall_layers > 0 or g.inflow
     on_native = compiled(scene)  # the pass, the springs and the lists in sphjax.native
     pair_fns = neighbors.pair_list(
         lay.extent,
-        periodic,
+        g.periodic,
         scene.cutoff,
         num.skin * dx,
         exclude=lay.kind == WALL,
@@ -100,11 +127,11 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         compiled=on_native,
     )
     rates = fluid.pair_pass(
-        kern,
+        kernels.get(num.kernel, scene.dim),
         h,
         fl.nu,
         extent,
-        periodic,
+        g.periodic,
         boundaries=boundaries,
         corrected_continuity=num.corrected_continuity,
         block=num.pair_block,
@@ -114,227 +141,297 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     pl = scene.platelets
     platelet_fns = platelets.platelet_fns(scene, lay, on_native) if pl is not None else None
     open_supply = pl is not None and pl.supply == "open"
-    index = jnp.arange(len(lay.x), dtype=jnp.uint32)
-    inlet_speed = inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi)
+    periodic = jnp.asarray(g.periodic)
+    return Context(
+        dt=scene.dt,
+        dx=dx,
+        c0=scene.c0,
+        rho0=fl.rho0,
+        m0=scene.particle_mass,
+        dtype=dtype,
+        eos=fluid.equation_of_state(fl.rho0, scene.c0, fl.gamma),
+        rates=rates,
+        pair_fns=pair_fns,
+        platelet_fns=platelet_fns,
+        update=_own_update if pair_update is None else pair_update,
+        has_walls=g.wall_layers > 0,
+        inflow=g.inflow,
+        boundaries=boundaries,
+        correction=num.correction,
+        diffusion=bool(num.density_diffusion),
+        lay=lay,
+        buffer=g.buffer_layers * dx,
+        wall_side=jnp.asarray(lay.wall_side),
+        is_wall=jnp.asarray(lay.kind == WALL),
+        index=jnp.arange(len(lay.x), dtype=jnp.uint32),
+        # x - L floor(x / L) along the periodic axes (cheaper than a remainder), x elsewhere
+        period=jnp.where(periodic, extent, 0.0),
+        inv_period=jnp.where(periodic, 1.0 / extent, 0.0),
+        inlet_speed=inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi),
+        share=pl.fraction(dx) if open_supply else None,
+        persist=pl.persist if pl is not None else 0.0,
+    )
 
-    def inlet_mean(params: Params, wave: Array) -> Array:
-        """The inlet's mean velocity U g at the waveform's value g = ``wave``."""
-        return jnp.asarray(params.inlet_velocity, dtype) * wave
 
-    def prescribed(state: State, kind, params: Params, bsum: Array, wave: Array) -> Array:
-        """Velocity of the particles that are not integrated (waveform value ``wave``)."""
-        v = state.v
-        if has_walls:
-            v = jnp.where(is_wall[:, None], walls.wall_velocity(wall_side, params.wall_velocity), v)
-        if g.inflow:
-            u_in = inlet_speed(state.x[:, 1], inlet_mean(params, wave))
-            v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
-            # outlet: own streamwise velocity, transverse velocity of the fluid around (inflow)
-            v_out = v.at[:, 1].set(walls.mean_velocity(bsum, state.v)[:, 1])
-            v = jnp.where((kind == OUTLET)[:, None], v_out, v)
-            v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
-        return v
+def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> Parts:
+    """Build the pure ``step(carry, params) -> carry`` for a scene and its layout.
 
-    def pass_input(state: State, params: Params, force: Array) -> fluid.PassInput:
-        kind = state.kind
-        is_fluid = kind == FLUID
-        m = jnp.where(kind == RESERVE, 0.0, m0).astype(dtype)
-        p = eos.pressure(state.rho)
-        source = is_fluid | (kind == OUTLET)
-        wall_dist = wall = None
-        if boundaries:
-            p_wall = walls.extrapolate(state.bsum, force)
-            p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, p_wall))
-        if has_walls:
-            with jax.named_scope("walls"):
-                y = state.x[:, 1]
-                height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
-                # no closer than the first lattice row, so that beta (fluid.pair_pass) stays
-                # within its lattice values: a particle pressed against the surface would
-                # otherwise couple to the wall up to beta_max = 8 times over, and the
-                # explicit viscous term goes unstable (Mach > 1 within a step at dt = 8e-7 s)
-                wall_dist = jnp.maximum(jnp.abs(height), 0.5 * dx)
-                wall = is_wall.astype(dtype)
-        rho = jnp.where(is_fluid, state.rho, eos.density(p))
-        corr = fluid.correction(state.moment, is_fluid) if num.correction else None
-        grad_rho = state.grad_rho  # delta-SPH: renormalised with the same lagged L
-        if num.density_diffusion and corr is not None:
-            grad_rho = jnp.einsum("nij,nj->ni", corr.L, grad_rho)
-        return fluid.PassInput(
+    ``pair_update(fns, x, pairs, *role) -> pairs`` replaces each pair list's own ``fns.update``
+    (rebuild when a particle moved half a skin); a batched step passes one that takes the
+    rebuild decision once for the whole batch (``sphjax.sweep``).
+    """
+    ctx = context(scene, lay, pair_update)
+    step = _step_kdk if scene.numerics.integrator == "kdk" else _step_euler
+    return Parts(
+        functools.partial(step, ctx),
+        functools.partial(_prime, ctx),
+        ctx.pair_fns,
+        ctx.platelet_fns,
+        functools.partial(_fluid_pass, ctx),
+        functools.partial(_roles, ctx),
+    )
+
+
+def _waveform(ctx: Context, params: Params, t) -> Array:
+    """The drive's waveform g(t) (``drive.pulse``) in the scene's dtype."""
+    return drive.pulse(params, t).astype(ctx.dtype)
+
+
+def _inlet_mean(ctx: Context, params: Params, wave: Array) -> Array:
+    """The inlet's mean velocity U g at the waveform's value g = ``wave``."""
+    return jnp.asarray(params.inlet_velocity, ctx.dtype) * wave
+
+
+def _prescribed(ctx: Context, state: State, params: Params, bsum: Array, wave: Array) -> Array:
+    """Velocity of the particles that are not integrated (waveform value ``wave``)."""
+    v, kind = state.v, state.kind
+    if ctx.has_walls:
+        v_wall = walls.wall_velocity(ctx.wall_side, params.wall_velocity)
+        v = jnp.where(ctx.is_wall[:, None], v_wall, v)
+    if ctx.inflow:
+        u_in = ctx.inlet_speed(state.x[:, 1], _inlet_mean(ctx, params, wave))
+        v = jnp.where((kind == INLET)[:, None], jnp.stack([u_in, 0.0 * u_in], -1), v)
+        # outlet: own streamwise velocity, transverse velocity of the fluid around (inflow)
+        v_out = v.at[:, 1].set(walls.mean_velocity(bsum, state.v)[:, 1])
+        v = jnp.where((kind == OUTLET)[:, None], v_out, v)
+        v = jnp.where((kind == RESERVE)[:, None], 0.0, v)
+    return v
+
+
+def _wall_fields(ctx: Context, state: State) -> tuple[Array, Array]:
+    """Each particle's distance to the nearest wall surface, and 1 for wall particles."""
+    lay = ctx.lay
+    with jax.named_scope("walls"):
+        y = state.x[:, 1]
+        height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
+        # no closer than the first lattice row, so that beta (fluid.pair_pass) stays
+        # within its lattice values: a particle pressed against the surface would
+        # otherwise couple to the wall up to beta_max = 8 times over, and the
+        # explicit viscous term goes unstable (Mach > 1 within a step at dt = 8e-7 s)
+        wall_dist = jnp.maximum(jnp.abs(height), 0.5 * ctx.dx)
+        return wall_dist, ctx.is_wall.astype(ctx.dtype)
+
+
+def _pass_input(ctx: Context, state: State, params: Params, force: Array) -> fluid.PassInput:
+    """The pair pass's fields: boundary particles take the pressure extrapolated from the
+    fluid around (``walls.extrapolate``) and its density, parked particles no mass."""
+    kind, dtype = state.kind, ctx.dtype
+    is_fluid = kind == FLUID
+    m = jnp.where(kind == RESERVE, 0.0, ctx.m0).astype(dtype)
+    p = ctx.eos.pressure(state.rho)
+    source = is_fluid | (kind == OUTLET)
+    wall_dist = wall = None
+    if ctx.boundaries:
+        p_wall = walls.extrapolate(state.bsum, force)
+        p = jnp.where(is_fluid, p, jnp.where(kind == OUTLET, 0.0, p_wall))
+    if ctx.has_walls:
+        wall_dist, wall = _wall_fields(ctx, state)
+    rho = jnp.where(is_fluid, state.rho, ctx.eos.density(p))
+    corr = fluid.correction(state.moment, is_fluid) if ctx.correction else None
+    grad_rho = state.grad_rho  # delta-SPH: renormalised with the same lagged L
+    if ctx.diffusion and corr is not None:
+        grad_rho = jnp.einsum("nij,nj->ni", corr.L, grad_rho)
+    return fluid.PassInput(
+        state.x,
+        state.v,
+        rho,
+        p,
+        m,
+        source.astype(dtype),
+        corr,
+        wall_dist,
+        wall,
+        is_fluid.astype(dtype),
+        grad_rho,
+    )
+
+
+def _evaluate(ctx: Context, state: State, pairs, platelet_pairs, params: Params, t=None) -> State:
+    """One pass: rates at the current state; boundary particles take their values.
+    The drive acts at time ``t`` (default the state's)."""
+    fns = ctx.platelet_fns
+    if fns is None:
+        return _fluid_pass(ctx, state, pairs, params, t=t)
+    with jax.named_scope("platelet_pass"):
+        a_pl, triggered = fns.forces(state, platelet_pairs, params)
+        activation, contact = platelets.delay(state, triggered, params)
+    s = _fluid_pass(ctx, state, pairs, params, a_pl, activation, t)
+    return s._replace(contact=contact)
+
+
+def _fluid_pass(
+    ctx: Context, state: State, pairs, params: Params, extra_acc=None, activation=None, t=None
+) -> State:
+    """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added.
+    The body force and the inflow act with the waveform at ``t`` (default the state's)."""
+    wave = _waveform(ctx, params, state.t if t is None else t)
+    force = jnp.asarray(params.body_force, ctx.dtype) * wave
+    inp = _pass_input(ctx, state, params, force)
+    r = ctx.rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
+    is_fluid = state.kind == FLUID
+    acc = r.acc + force
+    if ctx.has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
+        lay = ctx.lay
+        push = walls.repulsion(state.x[:, 1], lay.y_lo, lay.y_hi, ctx.dx, ctx.c0)
+        acc = acc.at[:, 1].add(push)
+    if extra_acc is not None:
+        acc = acc + extra_acc
+    activation = state.activation if activation is None else activation
+    acc = jnp.where(is_fluid[:, None], acc, 0.0)
+    drho = jnp.where(is_fluid, r.drho, 0.0)
+    rho = jnp.where(is_fluid, state.rho, inp.rho)
+    v = _prescribed(ctx, state, params, r.bsum, wave)
+    v = jnp.where(is_fluid[:, None], state.v, v)
+    return state._replace(
+        v=v,
+        rho=rho,
+        acc=acc,
+        drho=drho,
+        bsum=r.bsum,
+        moment=r.moment,
+        grad_rho=r.grad_rho,
+        activation=activation,
+    )
+
+
+def _drift(ctx: Context, x: Array, v: Array, is_fluid: Array) -> tuple[Array, Array]:
+    """x + dt v, wrapped into periodic boxes and kept out of the walls."""
+    x = x + ctx.dt * v
+    x = x - ctx.period * jnp.floor(x * ctx.inv_period)
+    if ctx.has_walls:
+        x, v = walls.reflect(x, v, is_fluid, ctx.lay.y_lo, ctx.lay.y_hi)
+    return x, v
+
+
+def _supply(ctx: Context, state: State) -> Array | None:
+    """Which particles would enter as platelets if refilled now (open supply)."""
+    if ctx.share is None:
+        return None
+    return draws.uniform(state.seed, ctx.index, state.step) < ctx.share
+
+
+def _transitions(ctx: Context, state: State, params: Params, starved, t):
+    """The inflow's kind transitions after a drift to time ``t``."""
+    if not ctx.inflow:
+        return state, starved
+    with jax.named_scope("inflow"):
+        u_in = ctx.inlet_speed(state.x[:, 1], _inlet_mean(ctx, params, _waveform(ctx, params, t)))
+        rc = inflow.recycle(
             state.x,
             state.v,
-            rho,
-            p,
-            m,
-            source.astype(dtype),
-            corr,
-            wall_dist,
-            wall,
-            is_fluid.astype(dtype),
-            grad_rho,
+            state.rho,
+            state.kind,
+            state.activation,
+            state.platelet,
+            ctx.lay.x_in,
+            ctx.lay.x_out,
+            ctx.buffer,
+            u_in,
+            ctx.rho0,
+            _supply(ctx, state),
         )
+    contact = jnp.where(rc.kind != state.kind, jnp.inf, state.contact)  # left: reset
+    state = state._replace(
+        x=rc.x,
+        v=rc.v,
+        rho=rc.rho,
+        kind=rc.kind,
+        activation=rc.activation,
+        platelet=rc.platelet,
+        contact=contact,
+    )
+    return state, starved | rc.starved
 
-    def evaluate(state: State, pairs, platelet_pairs, params: Params, t=None) -> State:
-        """One pass: rates at the current state; boundary particles take their values.
-        The drive acts at time ``t`` (default the state's)."""
-        if platelet_fns is None:
-            return fluid_pass(state, pairs, params, t=t)
-        with jax.named_scope("platelet_pass"):
-            a_pl, triggered = platelet_fns.forces(state, platelet_pairs, params)
-            activation, contact = platelets.delay(state, triggered, params)
-        return fluid_pass(state, pairs, params, a_pl, activation, t)._replace(contact=contact)
 
-    def fluid_pass(state: State, pairs, params: Params, extra_acc=None, activation=None, t=None):
-        """The pair pass and the boundary values; ``extra_acc`` (platelet springs) is added.
-        The body force and the inflow act with the waveform at ``t`` (default the state's)."""
-        wave = waveform(params, state.t if t is None else t)
-        force = jnp.asarray(params.body_force, dtype) * wave
-        inp = pass_input(state, params, force)
-        r = rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
-        is_fluid = state.kind == FLUID
-        acc = r.acc + force
-        if has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
-            push = walls.repulsion(state.x[:, 1], lay.y_lo, lay.y_hi, dx, scene.c0)
-            acc = acc.at[:, 1].add(push)
-        if extra_acc is not None:
-            acc = acc + extra_acc
-        activation = state.activation if activation is None else activation
-        acc = jnp.where(is_fluid[:, None], acc, 0.0)
-        drho = jnp.where(is_fluid, r.drho, 0.0)
-        rho = jnp.where(is_fluid, state.rho, inp.rho)
-        v = prescribed(state, state.kind, params, r.bsum, wave)
-        v = jnp.where(is_fluid[:, None], state.v, v)
-        return state._replace(
-            v=v,
-            rho=rho,
-            acc=acc,
-            drho=drho,
-            bsum=r.bsum,
-            moment=r.moment,
-            grad_rho=r.grad_rho,
-            activation=activation,
-        )
+def _roles(ctx: Context, state: State) -> Array | None:
+    """Each particle's role in the fluid list (``neighbors``): pairs of two fluid
+    particles need no wall or boundary terms, and parked particles act on nothing."""
+    if not ctx.boundaries:
+        return None
+    kind = state.kind
+    return jnp.where(
+        kind == FLUID,
+        neighbors.INNER,
+        jnp.where(kind == RESERVE, neighbors.SKIP, neighbors.OUTER),
+    ).astype(jnp.int32)
 
-    # x - L floor(x / L) along the periodic axes (cheaper than a remainder), x along the others
-    period = jnp.where(jnp.asarray(periodic), extent, 0.0)
-    inv_period = jnp.where(jnp.asarray(periodic), 1.0 / extent, 0.0)
 
-    def drift(x, v, is_fluid):
-        """x + dt v, wrapped into periodic boxes and kept out of the walls."""
-        x = x + dt * v
-        x = x - period * jnp.floor(x * inv_period)
-        if has_walls:
-            x, v = walls.reflect(x, v, is_fluid, lay.y_lo, lay.y_hi)
-        return x, v
+def _update_pairs(ctx: Context, state: State, pairs, platelet_pairs):
+    """Both pair lists at the state's positions (``Context.update``)."""
+    pairs = ctx.update(ctx.pair_fns, state.x, pairs, _roles(ctx, state))
+    if ctx.platelet_fns is not None:
+        with jax.named_scope("platelet_pairs"):
+            platelet_pairs = ctx.update(ctx.platelet_fns, state.x, platelet_pairs, state.platelet)
+    return pairs, platelet_pairs
 
-    def waveform(params: Params, t) -> Array:
-        """The drive's waveform g(t) (``drive.pulse``) in the scene's dtype."""
-        return drive.pulse(params, t).astype(dtype)
 
-    def transitions(state: State, params: Params, starved, t):
-        """The inflow's kind transitions after a drift to time ``t``."""
-        if not g.inflow:
-            return state, starved
-        with jax.named_scope("inflow"):
-            rc = inflow.recycle(
-                state.x,
-                state.v,
-                state.rho,
-                state.kind,
-                state.activation,
-                state.platelet,
-                lay.x_in,
-                lay.x_out,
-                g.buffer_layers * dx,
-                inlet_speed(state.x[:, 1], inlet_mean(params, waveform(params, t))),
-                fl.rho0,
-                supply(state),
-            )
-        contact = jnp.where(rc.kind != state.kind, jnp.inf, state.contact)  # left: reset
-        state = state._replace(
-            x=rc.x,
-            v=rc.v,
-            rho=rc.rho,
-            kind=rc.kind,
-            activation=rc.activation,
-            platelet=rc.platelet,
-            contact=contact,
-        )
-        return state, starved | rc.starved
+def _finish(
+    ctx: Context, carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params
+) -> Carry:
+    """The links of the new state and the step's events."""
+    log = carry.events
+    if ctx.platelet_fns is not None:
+        s = ctx.platelet_fns.link(s, platelet_pairs, params)
+        if log is not None:
+            log = events.record(log, carry.state, s, ctx.persist)
+    return Carry(s, pairs, platelet_pairs, starved, log)
 
-    def supply(state: State) -> Array | None:
-        """Which particles would enter as platelets if refilled now (open supply)."""
-        if not open_supply:
-            return None
-        return draws.uniform(state.seed, index, state.step) < pl.fraction(dx)
 
-    def roles(state: State) -> Array | None:
-        """Each particle's role in the fluid list (``neighbors``): pairs of two fluid
-        particles need no wall or boundary terms, and parked particles act on nothing."""
-        if not boundaries:
-            return None
-        kind = state.kind
-        return jnp.where(
-            kind == FLUID,
-            neighbors.INNER,
-            jnp.where(kind == RESERVE, neighbors.SKIP, neighbors.OUTER),
-        ).astype(jnp.int32)
+def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
+    """Kick-drift-kick: the half kick with the last rates, the drift, the pass at t^{n+1}
+    and the second half kick."""
+    s, dt = carry.state, ctx.dt
+    t = s.t + dt
+    is_fluid = s.kind == FLUID
+    v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
+    x, v_half = _drift(ctx, s.x, v_half, is_fluid)
+    rho = s.rho + 0.5 * dt * s.drho
+    s = s._replace(x=x, v=v_half, rho=rho)
+    s, starved = _transitions(ctx, s, params, carry.starved, t)
+    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
+    s = _evaluate(ctx, s, pairs, platelet_pairs, params, t)
+    s = s._replace(
+        v=s.v + 0.5 * dt * s.acc,
+        rho=s.rho + 0.5 * dt * s.drho,
+        t=t,
+        step=s.step + 1,
+    )
+    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params)
 
-    def own_update(fns, x, pairs, *role):
-        return fns.update(x, pairs, *role)
 
-    update = own_update if pair_update is None else pair_update
+def _step_euler(ctx: Context, carry: Carry, params: Params) -> Carry:
+    """The paper's explicit step (Eqs. 3-5): the pass at t^n, then the kick and the drift."""
+    s, dt = carry.state, ctx.dt
+    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
+    s = _evaluate(ctx, s, pairs, platelet_pairs, params)
+    v = s.v + dt * s.acc
+    x, v = _drift(ctx, s.x, v, s.kind == FLUID)
+    s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
+    s, starved = _transitions(ctx, s, params, carry.starved, s.t)
+    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params)
 
-    def update_pairs(state, pairs, platelet_pairs):
-        pairs = update(pair_fns, state.x, pairs, roles(state))
-        if platelet_fns is not None:
-            with jax.named_scope("platelet_pairs"):
-                platelet_pairs = update(platelet_fns, state.x, platelet_pairs, state.platelet)
-        return pairs, platelet_pairs
 
-    def finish(carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params) -> Carry:
-        """The links of the new state and the step's events."""
-        log = carry.events
-        if platelet_fns is not None:
-            s = platelet_fns.link(s, platelet_pairs, params)
-            if log is not None:
-                log = events.record(log, carry.state, s, pl.persist)
-        return Carry(s, pairs, platelet_pairs, starved, log)
-
-    def step_kdk(carry: Carry, params: Params) -> Carry:
-        s = carry.state
-        t = s.t + dt
-        is_fluid = s.kind == FLUID
-        v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
-        x, v_half = drift(s.x, v_half, is_fluid)
-        rho = s.rho + 0.5 * dt * s.drho
-        s = s._replace(x=x, v=v_half, rho=rho)
-        s, starved = transitions(s, params, carry.starved, t)
-        pairs, platelet_pairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
-        s = evaluate(s, pairs, platelet_pairs, params, t)
-        s = s._replace(
-            v=s.v + 0.5 * dt * s.acc,
-            rho=s.rho + 0.5 * dt * s.drho,
-            t=t,
-            step=s.step + 1,
-        )
-        return finish(carry, s, pairs, platelet_pairs, starved, params)
-
-    def step_euler(carry: Carry, params: Params) -> Carry:
-        s = carry.state
-        pairs, platelet_pairs = update_pairs(s, carry.pairs, carry.platelet_pairs)
-        s = evaluate(s, pairs, platelet_pairs, params)
-        v = s.v + dt * s.acc
-        x, v = drift(s.x, v, s.kind == FLUID)
-        s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
-        s, starved = transitions(s, params, carry.starved, s.t)
-        return finish(carry, s, pairs, platelet_pairs, starved, params)
-
-    def prime(state: State, pairs, platelet_pairs, params: Params) -> State:
-        """Fill the lagged sums and the first rates (two passes at t = 0)."""
-        return evaluate(
-            evaluate(state, pairs, platelet_pairs, params), pairs, platelet_pairs, params
-        )
-
-    step = step_kdk if num.integrator == "kdk" else step_euler
-    return Parts(step, prime, pair_fns, platelet_fns, fluid_pass, roles)
+def _prime(ctx: Context, state: State, pairs, platelet_pairs, params: Params) -> State:
+    """Fill the lagged sums and the first rates (two passes at t = 0)."""
+    first = _evaluate(ctx, state, pairs, platelet_pairs, params)
+    return _evaluate(ctx, first, pairs, platelet_pairs, params)
