@@ -2,7 +2,7 @@
 
     python experiments/ensembles.py run --root runs/ensembles/dx2 --seeds 8 --t-end 0.2
     python experiments/ensembles.py report --root runs/ensembles/dx2
-    python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05
+    python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
 
 ``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
 (the runs of one Re share one compiled program: the seed is data), so an interrupted run
@@ -234,7 +234,7 @@ def _separated_by(g: dict, t: float) -> list[float]:
 
 def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
     """Per Re that both ensembles hold, at the output nearest ``t``: each of ``RESOLVED``
-    and the share of members separated by ``t``, fine minus coarse with its 95 % interval:
+    the share of members separated by ``t`` and their first separation times, fine minus coarse with its 95 % interval:
     "no difference resolved" where the interval holds 0 (its width says how small a
     difference could hide in it), "differs" where it excludes 0 with enough members
     (``ensemble.MIN_MEMBERS``) on each side, else "undecided"."""
@@ -242,11 +242,15 @@ def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
     rows = []
     for gc in coarse["groups"]:
         gf = fines.get(gc["key"])
-        if gf is None or min(gc["t"][-1], gf["t"][-1]) < t - 1e-9:
+        if gf is None or min(gc["t"][-1], gf["t"][-1]) < t - 1e-6:
             continue
-        for name in (*RESOLVED, "separated"):
+        for name in (*RESOLVED, "separated", "first_separation"):
             if name == "separated":
                 a, b = _separated_by(gc, t), _separated_by(gf, t)
+            elif name == "first_separation":  # over the members separated by t
+                a, b = (
+                    [v for v in g[name]["members"] if v is not None and v <= t] for g in (gc, gf)
+                )
             else:
                 a, b = _at(gc, name, t), _at(gf, name, t)
             d = ensemble.difference(a, b)
@@ -269,7 +273,11 @@ def cmd_resolution(args) -> None:
     ):
         dirs = members(Path(root), seeds)
         sides[side] = {"root": root, "stats": ensemble.summary(dirs), "members": len(dirs)}
-    rows = resolution(sides["coarse"]["stats"], sides["fine"]["stats"], args.at)
+    rows = [
+        {"t": t, **r}
+        for t in args.at
+        for r in resolution(sides["coarse"]["stats"], sides["fine"]["stats"], t)
+    ]
     out = {
         "at_s": args.at,
         "what": "fine minus coarse at fixed platelet number density (the default 8.8e10 / m^2)",
@@ -278,11 +286,12 @@ def cmd_resolution(args) -> None:
         "rows": rows,
     }
     (RESULTS / "ensemble_resolution.json").write_text(json.dumps(_rounded(out), indent=1) + "\n")
+    g = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
     for r in rows:
         print(
-            f"Re {r['re']:g} {r['measure']:14s} coarse {r['coarse']['mean']:.4g} "
-            f"fine {r['fine']['mean']:.4g} diff {r['diff']:.3g} ({r['lo']:.3g}, {r['hi']:.3g}) "
-            f"{r['verdict']}"
+            f"t {r['t']:g} Re {r['re']:g} {r['measure']:16s} coarse {g(r['coarse']['mean'])} "
+            f"(n {r['coarse']['n']}) fine {g(r['fine']['mean'])} (n {r['fine']['n']}) "
+            f"diff {g(r['diff'])} ({g(r['lo'])}, {g(r['hi'])}) {r['verdict']}"
         )
 
 
@@ -330,7 +339,7 @@ def main() -> None:
     v = sub.add_parser("resolution", help="one ensemble against a finer one at a time")
     v.add_argument("--coarse", required=True, help="root of the dx = 2 um ensemble")
     v.add_argument("--fine", required=True, help="root of the dx = 1 um ensemble")
-    v.add_argument("--at", type=float, default=0.2, help="time compared, s")
+    v.add_argument("--at", type=float, nargs="+", default=[0.2], help="times compared, s")
     v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.set_defaults(func=cmd_resolution)
