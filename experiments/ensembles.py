@@ -237,7 +237,8 @@ def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
     the share of members separated by ``t`` and their first separation times, fine minus coarse with its 95 % interval:
     "no difference resolved" where the interval holds 0 (its width says how small a
     difference could hide in it), "differs" where it excludes 0 with enough members
-    (``ensemble.MIN_MEMBERS``) on each side, else "undecided"."""
+    (``ensemble.MIN_MEMBERS``) on each side, "no data" without two members a side, else
+    "undecided"."""
     fines = {g["key"]: g for g in fine["groups"]}
     rows = []
     for gc in coarse["groups"]:
@@ -258,6 +259,7 @@ def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
             verdict = (
                 "no difference resolved" if same else ("differs" if d["sign"] else "undecided")
             )
+            verdict = "no data" if d["diff"] is None else verdict
             rows.append(
                 {"re": gc["key"], "measure": name, "verdict": verdict, **d}
                 | {"coarse": ensemble.interval(a), "fine": ensemble.interval(b)}
