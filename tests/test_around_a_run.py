@@ -2,7 +2,6 @@
 
 import io
 import sys
-import tomllib
 import types
 
 import numpy as np
@@ -14,18 +13,14 @@ from sphjax.simulation import build
 QUICK_VESSEL = ["run", "vessel", "--quick", "--t-end", "1e-5", "--quiet"]
 
 
-def test_set_reaches_the_vessel_before_its_dt(tmp_path, capsys):
-    """K_ad is a vessel keyword: the run's scene has it, and the dt its spring limit gives."""
-    out = tmp_path / "run"
-    assert cli.main([*QUICK_VESSEL, "--set", "K_ad=5e9", "--out", str(out)]) == 0
-    stored = tomllib.loads((out / "scene.toml").read_text())
-    assert stored["params"]["K_ad"] == 5e9
+def test_set_reaches_the_vessel_before_its_dt():
+    """K_ad is a vessel keyword: the run's scene has it, and the dt its spring limit gives
+    (the scene ``sphjax run`` builds from its flags; writing it is the plain run's path)."""
+    args = cli.parser().parse_args([*QUICK_VESSEL, "--set", "K_ad=5e9"])
+    scene = cli._vessel_scene(args)
+    assert scene.params.K_ad == 5e9
     made = scenes.vessel(re=cli.QUICK["re"], dx=cli.QUICK["dx"], K_ad=5e9)
-    assert (
-        stored["resolved"]["dt"]
-        == made.dt
-        != scenes.vessel(re=cli.QUICK["re"], dx=cli.QUICK["dx"]).dt
-    )
+    assert scene.dt == made.dt != scenes.vessel(re=cli.QUICK["re"], dx=cli.QUICK["dx"]).dt
 
 
 @pytest.mark.parametrize(
