@@ -14,6 +14,19 @@ from sphjax import fit, gradients, observables
 from sphjax.scene import SceneError
 
 STEPS = 1000
+# 20 um x 10 um vessel, injury 5-15 um, springs 10x softer than the paper's (``small``),
+# platelets on the injury from t = 0 (a random start), the thrombus from a platelet's first
+# link (the runs are under a millisecond, below the default persistence of 3 ms)
+TINY = {
+    "length": 20e-6,
+    "width": 10e-6,
+    "injury_start": 5e-6,
+    "injury_length": 10e-6,
+    "K_ad": 9e8,
+    "K_ag": 4.5e8,
+    "paper_rules": True,
+    "persist": 0.0,
+}
 
 
 def TIMES(sim):
@@ -27,18 +40,7 @@ def small():
     # width w has on its falling edge a negative stiffness of up to ~1.5 K (d - r0 - w/2) / w
     # (``platelets.taper``), which amplifies perturbations of a platelet inside the edge;
     # at the paper's K that growth limits the horizon (``experiments/grad_horizon.py``).
-    scene = sphjax.scenes.vessel(
-        length=20e-6,
-        width=10e-6,
-        injury_start=5e-6,
-        injury_length=10e-6,
-        dx=1e-6,
-        smoothing=2.5e-7,
-        K_ad=9e8,
-        K_ag=4.5e8,
-        paper_rules=True,  # a random start: platelets lie on the injury from t = 0
-        persist=0.0,  # the thrombus from a platelet's first link: the run is 0.5 ms
-    )
+    scene = sphjax.scenes.vessel(dx=1e-6, smoothing=2.5e-7, **TINY)
     sim = sphjax.build(scene)
     p = sim.params()
     # the dry run that sizes the pair lists is the first forward evaluation itself
@@ -194,22 +196,9 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
 
 
 def _ensemble_scene(seed: int = 0):
-    # the twin experiment's vessel (249 particles), the thrombus from a platelet's first link
+    # the twin experiment's vessel (249 particles)
     return sphjax.scenes.vessel(
-        re=0.05,
-        length=20e-6,
-        width=10e-6,
-        injury_start=5e-6,
-        injury_length=10e-6,
-        dx=2e-6,
-        dt=5e-7,
-        platelet_fraction=0.3,
-        paper_rules=True,
-        smoothing=2e-7,
-        K_ad=9e8,
-        K_ag=4.5e8,
-        persist=0.0,
-        seed=seed,
+        re=0.05, dx=2e-6, dt=5e-7, platelet_fraction=0.3, smoothing=2e-7, seed=seed, **TINY
     )
 
 
