@@ -65,20 +65,12 @@ TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
 AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 
 
-class Version(argparse.Action):
-    """``--version``: prints ``sphjax VERSION`` (the installed distribution's) and exits 0."""
-
-    def __init__(self, option_strings, dest, **kw):
-        kw.update(nargs=0, default=argparse.SUPPRESS)
-        super().__init__(option_strings, dest, **kw)
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        try:
-            number = importlib.metadata.version("sphjax")
-        except importlib.metadata.PackageNotFoundError:
-            number = "unknown (not installed: pip install -e .)"
-        print(f"sphjax {number}")
-        parser.exit()
+def _version() -> str:
+    """The installed distribution's version (read from its metadata: no JAX imported)."""
+    try:
+        return importlib.metadata.version("sphjax")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed: pip install -e .)"
 
 
 class Parser(argparse.ArgumentParser):
@@ -525,7 +517,9 @@ def cmd_ensemble(args) -> int:
 def parser() -> argparse.ArgumentParser:
     """The command line: one sub-parser per verb (``_VERB_verb``)."""
     p = Parser(prog="sphjax", description=__doc__, formatter_class=HelpFormatter)
-    p.add_argument("--version", action=Version, help="print sphjax VERSION and exit")
+    p.add_argument(
+        "--version", action="version", version=f"sphjax {_version()}", help="print it and exit"
+    )
     sub = p.add_subparsers(dest="verb", required=True)
     for add in (_run_verb, _validate_verb, _animate_verb, _fit_verb, _sweep_verb, _ensemble_verb):
         add(sub, HelpFormatter)
