@@ -33,8 +33,7 @@ import jax
 import numpy as np
 
 import sphjax
-from sphjax import config, io, scenes
-from sphjax.integrate import compiled
+from sphjax import backend, config, io, scenes
 from sphjax.neighbors import pair_arrays
 
 
@@ -137,7 +136,7 @@ def summary(label, scene, sim, carry, params, n_long, step_wall, step_cpu, rebui
         else int(np.sum(np.asarray(carry.pairs.i_in) < n)),
         "pair_fill_after_long_run": fill,
         "kernel": scene.numerics.kernel,
-        "pair_pass": "native" if compiled(scene) else "xla",
+        "pair_pass": backend.choose(scene).name,
         "h_ratio": scene.numerics.h_ratio,
         "skin_dx": scene.numerics.skin,
         "dt": scene.dt,

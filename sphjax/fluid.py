@@ -35,8 +35,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from sphjax.backend import XLA, PairBackend
 from sphjax.kernels import Kernel
-from sphjax.native import pair_rates
 from sphjax.neighbors import wrap
 
 Array = jnp.ndarray
@@ -121,7 +121,7 @@ class PassConfig(NamedTuple):
     corrected_continuity: bool
     block: int  # the most pairs per block (0 = all at once)
     diffusion: float  # delta h c0 of delta-SPH; 0 = none
-    compiled: bool  # the sums in the compiled loop (sphjax.native)
+    backend: PairBackend  # where the sums run (``sphjax.backend``)
 
 
 def pair_pass(
@@ -135,7 +135,7 @@ def pair_pass(
     corrected_continuity: bool = False,
     block: int = 32768,
     diffusion: float = 0.0,
-    compiled: bool = False,
+    backend: PairBackend = XLA,
 ) -> Callable[[PassInput, Array, Array], Rates]:
     """The fused pass: ``rates(inp, i, j)`` over ordered pairs (i, j) padded with N.
 
@@ -175,9 +175,10 @@ def pair_pass(
     unused for them (the boundary sums are read for boundary particles only); in the vessel
     at dx = 1 um they are three quarters of the pairs, at 55 % of the cost per pair.
 
-    ``compiled`` takes the sums in one compiled loop over both lists instead (``sphjax.native``,
-    float64 on a CPU), from the same fields with the same arithmetic (it forms the quotients
-    itself and skips the padding pairs); its derivatives are this pass's.
+    ``backend`` (``sphjax.backend``) may take the sums in one compiled loop over both lists
+    instead (``sphjax.native``, float64 on a CPU), from the same fields with the same
+    arithmetic (it forms the quotients itself and skips the padding pairs); its derivatives
+    are this pass's.
     """
     cfg = PassConfig(
         kernel,
@@ -190,7 +191,7 @@ def pair_pass(
         corrected_continuity,
         block,
         diffusion,
-        compiled,
+        backend,
     )
     return functools.partial(_rates, cfg)
 
@@ -406,56 +407,77 @@ def _sums(cfg: PassConfig, t: dict[str, Array], i: Array, j: Array, outer: bool,
     return out
 
 
-def _both(cfg: PassConfig, t: dict[str, Array], i, j, i_in, j_in, k: int) -> Array:
-    """(N + 1, k) sums over the outer pairs and the lean inner ones."""
+def _both(cfg: PassConfig, t: dict[str, Array], i, j, i_in, j_in, cols: dict) -> Array:
+    """(N + 1, k) sums (``layout`` ``cols``) over the outer pairs and the lean inner ones."""
+    k = _width(cols)
     out = _sums(cfg, t, i, j, True, k)
     if i_in.shape[0]:
-        lean = _sums(cfg, t, i_in, j_in, False, k - 6 * cfg.boundaries)
-        if cfg.boundaries:  # no boundary sums among inner pairs
-            lean = jnp.concatenate([lean[:, :3], jnp.zeros_like(out[:, 3:9]), lean[:, 3:]], -1)
+        at, width = cols.get("bsum", (k, 0))  # no boundary sums among inner pairs
+        lean = _sums(cfg, t, i_in, j_in, False, k - width)
+        if width:
+            gap = jnp.zeros((lean.shape[0], width), lean.dtype)
+            lean = jnp.concatenate([lean[:, :at], gap, lean[:, at:]], -1)
         out = out + lean
     return out
 
 
-def _moment_at(cfg: PassConfig) -> int:
-    """Where the moment's columns start: after acc (2), drho and, if any, bsum (6)."""
-    return 9 if cfg.boundaries else 3
+# a row of the pass's sums, in this order (a sum the scene does not use takes no columns):
+# the layout of the XLA pass and of the compiled loop alike (``layout``)
+COLUMNS = (("acc", 2), ("drho", 1), ("bsum", 6), ("moment", 3), ("grad_rho", 2))
 
 
-def _widths(cfg: PassConfig, corr: bool) -> tuple[int, int]:
-    """Where the density gradient's columns start, and the number of columns."""
-    grad_at = _moment_at(cfg) + 3 * corr
-    return grad_at, grad_at + 2 * bool(cfg.diffusion)
+def layout(cfg: PassConfig, corr: bool) -> dict[str, tuple[int, int]]:
+    """(first column, width) of each sum the pass computes, in the order of ``COLUMNS``."""
+    used = {"bsum": cfg.boundaries, "moment": corr, "grad_rho": bool(cfg.diffusion)}
+    out, at = {}, 0
+    for name, width in COLUMNS:
+        if used.get(name, True):
+            out[name] = (at, width)
+            at += width
+    return out
 
 
-def _columns(cfg: PassConfig, out: Array, n: int, corr: bool) -> tuple:
-    """acc (2), drho and the used ones of bsum (6), moment (3), grad_rho (2), in this order
-    (empty if unused)."""
-    grad_at, _ = _widths(cfg, corr)
-    moment_at = _moment_at(cfg)
-    empty = jnp.zeros((0,), out.dtype)
-    return (
-        out[:n, 0:2],
-        out[:n, 2],
-        out[:n, 3:9] if cfg.boundaries else empty,
-        out[:n, moment_at : moment_at + 3] if corr else empty,
-        out[:n, grad_at : grad_at + 2] if cfg.diffusion else empty,
-    )
+def _width(cols: dict[str, tuple[int, int]]) -> int:
+    """The number of columns of a ``layout``."""
+    return max(at + width for at, width in cols.values())
+
+
+def _columns(cols: dict[str, tuple[int, int]], out: Array, n: int) -> tuple:
+    """The sums of ``COLUMNS`` from the first n rows ``out`` (empty where unused)."""
+
+    def column(name):
+        if name not in cols:
+            return jnp.zeros((0,), out.dtype)
+        at, width = cols[name]
+        return out[:n, at : at + width]
+
+    return column("acc"), out[:n, cols["drho"][0]], *map(column, ("bsum", "moment", "grad_rho"))
 
 
 def _xla_rates(cfg: PassConfig, f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
-    """The columns of ``_columns`` from the fields ``f``, in XLA."""
-    corr = f["L"] is not None
-    out = _both(cfg, _table(cfg, f), i, j, i_in, j_in, _widths(cfg, corr)[1])
-    return _columns(cfg, out, f["x"].shape[0], corr)
+    """The sums of ``_columns`` from the fields ``f``, in XLA."""
+    cols = layout(cfg, f["L"] is not None)
+    out = _both(cfg, _table(cfg, f), i, j, i_in, j_in, cols)
+    return _columns(cols, out, f["x"].shape[0])
 
 
-def _native_rates(cfg: PassConfig, f: dict, i: Array, j: Array, i_in: Array, j_in: Array):
-    """The columns of ``_columns`` from the compiled loop, its derivatives ``_xla_rates``'."""
-    grad_at, k = _widths(cfg, f["L"] is not None)
-    args = (cfg.kernel.name, cfg.h, cfg.nu, cfg.period, cfg.periodic, cfg.boundaries)
-    args += (cfg.beta_max, cfg.corrected_continuity, cfg.diffusion, k, _moment_at(cfg), grad_at)
-    return pair_rates(*args, functools.partial(_xla_rates, cfg))(f, i, j, i_in, j_in)
+def _on_backend(cfg: PassConfig, corr: bool) -> Callable:
+    """``sums(f, i, j, i_in, j_in)``, the sums of ``_columns``, on the pass's backend,
+    which is handed the column layout and ``_xla_rates`` (the reference, and the
+    derivatives)."""
+    settings = dict(
+        kernel_name=cfg.kernel.name,
+        h=cfg.h,
+        nu=cfg.nu,
+        period=cfg.period,
+        periodic=cfg.periodic,
+        boundaries=cfg.boundaries,
+        beta_max=cfg.beta_max,
+        corrected_continuity=cfg.corrected_continuity,
+        diffusion=cfg.diffusion,
+        columns=layout(cfg, corr),
+    )
+    return cfg.backend.rates(settings, functools.partial(_xla_rates, cfg))
 
 
 def _rates(cfg: PassConfig, inp: PassInput, i: Array, j: Array, i_in=None, j_in=None) -> Rates:
@@ -464,8 +486,8 @@ def _rates(cfg: PassConfig, inp: PassInput, i: Array, j: Array, i_in=None, j_in=
     n = inp.x.shape[0]
     if i_in is None:
         i_in = j_in = jnp.zeros((0,), i.dtype)
-    sums = _native_rates if cfg.compiled else _xla_rates
-    acc, drho, bsum, moment, grad_rho = sums(cfg, _fields(cfg, inp), i, j, i_in, j_in)
+    sums = _on_backend(cfg, inp.corr is not None)
+    acc, drho, bsum, moment, grad_rho = sums(_fields(cfg, inp), i, j, i_in, j_in)
 
     def full(a, width):
         return a if a.shape[0] else jnp.zeros((n, width), acc.dtype)

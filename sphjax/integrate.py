@@ -26,9 +26,20 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sphjax import draws, drive, events, fluid, inflow, kernels, native, neighbors, platelets, walls
+from sphjax import (
+    backend,
+    draws,
+    drive,
+    events,
+    fluid,
+    inflow,
+    kernels,
+    neighbors,
+    platelets,
+    walls,
+)
 from sphjax.lattice import Layout
-from sphjax.scene import Scene, SceneError
+from sphjax.scene import Scene
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL, Params, State
 
 Array = jnp.ndarray
@@ -53,22 +64,6 @@ class Parts(NamedTuple):
     platelet_fns: platelets.PlateletFns | None
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
     roles: Callable[[State], Array | None]  # the roles the fluid list is split by, or None
-
-
-def compiled(scene: Scene) -> bool:
-    """Whether the pair pass, the springs and the pair lists run in the compiled kernels
-    (``sphjax.native``): float64 in 2D on a CPU, where they compile; ``pair_backend =
-    "native"`` insists, ``"xla"`` declines."""
-    num = scene.numerics
-    if num.pair_backend == "xla":
-        return False
-    fits = num.dtype == "float64" and scene.dim == 2
-    if num.pair_backend == "native" and not (fits and native.available()):
-        raise SceneError(
-            "pair_backend='native' needs float64 in 2D on a CPU with a C++ compiler "
-            "(see the warning above, if any); use pair_backend='auto' or 'xla'"
-        )
-    return fits and native.available()
 
 
 class Context(NamedTuple):
@@ -116,7 +111,7 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
     dtype = jnp.dtype(num.dtype)
     extent = jnp.asarray(lay.extent, dtype)
     boundaries = g.wall_layers > 0 or g.inflow
-    on_native = compiled(scene)  # the pass, the springs and the lists in sphjax.native
+    pair_backend = backend.choose(scene)  # where the lists, the pass and the springs run
     pair_fns = neighbors.pair_list(
         lay.extent,
         g.periodic,
@@ -124,7 +119,7 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
         num.skin * dx,
         exclude=lay.kind == WALL,
         pair_slack=1.05,
-        compiled=on_native,
+        backend=pair_backend,
     )
     rates = fluid.pair_pass(
         kernels.get(num.kernel, scene.dim),
@@ -136,10 +131,10 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
         corrected_continuity=num.corrected_continuity,
         block=num.pair_block,
         diffusion=num.density_diffusion * h * scene.c0,
-        compiled=on_native,
+        backend=pair_backend,
     )
     pl = scene.platelets
-    platelet_fns = platelets.platelet_fns(scene, lay, on_native) if pl is not None else None
+    platelet_fns = platelets.platelet_fns(scene, lay, pair_backend) if pl is not None else None
     open_supply = pl is not None and pl.supply == "open"
     periodic = jnp.asarray(g.periodic)
     return Context(

@@ -50,6 +50,8 @@ FIND_PAIRS = "sphjax_find_pairs"
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
 # the per-particle fields in the kernel's argument order; absent ones are passed empty
 FIELDS = ("x", "v", "rho", "p", "m", "source", "L", "lap", "d", "wall", "fluid", "grad_rho")
+# the columns csrc/pair_pass.cc keeps at fixed places: acc, drho and, if any, bsum
+HEAD = (("acc", (0, 2)), ("drho", (2, 1)), ("bsum", (3, 6)))
 # bit flags, as in csrc/pair_pass.cc
 BOUNDARIES, CORR, WALLS, DIFFUSION, CORRECTED_CONTINUITY, WENDLAND, PERIODIC_X, PERIODIC_Y = (
     1 << b for b in range(8)
@@ -122,22 +124,24 @@ def pair_rates(
     beta_max: float,
     corrected_continuity: bool,
     diffusion: float,
-    k: int,
-    moment_at: int,
-    grad_at: int,
+    columns: dict[str, tuple[int, int]],
     xla_rates,
 ):
     """``rates(f, i, j, i_in, j_in) -> (acc, drho, bsum, moment, grad_rho)``: the pass's
     sums over the outer pairs (i, j) and the inner pairs (i_in, j_in) from the per-particle
     fields ``f`` (``FIELDS``, absent ones None) of ``fluid.pair_pass``; the sums a scene
-    does not use come back empty. ``xla_rates`` (same signature and results) gives the
-    derivatives."""
+    does not use come back empty. ``columns`` is the pass's row layout (``fluid.layout``:
+    name -> (first column, width)); the loop keeps its sums in such rows. ``xla_rates``
+    (same signature and results) gives the derivatives."""
+    if any(columns.get(name, at) != at for name, at in HEAD):
+        raise ValueError(f"the compiled pass needs the columns {HEAD} first, got {columns}")
     norm = NORMS[kernel_name][2]
+    k = max(at + width for at, width in columns.values())  # the row's width
     period = np.asarray(period, np.float64)
     attrs = dict(
         k=np.int64(k),
-        moment_at=np.int64(moment_at),
-        grad_at=np.int64(grad_at),
+        moment_at=np.int64(columns.get("moment", (0, 0))[0]),
+        grad_at=np.int64(columns.get("grad_rho", (0, 0))[0]),
         h=np.float64(h),
         nu=np.float64(nu),
         beta_max=np.float64(beta_max),
@@ -164,8 +168,8 @@ def pair_rates(
         empty = jnp.zeros((0,), jnp.float64)
         fields = [empty if f[name] is None else f[name] for name in FIELDS]
         index = [a.astype(jnp.int32) for a in (i, j, i_in, j_in)]
-        used = ((6, boundaries), (3, corr), (2, diffusion))
-        shapes = [(n, 2), (n,)] + [(n, w) if on else (0,) for w, on in used]
+        widths = [columns.get(name, (0, 0))[1] for name in ("bsum", "moment", "grad_rho")]
+        shapes = [(n, 2), (n,)] + [(n, w) if w else (0,) for w in widths]
         out = [jax.ShapeDtypeStruct(s, jnp.float64) for s in shapes]
         return tuple(
             jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")(

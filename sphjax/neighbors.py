@@ -3,8 +3,8 @@
 jax-md's Dense list (cell list, distance-pruned, with a skin) is the source of truth; at
 each rebuild it is compacted into flat ordered pair arrays ``(i, j)`` of a fixed capacity,
 padded with ``N`` (an index past the last particle: gathers fill, scatters drop). On a CPU
-the same arrays come straight from a compiled cell list instead (``sphjax.native``,
-``compiled``), some ten times faster than jax-md's rebuild and list compaction. Pairs the
+the same arrays come straight from a compiled cell list instead (``sphjax.backend``,
+``sphjax.native``), some ten times faster than jax-md's rebuild and list compaction. Pairs the
 scene never needs (wall-wall) are masked before they cost anything. Overflow of the jax-md
 list, of its cell list, or of the compacted capacity is sticky: the runner re-allocates and
 re-runs the chunk, so no pair is ever dropped silently.
@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import native
+from sphjax.backend import XLA, PairBackend
 
 if TYPE_CHECKING:
     from jax_md import partition
@@ -108,6 +108,114 @@ def _cell_list(box, cutoff, skin, capacity_multiplier, exclude, all_pairs: bool 
     )
 
 
+class _Finder(NamedTuple):
+    """How a backend finds the lists: ``allocate(x, extra_capacity, role, extra)`` with
+    ``extra_capacity`` more slots per particle in jax-md's rows and ``extra`` more slots in
+    each compacted list; ``rebuild(x, pairs, role)`` at the capacities of ``pairs``."""
+
+    allocate: Callable[..., Pairs]
+    rebuild: Callable[..., Pairs]
+
+
+def _listed(idx: Array, role: Array | None):
+    """Masks of jax-md's (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""
+    n = idx.shape[0]
+    rows = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], idx.shape)
+    keep = (idx < n) & (idx > rows)
+    if role is None:
+        return rows, (keep,)
+    ra, rb = role[:, None], jnp.concatenate([role, jnp.full(1, SKIP, role.dtype)])[idx]
+    keep = keep & (ra != SKIP) & (rb != SKIP)
+    both = (ra == INNER) & (rb == INNER)
+    return rows, (keep & ~both, keep & both)
+
+
+def _compact(rows: Array, idx: Array, keep: Array, capacity: int):
+    """The slots ``keep`` as a flat list ``(i, j)`` of ``capacity``, and how many there are."""
+    n = idx.shape[0]
+    count = jnp.sum(keep)
+    slot = jnp.where(keep, jnp.cumsum(keep.ravel()).reshape(idx.shape) - 1, capacity)
+    i = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(rows.ravel(), mode="drop")
+    j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
+    return i, j, count
+
+
+def _lists(rows: Array, idx: Array, masks, capacities) -> tuple[list, Array]:
+    """The compacted lists of ``_listed``'s masks and whether any overflowed its capacity."""
+    out = [_compact(rows, idx, k, c) for k, c in zip(masks, capacities, strict=True)]
+    over = jnp.any(jnp.stack([count > c for (_, _, count), c in zip(out, capacities, strict=True)]))
+    return [(i, j) for i, j, _ in out], over
+
+
+def _pack(lists_, nbrs, over, rebuilds, role, reference) -> Pairs:
+    """``Pairs`` from the (outer[, inner]) lists."""
+    (i, j), *rest = lists_
+    i_in, j_in = rest[0] if rest else (None, None)
+    return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role, reference)
+
+
+def _capacities(pairs: Pairs) -> list[int]:
+    """The capacity of each list of ``pairs``."""
+    return [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
+
+
+def _jaxmd_finder(neighbor_fn, pair_slack: float) -> _Finder:
+    """The lists compacted from jax-md's dense rows at each rebuild."""
+
+    def allocate(x, extra_capacity, role, extra) -> Pairs:
+        nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
+        rows, masks = _listed(nbrs.idx, role)
+        capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
+        lists_, _ = _lists(rows, nbrs.idx, masks, capacities)
+        over = jnp.asarray(nbrs.did_buffer_overflow)
+        return _pack(lists_, nbrs, over, jnp.int32(0), role, nbrs.reference_position)
+
+    def rebuild(x, pairs: Pairs, role) -> Pairs:
+        nbrs = neighbor_fn.update(x, pairs.nbrs)
+        rows, masks = _listed(nbrs.idx, role)
+        lists_, over = _lists(rows, nbrs.idx, masks, _capacities(pairs))
+        over = pairs.overflow | nbrs.did_buffer_overflow | over
+        return _pack(lists_, nbrs, over, pairs.rebuilds + 1, role, nbrs.reference_position)
+
+    return _Finder(allocate, rebuild)
+
+
+def _compiled_finder(find, exclude, pair_slack: float) -> _Finder:
+    """The lists straight from a compiled finder (``PairBackend.find_pairs``)."""
+    excluded = None if exclude is None else jnp.asarray(exclude, jnp.int32)
+
+    def found(x, role, capacities):
+        """The finder's lists (as ``_lists``) and whether any overflowed."""
+        split = len(capacities) > 1
+        out = find(x, role if split else None, excluded, capacities[0], capacities[-1] * split)
+        i, j, i_in, j_in, count = out
+        lists_ = [(i, j)] + ([(i_in, j_in)] if split else [])
+        return lists_, jnp.any(count[: len(capacities)] > jnp.asarray(capacities))
+
+    def allocate(x, extra_capacity, role, extra) -> Pairs:
+        *_, count = find(x, role, excluded, 0, 0)  # counts only
+        counts = [int(count[0])] + ([] if role is None else [int(count[1])])
+        lists_, over = found(x, role, [int(c * pair_slack) + extra for c in counts])
+        return _pack(lists_, None, over, jnp.int32(0), role, x)
+
+    def rebuild(x, pairs: Pairs, role) -> Pairs:
+        lists_, over = found(x, role, _capacities(pairs))
+        return _pack(lists_, None, pairs.overflow | over, pairs.rebuilds + 1, role, x)
+
+    return _Finder(allocate, rebuild)
+
+
+def _check_box(extent, periodic, radius: float) -> None:
+    """Refuse a periodic box shorter than two list radii (a pair would meet two images)."""
+    box_extent = np.asarray(extent, dtype=float)
+    if np.any(np.asarray(periodic) & (box_extent < 2.0 * radius)):
+        raise ValueError(
+            f"a periodic box of {box_extent} m is shorter than two pair-list radii "
+            f"(cutoff + skin = {radius:.3g} m): a pair would meet more than one image; use "
+            "more particles across it or a smaller h_ratio"
+        )
+
+
 def pair_list(
     extent,
     periodic: tuple[bool, ...],
@@ -116,7 +224,7 @@ def pair_list(
     exclude: np.ndarray | None = None,
     capacity_multiplier: float = 1.25,
     pair_slack: float = 1.25,
-    compiled: bool = False,
+    backend: PairBackend = XLA,
 ) -> PairListFns:
     """Functions to allocate and update ordered pair lists (jax-md style).
 
@@ -129,10 +237,11 @@ def pair_list(
     of the initial one (``integrate`` uses 1.05); a list that does overflow is re-allocated
     and its chunk re-run.
 
-    ``compiled``: the lists are found by the C++ cell list of ``sphjax.native`` instead of
-    jax-md's (the same pairs; ``nbrs`` is then None and ``capacity_multiplier`` unused): on
-    a CPU jax-md's rebuild of the vessel's list at dx = 1 um took ~30 ms, some fifteen
-    steps, for its 9 x 37 candidates per particle.
+    ``backend`` (``sphjax.backend``): where it has a finder of its own (the C++ cell list of
+    ``sphjax.native``), the lists come from it instead of jax-md (the same pairs; ``nbrs``
+    is then None and ``capacity_multiplier`` unused): on a CPU jax-md's rebuild of the
+    vessel's list at dx = 1 um took ~30 ms, some fifteen steps, for its 9 x 37 candidates
+    per particle.
 
     A periodic box shorter than three list radii, where jax-md's cell list misses pairs, is
     searched without cells (every pair tested, N^2: the small validation strips), so that a
@@ -140,63 +249,15 @@ def pair_list(
     list radii long (one periodic image per pair).
     """
     radius = cutoff + skin
-    box_extent = np.asarray(extent, dtype=float)
-    if np.any(np.asarray(periodic) & (box_extent < 2.0 * radius)):
-        raise ValueError(
-            f"a periodic box of {box_extent} m is shorter than two pair-list radii "
-            f"(cutoff + skin = {radius:.3g} m): a pair would meet more than one image; use "
-            "more particles across it or a smaller h_ratio"
-        )
-    short = bool(np.any(np.asarray(periodic) & (box_extent < 3.0 * radius)))
-    box = padded_box(extent, periodic, cutoff + skin)
+    _check_box(extent, periodic, radius)
+    box = padded_box(extent, periodic, radius)
     period = jnp.asarray(np.where(periodic, extent, box))
-    neighbor_fn = (
-        None if compiled else _cell_list(box, cutoff, skin, capacity_multiplier, exclude, short)
-    )
-
-    def listed(idx: Array, role: Array | None):
-        """Masks of the (rows, idx) slots to list: all pairs, or (outer, inner) of a split."""
-        n = idx.shape[0]
-        rows = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[:, None], idx.shape)
-        keep = (idx < n) & (idx > rows)
-        if role is None:
-            return rows, (keep,)
-        ra, rb = role[:, None], jnp.concatenate([role, jnp.full(1, SKIP, role.dtype)])[idx]
-        keep = keep & (ra != SKIP) & (rb != SKIP)
-        both = (ra == INNER) & (rb == INNER)
-        return rows, (keep & ~both, keep & both)
-
-    def compact(rows: Array, idx: Array, keep: Array, capacity: int):
-        n = idx.shape[0]
-        count = jnp.sum(keep)
-        slot = jnp.where(keep, jnp.cumsum(keep.ravel()).reshape(idx.shape) - 1, capacity)
-        i = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(rows.ravel(), mode="drop")
-        j = jnp.full(capacity, n, jnp.int32).at[slot.ravel()].set(idx.ravel(), mode="drop")
-        return i, j, count
-
-    def lists(rows: Array, idx: Array, masks, capacities) -> tuple[list, Array]:
-        """The compacted lists of ``listed``'s masks and whether any overflowed its capacity."""
-        out = [compact(rows, idx, k, c) for k, c in zip(masks, capacities, strict=True)]
-        over = jnp.any(
-            jnp.stack([count > c for (_, _, count), c in zip(out, capacities, strict=True)])
-        )
-        return [(i, j) for i, j, _ in out], over
-
-    def pack(lists_, nbrs, over, rebuilds, role, reference) -> Pairs:
-        (i, j), *rest = lists_
-        i_in, j_in = rest[0] if rest else (None, None)
-        return Pairs(i, j, nbrs, over, rebuilds, i_in, j_in, role, reference)
-
-    excluded = None if exclude is None else jnp.asarray(exclude, jnp.int32)
-    find = native.find_pairs(cutoff + skin, periodic, extent) if compiled else None
-
-    def found(x, role, capacities):
-        """The compiled finder's lists (as ``lists``) and whether any overflowed."""
-        split = len(capacities) > 1
-        out = find(x, role if split else None, excluded, capacities[0], capacities[-1] * split)
-        i, j, i_in, j_in, count = out
-        lists_ = [(i, j)] + ([(i_in, j_in)] if split else [])
-        return lists_, jnp.any(count[: len(capacities)] > jnp.asarray(capacities))
+    if backend.find_pairs is not None:
+        finder = _compiled_finder(backend.find_pairs(radius, periodic, extent), exclude, pair_slack)
+    else:
+        short = bool(np.any(np.asarray(periodic) & (np.asarray(extent, float) < 3.0 * radius)))
+        cells = _cell_list(box, cutoff, skin, capacity_multiplier, exclude, short)
+        finder = _jaxmd_finder(cells, pair_slack)
 
     def allocate(
         x: Array, extra_capacity: int = 0, role: Array | None = None, extra_pairs=None
@@ -204,18 +265,7 @@ def pair_list(
         """Lists with ``extra_capacity`` more slots per particle in jax-md's rows and, in
         each compacted list, ``extra_pairs`` more pair slots (default: as many per particle)."""
         extra = 16 + (extra_capacity * x.shape[0] if extra_pairs is None else extra_pairs)
-        if compiled:
-            *_, count = find(x, role, excluded, 0, 0)  # counts only
-            counts = [int(count[0])] + ([] if role is None else [int(count[1])])
-            capacities = [int(c * pair_slack) + extra for c in counts]
-            lists_, over = found(x, role, capacities)
-            return pack(lists_, None, over, jnp.int32(0), role, x)
-        nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        rows, masks = listed(nbrs.idx, role)
-        capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
-        lists_, _ = lists(rows, nbrs.idx, masks, capacities)
-        over = jnp.asarray(nbrs.did_buffer_overflow)
-        return pack(lists_, nbrs, over, jnp.int32(0), role, nbrs.reference_position)
+        return finder.allocate(x, extra_capacity, role, extra)
 
     def needs_rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Array:
         dr = wrap(x - pairs.reference, period, periodic)
@@ -226,16 +276,8 @@ def pair_list(
         return moved | jnp.any(left)
 
     def rebuild(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
-        capacities = [pairs.i.shape[0]] + ([] if pairs.i_in is None else [pairs.i_in.shape[0]])
         role = None if pairs.i_in is None else (pairs.role if role is None else role)
-        if compiled:
-            lists_, over = found(x, role, capacities)
-            return pack(lists_, None, pairs.overflow | over, pairs.rebuilds + 1, role, x)
-        nbrs = neighbor_fn.update(x, pairs.nbrs)
-        rows, masks = listed(nbrs.idx, role)
-        lists_, over = lists(rows, nbrs.idx, masks, capacities)
-        over = pairs.overflow | nbrs.did_buffer_overflow | over
-        return pack(lists_, nbrs, over, pairs.rebuilds + 1, role, nbrs.reference_position)
+        return finder.rebuild(x, pairs, role)
 
     def update(x: Array, pairs: Pairs, role: Array | None = None) -> Pairs:
         return jax.lax.cond(

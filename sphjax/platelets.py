@@ -67,6 +67,7 @@ physical), which costs well under a millisecond at a rebuild.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -74,7 +75,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import native, neighbors
+from sphjax import neighbors
+from sphjax.backend import XLA, PairBackend
 from sphjax.kernels import safe_sqrt
 from sphjax.lattice import Layout, to_segment
 from sphjax.scene import list_cutoff
@@ -147,169 +149,243 @@ def delay(state: State, triggered: Array, params: Params) -> tuple[Array, Array]
     return jnp.where(ready, triggered, state.activation), contact
 
 
-def platelet_fns(scene, lay: Layout, compiled: bool = False) -> PlateletFns:
-    """Pair list over the platelets (and the injured wall for ``"particles"`` adhesion) and
-    their spring forces (``compiled``: in the C++ loop of ``sphjax.native``, with the XLA
-    form's gradient)."""
+class Subset(NamedTuple):
+    """What the springs and the list read of a scene and its layout, fixed for a run: the
+    subset is the members (platelets, up to the list's room) and then the injured wall
+    particles of ``"particles"`` adhesion."""
+
+    n: int  # particles in the layout
+    injured: np.ndarray  # (n_wall,) int32 the injured wall particles of the subset
+    surface: bool  # ``"surface"`` adhesion
+    span: tuple | None  # the injured segment (``Layout.injury``), or None
+    y_lo: float  # the lower wall's surface
+    periodic: tuple[bool, ...]
+    period: Array  # (2,) the period along periodic axes, 1e30 along the others
+    radius: float  # the list radius, cutoff + skin
+    half_skin: float
+
+
+def _subset(scene, lay: Layout) -> Subset:
+    """The ``Subset`` of a scene on its layout."""
     surface = scene.platelets.adhesion == "surface"
     injured = np.zeros(0, np.int32) if surface else np.flatnonzero(lay.injured).astype(np.int32)
-    n, n_wall = len(lay.x), len(injured)
-    cutoff = list_cutoff(scene.sizing)
-    radius = cutoff + scene.numerics.skin * scene.numerics.dx
     periodic = scene.geometry.periodic
-    period = jnp.asarray(np.where(periodic, lay.extent, 1e30))
-    span, y_lo = lay.injury, lay.y_lo
+    skin = scene.numerics.skin * scene.numerics.dx
+    return Subset(
+        n=len(lay.x),
+        injured=injured,
+        surface=surface,
+        span=lay.injury,
+        y_lo=lay.y_lo,
+        periodic=periodic,
+        period=jnp.asarray(np.where(periodic, lay.extent, 1e30)),
+        radius=list_cutoff(scene.sizing) + skin,
+        half_skin=0.5 * skin,
+    )
 
-    def xla_springs(x, act, prm, kind, glob, is_wall_sub, i, j):
-        """(acceleration, activation) from the springs over the subset pairs (i, j)."""
-        K_ad, K_ag, d_ad, d_ag, r0, w = prm
-        a_idx, b_idx = glob[i], glob[j]  # padding maps to n
-        dr = x.at[b_idx].get(mode="fill", fill_value=1e6) - x.at[a_idx].get(
-            mode="fill", fill_value=-1e6
-        )
-        dr = neighbors.wrap(dr, period, periodic)
-        r = safe_sqrt(jnp.sum(dr**2, -1))
-        unit = dr / jnp.where(r > 0, r, 1.0)[:, None]  # from a towards b
-        wall_a, wall_b = is_wall_sub[i] > 0, is_wall_sub[j] > 0
-        live = lambda idx: kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
-        act_a = act.at[a_idx].get(mode="fill", fill_value=0.0)
-        act_b = act.at[b_idx].get(mode="fill", fill_value=0.0)
-        s_ad = taper(r, d_ad, w)
-        s_ag = taper(r, d_ag, w)
-        adhesive = wall_a ^ wall_b  # exactly one end is the injured wall
-        platelet_pair = ~wall_a & ~wall_b & live(a_idx) & live(b_idx)
-        either = 1.0 - (1.0 - act_a) * (1.0 - act_b)
-        gate = (adhesive & live(jnp.where(wall_a, b_idx, a_idx))) | platelet_pair
-        k = jnp.where(adhesive, K_ad * s_ad, K_ag * s_ag * either)
-        k = jnp.where(gate, k, 0.0)
-        acc_pair = (k * (r - r0))[:, None] * unit  # on a, towards b
-        acc = jnp.zeros_like(x)
-        acc = acc.at[jnp.where(wall_a, n, a_idx)].add(acc_pair, mode="drop")
-        acc = acc.at[jnp.where(wall_b, n, b_idx)].add(-acc_pair, mode="drop")
-        # activation: from the wall (adhesion) or from an activated partner (aggregation)
-        src_a = jnp.where(gate, jnp.where(adhesive, s_ad, act_b * s_ag), 0.0)
-        src_b = jnp.where(gate, jnp.where(adhesive, s_ad, act_a * s_ag), 0.0)
-        new = act.at[jnp.where(wall_a, n, a_idx)].max(src_a, mode="drop")
-        new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
-        return acc, new
 
-    run = native.springs(periodic, lay.extent, xla_springs) if compiled else xla_springs
+def _xla_springs(sub: Subset, x, act, prm, kind, glob, is_wall_sub, i, j):
+    """(acceleration, activation) from the springs over the subset pairs (i, j)."""
+    n = sub.n
+    K_ad, K_ag, d_ad, d_ag, r0, w = prm
+    a_idx, b_idx = glob[i], glob[j]  # padding maps to n
+    dr = x.at[b_idx].get(mode="fill", fill_value=1e6) - x.at[a_idx].get(
+        mode="fill", fill_value=-1e6
+    )
+    dr = neighbors.wrap(dr, sub.period, sub.periodic)
+    r = safe_sqrt(jnp.sum(dr**2, -1))
+    unit = dr / jnp.where(r > 0, r, 1.0)[:, None]  # from a towards b
+    wall_a, wall_b = is_wall_sub[i] > 0, is_wall_sub[j] > 0
+    live = lambda idx: kind.at[idx].get(mode="fill", fill_value=-1) == FLUID  # noqa: E731
+    act_a = act.at[a_idx].get(mode="fill", fill_value=0.0)
+    act_b = act.at[b_idx].get(mode="fill", fill_value=0.0)
+    s_ad = taper(r, d_ad, w)
+    s_ag = taper(r, d_ag, w)
+    adhesive = wall_a ^ wall_b  # exactly one end is the injured wall
+    platelet_pair = ~wall_a & ~wall_b & live(a_idx) & live(b_idx)
+    either = 1.0 - (1.0 - act_a) * (1.0 - act_b)
+    gate = (adhesive & live(jnp.where(wall_a, b_idx, a_idx))) | platelet_pair
+    k = jnp.where(adhesive, K_ad * s_ad, K_ag * s_ag * either)
+    k = jnp.where(gate, k, 0.0)
+    acc_pair = (k * (r - r0))[:, None] * unit  # on a, towards b
+    acc = jnp.zeros_like(x)
+    acc = acc.at[jnp.where(wall_a, n, a_idx)].add(acc_pair, mode="drop")
+    acc = acc.at[jnp.where(wall_b, n, b_idx)].add(-acc_pair, mode="drop")
+    # activation: from the wall (adhesion) or from an activated partner (aggregation)
+    src_a = jnp.where(gate, jnp.where(adhesive, s_ad, act_b * s_ag), 0.0)
+    src_b = jnp.where(gate, jnp.where(adhesive, s_ad, act_a * s_ag), 0.0)
+    new = act.at[jnp.where(wall_a, n, a_idx)].max(src_a, mode="drop")
+    new = new.at[jnp.where(wall_b, n, b_idx)].max(src_b, mode="drop")
+    return acc, new
 
-    def surface_gap(x):
-        """(N, 2) vector from each particle to the nearest point of the injured segment."""
-        return to_segment(x, span, y_lo)
 
-    def surface_springs(state: State, params: Params):
-        """Adhesion to the injured surface: (acceleration, activation source) per particle."""
-        gap = surface_gap(state.x)
-        r = safe_sqrt(jnp.sum(gap**2, -1))
-        live = state.platelet & (state.kind == FLUID)
-        s = jnp.where(live, taper(r, params.d_ad, params.smoothing), 0.0)
-        pull = params.K_ad * s * (r - params.r0) / jnp.where(r > 0, r, 1.0)
-        return pull[:, None] * gap, s
+def _surface_gap(sub: Subset, x: Array) -> Array:
+    """(N, 2) vector from each particle to the nearest point of the injured segment."""
+    return to_segment(x, sub.span, sub.y_lo)
 
-    def is_wall_of(members: Array) -> Array:
-        """(S + 1,) whether each subset slot (and the padding) is an injured wall particle."""
-        p, idx = members.shape[0], jnp.arange(members.shape[0] + n_wall + 1)
-        return (idx >= p) & (idx < p + n_wall)
 
-    def glob_of(pairs: PlateletPairs) -> Array:
-        return jnp.concatenate([pairs.members, jnp.asarray(injured), jnp.full(1, n, jnp.int32)])
+def _surface_springs(sub: Subset, state: State, params: Params):
+    """Adhesion to the injured surface: (acceleration, activation source) per particle."""
+    gap = _surface_gap(sub, state.x)
+    r = safe_sqrt(jnp.sum(gap**2, -1))
+    live = state.platelet & (state.kind == FLUID)
+    s = jnp.where(live, taper(r, params.d_ad, params.smoothing), 0.0)
+    pull = params.K_ad * s * (r - params.r0) / jnp.where(r > 0, r, 1.0)
+    return pull[:, None] * gap, s
 
-    def forces(state: State, pairs: PlateletPairs, params: Params):
-        prm = jnp.stack([jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS])
-        wall = is_wall_of(pairs.members).astype(jnp.int32)
-        args = (state.x, state.activation, prm, state.kind, glob_of(pairs), wall, pairs.i, pairs.j)
-        acc, act = run(*args)
-        if surface and span is not None:
-            a_ad, s_ad = surface_springs(state, params)
-            held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed
-            acc, act = acc + held[:, None] * a_ad, jnp.maximum(act, s_ad)
-        return acc, act
 
-    def link(state: State, pairs: PlateletPairs, params: Params) -> State:
-        """One relaxation of ``State.hops`` (module docstring), and ``linked_since``."""
-        x = jax.lax.stop_gradient(state.x)
-        bonded = state.platelet & (state.kind == FLUID) & (state.activation >= ACTIVE)
-        glob = glob_of(pairs)
-        a, b = glob[pairs.i], glob[pairs.j]
-        xa = x.at[a].get(mode="fill", fill_value=0.0)
-        xb = x.at[b].get(mode="fill", fill_value=0.0)
-        r2 = jnp.sum(neighbors.wrap(xb - xa, period, periodic) ** 2, -1)
-        ok = lambda idx: bonded.at[idx].get(mode="fill", fill_value=False)  # noqa: E731
-        wall = is_wall_of(pairs.members)
-        wall_a, wall_b = wall[pairs.i], wall[pairs.j]
-        if surface and span is not None:
-            adhered = bonded & (jnp.sum(surface_gap(x) ** 2, -1) <= params.d_ad**2)
-        elif surface:
-            adhered = jnp.zeros(n, bool)
-        else:
-            touch = (wall_a ^ wall_b) & (r2 <= params.d_ad**2)
-            ends = jnp.where(touch, jnp.where(wall_a, b, a), n)
-            adhered = bonded & jnp.zeros(n, bool).at[ends].set(True, mode="drop")
-        bond = ~wall_a & ~wall_b & ok(a) & ok(b) & (r2 <= params.d_ag**2)
-        hops = state.hops
-        cap = jnp.asarray(LINK_CAP, hops.dtype)
-        via_b = jnp.where(bond, hops.at[b].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
-        via_a = jnp.where(bond, hops.at[a].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
-        best = jnp.full(n, LINK_CAP, hops.dtype).at[a].min(via_b, mode="drop")
-        best = best.at[b].min(via_a, mode="drop")
-        new = jnp.where(adhered, 0, jnp.where(bonded, jnp.minimum(best, cap), cap))
-        linked, was = new < LINK_CAP, hops < LINK_CAP
-        since = jnp.where(linked, jnp.where(was, state.linked_since, state.t), jnp.inf)
-        return state._replace(hops=new.astype(hops.dtype), linked_since=since.astype(x.dtype))
+def _is_wall_of(sub: Subset, members: Array) -> Array:
+    """(S + 1,) whether each subset slot (and the padding) is an injured wall particle."""
+    p, idx = members.shape[0], jnp.arange(members.shape[0] + len(sub.injured) + 1)
+    return (idx >= p) & (idx < p + len(sub.injured))
 
-    def subset_x(x, members):
-        idx = jnp.concatenate([members, jnp.asarray(injured)])
-        return jax.lax.stop_gradient(x).at[idx].get(mode="fill", fill_value=0.0)
 
-    def find(xs, valid, capacity: int):
-        """Pairs of valid subset particles within ``radius`` (not two wall particles), by
-        brute force: (i, j, count), padded with the subset's size."""
-        m = xs.shape[0]
-        a, b = (jnp.asarray(t, jnp.int32) for t in np.triu_indices(m, 1))
-        d2 = jnp.sum(neighbors.wrap(xs[b] - xs[a], period, periodic) ** 2, -1)
-        wall = jnp.arange(m) >= m - n_wall
-        keep = valid[a] & valid[b] & ~(wall[a] & wall[b]) & (d2 <= radius**2)
-        slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
-        i = jnp.full(capacity, m, jnp.int32).at[slot].set(a, mode="drop")
-        j = jnp.full(capacity, m, jnp.int32).at[slot].set(b, mode="drop")
-        return i, j, jnp.sum(keep)
+def _glob_of(sub: Subset, pairs: PlateletPairs) -> Array:
+    """(S + 1,) the particle index of each subset slot (and n for the padding)."""
+    tail = jnp.full(1, sub.n, jnp.int32)
+    return jnp.concatenate([pairs.members, jnp.asarray(sub.injured), tail])
 
-    def build_list(x, flags, n_members: int, capacity: int, overflow, rebuilds):
-        members = jnp.nonzero(flags, size=n_members, fill_value=n)[0].astype(jnp.int32)
-        xs = subset_x(x, members)
-        valid = jnp.concatenate([members < n, jnp.ones(n_wall, bool)])
-        i, j, count = find(xs, valid, capacity)
-        over = overflow | (jnp.sum(flags) > n_members) | (count > capacity)
-        return PlateletPairs(members, i, j, flags, xs, over, rebuilds)
 
-    def allocate(x, extra_capacity: int = 0, flags=None) -> PlateletPairs:
-        """A list with room for twice the platelets there are (an open supply keeps their
-        number near the inflow's while the thrombus holds more) and ``PAIR_SLACK`` +
-        ``extra_capacity`` free pair slots per subset particle; a list that overflows is
-        grown by the runner, which re-runs the chunk."""
-        flags = jnp.asarray(lay.platelet) if flags is None else jnp.asarray(flags)
-        n_members = _rounded(2 * int(jnp.sum(flags)) + 64 + 16 * extra_capacity, 64)
-        m = n_members + n_wall
-        first = build_list(x, flags, n_members, m * (m - 1) // 2, False, jnp.int32(0))
-        found = int(jnp.sum(first.i < m))
-        capacity = _rounded(int(1.25 * found) + (PAIR_SLACK + extra_capacity) * m, 1024)
-        return build_list(x, flags, n_members, capacity, jnp.asarray(False), jnp.int32(0))
+def _forces(sub: Subset, run: Callable, state: State, pairs: PlateletPairs, params: Params):
+    """(acceleration, activation) from every spring, ``run`` the subset pairs' springs."""
+    prm = jnp.stack([jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS])
+    wall = _is_wall_of(sub, pairs.members).astype(jnp.int32)
+    glob = _glob_of(sub, pairs)
+    acc, act = run(state.x, state.activation, prm, state.kind, glob, wall, pairs.i, pairs.j)
+    if sub.surface and sub.span is not None:
+        a_ad, s_ad = _surface_springs(sub, state, params)
+        held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed
+        acc, act = acc + held[:, None] * a_ad, jnp.maximum(act, s_ad)
+    return acc, act
 
-    def needs_rebuild(x, pairs: PlateletPairs, flags) -> Array:
-        moved = subset_x(x, pairs.members) - pairs.reference
-        far = jnp.max(jnp.sum(neighbors.wrap(moved, period, periodic) ** 2, -1))
-        half_skin = 0.5 * scene.numerics.skin * scene.numerics.dx
-        return (far > half_skin**2) | jnp.any(flags != pairs.flags)
 
-    def rebuild(x, pairs: PlateletPairs, flags) -> PlateletPairs:
-        n_members, capacity = pairs.members.shape[0], pairs.i.shape[0]
-        return build_list(x, flags, n_members, capacity, pairs.overflow, pairs.rebuilds + 1)
+def _adhered(sub: Subset, x, bonded, ends: tuple, r2: Array, params: Params) -> Array:
+    """(N,) the bonded platelets within d_ad of the injury (the roots of the chains), from
+    the subset pairs' ``ends`` (a, b, wall_a, wall_b) and squared lengths ``r2``."""
+    if sub.surface and sub.span is not None:
+        return bonded & (jnp.sum(_surface_gap(sub, x) ** 2, -1) <= params.d_ad**2)
+    if sub.surface:
+        return jnp.zeros(sub.n, bool)
+    a, b, wall_a, wall_b = ends
+    touch = (wall_a ^ wall_b) & (r2 <= params.d_ad**2)
+    at = jnp.where(touch, jnp.where(wall_a, b, a), sub.n)
+    return bonded & jnp.zeros(sub.n, bool).at[at].set(True, mode="drop")
 
-    def update(x, pairs: PlateletPairs, flags) -> PlateletPairs:
-        return jax.lax.cond(
-            needs_rebuild(x, pairs, flags), rebuild, lambda _, p, __: p, x, pairs, flags
-        )
 
-    return PlateletFns(allocate, update, rebuild, needs_rebuild, forces, link, cutoff)
+def _pair_r2(sub: Subset, x, a, b) -> Array:
+    """The squared distances of the particle pairs (a, b), padding at 0."""
+    xa = x.at[a].get(mode="fill", fill_value=0.0)
+    xb = x.at[b].get(mode="fill", fill_value=0.0)
+    return jnp.sum(neighbors.wrap(xb - xa, sub.period, sub.periodic) ** 2, -1)
+
+
+def _link(sub: Subset, state: State, pairs: PlateletPairs, params: Params) -> State:
+    """One relaxation of ``State.hops`` (module docstring), and ``linked_since``."""
+    n = sub.n
+    x = jax.lax.stop_gradient(state.x)
+    bonded = state.platelet & (state.kind == FLUID) & (state.activation >= ACTIVE)
+    glob, wall = _glob_of(sub, pairs), _is_wall_of(sub, pairs.members)
+    a, b = glob[pairs.i], glob[pairs.j]
+    wall_a, wall_b = wall[pairs.i], wall[pairs.j]
+    r2 = _pair_r2(sub, x, a, b)
+    ok = lambda idx: bonded.at[idx].get(mode="fill", fill_value=False)  # noqa: E731
+    adhered = _adhered(sub, x, bonded, (a, b, wall_a, wall_b), r2, params)
+    bond = ~wall_a & ~wall_b & ok(a) & ok(b) & (r2 <= params.d_ag**2)
+    hops = state.hops
+    cap = jnp.asarray(LINK_CAP, hops.dtype)
+    via_b = jnp.where(bond, hops.at[b].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
+    via_a = jnp.where(bond, hops.at[a].get(mode="fill", fill_value=LINK_CAP) + 1, cap)
+    best = jnp.full(n, LINK_CAP, hops.dtype).at[a].min(via_b, mode="drop")
+    best = best.at[b].min(via_a, mode="drop")
+    new = jnp.where(adhered, 0, jnp.where(bonded, jnp.minimum(best, cap), cap))
+    linked, was = new < LINK_CAP, hops < LINK_CAP
+    since = jnp.where(linked, jnp.where(was, state.linked_since, state.t), jnp.inf)
+    return state._replace(hops=new.astype(hops.dtype), linked_since=since.astype(x.dtype))
+
+
+def _subset_x(sub: Subset, x: Array, members: Array) -> Array:
+    """(S, 2) the positions of the subset's particles (0 for the padding)."""
+    idx = jnp.concatenate([members, jnp.asarray(sub.injured)])
+    return jax.lax.stop_gradient(x).at[idx].get(mode="fill", fill_value=0.0)
+
+
+def _find(sub: Subset, xs: Array, valid: Array, capacity: int):
+    """Pairs of valid subset particles within the list radius (not two wall particles), by
+    brute force: (i, j, count), padded with the subset's size."""
+    m = xs.shape[0]
+    a, b = (jnp.asarray(t, jnp.int32) for t in np.triu_indices(m, 1))
+    d2 = jnp.sum(neighbors.wrap(xs[b] - xs[a], sub.period, sub.periodic) ** 2, -1)
+    wall = jnp.arange(m) >= m - len(sub.injured)
+    keep = valid[a] & valid[b] & ~(wall[a] & wall[b]) & (d2 <= sub.radius**2)
+    slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
+    i = jnp.full(capacity, m, jnp.int32).at[slot].set(a, mode="drop")
+    j = jnp.full(capacity, m, jnp.int32).at[slot].set(b, mode="drop")
+    return i, j, jnp.sum(keep)
+
+
+def _build_list(sub: Subset, x, flags, n_members: int, capacity: int, overflow, rebuilds):
+    """The list of the platelets ``flags`` with room for ``n_members`` and ``capacity`` pairs."""
+    members = jnp.nonzero(flags, size=n_members, fill_value=sub.n)[0].astype(jnp.int32)
+    xs = _subset_x(sub, x, members)
+    valid = jnp.concatenate([members < sub.n, jnp.ones(len(sub.injured), bool)])
+    i, j, count = _find(sub, xs, valid, capacity)
+    over = overflow | (jnp.sum(flags) > n_members) | (count > capacity)
+    return PlateletPairs(members, i, j, flags, xs, over, rebuilds)
+
+
+def _allocate(sub: Subset, lay: Layout, x, extra_capacity: int = 0, flags=None) -> PlateletPairs:
+    """A list with room for twice the platelets there are (an open supply keeps their
+    number near the inflow's while the thrombus holds more) and ``PAIR_SLACK`` +
+    ``extra_capacity`` free pair slots per subset particle; a list that overflows is
+    grown by the runner, which re-runs the chunk."""
+    flags = jnp.asarray(lay.platelet) if flags is None else jnp.asarray(flags)
+    n_members = _rounded(2 * int(jnp.sum(flags)) + 64 + 16 * extra_capacity, 64)
+    m = n_members + len(sub.injured)
+    first = _build_list(sub, x, flags, n_members, m * (m - 1) // 2, False, jnp.int32(0))
+    found = int(jnp.sum(first.i < m))
+    capacity = _rounded(int(1.25 * found) + (PAIR_SLACK + extra_capacity) * m, 1024)
+    return _build_list(sub, x, flags, n_members, capacity, jnp.asarray(False), jnp.int32(0))
+
+
+def _needs_rebuild(sub: Subset, x, pairs: PlateletPairs, flags) -> Array:
+    """Whether a subset particle moved half a skin or the platelets changed."""
+    moved = _subset_x(sub, x, pairs.members) - pairs.reference
+    far = jnp.max(jnp.sum(neighbors.wrap(moved, sub.period, sub.periodic) ** 2, -1))
+    return (far > sub.half_skin**2) | jnp.any(flags != pairs.flags)
+
+
+def _rebuild(sub: Subset, x, pairs: PlateletPairs, flags) -> PlateletPairs:
+    """The list found afresh at its capacities."""
+    n_members, capacity = pairs.members.shape[0], pairs.i.shape[0]
+    return _build_list(sub, x, flags, n_members, capacity, pairs.overflow, pairs.rebuilds + 1)
+
+
+def _update(sub: Subset, x, pairs: PlateletPairs, flags) -> PlateletPairs:
+    """The list, rebuilt where ``_needs_rebuild``."""
+    return jax.lax.cond(
+        _needs_rebuild(sub, x, pairs, flags),
+        functools.partial(_rebuild, sub),
+        lambda _, p, __: p,
+        x,
+        pairs,
+        flags,
+    )
+
+
+def platelet_fns(scene, lay: Layout, backend: PairBackend = XLA) -> PlateletFns:
+    """Pair list over the platelets (and the injured wall for ``"particles"`` adhesion) and
+    their spring forces, on ``backend`` (``sphjax.backend``: the compiled one runs them in
+    the C++ loop of ``sphjax.native``, with the XLA form's gradient)."""
+    sub = _subset(scene, lay)
+    xla = functools.partial(_xla_springs, sub)
+    run = backend.springs(sub.periodic, lay.extent, xla)
+    part = functools.partial
+    return PlateletFns(
+        part(_allocate, sub, lay),
+        part(_update, sub),
+        part(_rebuild, sub),
+        part(_needs_rebuild, sub),
+        part(_forces, sub, run),
+        part(_link, sub),
+        list_cutoff(scene.sizing),
+    )

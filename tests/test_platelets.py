@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import native, platelets, scenes
+from sphjax import backend, native, platelets, scenes
 from sphjax.lattice import Layout
 from sphjax.state import FLUID, INLET, WALL, State
 
@@ -83,10 +83,10 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
     return lay, state
 
 
-def springs(lay, state, params=P, scene=PAPER, compiled=False):
+def springs(lay, state, params=P, scene=PAPER, pair_backend=backend.XLA):
     """One spring pass over the platelet list (every pair of the platelet/injured-wall subset
-    within the list radius, found by brute force); ``compiled``: the C++ kernel's."""
-    fns = platelets.platelet_fns(scene, lay, compiled)
+    within the list radius, found by brute force), on ``pair_backend``."""
+    fns = platelets.platelet_fns(scene, lay, pair_backend)
     acc, act = fns.forces(state, fns.allocate(state.x, 0, state.platelet), params)
     return np.asarray(acc), np.asarray(act)
 
@@ -209,12 +209,12 @@ def edge_configuration(seps, heights):
     return lay._replace(extent=np.array([120 * UM, 120 * UM])), state
 
 
-def edge_springs(w, seps, compiled=False):
+def edge_springs(w, seps, pair_backend=backend.XLA):
     """(aggregation pull on the activated platelet of each pair towards its partner, the
     partners' activations, adhesion pull of each platelet at those heights towards the
     surface, their activations): one spring pass at taper width ``w`` (m)."""
     lay, state = edge_configuration(seps, seps)
-    acc, act = springs(lay, state, P._replace(smoothing=jnp.asarray(w)), SCENE, compiled)
+    acc, act = springs(lay, state, P._replace(smoothing=jnp.asarray(w)), SCENE, pair_backend)
     n, above = 2 * len(seps), slice(2 * len(seps), 3 * len(seps))
     return acc[0:n:2, 0], act[1:n:2], -acc[above, 1], act[above]
 
@@ -272,7 +272,7 @@ def test_compiled_taper_matches_xla_across_the_edge():
     # aggregation forces and activations to round-off of the largest (1e-12)
     seps = np.linspace(2.7, 3.05, 12)
     xla = edge_springs(W, seps)
-    compiled = edge_springs(W, seps, compiled=True)
+    compiled = edge_springs(W, seps, backend.NATIVE)
     assert np.count_nonzero((xla[1] > 0) & (xla[1] < 1)) >= 6  # most lie on the edge
     for a, b in zip(xla, compiled, strict=True):
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * np.max(np.abs(a)))
