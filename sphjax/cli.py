@@ -527,6 +527,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _run_verb(sub, fmt) -> None:
+    """The ``run`` verb: a scene (or a TOML file), its options and the run directory's."""
     r = sub.add_parser("run", help="run a scene and write its outputs", formatter_class=fmt)
     r.add_argument(
         "scene",
@@ -548,20 +549,59 @@ def _run_verb(sub, fmt) -> None:
         help="Reynolds number U D / nu on the mean inlet velocity and width, vessel only "
         "(default 0.01; --quick: 0.03)",
     )
+    _add_time_and_out(r, "SCENE")
+    _add_every(r)
+    _add_run_resolution(r)
+    _add_run_vessel_model(r)
+    _add_scene_overrides(r)
     r.add_argument(
+        "--restart", action="store_true", help="continue from the newest snapshot in --out"
+    )
+    _add_overwrite(r, "run")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+
+def _add_time_and_out(p: argparse.ArgumentParser, name: str) -> None:
+    """``--t-end`` and ``--out``, whose default is a new ``runs/NAME-DATE-TIME``."""
+    p.add_argument(
         "--t-end",
         type=POSITIVE,
         default=None,
         help="simulated time, s (default 0.2; --quick: 0.03)",
     )
-    r.add_argument(
+    p.add_argument(
         "--out",
         default=None,
-        help="output directory, new or empty (default: runs/SCENE-DATE-TIME, a new one)",
+        help=f"output directory, new or empty (default: runs/{name}-DATE-TIME, a new one)",
     )
-    r.add_argument(
+
+
+def _add_every(p: argparse.ArgumentParser) -> None:
+    """``--every``, the output interval."""
+    p.add_argument(
         "--every", type=POSITIVE, default=None, help="output interval, s (default t_end/10)"
     )
+
+
+def _add_overwrite(p: argparse.ArgumentParser, what: str) -> None:
+    """``--overwrite``: replace the earlier ``what`` (run, sweep) in ``--out``."""
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace the earlier {what} in --out (only the files it wrote are deleted)",
+    )
+
+
+def _add_scene_overrides(p: argparse.ArgumentParser) -> None:
+    """``--inlet-profile``, ``--force`` and ``--set``: changes to the scene as built."""
+    p.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
+    p.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
+    p.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
+
+
+def _add_run_resolution(r: argparse.ArgumentParser) -> None:
+    """``run``'s spacing, time step, channel resolution and ``--quick`` preset."""
     r.add_argument(
         "--dx",
         type=POSITIVE,
@@ -585,6 +625,10 @@ def _run_verb(sub, fmt) -> None:
         action="store_true",
         help="coarse preset: Re 0.03 unless --re, dx = 2 um, stable dt, t_end = 0.03 s",
     )
+
+
+def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
+    """``run``'s options of the vessel's platelets and drive."""
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
     r.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     r.add_argument(
@@ -593,19 +637,6 @@ def _run_verb(sub, fmt) -> None:
     r.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
     r.add_argument("--pulse-amplitude", type=AMPLITUDE, default=None, help=PULSE_AMPLITUDE_HELP)
     r.add_argument("--pulse-period", type=TIME, default=None, help=PULSE_PERIOD_HELP)
-    r.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
-    r.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
-    r.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
-    r.add_argument(
-        "--restart", action="store_true", help="continue from the newest snapshot in --out"
-    )
-    r.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the earlier run in --out (only the files it wrote are deleted)",
-    )
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.set_defaults(func=cmd_run)
 
 
 def _validate_verb(sub, fmt) -> None:
@@ -682,6 +713,7 @@ def _fit_verb(sub, fmt) -> None:
 
 
 def _sweep_verb(sub, fmt) -> None:
+    """The ``sweep`` verb: the vessel at several Re (and seeds) as one batched program."""
     w = sub.add_parser(
         "sweep",
         help="run several Re at once as one batched program",
@@ -699,25 +731,30 @@ def _sweep_verb(sub, fmt) -> None:
         required=True,
         help="Reynolds numbers, one per member (required, no default)",
     )
+    _add_time_and_out(w, "sweep")
+    _add_overwrite(w, "sweep")
+    _add_every(w)
+    _add_sweep_vessel(w)
+    w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
+    w.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
     w.add_argument(
-        "--t-end",
-        type=POSITIVE,
+        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
+    )
+    _add_scene_overrides(w)
+    _add_sweep_processes(w)
+    w.add_argument(
+        "--seeds",
+        type=COUNT,
         default=None,
-        help="simulated time, s (default 0.2; --quick: 0.03)",
+        help="run every Re with seeds 0..N-1 (an ensemble: observables.json gets the mean "
+        "and 95 %% interval per Re, ensemble.png the bands; default: the scene's seed only)",
     )
-    w.add_argument(
-        "--out",
-        default=None,
-        help="output directory, new or empty (default: runs/sweep-DATE-TIME, a new one)",
-    )
-    w.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the earlier sweep in --out (only the files it wrote are deleted)",
-    )
-    w.add_argument(
-        "--every", type=POSITIVE, default=None, help="output interval, s (default t_end/10)"
-    )
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=cmd_sweep)
+
+
+def _add_sweep_vessel(w: argparse.ArgumentParser) -> None:
+    """``sweep``'s spacing, time step, vessel size, injury and platelet share."""
     w.add_argument("--dx", type=POSITIVE, default=None, help="particle spacing, m (default 1e-6)")
     w.add_argument(
         "--dt", type=POSITIVE, default=None, help="time step, s (default: the largest stable one)"
@@ -740,14 +777,10 @@ def _sweep_verb(sub, fmt) -> None:
         default=None,
         help="platelets as a share of the particles at this dx (default: 0.088 per um^2)",
     )
-    w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
-    w.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
-    w.add_argument(
-        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
-    )
-    w.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
-    w.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
-    w.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
+
+
+def _add_sweep_processes(w: argparse.ArgumentParser) -> None:
+    """``sweep``'s options of a run over several hosts (``jax.distributed``)."""
     w.add_argument(
         "--distributed",
         action="store_true",
@@ -765,15 +798,6 @@ def _sweep_verb(sub, fmt) -> None:
     w.add_argument(
         "--process-id", type=SEED, default=None, help="this process's index (default: detected)"
     )
-    w.add_argument(
-        "--seeds",
-        type=COUNT,
-        default=None,
-        help="run every Re with seeds 0..N-1 (an ensemble: observables.json gets the mean "
-        "and 95 %% interval per Re, ensemble.png the bands; default: the scene's seed only)",
-    )
-    w.add_argument("--quiet", action="store_true", help="no progress bar")
-    w.set_defaults(func=cmd_sweep)
 
 
 def _ensemble_verb(sub, fmt) -> None:

@@ -7,6 +7,7 @@ import math
 import numbers
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,9 +75,7 @@ def simulate(
     _times(t_end, every)
     sim = build(_scene(scene))
     params = sim.params() if params is None else sim.check(params)
-    dt = scene.dt
-    n_total = max(round(t_end / dt), 1)
-    n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
+    n_total, n_every = output_steps(t_end, every, scene.dt)
     out = Path(out) if out is not None else None
     if out is not None:
         io.claim(out, scene, "run", restart=restart, overwrite=overwrite)
@@ -84,55 +83,98 @@ def simulate(
     carry = sim.init(params, state, capacities)  # a restart's lists: the sizes it had there
     rows, log = [], []
     if out is not None:
-        if state is None:  # a fresh start, or a restart with no snapshot to continue from
-            io.clear_run(out)
-        io.discard(out, out / "error.json")
-        io.write_text(io.own(out, out / "scene.json"), io.scene_json(scene))
-        run = {"t_end": t_end, "every": n_every * dt}
-        config.save(io.own(out, out / "scene.toml"), scene, params, run)
-        if state is None:
-            io.write_snapshot(
-                out, carry.state, scene, pressure(sim, carry.state), sim.capacities(carry)
-            )
-        else:
-            done = int(carry.state.step)
-            series, stored = out / "observables.json", out / "events.json"
-            if series.exists():
-                rows = [r for r in json.loads(series.read_text()) if r["step"] < done]
-            if stored.exists():
-                log = [r for r in json.loads(stored.read_text())["rows"] if r["step"] <= done]
+        run = {"t_end": t_end, "every": n_every * scene.dt}
+        rows, log = _open_run(out, scene, sim, carry, params, run, resumed=state is not None)
     rows.append(observe(sim, carry.state, params))
     bar = progress_bar(n_total, int(carry.state.step), progress, scene.name, compiling=True)
     start = time.perf_counter()
     try:
-        while int(carry.state.step) < n_total:
-            step = int(carry.state.step)
-            n = min(n_every - step % n_every, n_total - step)
-            carry = sim.advance(carry, params, n)
-            carry, new = sim.drain(carry)
+        for n in chunks(int(carry.state.step), n_total, n_every):
+            carry, new = sim.drain(sim.advance(carry, params, n))
             log += new
             carry = sim.refresh(carry)
             rows.append(observe(sim, carry.state, params))
             if out is not None:
-                io.write_snapshot(
-                    out, carry.state, scene, pressure(sim, carry.state), sim.capacities(carry)
-                )
-                io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
-                if carry.events is not None:
-                    record = {"events": events.merged(log), "rows": log}
-                    io.write_text(io.own(out, out / "events.json"), json.dumps(record, indent=1))
+                _write_output(out, scene, sim, carry, rows, log)
             report(bar, n, scene.name, rows[-1:])
     except NonFiniteError as err:
         if out is not None:
-            record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
-            record.update(kind=err.kind, quantity=err.quantity)
-            io.write_text(io.own(out, out / "error.json"), json.dumps(record, indent=1))
+            _write_error(out, err)
         raise
     finally:
         bar.close()
         if out is not None:
             assemble(out)
     return Result(sim, carry, params, rows, log, time.perf_counter() - start, out)
+
+
+def output_steps(t_end: float, every: float | None, dt: float) -> tuple[int, int]:
+    """The steps to ``t_end`` and between outputs (``every``, default a tenth of them), at
+    least 1 each."""
+    n_total = max(round(t_end / dt), 1)
+    n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
+    return n_total, n_every
+
+
+def chunks(done: int, n_total: int, n_every: int) -> Iterator[int]:
+    """The steps of each chunk from step ``done`` to ``n_total``, each ending at the next
+    output (a multiple of ``n_every``, or ``n_total``)."""
+    while done < n_total:
+        n = min(n_every - done % n_every, n_total - done)
+        yield n
+        done += n
+
+
+def _open_run(
+    out: Path, scene: Scene, sim: Simulation, carry: Carry, params: Params, run: dict, resumed: bool
+) -> tuple[list[dict], list[dict]]:
+    """Write the run's scene files to ``out`` and the first snapshot, or, ``resumed``, keep
+    the earlier run's; the observables and event rows before ``carry``'s step."""
+    if not resumed:  # a fresh start, or a restart with no snapshot to continue from
+        io.clear_run(out)
+    io.discard(out, out / "error.json")
+    io.write_text(io.own(out, out / "scene.json"), io.scene_json(scene))
+    config.save(io.own(out, out / "scene.toml"), scene, params, run)
+    if not resumed:
+        _write_snapshot(out, scene, sim, carry)
+        return [], []
+    return _earlier_rows(out, int(carry.state.step))
+
+
+def _earlier_rows(out: Path, done: int) -> tuple[list[dict], list[dict]]:
+    """The observables before step ``done`` and the event rows up to it, as ``out`` holds
+    them (none where a file is missing)."""
+    rows, log = [], []
+    series, stored = out / "observables.json", out / "events.json"
+    if series.exists():
+        rows = [r for r in json.loads(series.read_text()) if r["step"] < done]
+    if stored.exists():
+        log = [r for r in json.loads(stored.read_text())["rows"] if r["step"] <= done]
+    return rows, log
+
+
+def _write_snapshot(out: Path, scene: Scene, sim: Simulation, carry: Carry) -> None:
+    """The carry's state, pressure and pair-list sizes as ``out``'s snapshot at its step."""
+    io.write_snapshot(out, carry.state, scene, pressure(sim, carry.state), sim.capacities(carry))
+
+
+def _write_output(
+    out: Path, scene: Scene, sim: Simulation, carry: Carry, rows: list[dict], log: list[dict]
+) -> None:
+    """An output to ``out``: the snapshot, the observables so far and, with platelets, the
+    event log so far."""
+    _write_snapshot(out, scene, sim, carry)
+    io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
+    if carry.events is not None:
+        record = {"events": events.merged(log), "rows": log}
+        io.write_text(io.own(out, out / "events.json"), json.dumps(record, indent=1))
+
+
+def _write_error(out: Path, err: NonFiniteError) -> None:
+    """``out/error.json``: the error's message, step, time, particle, kind and quantity."""
+    record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
+    record.update(kind=err.kind, quantity=err.quantity)
+    io.write_text(io.own(out, out / "error.json"), json.dumps(record, indent=1))
 
 
 def assemble(out: Path) -> None:

@@ -392,6 +392,25 @@ def _typed(part, where: str) -> None:
 
 def validate(scene: Scene) -> None:
     """Raise SceneError for anything that cannot be simulated as given."""
+    _typed_parts(scene)
+    _numbers(scene)
+    _choices(scene)
+    _fits(scene)
+    if scene.platelets is not None:
+        _platelets(scene.platelets, scene.numerics.dx)
+    if scene.bounds is not None:
+        _param_values(scene.bounds, "bounds")
+    p = scene.sizing
+    _param_values(p, "params" if scene.bounds is None else "bounds")
+    if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
+        raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
+    _stable(scene)
+    covers(scene, scene.params)
+
+
+def _typed_parts(scene: Scene) -> None:
+    """Every part of the scene of its class and its fields of their types; name and initial
+    strings."""
     for name in ("geometry", "numerics", "scales", "fluid", "platelets"):
         part = getattr(scene, name)
         if name == "platelets" and part is None:
@@ -402,6 +421,10 @@ def validate(scene: Scene) -> None:
     for name in ("name", "initial"):
         if not isinstance(getattr(scene, name), str):
             raise SceneError(f"scene.{name} must be a string, got {getattr(scene, name)!r}")
+
+
+def _numbers(scene: Scene) -> None:
+    """Layer counts, sizes, fluid constants, guards and the pair pass's block in range."""
     g, n, f = scene.geometry, scene.numerics, scene.fluid
     for name, least in (
         ("wall_layers", 0),
@@ -439,6 +462,11 @@ def validate(scene: Scene) -> None:
         _positive("c0 (sound speed)", f.c0)
     if n.dt is not None:
         _positive("dt", n.dt)
+
+
+def _choices(scene: Scene) -> None:
+    """The kernel, integrator, dtype and initial state each one of those known."""
+    n = scene.numerics
     if n.kernel not in kernels.KERNELS:
         raise SceneError(f"kernel {n.kernel!r} is unknown: choose one of {sorted(kernels.KERNELS)}")
     if n.integrator not in ("kdk", "euler"):
@@ -449,6 +477,12 @@ def validate(scene: Scene) -> None:
         raise SceneError(
             f"initial {scene.initial!r} is unknown: choose 'rest', 'taylor_green' or 'poiseuille'"
         )
+
+
+def _fits(scene: Scene) -> None:
+    """The geometry tiled by dx, its walls and buffers as thick as the kernel's support, a
+    known inlet profile, and walls where inflow and the injury need them."""
+    g, n = scene.geometry, scene.numerics
     _tiles("length", g.length, n.dx)
     _tiles("width", g.width, n.dx)
     layers_needed = math.ceil(scene.cutoff / n.dx - 1e-9)
@@ -477,14 +511,11 @@ def validate(scene: Scene) -> None:
             )
         if g.wall_layers == 0:
             raise SceneError("an injury needs a wall: set wall_layers > 0")
-    if scene.platelets is not None:
-        _platelets(scene.platelets, n.dx)
-    if scene.bounds is not None:
-        _param_values(scene.bounds, "bounds")
-    p = scene.sizing
-    _param_values(p, "params" if scene.bounds is None else "bounds")
-    if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
-        raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
+
+
+def _stable(scene: Scene) -> None:
+    """A given dt within every stability limit (``limits``), unless forced."""
+    n = scene.numerics
     if n.dt is not None and not n.force:
         for name, limit in limits(scene).items():
             if n.dt > limit * (1 + 1e-9):
@@ -493,7 +524,6 @@ def validate(scene: Scene) -> None:
                     f"(sphjax.scene.limits): use dt <= {limit:g} s, leave dt unset to "
                     f"use the largest stable one, or force the run (force=True / --force)"
                 )
-    covers(scene, scene.params)
 
 
 def _param_values(p, where: str) -> None:

@@ -56,7 +56,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from sphjax import config, events, io
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.neighbors import pair_arrays
-from sphjax.runner import assemble, observe, pressure, progress_bar, report
+from sphjax.runner import assemble, chunks, observe, output_steps, pressure, progress_bar, report
 from sphjax.scene import Scene, SceneError, covers
 from sphjax.simulation import (
     NonFiniteError,
@@ -66,7 +66,7 @@ from sphjax.simulation import (
     failure,
     healthy,
 )
-from sphjax.state import Params
+from sphjax.state import Params, State
 
 AXIS = "batch"
 
@@ -391,80 +391,117 @@ def sweep(
     snapshot of another run mixes into a member's trajectory.
     """
     bat = batched(scene, devices)
-    sim = bat.sim
-    check(scene, params_batch, sim)
+    check(scene, params_batch, bat.sim)
     params_batch, seeds = _ensemble(scene, params_batch, seeds)
     b = size(params_batch)
     n_dev = 1 if bat.mesh is None else bat.mesh.size
     padded = math.ceil(b / n_dev) * n_dev
-    params_b = jax.tree.map(
-        lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - b, axis=0)]), params_batch
-    )
-    plain = [member_params(params_batch, k) for k in range(b)]
-    scenes = [_seeded(scene, s) for s in seeds]
-    n_total = max(round(t_end / scene.dt), 1)
-    n_every = max(round(every / scene.dt), 1) if every else max(n_total // 10, 1)
+    n_total, n_every = output_steps(t_end, every, scene.dt)
     out = Path(out) if out is not None else None
-    dirs = _claim_members(out, scene, scenes, overwrite) if out is not None else []
     run = {"t_end": t_end, "every": n_every * scene.dt}
-    for d, p, one in zip(dirs, plain, scenes, strict=False):
-        io.write_text(io.own(d, d / "scene.json"), io.scene_json(one))
-        config.save(io.own(d, d / "scene.toml"), one, p, run)
-
-    rows, logs = [[] for _ in range(b)], [[] for _ in range(b)]
-
-    def record(carry):
-        states = jax.tree.map(host, carry.state)
-        for k in range(b):
-            s = member(states, k)
-            rows[k].append(observe(sim, s, plain[k]))
-            if out is not None:
-                io.write_snapshot(dirs[k], s, scenes[k], pressure(sim, s))
-                series = io.own(dirs[k], dirs[k] / "observables.json")
-                io.write_text(series, json.dumps(rows[k], indent=1))
-                if carry.events is not None:
-                    log = {"events": events.merged(logs[k]), "rows": logs[k]}
-                    io.write_text(io.own(dirs[k], dirs[k] / "events.json"), json.dumps(log))
-        if out is not None:
-            summary = {
-                "scene": scene.name,
-                "dt": scene.dt,
-                "members": [
-                    {
-                        "member": k,
-                        "seed": seeds[k],
-                        "params": _params_dict(plain[k]),
-                        "observables": rows[k],
-                    }
-                    for k in range(b)
-                ],
-            }
-            io.write_text(io.own(out, out / "observables.json"), json.dumps(summary, indent=1))
-
-    params_b = bat.place(params_b)
+    outputs = _Outputs.open(bat.sim, scene, params_batch, seeds, out, overwrite, run)
+    params_b = bat.place(_padded(params_batch, padded))
     carry = bat.init(params_b, seeds + seeds[-1:] * (padded - b))
-    record(carry)
+    outputs.record(carry)
     name = f"{scene.name} x{b}"
     bar = progress_bar(n_total, 0, progress, name, compiling=True)
     start = time.perf_counter()
     try:
-        step = 0
-        while step < n_total:
-            n = min(n_every - step % n_every, n_total - step)
+        for n in chunks(0, n_total, n_every):
             carry, new = bat.drain(bat.advance(carry, params_b, n))
             carry = bat.refresh(carry)
             for k in range(b):
-                logs[k] += new[k]
-            step += n
-            record(carry)
-            report(bar, n, name, [r[-1] for r in rows])
+                outputs.logs[k] += new[k]
+            outputs.record(carry)
+            report(bar, n, name, [r[-1] for r in outputs.rows])
     finally:
         bar.close()
-        for d in dirs:
+        for d in outputs.dirs:
             assemble(d)
     wall = time.perf_counter() - start
     final = jax.tree.map(lambda a: host(a)[:b], carry)
-    return SweepResult(bat, final, params_batch, rows, wall, out, seeds)
+    return SweepResult(bat, final, params_batch, outputs.rows, wall, out, seeds)
+
+
+def _padded(params_batch: Params, padded: int) -> Params:
+    """The batch filled up to ``padded`` members with copies of its last."""
+    b = size(params_batch)
+    return jax.tree.map(
+        lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], padded - b, axis=0)]), params_batch
+    )
+
+
+@dataclass
+class _Outputs:
+    """Every member's observables and event rows so far, and the directories they go to."""
+
+    sim: Simulation
+    scene: Scene  # the sweep's
+    scenes: list[Scene]  # each member's (its seed)
+    plain: list[Params]  # each member's parameters
+    seeds: list[int]
+    out: Path | None
+    dirs: list[Path]
+    rows: list[list[dict]] = field(init=False)  # rows[k]: member k's observables, one per output
+    logs: list[list[dict]] = field(init=False)  # logs[k]: member k's event rows
+
+    def __post_init__(self) -> None:
+        """No observables or event rows yet for any member."""
+        self.rows = [[] for _ in self.plain]
+        self.logs = [[] for _ in self.plain]
+
+    @classmethod
+    def open(
+        cls,
+        sim: Simulation,
+        scene: Scene,
+        params_batch: Params,
+        seeds: list[int],
+        out: Path | None,
+        overwrite: bool,
+        run: dict,
+    ) -> _Outputs:
+        """The members' outputs, their run directories in ``out`` claimed (``io.claim``)
+        with each member's scene files written; none without ``out``."""
+        b = size(params_batch)
+        plain = [member_params(params_batch, k) for k in range(b)]
+        scenes = [_seeded(scene, s) for s in seeds]
+        dirs = _claim_members(out, scene, scenes, overwrite) if out is not None else []
+        for d, p, one in zip(dirs, plain, scenes, strict=False):
+            io.write_text(io.own(d, d / "scene.json"), io.scene_json(one))
+            config.save(io.own(d, d / "scene.toml"), one, p, run)
+        return cls(sim, scene, scenes, plain, seeds, out, dirs)
+
+    def record(self, carry: Carry) -> None:
+        """Observe every member at ``carry``; with ``out``, write its output and the summary."""
+        states = jax.tree.map(host, carry.state)
+        for k, params in enumerate(self.plain):
+            s = member(states, k)
+            self.rows[k].append(observe(self.sim, s, params))
+            if self.out is not None:
+                self._write_member(k, s, carry.events is not None)
+        if self.out is not None:
+            summary = self._summary()
+            io.write_text(
+                io.own(self.out, self.out / "observables.json"), json.dumps(summary, indent=1)
+            )
+
+    def _write_member(self, k: int, s: State, with_events: bool) -> None:
+        """Member k's snapshot of state ``s``, its observables and (``with_events``) events."""
+        d = self.dirs[k]
+        io.write_snapshot(d, s, self.scenes[k], pressure(self.sim, s))
+        io.write_text(io.own(d, d / "observables.json"), json.dumps(self.rows[k], indent=1))
+        if with_events:
+            log = {"events": events.merged(self.logs[k]), "rows": self.logs[k]}
+            io.write_text(io.own(d, d / "events.json"), json.dumps(log))
+
+    def _summary(self) -> dict:
+        """Every member's seed, parameters and observables side by side."""
+        members = [
+            {"member": k, "seed": seed, "params": _params_dict(p), "observables": rows}
+            for k, (seed, p, rows) in enumerate(zip(self.seeds, self.plain, self.rows, strict=True))
+        ]
+        return {"scene": self.scene.name, "dt": self.scene.dt, "members": members}
 
 
 def _ensemble(scene: Scene, params_b: Params, seeds) -> tuple[Params, list[int]]:

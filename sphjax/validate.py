@@ -6,13 +6,16 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from sphjax import analytic, runner, scenes
+from sphjax.integrate import Carry
+from sphjax.scene import Scene
 from sphjax.scenes import channels
-from sphjax.simulation import build
-from sphjax.state import FLUID
+from sphjax.simulation import Simulation, build
+from sphjax.state import FLUID, Params, State
 
 POISEUILLE_TIMES = (0.0225, 0.045, 0.1125, 1.0)  # the last is steady state (error < 1e-4)
 CASES = ("poiseuille", "couette", "taylor-green", "womersley")
@@ -83,21 +86,49 @@ def validate(
     resolution = resolution or (32 if case == "taylor-green" else 20)
     scene = scenes.SCENES[case](resolution, **numerics)
     sim = build(scene)
-    t0 = time.perf_counter()
-    carry = sim.init()
-    params = sim.params()
-    carry = sim.advance(carry, params, 1)
-    carry.state.x.block_until_ready()
-    compile_s = time.perf_counter() - t0
-    dt = scene.dt
+    carry, params, compile_s = _first_step(sim)
     if case == "taylor-green":
         rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
         times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
     else:
         times = times or POISEUILLE_TIMES
+    states, done, wall_s = _timed(sim, carry, params, times, repeats, progress, case)
+    result = {
+        "case": case,
+        "resolution": resolution,
+        **_record(sim, done, wall_s, compile_s),
+    }
+    if case == "taylor-green":
+        result.update(_decay(carry.state, states, rate_exact))
+    else:
+        result.update(_profiles(case, scene, sim, states))
+    return result
+
+
+def _first_step(sim: Simulation) -> tuple[Carry, Params, float]:
+    """A carry one step in, the scene's params, and the seconds that took (the compile)."""
+    t0 = time.perf_counter()
+    params = sim.params()
+    carry = sim.advance(sim.init(), params, 1)
+    carry.state.x.block_until_ready()
+    return carry, params, time.perf_counter() - t0
+
+
+def _timed(
+    sim: Simulation,
+    carry: Carry,
+    params: Params,
+    times: Sequence[float],
+    repeats: int,
+    progress: bool,
+    name: str,
+) -> tuple[list[State], int, float]:
+    """The states at ``times`` from ``carry`` (at step 1), the steps taken and the fastest
+    stepping time of ``repeats`` runs (a bar ``name`` over the first, with ``progress``)."""
+    dt = sim.scene.dt
     wall_s = math.inf
     for rep in range(repeats):
-        bar = runner.progress_bar(round(times[-1] / dt), 1, progress and rep == 0, case)
+        bar = runner.progress_bar(round(times[-1] / dt), 1, progress and rep == 0, name)
         c, done, elapsed, states = carry, 1, 0.0, []
         for t in times:
             n = max(round(t / dt) - done, 0)
@@ -110,32 +141,36 @@ def validate(
             states.append(c.state)
         bar.close()
         wall_s = min(wall_s, elapsed)
-    result = {
-        "case": case,
-        "resolution": resolution,
-        **_record(sim, done, wall_s, compile_s),
+    return states, done, wall_s
+
+
+def _decay(first: State, states: list[State], rate_exact: float) -> dict:
+    """The kinetic energy's decay rate over ``first`` and ``states`` against the exact one."""
+    ts = [float(s.t) for s in [first, *states]]
+    ke = [float(np.sum(np.asarray(s.v) ** 2)) for s in [first, *states]]
+    rate = -np.polyfit(ts, np.log(ke), 1)[0]
+    return {
+        "decay_rate": float(rate),
+        "decay_rate_exact": float(rate_exact),
+        "errors": [{"t": ts[-1], "decay_rate_rel": float(rate / rate_exact - 1)}],
     }
-    if case == "taylor-green":
-        ts = [float(s.t) for s in [carry.state, *states]]
-        ke = [float(np.sum(np.asarray(s.v) ** 2)) for s in [carry.state, *states]]
-        rate = -np.polyfit(ts, np.log(ke), 1)[0]
-        result["decay_rate"] = float(rate)
-        result["decay_rate_exact"] = float(rate_exact)
-        result["errors"] = [{"t": ts[-1], "decay_rate_rel": float(rate / rate_exact - 1)}]
-    else:
-        out = [_compare(scene, sim, state) for state in states]
-        result["errors"] = [{"t": e["t"], "l2_rel": e["l2_rel"]} for e in out]
-        result["profiles"] = [
-            {"t": e["t"], "y": e["y"].tolist(), "u": e["u"].tolist()} for e in out
-        ]
-        result["width"] = scene.geometry.width
-        result["scale"] = (
-            float(scene.params.body_force[0])
-            if case == "poiseuille"
-            else float(scene.params.wall_velocity)
-        )
-        result["nu"] = scene.fluid.nu
-    return result
+
+
+def _profiles(case: str, scene: Scene, sim: Simulation, states: list[State]) -> dict:
+    """The channel's u(y) at each state, its errors, and the width, drive scale and nu."""
+    out = [_compare(scene, sim, state) for state in states]
+    scale = (
+        float(scene.params.body_force[0])
+        if case == "poiseuille"
+        else float(scene.params.wall_velocity)
+    )
+    return {
+        "errors": [{"t": e["t"], "l2_rel": e["l2_rel"]} for e in out],
+        "profiles": [{"t": e["t"], "y": e["y"].tolist(), "u": e["u"].tolist()} for e in out],
+        "width": scene.geometry.width,
+        "scale": scale,
+        "nu": scene.fluid.nu,
+    }
 
 
 def startup_periods(width, force, nu, amplitude, period, tolerance=TRANSIENT) -> int:
@@ -177,11 +212,7 @@ def womersley(resolution: int = 20, progress: bool = False, **scene_kw) -> dict:
     g, nu, p = scene.geometry, scene.fluid.nu, scene.params
     force, amplitude = float(p.body_force[0]), float(p.pulse_amplitude)
     period = float(p.pulse_period)
-    t0 = time.perf_counter()
-    params = sim.params()
-    carry = sim.advance(sim.init(), params, 1)
-    carry.state.x.block_until_ready()
-    compile_s = time.perf_counter() - t0
+    carry, params, compile_s = _first_step(sim)
     start = startup_periods(g.width, force, nu, amplitude, period)
     phases = channels.PHASES
     marks = [round((start + k / phases) * period / scene.dt) for k in range(phases)]

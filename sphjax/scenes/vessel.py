@@ -16,6 +16,12 @@ from sphjax import drive
 from sphjax.scene import PAPER_RULES, Fluid, Geometry, Numerics, Platelets, Scales, Scene
 from sphjax.state import Params
 
+# the arguments of ``vessel`` that a part of its scene takes under the same name (``_named``)
+_GEOMETRY = ("length", "width", "wall_layers", "reserve_columns", "inlet_profile")
+_NUMERICS = ("dx", "dt", "kernel", "h_ratio", "density_diffusion")
+_PLATELET_MODEL = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing", "tau_act")
+_PULSE = ("pulse_amplitude", "pulse_period")
+
 
 def vessel(
     re: float = 0.01,
@@ -71,49 +77,50 @@ def vessel(
     ``pulse_amplitude`` a and ``pulse_period`` T (s) pulse the inflow, U (1 + a sin(2 pi t / T))
     (``drive.pulse``); the scales cover its peak (1 + a) U.
     """
+    given = dict(locals())
     u = re * nu / width
-    if platelet_fraction is not None:
-        platelet_density = platelet_fraction / dx**2
-    platelets = None
-    if platelet_density is not None:
-        rules = PAPER_RULES if paper_rules else {}
-        platelets = Platelets(platelet_density, seed, persist=persist, **rules)
-    peak = drive.peak(pulse_amplitude, pulse_period)
-    pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2  # plane Poiseuille
+    platelets = _platelets(platelet_density, platelet_fraction, dx, paper_rules, seed, persist)
+    scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), length, width, rho0, nu)
+    injury = (injury_start, injury_length)
     return Scene(
         name="vessel",
         geometry=Geometry(
-            length=length,
-            width=width,
-            wall_layers=wall_layers,
-            inflow=True,
-            buffer_layers=wall_layers,
-            injury=(injury_start, injury_length),
-            reserve_columns=reserve_columns,
-            inlet_profile=inlet_profile,
+            **_named(given, _GEOMETRY), inflow=True, buffer_layers=wall_layers, injury=injury
         ),
-        numerics=Numerics(
-            dx=dx,
-            dt=dt,
-            kernel=kernel,
-            h_ratio=h_ratio,
-            density_diffusion=density_diffusion,
-            **numerics,
-        ),
-        scales=Scales(velocity=1.5 * peak * u, length=width, pressure=pressure_drop),
+        numerics=Numerics(**_named(given, _NUMERICS), **numerics),
+        scales=scales,
         fluid=Fluid(rho0=rho0, nu=nu, c0=c0),
-        params=Params(
-            inlet_velocity=u,
-            K_ad=K_ad,
-            K_ag=K_ag,
-            d_ad=d_ad,
-            d_ag=d_ag,
-            r0=r0,
-            smoothing=smoothing,
-            tau_act=tau_act,
-            pulse_amplitude=pulse_amplitude,
-            pulse_period=pulse_period,
-        ),
+        params=Params(inlet_velocity=u, **_named(given, _PLATELET_MODEL + _PULSE)),
         platelets=platelets,
         initial="poiseuille",
     )
+
+
+def _named(given: dict, names: tuple[str, ...]) -> dict:
+    """The entries of ``given`` (``vessel``'s arguments) under ``names``, to pass on by name."""
+    return {name: given[name] for name in names}
+
+
+def _platelets(
+    density: float | None,
+    fraction: float | None,
+    dx: float,
+    paper_rules: bool,
+    seed: int,
+    persist: float,
+) -> Platelets | None:
+    """The vessel's platelets, ``fraction`` of the particles at ``dx`` if given, else
+    ``density`` per m^2; None (plain plasma) for neither."""
+    if fraction is not None:
+        density = fraction / dx**2
+    if density is None:
+        return None
+    rules = PAPER_RULES if paper_rules else {}
+    return Platelets(density, seed, persist=persist, **rules)
+
+
+def _scales(u: float, peak: float, length: float, width: float, rho0: float, nu: float) -> Scales:
+    """The scales of a plane Poiseuille flow of mean ``u`` at its ``peak`` (``drive.peak``):
+    the centreline speed, the width and the pressure drop over the length."""
+    pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2
+    return Scales(velocity=1.5 * peak * u, length=width, pressure=pressure_drop)
