@@ -3,6 +3,7 @@
     python experiments/ensembles.py run --root runs/ensembles/dx2 --seeds 8 --t-end 0.2
     python experiments/ensembles.py report --root runs/ensembles/dx2
     python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
+    python experiments/ensembles.py keep --root runs/ensembles/dx1 --to results/ensembles/dx1
 
 ``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
 (the runs of one Re share one compiled program: the seed is data), so an interrupted run
@@ -16,13 +17,17 @@ intervals, the first separation times and embolus sizes; and each of the paper's
 statements as the difference of means between adjacent Re with its 95 % interval:
 supported (every interval excludes 0 on the claimed side), contradicted (one excludes it
 on the other side) or undecided. ``resolution`` compares two ensembles of the same Re at
-two spacings (``resolution``) and writes results/ensemble_resolution.json.
+two spacings (``resolution``) and writes results/ensemble_resolution.json; either side may
+be the statistics file a ``report`` wrote, so that an ensemble whose run directories are
+gone still serves (``--coarse results/ensemble_dx2_tension.json``). ``keep`` copies the
+members' records and newest snapshots (``run`` continues from a copy, ``report`` pools it).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -267,14 +272,24 @@ def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
     return rows
 
 
+def _side(root: Path, seeds: int | None) -> dict:
+    """One side of a resolution check: the statistics of the member directories under
+    ``root``, or those a report saved (``results/ensemble_<tag>.json``, whose run
+    directories need not be here any more)."""
+    if root.suffix == ".json":
+        stats = json.loads(root.read_text())
+        return {"stats": stats, "members": sum(len(g["members"]) for g in stats["groups"])}
+    dirs = members(root, seeds)
+    return {"stats": ensemble.summary(dirs), "members": len(dirs)}
+
+
 def cmd_resolution(args) -> None:
     sides = {}
     for side, root, seeds in (
         ("coarse", args.coarse, args.coarse_seeds),
         ("fine", args.fine, args.fine_seeds),
     ):
-        dirs = members(Path(root), seeds)
-        sides[side] = {"root": root, "stats": ensemble.summary(dirs), "members": len(dirs)}
+        sides[side] = {"root": root, **_side(Path(root), seeds)}
     rows = [
         {"t": t, **r}
         for t in args.at
@@ -314,6 +329,27 @@ def table(block: dict) -> str:
     return "\n".join(lines)
 
 
+KEPT = ("observables.json", "events.json", "scene.toml", "scene.json", "setup.json", "wall.json")
+
+
+def cmd_keep(args) -> None:
+    """Copy each member's records and its newest snapshot from ``--root`` to ``--to``: what
+    ``report`` pools and what ``run --root <to>`` continues from, small enough to commit,
+    so that an ensemble outlives the machine it ran on."""
+    root, dest = Path(args.root), Path(args.to)
+    for d in members(root):
+        kept = dest / d.name
+        (kept / "snapshots").mkdir(parents=True, exist_ok=True)
+        for name in KEPT + ("stopped.json",):
+            if (d / name).exists():
+                shutil.copy2(d / name, kept / name)
+        newest = max((d / "snapshots").glob("*.h5"))
+        for old in (kept / "snapshots").glob("*.h5"):
+            old.unlink()
+        shutil.copy2(newest, kept / "snapshots" / newest.name)
+        print(f"{kept}: records and {newest.name}")
+
+
 def cmd_table(args) -> None:
     block = json.loads((RESULTS / "reproduce_paper.json").read_text())["ensemble"][args.tag]
     print(f"{block['members']} members, to t = {block['t_reached_s']:.3g} s\n")
@@ -345,6 +381,10 @@ def main() -> None:
     v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.set_defaults(func=cmd_resolution)
+    k = sub.add_parser("keep", help="copy the members' records and newest snapshots")
+    k.add_argument("--root", required=True)
+    k.add_argument("--to", required=True, help="e.g. results/ensembles/<tag>")
+    k.set_defaults(func=cmd_keep)
     t = sub.add_parser("table", help="the verdicts of a reported block as markdown")
     t.add_argument("--tag", default="dx2")
     t.set_defaults(func=cmd_table)
