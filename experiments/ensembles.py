@@ -47,7 +47,7 @@ def cmd_run(args) -> None:
     runs = []
     for re in args.re:
         sim = None
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.seeds):
             run = Run(re, setup, root, seed=seed, sim=sim)
             sim = run.sim
             runs.append(run)
@@ -237,19 +237,37 @@ def _separated_by(g: dict, t: float) -> list[float]:
     return [float(v is not None and v <= t + 1e-9) for v in g["first_separation"]["members"]]
 
 
-def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
-    """Per Re that both ensembles hold, at the output nearest ``t``: each of ``RESOLVED``
-    the share of members separated by ``t`` and their first separation times, fine minus coarse with its 95 % interval:
+def _compared(re: float, name: str, a: list, b: list) -> dict:
+    """Fine minus coarse of one measure, ``a`` the coarse members' values, ``b`` the fine:
     "no difference resolved" where the interval holds 0 (its width says how small a
     difference could hide in it), "differs" where it excludes 0 with enough members
     (``ensemble.MIN_MEMBERS``) on each side, "no data" without two members a side, else
     "undecided"."""
+    d = ensemble.difference(a, b)
+    same = d["lo"] is not None and d["lo"] <= 0 <= d["hi"]
+    verdict = "no difference resolved" if same else ("differs" if d["sign"] else "undecided")
+    verdict = "no data" if d["diff"] is None else verdict
+    return {"re": re, "measure": name, "verdict": verdict, **d} | {
+        "coarse": ensemble.interval(a),
+        "fine": ensemble.interval(b),
+    }
+
+
+def _common(coarse: dict, fine: dict, t: float):
+    """The (coarse, fine) groups of each Re that both ensembles hold to time ``t``."""
     fines = {g["key"]: g for g in fine["groups"]}
-    rows = []
     for gc in coarse["groups"]:
         gf = fines.get(gc["key"])
-        if gf is None or min(gc["t"][-1], gf["t"][-1]) < t - 1e-6:
-            continue
+        if gf is not None and min(gc["t"][-1], gf["t"][-1]) >= t - 1e-6:
+            yield gc, gf
+
+
+def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
+    """Per Re that both ensembles hold, at the output nearest ``t``: each of ``RESOLVED``,
+    the share of members separated by ``t`` and their first separation times, fine minus
+    coarse with its 95 % interval (``_compared``)."""
+    rows = []
+    for gc, gf in _common(coarse, fine, t):
         for name in (*RESOLVED, "separated", "first_separation"):
             if name == "separated":
                 a, b = _separated_by(gc, t), _separated_by(gf, t)
@@ -259,17 +277,18 @@ def resolution(coarse: dict, fine: dict, t: float) -> list[dict]:
                 )
             else:
                 a, b = _at(gc, name, t), _at(gf, name, t)
-            d = ensemble.difference(a, b)
-            same = d["lo"] is not None and d["lo"] <= 0 <= d["hi"]
-            verdict = (
-                "no difference resolved" if same else ("differs" if d["sign"] else "undecided")
-            )
-            verdict = "no data" if d["diff"] is None else verdict
-            rows.append(
-                {"re": gc["key"], "measure": name, "verdict": verdict, **d}
-                | {"coarse": ensemble.interval(a), "fine": ensemble.interval(b)}
-            )
+            rows.append(_compared(gc["key"], name, a, b))
     return rows
+
+
+def resolution_window(coarse: dict, fine: dict, t0: float, t1: float) -> list[dict]:
+    """As ``resolution`` for each of ``RESOLVED`` averaged per member over t0..t1 (one
+    output is a noisy sample of a thrombus that breaks and re-forms)."""
+    return [
+        _compared(gc["key"], name, _window(gc, name, t0, t1), _window(gf, name, t0, t1))
+        for gc, gf in _common(coarse, fine, t1)
+        for name in RESOLVED
+    ]
 
 
 def _side(root: Path, seeds: int | None) -> dict:
@@ -290,13 +309,13 @@ def cmd_resolution(args) -> None:
         ("fine", args.fine, args.fine_seeds),
     ):
         sides[side] = {"root": root, **_side(Path(root), seeds)}
-    rows = [
-        {"t": t, **r}
-        for t in args.at
-        for r in resolution(sides["coarse"]["stats"], sides["fine"]["stats"], t)
-    ]
+    coarse, fine = sides["coarse"]["stats"], sides["fine"]["stats"]
+    rows = [{"t": t, **r} for t in args.at for r in resolution(coarse, fine, t)]
+    for t0, t1 in args.window or ():
+        rows += [{"t": f"{t0:g}-{t1:g}", **r} for r in resolution_window(coarse, fine, t0, t1)]
     out = {
         "at_s": args.at,
+        "windows_s": args.window or [],
         "what": "fine minus coarse at fixed platelet number density (the default 8.8e10 / m^2)",
         **{f"{k}_root": v["root"] for k, v in sides.items()},
         **{f"{k}_members": v["members"] for k, v in sides.items()},
@@ -306,7 +325,7 @@ def cmd_resolution(args) -> None:
     g = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
     for r in rows:
         print(
-            f"t {r['t']:g} Re {r['re']:g} {r['measure']:16s} coarse {g(r['coarse']['mean'])} "
+            f"t {r['t']} Re {r['re']:g} {r['measure']:16s} coarse {g(r['coarse']['mean'])} "
             f"(n {r['coarse']['n']}) fine {g(r['fine']['mean'])} (n {r['fine']['n']}) "
             f"diff {g(r['diff'])} ({g(r['lo'])}, {g(r['hi'])}) {r['verdict']}"
         )
@@ -363,6 +382,9 @@ def main() -> None:
     r.add_argument("--root", required=True)
     r.add_argument("--dx", type=float, default=2e-6)
     r.add_argument("--seeds", type=int, default=8)
+    r.add_argument(
+        "--first-seed", type=int, default=0, help="run seeds K..seeds-1 only (one process each)"
+    )
     r.add_argument("--re", type=float, nargs="+", default=list(RES))
     r.add_argument("--t-end", type=float, default=0.2)
     r.add_argument("--every", type=float, default=0.005)
@@ -378,6 +400,9 @@ def main() -> None:
     v.add_argument("--coarse", required=True, help="root of the dx = 2 um ensemble")
     v.add_argument("--fine", required=True, help="root of the dx = 1 um ensemble")
     v.add_argument("--at", type=float, nargs="+", default=[0.2], help="times compared, s")
+    v.add_argument(
+        "--window", type=float, nargs=2, action="append", help="also compare means over T0 T1, s"
+    )
     v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.set_defaults(func=cmd_resolution)
