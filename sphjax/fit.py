@@ -59,8 +59,13 @@ def capacity(sim: Simulation, params: Params, n_steps: int, max_extra: int = 64)
     run = jax.jit(gradients.plain(sim.parts.step, n_steps))
     state = sim.initial_state(params)
     for extra in range(0, max_extra + 1, 4):
-        pairs, pp = sim.allocate(state, extra)
-        carry = Carry(sim.parts.prime(state, pairs, pp, params), pairs, pp, jnp.asarray(False))
+        pairs, platelet_pairs = sim.allocate(state, extra)
+        carry = Carry(
+            sim.parts.prime(state, pairs, platelet_pairs, params),
+            pairs,
+            platelet_pairs,
+            jnp.asarray(False),
+        )
         if not gradients.overflowed(run(carry, params)):
             return extra
     raise PairOverflowError(f"pair lists still overflow with {max_extra} extra slots per particle")

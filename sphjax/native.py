@@ -202,27 +202,31 @@ def _axes(periodic: tuple[bool, ...], period) -> dict:
 
 
 def springs(periodic: tuple[bool, ...], period, xla_springs):
-    """``springs(x, act, prm, kind, glob, is_wall, i, j) -> (acc, activation)``: the platelet
-    springs over the subset pairs (i, j) (``platelets``), ``prm`` = [K_ad, K_ag, d_ad, d_ag,
-    r0, smoothing]; ``xla_springs`` (same signature) gives the derivatives."""
+    """``springs(x, act, spring_params, kind, particle_of, is_wall, i, j) -> (acc,
+    activation)``: the platelet springs over the subset pairs (i, j) (``platelets``),
+    ``spring_params`` = [K_ad, K_ag, d_ad, d_ag, r0, smoothing], ``particle_of`` the
+    particle index of each subset slot; ``xla_springs`` (same signature) gives the
+    derivatives."""
     attrs = _axes(periodic, period)
 
-    def call(x, act, prm, kind, glob, is_wall, i, j):
+    def call(x, act, spring_params, kind, particle_of, is_wall, i, j):
         out = (jax.ShapeDtypeStruct(x.shape, x.dtype), jax.ShapeDtypeStruct(act.shape, act.dtype))
-        ints = [a.astype(jnp.int32) for a in (kind, glob, is_wall, i, j)]
+        ints = [a.astype(jnp.int32) for a in (kind, particle_of, is_wall, i, j)]
         return jax.ffi.ffi_call(SPRINGS, out, vmap_method="sequential")(
-            x, ints[0], act, *ints[1:], prm, **attrs
+            x, ints[0], act, *ints[1:], spring_params, **attrs
         )
 
     @jax.custom_jvp
-    def run(x, act, prm, kind, glob, is_wall, i, j):
-        return call(x, act, prm, kind, glob, is_wall, i, j)
+    def run(x, act, spring_params, kind, particle_of, is_wall, i, j):
+        return call(x, act, spring_params, kind, particle_of, is_wall, i, j)
 
     @run.defjvp
     def run_jvp(primals, tangents):
-        x, act, prm, *ints = primals
+        x, act, spring_params, *ints = primals
         _, dout = jax.jvp(
-            lambda x, act, prm: xla_springs(x, act, prm, *ints), (x, act, prm), tuple(tangents[:3])
+            lambda x, act, spring_params: xla_springs(x, act, spring_params, *ints),
+            (x, act, spring_params),
+            tuple(tangents[:3]),
         )
         return call(*primals), dout
 

@@ -184,11 +184,11 @@ def _subset(scene, lay: Layout) -> Subset:
     )
 
 
-def _xla_springs(sub: Subset, x, act, prm, kind, glob, is_wall_sub, i, j):
+def _xla_springs(sub: Subset, x, act, spring_params, kind, particle_of, is_wall_sub, i, j):
     """(acceleration, activation) from the springs over the subset pairs (i, j)."""
     n = sub.n
-    K_ad, K_ag, d_ad, d_ag, r0, w = prm
-    a_idx, b_idx = glob[i], glob[j]  # padding maps to n
+    K_ad, K_ag, d_ad, d_ag, r0, w = spring_params
+    a_idx, b_idx = particle_of[i], particle_of[j]  # padding maps to n
     dr = x.at[b_idx].get(mode="fill", fill_value=1e6) - x.at[a_idx].get(
         mode="fill", fill_value=-1e6
     )
@@ -240,7 +240,7 @@ def _is_wall_of(sub: Subset, members: Array) -> Array:
     return (idx >= p) & (idx < p + len(sub.injured))
 
 
-def _glob_of(sub: Subset, pairs: PlateletPairs) -> Array:
+def _particles_of(sub: Subset, pairs: PlateletPairs) -> Array:
     """(S + 1,) the particle index of each subset slot (and n for the padding)."""
     tail = jnp.full(1, sub.n, jnp.int32)
     return jnp.concatenate([pairs.members, jnp.asarray(sub.injured), tail])
@@ -248,10 +248,14 @@ def _glob_of(sub: Subset, pairs: PlateletPairs) -> Array:
 
 def _forces(sub: Subset, run: Callable, state: State, pairs: PlateletPairs, params: Params):
     """(acceleration, activation) from every spring, ``run`` the subset pairs' springs."""
-    prm = jnp.stack([jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS])
+    spring_params = jnp.stack(
+        [jnp.asarray(getattr(params, k), state.x.dtype) for k in SPRING_PARAMS]
+    )
     wall = _is_wall_of(sub, pairs.members).astype(jnp.int32)
-    glob = _glob_of(sub, pairs)
-    acc, act = run(state.x, state.activation, prm, state.kind, glob, wall, pairs.i, pairs.j)
+    particle_of = _particles_of(sub, pairs)
+    acc, act = run(
+        state.x, state.activation, spring_params, state.kind, particle_of, wall, pairs.i, pairs.j
+    )
     if sub.surface and sub.span is not None:
         a_ad, s_ad = _surface_springs(sub, state, params)
         held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed
@@ -284,8 +288,8 @@ def _link(sub: Subset, state: State, pairs: PlateletPairs, params: Params) -> St
     n = sub.n
     x = jax.lax.stop_gradient(state.x)
     bonded = state.platelet & (state.kind == FLUID) & (state.activation >= ACTIVE)
-    glob, wall = _glob_of(sub, pairs), _is_wall_of(sub, pairs.members)
-    a, b = glob[pairs.i], glob[pairs.j]
+    particle_of, wall = _particles_of(sub, pairs), _is_wall_of(sub, pairs.members)
+    a, b = particle_of[pairs.i], particle_of[pairs.j]
     wall_a, wall_b = wall[pairs.i], wall[pairs.j]
     r2 = _pair_r2(sub, x, a, b)
     ok = lambda idx: bonded.at[idx].get(mode="fill", fill_value=False)  # noqa: E731

@@ -56,7 +56,16 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from sphjax import config, events, io
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.neighbors import pair_arrays
-from sphjax.runner import assemble, chunks, observe, output_steps, pressure, progress_bar, report
+from sphjax.runner import (
+    assemble,
+    chunks,
+    in_pieces,
+    observe,
+    output_steps,
+    pressure,
+    progress_bar,
+    report,
+)
 from sphjax.scene import Scene, SceneError, covers
 from sphjax.simulation import (
     NonFiniteError,
@@ -180,12 +189,14 @@ class Batched:
         parts = self.parts
 
         def make():
-            def rebuild(states, pairs, pp):
+            def rebuild(states, pairs, platelet_pairs):
                 roles = jax.vmap(parts.roles)(states)
                 pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, roles)
                 if parts.platelet_fns is not None:
-                    pp = jax.vmap(parts.platelet_fns.rebuild)(states.x, pp, states.platelet)
-                return pairs, pp
+                    platelet_pairs = jax.vmap(parts.platelet_fns.rebuild)(
+                        states.x, platelet_pairs, states.platelet
+                    )
+                return pairs, platelet_pairs
 
             return rebuild
 
@@ -194,7 +205,7 @@ class Batched:
     def allocate(self, states, extra: int = 0):
         """Pair lists (and platelet pair lists) for a batch of states, one capacity for all:
         allocated on the member with the most pairs, then rebuilt for every member."""
-        fns, pfns = self.parts.pair_fns, self.parts.platelet_fns
+        fns, platelet_fns = self.parts.pair_fns, self.parts.platelet_fns
         xs, flags = host(states.x), host(states.platelet)
         keys = [x.tobytes() + f.tobytes() for x, f in zip(xs, flags, strict=True)]
         distinct = list({key: k for k, key in enumerate(keys)}.values())
@@ -208,16 +219,23 @@ class Batched:
                 for k in distinct
             }
             pairs = lists[max(lists, key=lambda k: pair_arrays(lists[k])[0].shape[0])]
-            pp = None
-            if pfns is not None:
+            platelet_pairs = None
+            if platelet_fns is not None:
                 plists = {
-                    k: pfns.allocate(jnp.asarray(xs[k]), extra, one(k).platelet) for k in distinct
+                    k: platelet_fns.allocate(jnp.asarray(xs[k]), extra, one(k).platelet)
+                    for k in distinct
                 }
-                pp = _broadcast(plists[max(plists, key=lambda k: plists[k].i.shape[0])], len(xs))
-            pairs, pp = self._rebuild_all()(states, _broadcast(pairs, len(xs)), pp)
-            over = host(pairs.overflow) | (False if pp is None else host(pp.overflow))
+                platelet_pairs = _broadcast(
+                    plists[max(plists, key=lambda k: plists[k].i.shape[0])], len(xs)
+                )
+            pairs, platelet_pairs = self._rebuild_all()(
+                states, _broadcast(pairs, len(xs)), platelet_pairs
+            )
+            over = host(pairs.overflow) | (
+                False if platelet_pairs is None else host(platelet_pairs.overflow)
+            )
             if not over.any():
-                return self.place(pairs), self.place(pp)
+                return self.place(pairs), self.place(platelet_pairs)
             extra = self.sim.grow(extra)
 
     def init(self, params_b: Params, seeds: Sequence[int] | None = None) -> Carry:
@@ -233,16 +251,16 @@ class Batched:
                 platelet=self.place(jnp.stack([d.platelet for d in drawn])),
                 seed=self.place(jnp.asarray([d.seed for d in drawn])),
             )
-        pairs, pp = self.allocate(states)
+        pairs, platelet_pairs = self.allocate(states)
         prime = self._jitted("prime", lambda: jax.vmap(sim.parts.prime))
-        states = prime(self.place(states), pairs, pp, params_b)
+        states = prime(self.place(states), pairs, platelet_pairs, params_b)
         starved = self.place(jnp.zeros(size(params_b), bool))
         log = (
             None
-            if pp is None
+            if platelet_pairs is None
             else self.place(_broadcast(events.empty(dtype=sim.dtype), size(params_b)))
         )
-        return Carry(states, pairs, pp, starved, log)
+        return Carry(states, pairs, platelet_pairs, starved, log)
 
     def drain(self, carry: Carry) -> tuple[Carry, list[list[dict]]]:
         """The carry with every member's event buffer emptied, and each member's rows."""
@@ -287,8 +305,8 @@ class Batched:
             if not over.any():
                 break
             extra = self.sim.grow(extra)
-            pairs, pp = self.allocate(carry.state, extra)
-            carry = carry._replace(pairs=pairs, platelet_pairs=pp)
+            pairs, platelet_pairs = self.allocate(carry.state, extra)
+            carry = carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
         starved = host(new.starved)
         if starved.any():
             k = int(np.flatnonzero(starved)[0])
@@ -312,8 +330,8 @@ class Batched:
 
     def refresh(self, carry: Carry) -> Carry:
         """Rebuild every member's lists at the current positions (done at every output)."""
-        pairs, pp = self._rebuild_all()(carry.state, carry.pairs, carry.platelet_pairs)
-        return carry._replace(pairs=pairs, platelet_pairs=pp)
+        pairs, platelet_pairs = self._rebuild_all()(carry.state, carry.pairs, carry.platelet_pairs)
+        return carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
 
 
 def batched(scene: Scene, devices: Sequence | None = None) -> Batched:
@@ -408,12 +426,13 @@ def sweep(
     start = time.perf_counter()
     try:
         for n in chunks(0, n_total, n_every):
-            carry, new = bat.drain(bat.advance(carry, params_b, n))
+            advance = lambda c, m: bat.advance(c, params_b, m)  # noqa: E731
+            carry, new = bat.drain(in_pieces(advance, carry, n, bar, name))
             carry = bat.refresh(carry)
             for k in range(b):
                 outputs.logs[k] += new[k]
             outputs.record(carry)
-            report(bar, n, name, [r[-1] for r in outputs.rows])
+            report(bar, name, [r[-1] for r in outputs.rows])
     finally:
         bar.close()
         for d in outputs.dirs:

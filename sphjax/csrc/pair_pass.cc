@@ -96,7 +96,7 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
            const int32_t* __restrict jj, int64_t n, double* __restrict out) {
   const Tables t = tab;
   const Consts c = cst;
-  const int64_t k = c.k, mom = c.moment_at, gat = c.grad_at;
+  const int64_t k = c.k, moment_at = c.moment_at, grad_at = c.grad_at;
   const bool cc = c.flags & kCorrectedContinuity;
   const double support2 = 4.0 * c.h * c.h;
   double acc[kSlots] = {0.0};  // the sums of the current row a (pairs come sorted by a)
@@ -110,9 +110,9 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
     if constexpr (BND)
       for (int64_t q = 3; q < 9; ++q) o[q] += acc[q];
     if constexpr (CORR)
-      for (int64_t q = 0; q < 3; ++q) o[mom + q] += acc[kMoment + q];
+      for (int64_t q = 0; q < 3; ++q) o[moment_at + q] += acc[kMoment + q];
     if constexpr (DIFF)
-      for (int64_t q = 0; q < 2; ++q) o[gat + q] += acc[kGrad + q];
+      for (int64_t q = 0; q < 2; ++q) o[grad_at + q] += acc[kGrad + q];
     for (double& v : acc) v = 0.0;
   };
   alignas(64) double gdx[kBlock], gdy[kBlock], gr2[kBlock], gw[kBlock], gf[kBlock];
@@ -192,16 +192,16 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
         acc[kMoment] += vol_b * mxx;
         acc[kMoment + 1] += vol_b * mxy;
         acc[kMoment + 2] += vol_b * myy;
-        ob[mom] += vol_a * mxx;
-        ob[mom + 1] += vol_a * mxy;
-        ob[mom + 2] += vol_a * myy;
+        ob[moment_at] += vol_a * mxx;
+        ob[moment_at + 1] += vol_a * mxy;
+        ob[moment_at + 2] += vol_a * myy;
       }
       if constexpr (DIFF) {
         const double dr = rho_b - rho_a;
         acc[kGrad] += vol_b * dr * gx;
         acc[kGrad + 1] += vol_b * dr * gy;
-        ob[gat] += vol_a * dr * gx;
-        ob[gat + 1] += vol_a * dr * gy;
+        ob[grad_at] += vol_a * dr * gx;
+        ob[grad_at + 1] += vol_a * dr * gy;
       }
     }
   }

@@ -3,8 +3,8 @@
 // The same arithmetic as the XLA pass (platelets.platelet_fns.forces), pair by pair: the
 // adhesion and aggregation springs of paper Eqs. 6-7 with their activation rules, hard
 // cutoffs or tapers of width w (platelets.taper). The pairs index the platelet subset
-// (padded with its size); glob maps them to particle indices. The lists are small (a few
-// thousand pairs), so one thread does them all.
+// (padded with its size); particle_of maps them to particle indices. The lists are small (a
+// few thousand pairs), so one thread does them all.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -32,17 +32,17 @@ inline double taper(double r, double d, double width) {
   return u * u * (3.0 - 2.0 * u);
 }
 
-ffi::Error SpringsImpl(F64 x, S32 kind, F64 act, S32 glob, S32 is_wall, S32 ii, S32 jj, F64 prm,
-                       ffi::ResultBuffer<ffi::F64> acc_out, ffi::ResultBuffer<ffi::F64> act_out,
-                       int64_t periodic_x, int64_t periodic_y, double period_x,
-                       double period_y) {
-  if (prm.element_count() != 6)
+ffi::Error SpringsImpl(F64 x, S32 kind, F64 act, S32 particle_of, S32 is_wall, S32 ii, S32 jj,
+                       F64 spring_params, ffi::ResultBuffer<ffi::F64> acc_out,
+                       ffi::ResultBuffer<ffi::F64> act_out, int64_t periodic_x,
+                       int64_t periodic_y, double period_x, double period_y) {
+  if (spring_params.element_count() != 6)
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "springs: 6 parameters expected");
-  const double *px = x.typed_data(), *pa = act.typed_data(), *p = prm.typed_data();
-  const int32_t *k = kind.typed_data(), *g = glob.typed_data(), *wl = is_wall.typed_data();
+  const double *px = x.typed_data(), *pa = act.typed_data(), *p = spring_params.typed_data();
+  const int32_t *k = kind.typed_data(), *g = particle_of.typed_data(), *wl = is_wall.typed_data();
   const int32_t *i = ii.typed_data(), *j = jj.typed_data();
   const double K_ad = p[0], K_ag = p[1], d_ad = p[2], d_ag = p[3], r0 = p[4], w = p[5];
-  const int64_t n = act.element_count(), subset = glob.element_count() - 1;
+  const int64_t n = act.element_count(), subset = particle_of.element_count() - 1;
   double* acc = acc_out->typed_data();
   double* out = act_out->typed_data();
   std::fill(acc, acc + 2 * n, 0.0);
