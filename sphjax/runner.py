@@ -7,15 +7,19 @@ import math
 import numbers
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from sphjax import config, events, fluid, io, observables, xdmf
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError
 from sphjax.simulation import NonFiniteError, Simulation, build
 from sphjax.state import Params
+
+PROGRESS_STEPS = 2048  # the most steps between two updates of a run's progress bar
 
 
 @dataclass
@@ -90,13 +94,14 @@ def simulate(
     start = time.perf_counter()
     try:
         for n in chunks(int(carry.state.step), n_total, n_every):
-            carry, new = sim.drain(sim.advance(carry, params, n))
+            advance = lambda c, m: sim.advance(c, params, m)  # noqa: E731
+            carry, new = sim.drain(in_pieces(advance, carry, n, bar, scene.name))
             log += new
             carry = sim.refresh(carry)
             rows.append(observe(sim, carry.state, params))
             if out is not None:
                 _write_output(out, scene, sim, carry, rows, log)
-            report(bar, n, scene.name, rows[-1:])
+            report(bar, scene.name, rows[-1:])
     except NonFiniteError as err:
         if out is not None:
             _write_error(out, err)
@@ -123,6 +128,22 @@ def chunks(done: int, n_total: int, n_every: int) -> Iterator[int]:
         n = min(n_every - done % n_every, n_total - done)
         yield n
         done += n
+
+
+def in_pieces(advance: Callable, carry, n: int, bar, name: str):
+    """``advance(carry, m)`` for n steps, in pieces of at most ``PROGRESS_STEPS`` (equal to
+    within a step), moving ``bar`` and showing the simulated time after each. The pieces
+    depend on n alone, so a run computes the same whether or not its bar is shown."""
+    count, done = -(-n // PROGRESS_STEPS), 0
+    for k in range(1, count + 1):
+        m = n * k // count - done
+        carry = advance(carry, m)
+        done += m
+        t = float(np.asarray(carry.state.t).ravel()[0])
+        bar.set_description_str(name, refresh=False)
+        bar.set_postfix_str(f"t {t * 1e3:.3f} ms", refresh=False)
+        bar.update(m)
+    return carry
 
 
 def _open_run(
@@ -247,16 +268,14 @@ def _jupyter() -> bool:
     return "ipykernel.zmqshell" in sys.modules
 
 
-def report(bar, steps: int, name: str, rows: list[dict]) -> None:
-    """Advance ``bar`` by ``steps`` to an output and put it there: the description ``name``
-    (compiled by now), and as postfix the simulated time (ms) and, where the rows
-    (``observe``'s, one per member of a run) have a thrombus, its robust height (µm; the
-    members' range for several)."""
+def report(bar, name: str, rows: list[dict]) -> None:
+    """Put ``bar`` at an output: the description ``name`` (compiled by now), and as postfix
+    the simulated time (ms) and, where the rows (``observe``'s, one per member of a run)
+    have a thrombus, its robust height (µm; the members' range for several)."""
     text = f"t {rows[0]['t'] * 1e3:.3f} ms"
     heights = [r["robust_height"] * 1e6 for r in rows if "robust_height" in r]
     if heights:
         low, high = min(heights), max(heights)
         text += f", height {high:.2f} µm" if low == high else f", height {low:.2f}-{high:.2f} µm"
     bar.set_description_str(name, refresh=False)
-    bar.set_postfix_str(text, refresh=False)
-    bar.update(steps)
+    bar.set_postfix_str(text)

@@ -3,6 +3,7 @@
 import io
 import sys
 import types
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -64,12 +65,39 @@ def test_bar_says_compiling_then_the_time_and_height(monkeypatch):
     bar = runner.progress_bar(10, 0, True, "vessel", compiling=True)
     assert "vessel (compiling)" in term.getvalue()
     bar.mininterval = 0  # draw at every update (a chunk of steps takes longer)
-    runner.report(bar, 5, "vessel", [{"t": 2e-3, "robust_height": 3e-6}])
+    bar.update(5)
+    runner.report(bar, "vessel", [{"t": 2e-3, "robust_height": 3e-6}])
     assert "vessel: " in term.getvalue().split("\r")[-1]
     assert "t 2.000 ms, height 3.00 µm" in term.getvalue()
-    runner.report(bar, 5, "vessel x2", [{"t": 4e-3, "robust_height": h} for h in (1e-6, 3e-6)])
+    bar.update(5)
+    runner.report(bar, "vessel x2", [{"t": 4e-3, "robust_height": h} for h in (1e-6, 3e-6)])
     bar.close()
     assert "height 1.00-3.00 µm" in term.getvalue()
+
+
+class Clock(NamedTuple):
+    """A stand-in for a carry: its state's time advances 1 µs a step."""
+
+    state: types.SimpleNamespace
+
+
+def test_a_long_chunk_moves_its_bar_in_pieces(monkeypatch):
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    bar = runner.progress_bar(5000, 0, True, "vessel", compiling=True)
+    bar.mininterval = 0  # draw at every update
+    taken = []
+
+    def advance(carry, m):
+        taken.append(m)
+        return Clock(types.SimpleNamespace(t=carry.state.t + m * 1e-6))
+
+    end = runner.in_pieces(advance, Clock(types.SimpleNamespace(t=0.0)), 5000, bar, "vessel")
+    assert taken == [1666, 1667, 1667] and runner.PROGRESS_STEPS < 5000 / 2
+    assert end.state.t == pytest.approx(5e-3) and bar.n == 5000
+    for shown in ("t 1.666 ms", "t 3.333 ms", "t 5.000 ms"):  # after each piece
+        assert shown in term.getvalue()
+    assert "vessel: " in term.getvalue().split("\r")[-1]  # compiled by the first piece
 
 
 def test_a_run_shows_each_output_on_its_bar(monkeypatch):
