@@ -160,20 +160,24 @@ def _capacities(pairs: Pairs) -> list[int]:
 
 
 def _jaxmd_finder(neighbor_fn, pair_slack: float) -> _Finder:
-    """The lists compacted from jax-md's dense rows at each rebuild."""
+    """The lists compacted from jax-md's dense rows at each rebuild, each row sorted first:
+    the order in which jax-md fills a row depends on its width and its cell list's
+    capacity, which a restart sizes afresh, and the list's order is the order of the sums."""
 
     def allocate(x, extra_capacity, role, extra) -> Pairs:
         nbrs = neighbor_fn.allocate(x, extra_capacity=extra_capacity)
-        rows, masks = _listed(nbrs.idx, role)
+        idx = jnp.sort(nbrs.idx, axis=1)
+        rows, masks = _listed(idx, role)
         capacities = [int(int(jnp.sum(k)) * pair_slack) + extra for k in masks]
-        lists_, _ = _lists(rows, nbrs.idx, masks, capacities)
+        lists_, _ = _lists(rows, idx, masks, capacities)
         over = jnp.asarray(nbrs.did_buffer_overflow)
         return _pack(lists_, nbrs, over, jnp.int32(0), role, nbrs.reference_position)
 
     def rebuild(x, pairs: Pairs, role) -> Pairs:
         nbrs = neighbor_fn.update(x, pairs.nbrs)
-        rows, masks = _listed(nbrs.idx, role)
-        lists_, over = _lists(rows, nbrs.idx, masks, _capacities(pairs))
+        idx = jnp.sort(nbrs.idx, axis=1)
+        rows, masks = _listed(idx, role)
+        lists_, over = _lists(rows, idx, masks, _capacities(pairs))
         over = pairs.overflow | nbrs.did_buffer_overflow | over
         return _pack(lists_, nbrs, over, pairs.rebuilds + 1, role, nbrs.reference_position)
 

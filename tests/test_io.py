@@ -6,6 +6,7 @@ difference at all means state was lost or rounded on the way through the file.
 """
 
 import dataclasses
+import os
 import subprocess
 import sys
 import time
@@ -21,6 +22,8 @@ from sphjax.state import KIND_NAMES, State
 
 ROOT = Path(__file__).resolve().parents[1]
 EVERY = 20  # steps between outputs
+# what chooses the backend (``sphjax.backend``), passed on to a run in another process
+BACKEND = {k: os.environ[k] for k in ("CXX", "SPHJAX_CACHE", "HOME") if k in os.environ}
 
 
 def poiseuille():
@@ -137,7 +140,7 @@ def test_restart_after_kill_9(tmp_path):
     killed = tmp_path / "killed"
     proc = subprocess.Popen(
         [sys.executable, "-c", KILLED_RUN.format(every=EVERY), str(killed)],
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"},
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu", **BACKEND},
     )
     try:
         deadline = time.monotonic() + 120
