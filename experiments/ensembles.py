@@ -2,13 +2,15 @@
 
     python experiments/ensembles.py run --root runs/ensembles/dx2 --seeds 8 --t-end 0.2
     python experiments/ensembles.py report --root runs/ensembles/dx2
+    python experiments/ensembles.py report --root runs/ensembles/dx2 --pool results/ensemble_dx2.json
     python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
     python experiments/ensembles.py keep --root runs/ensembles/dx1 --to results/ensembles/dx1
 
 ``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
 (the runs of one Re share one compiled program: the seed is data), so an interrupted run
 leaves every member at about the same time and the same command continues it from the
-newest snapshots. ``report`` pools the member directories with ``sphjax.ensemble`` and
+newest snapshots. ``report`` pools the member directories with ``sphjax.ensemble`` (and,
+with ``--pool``, the members of statistics an earlier report saved, ``ensemble.merge``) and
 writes the block ``ensemble.<tag>`` (default the root's name) of
 ``results/reproduce_paper.json`` (the verdicts, the density, the members drawn), the
 statistics in ``results/ensemble_<tag>.json`` and the figures ``results/ensemble_<tag>.png``
@@ -144,9 +146,20 @@ def density(dirs: list[Path]) -> dict:
     return out
 
 
+def _worst(a: dict, b: dict) -> dict:
+    """Per Re the larger of two ``density`` results, their snapshots added."""
+    out = {}
+    for re in sorted(set(a) | set(b)):
+        x, y = a.get(re, {}), b.get(re, {})
+        out[re] = {k: max(x.get(k, 0.0), y.get(k, 0.0)) for k in ("plasma", "platelets")}
+        out[re]["snapshots"] = x.get("snapshots", 0) + y.get("snapshots", 0)
+    return out
+
+
 def representative(stats: dict, path: Path) -> list[str]:
     """The analogue of the paper's Figs. 1-2: per Re, the member whose thrombus count at
-    the last common output is the median of its group, at that output (named)."""
+    the last common output is the median of its group (of those whose run directory is
+    here, the nearest to it), at that output (named)."""
     from sphjax import config, io, plot
     from sphjax.lattice import layout
 
@@ -154,13 +167,16 @@ def representative(stats: dict, path: Path) -> list[str]:
     fig, axes = plot.plt.subplots(len(groups), 1, figsize=(10, 2.6 * len(groups)))
     for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
         final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
-        k = int(np.argsort(final)[len(final) // 2])
+        order = [int(k) for k in np.argsort(final)]
+        here = [r for r, k in enumerate(order) if Path(g["members"][k]["dir"]).exists()]
+        rank = min(here, key=lambda r: abs(r - len(final) // 2))
+        k = order[rank]
         d = Path(g["members"][k]["dir"])
         state = io.last_state(d)
         scene = config.load(d / "scene.toml")
         title = (
             f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
-            f"the median of {len(final)} members: {final[k]:g} platelets in the thrombus)"
+            f"{rank + 1} of {len(final)} members by count: {final[k]:g} platelets in the thrombus)"
         )
         plot.snapshot(state, layout(scene), ax=ax, title=title)
         chosen.append(d.name)
@@ -207,20 +223,28 @@ def cmd_report(args) -> None:
     tag = args.tag or root.name
     dirs = members(root, args.seeds)
     stats = ensemble.summary(dirs, windows=WINDOWS, block=4)
+    pooled = [json.loads(Path(f).read_text()) for f in args.pool or ()]
+    if pooled:  # members whose run directories are gone, from the statistics kept of them
+        stats = ensemble.merge(*pooled, stats, windows=WINDOWS, block=4)
+    path = RESULTS / "reproduce_paper.json"
+    blocks = json.loads(path.read_text()) if path.exists() else {}
+    worst = density(dirs)
+    if pooled:  # with the densities the pooled members' report measured
+        earlier = blocks.get("ensemble", {}).get(tag, {}).get("max_density_deviation", {})
+        worst = _worst(worst, {float(k): v for k, v in earlier.items()})
     reached = min(g["t"][-1] for g in stats["groups"])
     block = {
         "root": str(root),
-        "members": len(dirs),
+        "pooled": list(args.pool or ()),
+        "members": sum(len(g["members"]) for g in stats["groups"]),
         "seeds_per_re": {g["key"]: len(g["members"]) for g in stats["groups"]},
         "t_reached_s": reached,
         "claims": claims(stats, reached),
-        "max_density_deviation": density(dirs),
+        "max_density_deviation": worst,
         "statistics": f"results/ensemble_{tag}.json",
     }
     compact = json.dumps(_rounded(_kept(stats)), separators=(",", ":"))
     (RESULTS / f"ensemble_{tag}.json").write_text(compact + "\n")
-    path = RESULTS / "reproduce_paper.json"
-    blocks = json.loads(path.read_text()) if path.exists() else {}
     blocks.setdefault("ensemble", {})[tag] = block
     path.write_text(json.dumps(blocks, indent=1) + "\n")
     ensemble.figure(stats, RESULTS / f"ensemble_{tag}.png")
@@ -395,6 +419,11 @@ def main() -> None:
     s.add_argument("--root", required=True)
     s.add_argument("--tag", default=None)
     s.add_argument("--seeds", type=int, default=None, help="pool seeds 0..N-1 only")
+    s.add_argument(
+        "--pool",
+        action="append",
+        help="also pool the members of this saved statistics file (results/ensemble_<tag>.json)",
+    )
     s.set_defaults(func=cmd_report)
     v = sub.add_parser("resolution", help="one ensemble against a finer one at a time")
     v.add_argument("--coarse", required=True, help="root of the dx = 2 um ensemble")

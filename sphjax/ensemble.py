@@ -164,19 +164,23 @@ def summary(
 
 def _group(label, members: list[Member], windows, block: int) -> dict:
     n = min(len(m.rows) for m in members)
-    t = members[0].t[:n]
-    out = {
-        "key": label,
-        "members": [{"dir": str(m.dir), "seed": m.seed} for m in members],
-        "t": t.tolist(),
-        "observables": {},
-        "windows": [],
-    }
-    for name in OBSERVABLES:
-        values = np.stack([m.series(name)[:n] for m in members])
+    series = {name: np.stack([m.series(name)[:n] for m in members]) for name in OBSERVABLES}
+    info = [{"dir": str(m.dir), "seed": m.seed} for m in members]
+    out = _statistics(label, info, members[0].t[:n], series, windows, block)
+    if all(m.events is not None for m in members):
+        out |= _separations([m.first_separation() for m in members])
+        out["emboli"] = [size for m in members for size in m.emboli()]
+    return out
+
+
+def _statistics(label, info: list[dict], t: np.ndarray, series: dict, windows, block) -> dict:
+    """A group's statistics from its members' ``series`` (name -> members x outputs at
+    ``t``): per observable the values and mean / lo / hi at every time, and the windows."""
+    out = {"key": label, "members": info, "t": t.tolist(), "observables": {}, "windows": []}
+    for name, values in series.items():
         if np.all(np.isnan(values)):
             continue
-        stats = [interval(values[:, j]) for j in range(n)]
+        stats = [interval(values[:, j]) for j in range(values.shape[1])]
         out["observables"][name] = {
             "members": values.tolist(),
             **{k: [s[k] for s in stats] for k in ("mean", "lo", "hi")},
@@ -189,11 +193,49 @@ def _group(label, members: list[Member], windows, block: int) -> dict:
         for name, obs in out["observables"].items():
             row[name] = window_interval(np.asarray(obs["members"])[:, inside], block)
         out["windows"].append(row)
-    if all(m.events is not None for m in members):
-        firsts = [m.first_separation() for m in members]
-        out["first_separation"] = {"members": firsts, **interval(firsts)}
-        out["separated"] = sum(f is not None for f in firsts)
-        out["emboli"] = [size for m in members for size in m.emboli()]
+    return out
+
+
+def _separations(firsts: list) -> dict:
+    """The first separation time of each member (None: none) and their interval."""
+    return {
+        "first_separation": {"members": firsts, **interval(firsts)},
+        "separated": sum(f is not None for f in firsts),
+    }
+
+
+def merge(*parts: dict, windows: Sequence[tuple[float, float]] = (), block: int = 4) -> dict:
+    """The statistics of the union of the members of several ``summary`` results (a
+    report's saved statistics and runs made since, say), group by group, as ``summary``
+    gives them over all those runs: for the output times and observables that every part
+    of a group holds, and the separations and emboli where every part has them (as each
+    part saw them: a longer part's may lie beyond the common times)."""
+    groups: dict[float, list[dict]] = {}
+    for part in parts:
+        for g in part["groups"]:
+            groups.setdefault(g["key"], []).append(g)
+    return {
+        "level": LEVEL,
+        "groups": [_merged(k, gs, windows, block) for k, gs in sorted(groups.items())],
+    }
+
+
+def _merged(label, gs: list[dict], windows, block: int) -> dict:
+    n = min(len(g["t"]) for g in gs)
+    t = np.asarray(gs[0]["t"][:n])
+    for g in gs[1:]:
+        if not np.allclose(g["t"][:n], t, rtol=1e-4, atol=1e-9):
+            raise ValueError(f"the ensembles of {label} were output at other times: no merge")
+    names = [k for k in OBSERVABLES if all(k in g["observables"] for g in gs)]
+    series = {
+        k: np.concatenate([np.asarray(g["observables"][k]["members"])[:, :n] for g in gs])
+        for k in names
+    }
+    info = [m for g in gs for m in g["members"]]
+    out = _statistics(label, info, t, series, windows, block)
+    if all("first_separation" in g for g in gs):
+        out |= _separations([f for g in gs for f in g["first_separation"]["members"]])
+        out["emboli"] = [size for g in gs for size in g["emboli"]]
     return out
 
 

@@ -45,6 +45,26 @@ def test_groups_means_and_intervals(tmp_path):
     assert 1.0 <= window["lo"] < 2.5 < window["hi"] <= 4.0
 
 
+def test_merged_statistics_are_those_of_all_the_runs(tmp_path):
+    dirs = [
+        _member(tmp_path, "a", 0.01, 0, [0.0, 1.0, 2.0], [0.02]),
+        _member(tmp_path, "b", 0.01, 1, [0.0, 3.0, 4.0]),
+        _member(tmp_path, "c", 0.03, 0, [0.0, 5.0, 5.0], [0.015, 0.02]),
+        _member(tmp_path, "d", 0.01, 2, [0.0, 2.0, 9.0, 9.0], [0.01]),
+    ]
+    kw = dict(windows=[(0.01, 0.02)], block=1)
+    saved = json.loads(json.dumps(ensemble.summary(dirs[:3], **kw)))  # as a report keeps it
+    merged = ensemble.merge(saved, ensemble.summary(dirs[3:], **kw), **kw)
+    assert merged == ensemble.summary(dirs, **kw)  # d's fourth output is beyond a's and b's
+    low = merged["groups"][0]
+    assert low["observables"]["height"]["mean"] == [0.0, 2.0, 5.0]
+    assert low["first_separation"]["members"] == [0.02, None, 0.01] and low["emboli"] == [3, 3]
+    late = ensemble.summary([_member(tmp_path, "e", 0.01, 3, [0.0, 1.0], [])])
+    late["groups"][0]["t"] = [0.0, 0.02]
+    with pytest.raises(ValueError, match="other times"):
+        ensemble.merge(saved, late)
+
+
 def test_interval_covers_the_mean_at_the_stated_rate():
     # the percentile bootstrap of the mean of 20 normal samples: its 95 % interval holds
     # the true mean in ~93-95 % of repetitions (the bootstrap is slightly narrow at n = 20;
