@@ -372,7 +372,8 @@ def table(block: dict) -> str:
     return "\n".join(lines)
 
 
-KEPT = ("observables.json", "events.json", "scene.toml", "scene.json", "setup.json", "wall.json")
+# what ``keep`` copies of a member besides its newest snapshot
+RECORDS = ("observables.json", "events.json", "scene.toml", "scene.json", "setup.json", "wall.json")
 
 
 def cmd_keep(args) -> None:
@@ -383,7 +384,7 @@ def cmd_keep(args) -> None:
     for d in members(root):
         kept = dest / d.name
         (kept / "snapshots").mkdir(parents=True, exist_ok=True)
-        for name in KEPT + ("stopped.json",):
+        for name in RECORDS + ("stopped.json",):
             if (d / name).exists():
                 shutil.copy2(d / name, kept / name)
         newest = max((d / "snapshots").glob("*.h5"))
