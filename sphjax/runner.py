@@ -94,8 +94,7 @@ def simulate(
     start = time.perf_counter()
     try:
         for n in chunks(int(carry.state.step), n_total, n_every):
-            advance = lambda c, m: sim.advance(c, params, m)  # noqa: E731
-            carry, new = sim.drain(in_pieces(advance, carry, n, bar, scene.name))
+            carry, new = sim.drain(in_pieces(sim.advance, carry, params, n, bar, scene.name))
             log += new
             carry = sim.refresh(carry)
             rows.append(observe(sim, carry.state, params))
@@ -130,14 +129,14 @@ def chunks(done: int, n_total: int, n_every: int) -> Iterator[int]:
         done += n
 
 
-def in_pieces(advance: Callable, carry, n: int, bar, name: str):
-    """``advance(carry, m)`` for n steps, in pieces of at most ``PROGRESS_STEPS`` (equal to
+def in_pieces(advance: Callable, carry, params, n: int, bar, name: str):
+    """``advance(carry, params, m)`` (``Simulation.advance``) for n steps, in pieces of at most ``PROGRESS_STEPS`` (equal to
     within a step), moving ``bar`` and showing the simulated time after each. The pieces
     depend on n alone, so a run computes the same whether or not its bar is shown."""
     count, done = -(-n // PROGRESS_STEPS), 0
     for k in range(1, count + 1):
         m = n * k // count - done
-        carry = advance(carry, m)
+        carry = advance(carry, params, m)
         done += m
         t = float(np.asarray(carry.state.t).ravel()[0])
         bar.set_description_str(name, refresh=False)

@@ -426,8 +426,7 @@ def sweep(
     start = time.perf_counter()
     try:
         for n in chunks(0, n_total, n_every):
-            advance = lambda c, m: bat.advance(c, params_b, m)  # noqa: E731
-            carry, new = bat.drain(in_pieces(advance, carry, n, bar, name))
+            carry, new = bat.drain(in_pieces(bat.advance, carry, params_b, n, bar, name))
             carry = bat.refresh(carry)
             for k in range(b):
                 outputs.logs[k] += new[k]

@@ -88,11 +88,12 @@ def test_a_long_chunk_moves_its_bar_in_pieces(monkeypatch):
     bar.mininterval = 0  # draw at every update
     taken = []
 
-    def advance(carry, m):
+    def advance(carry, params, m):
         taken.append(m)
         return Clock(types.SimpleNamespace(t=carry.state.t + m * 1e-6))
 
-    end = runner.in_pieces(advance, Clock(types.SimpleNamespace(t=0.0)), 5000, bar, "vessel")
+    start = Clock(types.SimpleNamespace(t=0.0))
+    end = runner.in_pieces(advance, start, None, 5000, bar, "vessel")
     assert taken == [1666, 1667, 1667] and runner.PROGRESS_STEPS < 5000 / 2
     assert end.state.t == pytest.approx(5e-3) and bar.n == 5000
     for shown in ("t 1.666 ms", "t 3.333 ms", "t 5.000 ms"):  # after each piece
