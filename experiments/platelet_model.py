@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from sphjax import io, observables, scenes
-from sphjax.lattice import to_segment
+from sphjax.lumen import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
 

@@ -23,6 +23,10 @@ INLET_PROFILE = (
 )
 
 
+STENOSIS_HELP = (
+    "narrow the vessel by a smooth stenosis to (1 - S) of its width, its throat at the "
+    "injury's middle and 30 um long (sphjax.lumen), vessel (default 0, straight)"
+)
 TAU_ACT_HELP = (
     "activation delay, s: a triggered platelet activates (and adheres) this long after its "
     "first contact, vessel (default 0, the paper's instantaneous activation)"
@@ -61,6 +65,7 @@ POSITIVE = _number(float, lambda v: math.isfinite(v) and v > 0, "a positive fini
 COUNT = _number(int, lambda v: v > 0, "a positive whole number")
 SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
+SEVERITY = _number(float, lambda v: 0 <= v < 1, "a severity in [0, 1)")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
 AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 
@@ -97,6 +102,7 @@ VESSEL_OPTIONS = (
     "pulse_amplitude",
     "pulse_period",
     "inlet_profile",
+    "stenosis",
 )
 CHANNEL_OPTIONS = ("resolution",)
 
@@ -240,6 +246,8 @@ def _vessel_scene(args):
         kw["seed"] = args.seed
     if args.tau_act is not None:
         kw["tau_act"] = args.tau_act
+    if args.stenosis is not None:
+        kw["stenosis"] = args.stenosis
     if (args.pulse_amplitude is None) != (args.pulse_period is None):
         raise SceneError("a pulsatile inflow needs both --pulse-amplitude and --pulse-period")
     if args.pulse_period is not None:
@@ -439,6 +447,8 @@ def cmd_sweep(args) -> int:
         kw["paper_rules"] = True
     if args.tau_act is not None:
         kw["tau_act"] = args.tau_act
+    if args.stenosis is not None:
+        kw["stenosis"] = args.stenosis
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -532,7 +542,7 @@ def _run_verb(sub, fmt) -> None:
     r.add_argument(
         "scene",
         nargs="?",
-        choices=["vessel", "poiseuille", "couette", "taylor-green", "womersley"],
+        choices=["vessel", "poiseuille", "couette", "taylor-green", "womersley", "constriction"],
         help="the scene to run (or give --config FILE)",
     )
     r.add_argument(
@@ -635,6 +645,7 @@ def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
         "--seed", type=SEED, default=None, help="key of the platelet draws, vessel (default 0)"
     )
     r.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
+    r.add_argument("--stenosis", type=SEVERITY, default=None, metavar="S", help=STENOSIS_HELP)
     r.add_argument("--pulse-amplitude", type=AMPLITUDE, default=None, help=PULSE_AMPLITUDE_HELP)
     r.add_argument("--pulse-period", type=TIME, default=None, help=PULSE_PERIOD_HELP)
 
@@ -737,6 +748,7 @@ def _sweep_verb(sub, fmt) -> None:
     _add_sweep_vessel(w)
     w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     w.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
+    w.add_argument("--stenosis", type=SEVERITY, default=None, metavar="S", help=STENOSIS_HELP)
     w.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
     )

@@ -31,6 +31,7 @@ UNITS = {
     "length": "m",
     "width": "m",
     "injury": "m (start, length)",
+    "constriction": "(severity, m, m): (severity, centre, length)",
     "dx": "m",
     "dt": "s",
     "skin": "dx",

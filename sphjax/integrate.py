@@ -217,8 +217,7 @@ def _wall_fields(ctx: Context, state: State) -> tuple[Array, Array]:
     """Each particle's distance to the nearest wall surface, and 1 for wall particles."""
     lay = ctx.lay
     with jax.named_scope("walls"):
-        y = state.x[:, 1]
-        height = jnp.minimum(y - lay.y_lo, lay.y_hi - y)
+        height = lay.lumen.clearance(state.x)
         # no closer than the first lattice row, so that beta (fluid.pair_pass) stays
         # within its lattice values: a particle pressed against the surface would
         # otherwise couple to the wall up to beta_max = 8 times over, and the
@@ -286,9 +285,7 @@ def _fluid_pass(
     is_fluid = state.kind == FLUID
     acc = r.acc + force
     if ctx.has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
-        lay = ctx.lay
-        push = walls.repulsion(state.x[:, 1], lay.y_lo, lay.y_hi, ctx.dx, ctx.c0)
-        acc = acc.at[:, 1].add(push)
+        acc = walls.repel(acc, state.x, ctx.lay.lumen, ctx.dx, ctx.c0)
     if extra_acc is not None:
         acc = acc + extra_acc
     activation = state.activation if activation is None else activation
@@ -314,7 +311,7 @@ def _drift(ctx: Context, x: Array, v: Array, is_fluid: Array) -> tuple[Array, Ar
     x = x + ctx.dt * v
     x = x - ctx.period * jnp.floor(x * ctx.inv_period)
     if ctx.has_walls:
-        x, v = walls.reflect(x, v, is_fluid, ctx.lay.y_lo, ctx.lay.y_hi)
+        x, v = walls.reflect(x, v, is_fluid, ctx.lay.lumen)
     return x, v
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from sphjax import draws
+from sphjax.lumen import Lumen
 from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL
 
@@ -24,8 +24,9 @@ class Layout(NamedTuple):
     x_in: float  # inlet plane (inflow scenes)
     x_out: float  # outlet plane
     y_lo: float  # lower wall surface
-    y_hi: float  # upper wall surface
-    injury: tuple[float, float] | None = None  # (x0, x1) of the injured segment of y = y_lo
+    y_hi: float  # upper wall surface (where the lumen is straight)
+    lumen: Lumen  # the walls' surfaces
+    injury: tuple[float, float] | None = None  # (x0, x1) of the injured stretch of the lower wall
 
 
 def _grid(x0, nx, y0, ny, dx):
@@ -56,6 +57,9 @@ def layout(scene: Scene) -> Layout:
     x = np.concatenate([blk[0] for blk in blocks])
     kind = np.concatenate([np.full(len(blk[0]), blk[1], np.int32) for blk in blocks])
     side = np.concatenate([np.full(len(blk[0]), blk[2], np.int8) for blk in blocks])
+    lumen = _lumen(g, bx, w)
+    if not lumen.straight:
+        x, kind, side = _narrowed(x, kind, side, lumen, dx, wl)
     injured = np.zeros(len(x), bool)
     if g.injury is not None:
         start, length = g.injury
@@ -64,7 +68,7 @@ def layout(scene: Scene) -> Layout:
     span = None if g.injury is None else (bx + g.injury[0], bx + g.injury[0] + g.injury[1])
     platelet = np.zeros(len(x), bool)
     if scene.platelets is not None:
-        platelet = placement(scene, x, kind, span, w, scene.platelets.seed)
+        platelet = placement(scene, x, kind, span, lumen, scene.platelets.seed)
     if g.inflow:
         extent = np.array([2 * bx + g.length + g.reserve_columns * dx, 2 * w + g.width])
     else:
@@ -76,10 +80,53 @@ def layout(scene: Scene) -> Layout:
             f"support {scene.cutoff:g} m: make it at least {2 * scene.cutoff:g} m along each "
             f"periodic axis"
         )
-    return Layout(x, kind, side, injured, platelet, extent, bx, bx + g.length, w, w + g.width, span)
+    ends = (bx, bx + g.length, w, w + g.width)
+    return Layout(x, kind, side, injured, platelet, extent, *ends, lumen, span)
 
 
-def placement(scene: Scene, x, kind, span, y_lo: float, seed: int) -> np.ndarray:
+def _lumen(g, bx: float, w: float) -> Lumen:
+    """The walls' surfaces of the geometry, its particles offset by ``bx`` along x and
+    ``w`` along y."""
+    if g.constriction is None:
+        return Lumen(w, w + g.width)
+    severity, centre, length = g.constriction
+    return Lumen(w, w + g.width, severity, bx + centre, length)
+
+
+def _narrowed(x, kind, side, lumen: Lumen, dx: float, layers: int):
+    """The lattice refitted, column by column, to a narrowed lumen. Over the constriction
+    each column of fluid and wall particles (spacing dx along x) is laid afresh between
+    the column's two surfaces: the first fluid particle and each wall layer at
+    (k + 1/2) dx from its surface along the normal (vertical offset (k + 1/2) dx
+    sqrt(1 + y'^2)), as in a straight channel, and the fluid particles between the first
+    above each wall evenly spaced, as many as fit at about dx (the spacing differs from dx
+    by at most dx / (2 (n - 1)), n the column's fluid particles). Where the lumen is
+    straight this is the lattice itself."""
+    half = 0.5 * lumen.length
+    refit = (kind == FLUID) | (kind == WALL)
+    refit &= np.abs(x[:, 0] - lumen.centre) < half
+    # one column per lattice index: the blocks' abscissae differ in their last bits
+    columns = (np.unique(np.round(x[refit, 0] / dx - 0.5)) + 0.5) * dx
+    lo, hi, slope = lumen.walls(columns, np)
+    stretch = np.sqrt(1.0 + slope**2)  # vertical offset per unit normal distance
+    blocks = []
+    for xc, a, b, k in zip(columns, lo, hi, stretch, strict=True):
+        first, last = a + 0.5 * dx * k, b - 0.5 * dx * k
+        n = max(round((last - first) / dx), 0) + 1
+        fluid_y = np.linspace(first, last, n)
+        below = a - (np.arange(layers) + 0.5) * dx * k
+        above = b + (np.arange(layers) + 0.5) * dx * k
+        ys = np.concatenate([fluid_y, below, above])
+        kinds = np.repeat([FLUID, WALL, WALL], [n, layers, layers])
+        sides = np.repeat([0, 1, 2], [n, layers, layers])
+        blocks.append((np.stack([np.full(len(ys), xc), ys], -1), kinds, sides))
+    x = np.concatenate([x[~refit]] + [blk[0] for blk in blocks])
+    kind = np.concatenate([kind[~refit]] + [blk[1] for blk in blocks]).astype(np.int32)
+    side = np.concatenate([side[~refit]] + [blk[2] for blk in blocks]).astype(np.int8)
+    return x, kind, side
+
+
+def placement(scene: Scene, x, kind, span, lumen: Lumen, seed: int) -> np.ndarray:
     """Which particles are platelets at t = 0: each non-wall particle with probability
     density dx^2 (``draws`` keyed on ``seed``, counter ``INITIAL``), none within
     d_ad + d_ag of the injured surface for a quiet start (``scene.Platelets``)."""
@@ -88,12 +135,6 @@ def placement(scene: Scene, x, kind, span, y_lo: float, seed: int) -> np.ndarray
     u = np.asarray(draws.uniform(seed, np.arange(n), draws.INITIAL))
     chosen = (kind != WALL) & (u < pl.fraction(scene.numerics.dx))
     if pl.start == "quiet" and span is not None:
-        gap = np.asarray(to_segment(x, span, y_lo))
+        gap = np.asarray(lumen.to_injury(x, span))
         chosen &= np.sqrt(np.sum(gap**2, -1)) > float(p.d_ad) + float(p.d_ag)
     return chosen
-
-
-def to_segment(x, span, y0):
-    """(N, 2) vectors from points x to their nearest points of the segment span x [y0]."""
-    nearest_x = jnp.clip(x[:, 0], span[0], span[1])
-    return jnp.stack([nearest_x - x[:, 0], y0 - x[:, 1]], -1)

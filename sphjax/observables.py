@@ -44,7 +44,6 @@ import numpy as np
 
 from sphjax import gradients
 from sphjax.events import in_thrombus
-from sphjax.lattice import to_segment
 from sphjax.platelets import ACTIVE, LINK_CAP
 from sphjax.state import FLUID, WALL
 
@@ -87,13 +86,14 @@ def thrombus(state, lay, params, persist: float = 3e-3) -> dict:
     adhered = np.zeros(len(x), bool)
     span = lay.injury
     if span is not None:
-        gap = np.asarray(to_segment(x, span, lay.y_lo))
+        gap = np.asarray(lay.lumen.to_injury(x, span))
         adhered = act & (np.sum(gap**2, -1) <= d_ad**2)
-    heights = x[held, 1] - lay.y_lo
+    above = lay.lumen.height(x, np)
+    heights = above[held]
     length = span[1] - span[0] if span is not None else np.nan
     idx = np.flatnonzero(act)
     near = _components(x[idx], adhered[idx], d_ag)
-    instant = x[idx[near], 1] - lay.y_lo
+    instant = above[idx[near]]
     loose = x[act & ~linked]
     return {
         "t": float(state.t),
@@ -156,7 +156,7 @@ def differentiable(state, lay, params, persist: float = 3e-3, tau: float = 2.5e-
     ``thickness`` and ``count`` (sum of the members' activations)."""
     member = in_thrombus(state, persist) & (state.activation >= ACTIVE)
     weight = jnp.where(member, state.activation, 0.0)
-    y = state.x[:, 1] - lay.y_lo
+    y = lay.lumen.height(state.x)
     count = jnp.sum(weight)
     span = lay.injury
     length = span[1] - span[0] if span is not None else jnp.nan

@@ -78,7 +78,8 @@ import numpy as np
 from sphjax import neighbors
 from sphjax.backend import XLA, PairBackend
 from sphjax.kernels import safe_sqrt
-from sphjax.lattice import Layout, to_segment
+from sphjax.lattice import Layout
+from sphjax.lumen import Lumen
 from sphjax.scene import list_cutoff
 from sphjax.state import FLUID, Params, State
 
@@ -158,7 +159,7 @@ class Subset(NamedTuple):
     injured: np.ndarray  # (n_wall,) int32 the injured wall particles of the subset
     surface: bool  # ``"surface"`` adhesion
     span: tuple | None  # the injured segment (``Layout.injury``), or None
-    y_lo: float  # the lower wall's surface
+    lumen: Lumen  # the walls' surfaces
     periodic: tuple[bool, ...]
     period: Array  # (2,) the period along periodic axes, 1e30 along the others
     radius: float  # the list radius, cutoff + skin
@@ -176,7 +177,7 @@ def _subset(scene, lay: Layout) -> Subset:
         injured=injured,
         surface=surface,
         span=lay.injury,
-        y_lo=lay.y_lo,
+        lumen=lay.lumen,
         periodic=periodic,
         period=jnp.asarray(np.where(periodic, lay.extent, 1e30)),
         radius=list_cutoff(scene.sizing) + skin,
@@ -221,7 +222,7 @@ def _xla_springs(sub: Subset, x, act, spring_params, kind, particle_of, is_wall_
 
 def _surface_gap(sub: Subset, x: Array) -> Array:
     """(N, 2) vector from each particle to the nearest point of the injured segment."""
-    return to_segment(x, sub.span, sub.y_lo)
+    return sub.lumen.to_injury(x, sub.span)
 
 
 def _surface_springs(sub: Subset, state: State, params: Params):

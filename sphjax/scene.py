@@ -106,6 +106,9 @@ class Geometry:
     developed flux and must shed particles sideways, which disorders the lattice within one channel width of the inlet and, over
     0.1 s at dx = 2 um, lets fluid particles through the walls (``inflow``). ``injury`` =
     (start, length) of the injured segment of the lower wall, measured from the inlet.
+    ``constriction`` = (severity, centre, length) narrows the lumen by a smooth stenosis
+    (``lumen``): the width falls to (1 - severity) of ``width`` at ``centre`` (measured from
+    the inlet), over ``length``; its walls are at rest.
     """
 
     length: float
@@ -116,6 +119,7 @@ class Geometry:
     reserve_columns: int = 3
     injury: tuple[float, float] | None = None
     inlet_profile: str = "poiseuille"
+    constriction: tuple[float, float, float] | None = None
 
     @property
     def periodic(self) -> tuple[bool, bool]:
@@ -511,6 +515,38 @@ def _fits(scene: Scene) -> None:
             )
         if g.wall_layers == 0:
             raise SceneError("an injury needs a wall: set wall_layers > 0")
+    if g.constriction is not None:
+        _constriction(g, n.dx)
+
+
+THROAT_PARTICLES = 4  # the fewest particles across a constriction's throat
+
+
+def _constriction(g: Geometry, dx: float) -> None:
+    """A constriction on walls, inside the channel's length, with room at its throat."""
+    severity, centre, length = g.constriction
+    if g.wall_layers == 0:
+        raise SceneError("a constriction needs walls: set wall_layers > 0")
+    if not (0.0 <= severity < 1.0):
+        raise SceneError(
+            f"constriction severity {severity:g} must lie in [0, 1): the throat is "
+            f"(1 - severity) of the width"
+        )
+    if not (
+        length > 0 and centre - 0.5 * length >= -1e-12 and centre + 0.5 * length <= g.length + 1e-12
+    ):
+        raise SceneError(
+            f"constriction (centre={centre:g}, length={length:g}) must lie inside the channel, "
+            f"0..{g.length:g} m from the inlet: centre - length / 2 >= 0 and "
+            f"centre + length / 2 <= {g.length:g}"
+        )
+    throat = (1.0 - severity) * g.width
+    if throat < THROAT_PARTICLES * dx * (1 - 1e-9):
+        most = 1.0 - THROAT_PARTICLES * dx / g.width
+        raise SceneError(
+            f"the throat ({throat:g} m) holds fewer than {THROAT_PARTICLES} particles of "
+            f"dx = {dx:g} m: use severity <= {most:g} or a smaller dx"
+        )
 
 
 def _stable(scene: Scene) -> None:

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import drive, events, fluid, inflow
+from sphjax import drive, events, fluid, inflow, lumen
 from sphjax.integrate import Carry, Parts, make_step
 from sphjax.lattice import Layout, layout, placement
 from sphjax.platelets import LINK_CAP
@@ -175,7 +175,7 @@ class Simulation:
         if seed is None or self.scene.platelets is None:
             return state
         lay = self.layout
-        plate = placement(self.scene, lay.x, lay.kind, lay.injury, lay.y_lo, seed)
+        plate = placement(self.scene, lay.x, lay.kind, lay.injury, lay.lumen, seed)
         return state._replace(platelet=jnp.asarray(plate), seed=jnp.asarray(seed, jnp.uint32))
 
     @property
@@ -493,6 +493,26 @@ def unphysical_fix(scene: Scene, params: Params | None, option: str) -> str:
     )
 
 
+def _developed(scene: Scene, lay: Layout, x, moving, u_mean):
+    """(v, p) of the developed flow of mean ``u_mean`` through the lumen: the plane
+    Poiseuille profile across each section's width h(x) at the flux u_mean W, the pressure
+    falling to 0 at the outlet (``lumen.pressure_drop``; exact where the lumen is straight)."""
+    fl = scene.fluid
+    if lay.lumen.straight:
+        profile = inflow.profile("poiseuille", lay.y_lo, lay.y_hi)
+        vx = jnp.where(moving, profile(x[:, 1], u_mean), 0.0)
+        grad_p = 12.0 * fl.rho0 * fl.nu * u_mean / (lay.y_hi - lay.y_lo) ** 2
+        p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
+        return jnp.stack([vx, jnp.zeros_like(vx)], -1), p
+    lo, hi, _ = lay.lumen.walls(x[:, 0])
+    s = (x[:, 1] - lo) / (hi - lo)
+    flux = u_mean * (lay.y_hi - lay.y_lo)
+    vx = jnp.where(moving, 6.0 * flux / (hi - lo) * s * (1.0 - s), 0.0)
+    drop = lumen.pressure_drop(lay.lumen, fl.nu, 1.0, lay.x[:, 0], lay.x_out)
+    p = jnp.where(moving, fl.rho0 * flux * jnp.asarray(drop, x.dtype), 0.0)
+    return jnp.stack([vx, jnp.zeros_like(vx)], -1), p
+
+
 def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
     """Particles at rest, or in the scene's initial flow (Taylor-Green, Poiseuille); the
     inlet's mean velocity is U g(0) (``drive.pulse``)."""
@@ -513,11 +533,7 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         v = jnp.stack([vx, vy], -1)
         p = 0.25 * fl.rho0 * u0**2 * (jnp.cos(2 * k * x[:, 0]) + jnp.cos(2 * k * x[:, 1]))
     elif scene.initial == "poiseuille":
-        profile = inflow.profile("poiseuille", lay.y_lo, lay.y_hi)
-        vx = jnp.where(moving, profile(x[:, 1], u_mean), 0.0)
-        v = jnp.stack([vx, jnp.zeros_like(vx)], -1)
-        grad_p = 12.0 * fl.rho0 * fl.nu * u_mean / (lay.y_hi - lay.y_lo) ** 2
-        p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
+        v, p = _developed(scene, lay, x, moving, u_mean)
     if scene.geometry.inflow:
         speed = inflow.profile(scene.geometry.inlet_profile, lay.y_lo, lay.y_hi)
         u_in = speed(x[:, 1], u_mean)

@@ -28,7 +28,7 @@ dx = 2 um, plasma particles came within 0.14-0.19 dx of a surface within 0.08 s 
 Re 0.02 all of them 36-75 um from the inlet, over the injured segment and beside it;
 0.0 dx in the 0.6 s runs); at dx = 1 um platelets sat on the surface (3e-5 dx) from 2 ms
 on, held by the reflection. Plasma alone kept 0.47 dx (Re 0.01, dx = 2 um, 0.08 s;
-experiments/vessel_symptoms.py). ``repulsion`` is the pressure that the particle's own
+experiments/vessel_symptoms.py). ``repel`` adds the pressure that the particle's own
 compression against the impermeable surface would build: a fluid particle of volume dx^2
 whose centre is d < dx / 2 from the surface overlaps the wall by a fraction
 eps = (dx / 2 - d) / dx of its volume; the weakly compressible fluid answers that strain
@@ -45,6 +45,8 @@ h = 2 dx), inside the leapfrog's omega dt < 2 wherever h <= 2 dx.
 from __future__ import annotations
 
 import jax.numpy as jnp
+
+from sphjax.lumen import Lumen
 
 Array = jnp.ndarray
 
@@ -66,23 +68,39 @@ def mean_velocity(bsum: Array, fallback: Array) -> Array:
     return jnp.where(near, bsum[:, 4:6] * _inverse_weight(bsum)[:, None], fallback)
 
 
-def repulsion(y: Array, y_lo: float, y_hi: float, dx: float, c0: float) -> Array:
-    """(N,) wall-normal acceleration c0^2 (dx/2 - d) / dx^2 of a particle d < dx/2 from the
-    surface y_lo (upward) or y_hi (downward), 0 farther away (see the module docstring)."""
+def repel(acc: Array, x: Array, lumen: Lumen, dx: float, c0: float) -> Array:
+    """``acc`` (N, 2) plus the acceleration c0^2 (dx/2 - d) / dx^2 along the wall's normal
+    into the lumen of each particle d < dx/2 from a surface, 0 farther away (module
+    docstring). Where the lumen is straight it is added to the y column alone, as one
+    scatter-add (which keeps the sum from being fused into a multiply-add)."""
     stiffness, d0 = (c0 / dx) ** 2, 0.5 * dx
-    below = jnp.maximum(d0 - (y - y_lo), 0.0)
-    above = jnp.maximum(d0 - (y_hi - y), 0.0)
-    return stiffness * (below - above)
+    if lumen.straight:
+        y = x[:, 1]
+        below = jnp.maximum(d0 - (y - lumen.y_lo), 0.0)
+        above = jnp.maximum(d0 - (lumen.y_hi - y), 0.0)
+        return acc.at[:, 1].add(stiffness * (below - above))
+    d_lo, n_lo, d_hi, n_hi = lumen.surfaces(x)
+    below = jnp.maximum(d0 - d_lo, 0.0)[:, None]
+    above = jnp.maximum(d0 - d_hi, 0.0)[:, None]
+    return acc + stiffness * (below * n_lo + above * n_hi)
 
 
-def reflect(x: Array, v: Array, mobile: Array, y_lo: float, y_hi: float) -> tuple[Array, Array]:
-    """Mirror the ``mobile`` particles that crossed y = y_lo or y = y_hi back, normal velocity 0."""
-    y = x[:, 1:]
-    normal = jnp.arange(x.shape[1]) == 1  # the y column, selected elementwise (one kernel)
-    below, above = (mobile[:, None] & (y < y_lo)), (mobile[:, None] & (y > y_hi))
-    mirrored = jnp.where(below, 2 * y_lo - y, 2 * y_hi - y)
-    x = jnp.where(normal & (below | above), mirrored, x)
-    return x, jnp.where(normal & (below | above), 0.0, v)
+def reflect(x: Array, v: Array, mobile: Array, lumen: Lumen) -> tuple[Array, Array]:
+    """Mirror the ``mobile`` particles that crossed a wall surface back across it (across its
+    tangent, ``lumen``), with their velocity normal to it set to 0."""
+    if lumen.straight:
+        y = x[:, 1:]
+        normal = jnp.arange(x.shape[1]) == 1  # the y column, selected elementwise (one kernel)
+        below, above = (mobile[:, None] & (y < lumen.y_lo)), (mobile[:, None] & (y > lumen.y_hi))
+        mirrored = jnp.where(below, 2 * lumen.y_lo - y, 2 * lumen.y_hi - y)
+        x = jnp.where(normal & (below | above), mirrored, x)
+        return x, jnp.where(normal & (below | above), 0.0, v)
+    d_lo, n_lo, d_hi, n_hi = lumen.surfaces(x)
+    for d, n in ((d_lo, n_lo), (d_hi, n_hi)):
+        out = (mobile & (d < 0))[:, None]
+        x = jnp.where(out, x - 2 * d[:, None] * n, x)
+        v = jnp.where(out, v - jnp.sum(v * n, -1, keepdims=True) * n, v)
+    return x, v
 
 
 def wall_velocity(wall_side: Array, upper_velocity: Array) -> Array:

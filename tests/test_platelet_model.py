@@ -10,7 +10,7 @@ import pytest
 from test_platelets import SCENE, UM, configuration, springs
 
 from sphjax import draws, events, inflow, observables, platelets, scenes
-from sphjax.lattice import to_segment
+from sphjax.lumen import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE
 

@@ -13,6 +13,7 @@ import pytest
 
 from sphjax import backend, native, platelets, scenes
 from sphjax.lattice import Layout
+from sphjax.lumen import Lumen
 from sphjax.state import FLUID, INLET, WALL, State
 
 UM = 1e-6
@@ -58,6 +59,7 @@ def configuration(points, kind=None, platelet=None, injured=None, activation=Non
         x_out=60 * UM,
         y_lo=0.0,
         y_hi=40 * UM,
+        lumen=Lumen(0.0, 40 * UM),
         injury=None if span is None else (span[0] * UM, span[1] * UM),
     )
     z2, z1 = jnp.zeros((n, 2)), jnp.zeros(n)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from sphjax import kernels, scenes, walls
+from sphjax.lumen import Lumen
 from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
 
@@ -14,7 +15,7 @@ def test_reflect_mirrors_only_mobile_particles_that_crossed_and_stops_them():
     x = jnp.asarray([[0.0, -0.2], [1.0, 0.5], [2.0, 10.3], [3.0, -0.4], [4.0, 9.9]])
     v = jnp.asarray([[1.0, -2.0], [1.0, -2.0], [1.0, 3.0], [1.0, -2.0], [1.0, 3.0]])
     mobile = jnp.asarray([True, True, True, False, True])
-    x1, v1 = walls.reflect(x, v, mobile, 0.0, 10.0)
+    x1, v1 = walls.reflect(x, v, mobile, Lumen(0.0, 10.0))
     np.testing.assert_allclose(np.asarray(x1[:, 1]), [0.2, 0.5, 9.7, -0.4, 9.9])
     np.testing.assert_allclose(np.asarray(v1[:, 1]), [0.0, -2.0, 0.0, -2.0, 3.0])
     np.testing.assert_array_equal(np.asarray(x1[:, 0]), np.asarray(x[:, 0]))
@@ -24,9 +25,11 @@ def test_reflect_mirrors_only_mobile_particles_that_crossed_and_stops_them():
 def test_repulsion_acts_within_half_a_spacing_of_a_surface_and_into_the_fluid():
     dx, c0 = 1e-6, 0.5
     y = jnp.asarray([0.0, 0.2, 0.5, 3.0, 9.5, 9.8, 10.0]) * dx
-    a = np.asarray(walls.repulsion(y, 0.0, 10 * dx, dx, c0))
+    x = jnp.stack([jnp.zeros_like(y), y], -1)
+    a = np.asarray(walls.repel(jnp.zeros_like(x), x, Lumen(0.0, 10 * dx), dx, c0))
     expected = (c0 / dx) ** 2 * np.array([0.5, 0.3, 0.0, 0.0, 0.0, -0.3, -0.5]) * dx
-    np.testing.assert_allclose(a, expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(a[:, 1], expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(a[:, 0], 0.0)
 
 
 def test_a_particle_put_on_the_wall_surface_is_pushed_back_to_the_first_row():

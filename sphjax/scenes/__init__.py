@@ -1,6 +1,6 @@
 """Ready-made scenes: the paper's vessel and the analytic validation cases."""
 
-from sphjax.scenes.channels import couette, poiseuille, taylor_green, womersley
+from sphjax.scenes.channels import constriction, couette, poiseuille, taylor_green, womersley
 from sphjax.scenes.vessel import vessel
 
 SCENES = {
@@ -9,6 +9,7 @@ SCENES = {
     "couette": couette,
     "taylor-green": taylor_green,
     "womersley": womersley,
+    "constriction": constriction,
 }
 
-__all__ = ["SCENES", "couette", "poiseuille", "taylor_green", "vessel", "womersley"]
+__all__ = ["SCENES", "constriction", "couette", "poiseuille", "taylor_green", "vessel", "womersley"]

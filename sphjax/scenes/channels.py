@@ -1,5 +1,5 @@
 """Validation scenes with analytic solutions (Morris, Fox & Zhu 1997; Womersley 1955;
-Taylor & Green 1937).
+Taylor & Green 1937; lubrication theory, Reynolds 1886).
 
 Defaults are the usual benchmark: plates 1 mm apart, nu = 1e-6 m^2/s, rho = 1000 kg/m^3,
 Re = 0.0125 (Poiseuille body force F = 1e-4 m/s^2, u_max = 1.25e-5 m/s; Couette plate speed
@@ -11,7 +11,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from sphjax import drive, kernels
+import numpy as np
+
+from sphjax import drive, kernels, lumen
 from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError
 from sphjax.state import Params
 
@@ -49,6 +51,7 @@ def poiseuille(
     )
 
 
+ACOUSTIC_CROSSINGS = 5  # sound crossings of the constricted period per viscous time W^2 / nu
 PHASES = 16  # the Womersley scene's dt divides its period into a multiple of this many steps
 STEPS_PER_PERIOD = 50  # the fewest steps per period of the Womersley scene
 
@@ -95,6 +98,49 @@ def womersley(
     steps = max(STEPS_PER_PERIOD, period / scene.dt)
     steps = PHASES * math.ceil(steps / PHASES)
     return scene.replace(numerics=dataclasses.replace(num, dt=period / steps))
+
+
+def constriction(
+    resolution: int = 20,
+    severity: float = 0.3,
+    aspect: float = 8.0,
+    width: float = 1e-3,
+    body_force: float = 1e-4,
+    nu: float = 1e-6,
+    **numerics,
+) -> Scene:
+    """A periodic channel narrowed by a smooth constriction, driven by a body force, from
+    rest: ``aspect`` widths long, its width W (1 - s b(x)) with the raised cosine b spanning
+    the period (``lumen``), so the walls are smooth everywhere and the throat, (1 - s) W
+    wide, lies in the middle. In the Stokes limit the flow rate tends to the lubrication
+    one (``lumen.lubrication_flux``) as the aspect grows; the scales cover the throat's
+    centreline speed 1.5 Q / ((1 - s) W) and the pressure's swing along the period. The
+    pressure that holds the flow back must cross the period by sound: c0 is set so that it
+    does so ``ACOUSTIC_CROSSINGS`` (10) times in a viscous time W^2 / nu (at the speed of
+    sound the density alone asks for, 3.7e-3 m/s at s = 0.3 and 8 widths, one crossing
+    takes 2.2 W^2 / nu, and the flow rate at t = W^2 / nu is 11 % above its steady value).
+    The period's one-way viscous time is W^2 / nu; the flow is steady to 1e-4 after 1.0 of it."""
+    dx = width / resolution
+    length = aspect * width
+    num = Numerics(dx=dx, **numerics)
+    walls = lumen.Lumen(0.0, width, severity, 0.5 * length, length)
+    flux = lumen.lubrication_flux(walls, body_force, nu, 0.0, length)
+    p = lumen.periodic_pressure(walls, body_force, nu, 0.0, length, np.linspace(0, length, 401))
+    return Scene(
+        name="constriction",
+        geometry=Geometry(
+            length=length, width=width, constriction=(severity, 0.5 * length, length)
+        ),
+        numerics=num,
+        scales=Scales(
+            velocity=1.5 * flux / ((1.0 - severity) * width),
+            length=width,
+            acceleration=body_force,
+            pressure=1000.0 * float(p.max() - p.min()),
+        ),
+        fluid=Fluid(nu=nu, c0=ACOUSTIC_CROSSINGS * length * nu / width**2),
+        params=Params(body_force=(body_force, 0.0)),
+    )
 
 
 def couette(

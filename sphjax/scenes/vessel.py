@@ -12,7 +12,7 @@ to 6 %).
 
 from __future__ import annotations
 
-from sphjax import drive
+from sphjax import drive, lumen
 from sphjax.scene import PAPER_RULES, Fluid, Geometry, Numerics, Platelets, Scales, Scene
 from sphjax.state import Params
 
@@ -54,6 +54,9 @@ def vessel(
     reserve_columns: int = 3,
     inlet_profile: str = "poiseuille",
     density_diffusion: float = 0.0,
+    stenosis: float = 0.0,
+    stenosis_centre: float = 55e-6,
+    stenosis_length: float = 30e-6,
     **numerics,
 ) -> Scene:
     """The thrombus scene; ``platelet_density=None`` gives plain plasma.
@@ -76,16 +79,25 @@ def vessel(
     tests/test_inflow.py).
     ``pulse_amplitude`` a and ``pulse_period`` T (s) pulse the inflow, U (1 + a sin(2 pi t / T))
     (``drive.pulse``); the scales cover its peak (1 + a) U.
+    ``stenosis`` s > 0 narrows the vessel to (1 - s) of its width at ``stenosis_centre``
+    (from the inlet) over ``stenosis_length`` (``lumen``; by default the throat lies at the
+    middle of the injury); the scales cover the throat's speed and pressure drop.
     """
     given = dict(locals())
     u = re * nu / width
     platelets = _platelets(platelet_density, platelet_fraction, dx, paper_rules, seed, persist)
-    scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), length, width, rho0, nu)
+    constriction = (stenosis, stenosis_centre, stenosis_length) if stenosis else None
+    walls = lumen.Lumen(0.0, width, *(constriction or (0.0, 0.0, 1.0)))
+    scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), walls, length, rho0, nu)
     injury = (injury_start, injury_length)
     return Scene(
         name="vessel",
         geometry=Geometry(
-            **_named(given, _GEOMETRY), inflow=True, buffer_layers=wall_layers, injury=injury
+            **_named(given, _GEOMETRY),
+            inflow=True,
+            buffer_layers=wall_layers,
+            injury=injury,
+            constriction=constriction,
         ),
         numerics=Numerics(**_named(given, _NUMERICS), **numerics),
         scales=scales,
@@ -119,8 +131,15 @@ def _platelets(
     return Platelets(density, seed, persist=persist, **rules)
 
 
-def _scales(u: float, peak: float, length: float, width: float, rho0: float, nu: float) -> Scales:
-    """The scales of a plane Poiseuille flow of mean ``u`` at its ``peak`` (``drive.peak``):
-    the centreline speed, the width and the pressure drop over the length."""
-    pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2
-    return Scales(velocity=1.5 * peak * u, length=width, pressure=pressure_drop)
+def _scales(u: float, peak: float, walls, length: float, rho0: float, nu: float) -> Scales:
+    """The scales of a plane Poiseuille flow of mean ``u`` at its ``peak`` (``drive.peak``)
+    through the lumen ``walls``: the centreline speed at the narrowest section, the width and the
+    pressure drop over the length, 12 mu Q integral of h^-3 dx (``lumen.pressure_drop``)."""
+    width = walls.y_hi - walls.y_lo
+    if walls.straight:
+        pressure_drop = 12.0 * rho0 * nu * peak * u * length / width**2
+        return Scales(velocity=1.5 * peak * u, length=width, pressure=pressure_drop)
+    flux = peak * u * width
+    narrowest = (1.0 - walls.severity) * width
+    pressure_drop = rho0 * float(lumen.pressure_drop(walls, nu, flux, 0.0, length))
+    return Scales(velocity=1.5 * flux / narrowest, length=width, pressure=pressure_drop)
