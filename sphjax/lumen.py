@@ -90,7 +90,7 @@ class Lumen(NamedTuple):
     def to_injury(self, x: Array, span: tuple[float, float]) -> Array:
         """(N, 2) vectors from points x to their nearest points of the injured stretch
         x0 <= x <= x1 of the lower surface: the foot of the normal where it lands in the
-        stretch, else the nearer end (``lattice.to_segment`` where the wall is straight)."""
+        stretch, else the nearer end (``to_segment`` where the wall is straight)."""
         if self.straight:
             return to_segment(x, span, self.y_lo)
         d_lo, n_lo, _, _ = self.surfaces(x)

@@ -1,0 +1,113 @@
+"""What a thrombus is made of at two spacings: its packing, and the supply that feeds it.
+
+    python experiments/thrombus_structure.py --coarse runs/ensembles/dx2_tension \
+        --fine runs/ensembles/dx1_tension --re 0.03 --window 0.1 0.2
+
+Reads every snapshot of each member (``io.snapshot_files``) in the window and measures,
+per member (mean over its snapshots), then per side (mean and 95 % interval over members,
+``ensemble.interval``), and fine minus coarse (``ensemble.difference``):
+
+- ``packing``: around each thrombus platelet (``events.in_thrombus``, activated), the share
+  of the fluid particles within 3 um (one r0 and a half, the same physical radius at both
+  spacings) that are thrombus platelets: 1 for a solid block of platelets, the platelets'
+  area share for a web holding plasma between them;
+- ``neighbour_um``: each thrombus platelet's distance to its nearest thrombus platelet;
+- ``supply``: resting platelets per um^2 within 6 um of the lower wall (d_ad + d_ag) over
+  5-35 um from the inlet, upstream of the injury: the platelets the flow brings within
+  reach; ``bulk``: the same across the whole width.
+
+Writes results/thrombus_structure.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sphjax import config, ensemble, io
+from sphjax.events import in_thrombus
+from sphjax.platelets import ACTIVE
+from sphjax.state import FLUID
+
+ROOT = Path(__file__).resolve().parents[1]
+RADIUS = 3e-6  # m, the neighbourhood of the packing
+REACH = 6e-6  # m, d_ad + d_ag above the wall
+UPSTREAM = (5e-6, 35e-6)  # m from the inlet, before the injury
+MEASURES = ("packing", "neighbour_um", "supply", "bulk")
+
+
+def _snapshot(state, persist: float, x_in: float, y_lo: float, width: float) -> dict:
+    x = np.asarray(state.x)
+    fluid = np.asarray(state.kind) == FLUID
+    platelet = fluid & np.asarray(state.platelet)
+    activated = np.asarray(state.activation) >= ACTIVE
+    held = platelet & activated & np.asarray(in_thrombus(state, persist))
+    rest = platelet & ~activated
+    along, up = x[:, 0] - x_in, x[:, 1] - y_lo
+    before = (along > UPSTREAM[0]) & (along < UPSTREAM[1])
+    area = (UPSTREAM[1] - UPSTREAM[0]) * 1e6
+    out = {
+        "supply": float(np.sum(rest & before & (up < REACH)) / (area * REACH * 1e6)),
+        "bulk": float(np.sum(rest & before) / (area * width * 1e6)),
+    }
+    if held.sum() >= 2:
+        d = np.linalg.norm(x[held][:, None] - x[fluid][None], axis=-1)
+        near = d < RADIUS
+        out["packing"] = float(np.mean((near & held[fluid][None]).sum(1) / near.sum(1)))
+        mutual = np.linalg.norm(x[held][:, None] - x[held][None], axis=-1)
+        np.fill_diagonal(mutual, np.inf)
+        out["neighbour_um"] = float(np.mean(mutual.min(1)) * 1e6)
+    return out
+
+
+def member(directory: Path, window: tuple[float, float]) -> dict:
+    """The measures of one run directory, averaged over its snapshots in ``window``."""
+    scene = config.load(directory / "scene.toml")
+    scene = scene[0] if isinstance(scene, tuple) else scene
+    dx, g = scene.numerics.dx, scene.geometry
+    x_in, y_lo = g.buffer_layers * dx, g.wall_layers * dx
+    rows = []
+    for path in io.snapshot_files(directory):
+        state = io.read_state(path)
+        if window[0] - 1e-9 <= float(state.t) <= window[1] + 1e-9:
+            rows.append(_snapshot(state, scene.platelets.persist, x_in, y_lo, g.width))
+    return {k: float(np.nanmean([r.get(k, np.nan) for r in rows])) for k in MEASURES} | {
+        "snapshots": len(rows)
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--coarse", required=True)
+    ap.add_argument("--fine", required=True)
+    ap.add_argument("--re", type=float, default=0.03)
+    ap.add_argument("--window", type=float, nargs=2, default=(0.1, 0.2))
+    args = ap.parse_args()
+    window = tuple(args.window)
+    sides = {}
+    for side in ("coarse", "fine"):
+        dirs = sorted(Path(getattr(args, side)).glob(f"re{args.re:g}_seed*"))
+        sides[side] = [member(d, window) | {"dir": str(d)} for d in dirs]
+    out = {"re": args.re, "window_s": list(window), "members": sides, "measures": {}}
+    for name in MEASURES:
+        a, b = ([m[name] for m in sides[s]] for s in ("coarse", "fine"))
+        out["measures"][name] = {
+            "coarse": ensemble.interval(a),
+            "fine": ensemble.interval(b),
+            "fine_minus_coarse": ensemble.difference(a, b),
+        }
+        row = out["measures"][name]
+        print(
+            f"{name:13s} coarse {row['coarse']['mean']:.4g} fine {row['fine']['mean']:.4g} "
+            f"difference {row['fine_minus_coarse']['diff']:.3g} "
+            f"({row['fine_minus_coarse']['lo']:.3g}, {row['fine_minus_coarse']['hi']:.3g})"
+        )
+    path = ROOT / "results" / "thrombus_structure.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
