@@ -1,0 +1,155 @@
+"""The gradient fit against CMA-ES on the same twin loss, both timed in one process.
+
+    pip install -e ".[cma]"
+    python experiments/fit_vs_cma.py [--iterations 30 --evaluations 240]
+
+The twin experiment of ``fit_parameters.py`` (its vessel, parameters, start 40 / 40 / 30 %
+off and targets made by the true model): the loss is ``fit.Objective``'s, the robust
+height a run reports, in squared spacings. The gradient fit is ``fit.fit`` (Adam in
+u = log(theta / theta_start), one forward and backward run per iteration); CMA-ES (Hansen's
+``cma``, an optional extra) searches the same u within the same bounds, from the same
+start, with forward runs only (the same compiled loss, without its gradient). For each:
+the best loss, the parameters there, and the wall time and runs to reach the loss both
+reach (the larger of their best losses); a gradient run is also counted in forward-run
+units by the ratio of its cost to a forward run's, measured here. Writes
+results/fit_vs_cma.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from fit_parameters import RE, SCENE, START, TIMES, TRUE, twin_heights
+
+from sphjax import fit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _forward(objective: fit.Objective):
+    """L(values) by forward runs alone: the objective's loss without its gradient."""
+    t = objective.targets
+    fns = [
+        jax.jit(fit.make_loss(sim, s.times, s.heights, t.observable, t.tau, None, extra, t.seeds))
+        for sim, s, extra in zip(objective.sims, t.series, objective.extra, strict=True)
+    ]
+
+    def loss(values: dict) -> float:
+        total = 0.0
+        for k, f in enumerate(fns):
+            value, aux = f(objective.params(k, values))
+            if bool(aux.overflow):
+                raise fit.PairOverflowError("a forward run overflowed its pair list")
+            total += float(value)
+        return total
+
+    return loss
+
+
+def _cma(loss, start: dict, bound: float, evaluations: int, sigma: float, seed: int) -> list:
+    """CMA-ES over u in [-bound, bound]^n from u = 0; one row per forward run."""
+    import cma
+
+    names = list(start)
+    es = cma.CMAEvolutionStrategy(
+        np.zeros(len(names)),
+        sigma,
+        {"bounds": [-bound, bound], "seed": seed, "verbose": -9, "maxfevals": evaluations},
+    )
+    rows, t0 = [], time.perf_counter()
+    while not es.stop() and len(rows) < evaluations:
+        us = es.ask()
+        values = [{n: start[n] * math.exp(u[i]) for i, n in enumerate(names)} for u in us]
+        losses = [loss(v) for v in values]
+        es.tell(us, losses)
+        for v, value in zip(values, losses, strict=True):
+            rows.append({"loss": value, "params": v, "wall_s": time.perf_counter() - t0})
+    return rows
+
+
+def _reached(rows: list, level: float) -> dict | None:
+    """The first row whose loss is at or below ``level``: its index (1-based) and time."""
+    for k, r in enumerate(rows):
+        if r["loss"] <= level:
+            return {"runs": k + 1, "wall_s": r["wall_s"]}
+    return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iterations", type=int, default=30)
+    ap.add_argument("--lr", type=float, default=0.08)
+    ap.add_argument("--evaluations", type=int, default=240)
+    ap.add_argument("--sigma", type=float, default=0.3, help="CMA-ES step in u")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    draft = fit.Targets.from_dict(
+        {"scene": SCENE, "series": [{"re": RE, "times": TIMES, "heights": TIMES}], "fit": START}
+    )
+    _, _, _, heights, _ = twin_heights(draft)
+    targets = fit.Targets.from_dict(
+        {**draft.to_dict(), "series": [{"re": RE, "times": TIMES, "heights": heights.tolist()}]}
+    )
+    objective = fit.Objective(targets)
+    forward = _forward(objective)
+    start = dict(targets.start)
+    for f in (forward, objective.value_and_grad):  # compile both before timing
+        f(start)
+    t0 = time.perf_counter()
+    forward(start)
+    t_forward = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    objective.value_and_grad(start)
+    t_gradient = time.perf_counter() - t0
+    result = fit.fit(objective, iterations=args.iterations, lr=args.lr, loss_tol=1e-8)
+    grad_rows = [
+        {"loss": r["loss"], "params": r["params"], "wall_s": r["wall_s"]} for r in result.history
+    ]
+    bound = math.log(targets.span)
+    cma_rows = _cma(forward, start, bound, args.evaluations, args.sigma, args.seed)
+    best = {
+        name: min(rows, key=lambda r: r["loss"])
+        for name, rows in (("gradient", grad_rows), ("cma", cma_rows))
+    }
+    level = max(b["loss"] for b in best.values())
+    ratio = t_gradient / t_forward
+    out = {
+        "scale": "the twin of fit_parameters.py: vessel 20 x 10 um, dx 2 um, Re 0.05, 1 ms",
+        "true": TRUE,
+        "start": START,
+        "loss_at_start": grad_rows[0]["loss"],
+        "forward_s": t_forward,
+        "gradient_s": t_gradient,
+        "gradient_over_forward": ratio,
+        "common_level": level,
+        "methods": {},
+    }
+    for name, rows in (("gradient", grad_rows), ("cma", cma_rows)):
+        hit = _reached(rows, level)
+        runs = None if hit is None else hit["runs"] * (ratio if name == "gradient" else 1.0)
+        out["methods"][name] = {
+            "runs": len(rows),
+            "best_loss": best[name]["loss"],
+            "best_params": best[name]["params"],
+            "relative_error": {n: best[name]["params"][n] / TRUE[n] - 1 for n in TRUE},
+            "to_common_level": hit,
+            "forward_run_equivalents_to_common_level": runs,
+            "wall_s": rows[-1]["wall_s"],
+            "history": rows,
+        }
+        print(
+            f"{name}: best loss {best[name]['loss']:.4g} after {len(rows)} runs "
+            f"({rows[-1]['wall_s']:.0f} s); reaches {level:.4g} at {hit}"
+        )
+    out["gradient_stopped"] = result.stopped
+    (ROOT / "results" / "fit_vs_cma.json").write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
