@@ -7,8 +7,9 @@ The twin experiment of ``fit_parameters.py`` (its vessel, parameters, start 40 /
 off and targets made by the true model): the loss is ``fit.Objective``'s, the robust
 height a run reports, in squared spacings. The gradient fit is ``fit.fit`` (Adam in
 u = log(theta / theta_start), one forward and backward run per iteration); CMA-ES (Hansen's
-``cma``, an optional extra) searches the same u within the same bounds, from the same
-start, with forward runs only (the same compiled loss, without its gradient). For each:
+``cma``, an optional extra; ``fit.search``) searches the same u within the same bounds,
+from the same start, with forward runs only (the same compiled loss, without its
+gradient). For each:
 the best loss, the parameters there, and the wall time and runs to reach the loss both
 reach (the larger of their best losses); a gradient run is also counted in forward-run
 units by the ratio of its cost to a forward run's, measured here. Writes
@@ -19,58 +20,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
 from fit_parameters import RE, SCENE, START, TIMES, TRUE, twin_heights
 
 from sphjax import fit
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _forward(objective: fit.Objective):
-    """L(values) by forward runs alone: the objective's loss without its gradient."""
-    t = objective.targets
-    fns = [
-        jax.jit(fit.make_loss(sim, s.times, s.heights, t.observable, t.tau, None, extra, t.seeds))
-        for sim, s, extra in zip(objective.sims, t.series, objective.extra, strict=True)
-    ]
-
-    def loss(values: dict) -> float:
-        total = 0.0
-        for k, f in enumerate(fns):
-            value, aux = f(objective.params(k, values))
-            if bool(aux.overflow):
-                raise fit.PairOverflowError("a forward run overflowed its pair list")
-            total += float(value)
-        return total
-
-    return loss
-
-
-def _cma(loss, start: dict, bound: float, evaluations: int, sigma: float, seed: int) -> list:
-    """CMA-ES over u in [-bound, bound]^n from u = 0; one row per forward run."""
-    import cma
-
-    names = list(start)
-    es = cma.CMAEvolutionStrategy(
-        np.zeros(len(names)),
-        sigma,
-        {"bounds": [-bound, bound], "seed": seed, "verbose": -9, "maxfevals": evaluations},
-    )
-    rows, t0 = [], time.perf_counter()
-    while not es.stop() and len(rows) < evaluations:
-        us = es.ask()
-        values = [{n: start[n] * math.exp(u[i]) for i, n in enumerate(names)} for u in us]
-        losses = [loss(v) for v in values]
-        es.tell(us, losses)
-        for v, value in zip(values, losses, strict=True):
-            rows.append({"loss": value, "params": v, "wall_s": time.perf_counter() - t0})
-    return rows
 
 
 def _reached(rows: list, level: float) -> dict | None:
@@ -97,12 +54,11 @@ def main() -> None:
         {**draft.to_dict(), "series": [{"re": RE, "times": TIMES, "heights": heights.tolist()}]}
     )
     objective = fit.Objective(targets)
-    forward = _forward(objective)
     start = dict(targets.start)
-    for f in (forward, objective.value_and_grad):  # compile both before timing
+    for f in (objective.value, objective.value_and_grad):  # compile both before timing
         f(start)
     t0 = time.perf_counter()
-    forward(start)
+    objective.value(start)
     t_forward = time.perf_counter() - t0
     t0 = time.perf_counter()
     objective.value_and_grad(start)
@@ -111,8 +67,10 @@ def main() -> None:
     grad_rows = [
         {"loss": r["loss"], "params": r["params"], "wall_s": r["wall_s"]} for r in result.history
     ]
-    bound = math.log(targets.span)
-    cma_rows = _cma(forward, start, bound, args.evaluations, args.sigma, args.seed)
+    search = fit.search(objective, args.evaluations, args.sigma, args.seed, loss_tol=0.0)
+    cma_rows = [
+        {"loss": r["loss"], "params": r["params"], "wall_s": r["wall_s"]} for r in search.history
+    ]
     best = {
         name: min(rows, key=lambda r: r["loss"])
         for name, rows in (("gradient", grad_rows), ("cma", cma_rows))

@@ -398,15 +398,25 @@ def cmd_fit(args) -> int:
     out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite)
     objective = fit.Objective(targets, levels=args.levels)
     out.parent.mkdir(parents=True, exist_ok=True)
-    result = fit.fit(
-        objective,
-        iterations=args.iterations,
-        lr=args.lr,
-        loss_tol=args.loss_tol,
-        patience=args.patience,
-        progress=not args.quiet,
-        record=out.with_suffix(".history.json"),
-    )
+    record = out.with_suffix(".history.json")
+    if args.optimizer == "cma":
+        result = fit.search(
+            objective,
+            evaluations=args.evaluations,
+            loss_tol=args.loss_tol,
+            progress=not args.quiet,
+            record=record,
+        )
+    else:
+        result = fit.fit(
+            objective,
+            iterations=args.iterations,
+            lr=args.lr,
+            loss_tol=args.loss_tol,
+            patience=args.patience,
+            progress=not args.quiet,
+            record=record,
+        )
     summary = {
         "targets": targets.to_dict(),
         "start": result.start,
@@ -706,7 +716,15 @@ def _fit_verb(sub, fmt) -> None:
         required=True,
         help="target file, JSON (see docs/fitting.md; required, no default)",
     )
+    f.add_argument(
+        "--optimizer",
+        choices=["adam", "cma"],
+        default="adam",
+        help="adam: gradient descent through the run; cma: CMA-ES by forward runs alone "
+        '(pip install -e ".[cma]"), which crosses the plateaus of a piecewise constant loss',
+    )
     f.add_argument("--iterations", type=COUNT, default=100, help="most Adam iterations")
+    f.add_argument("--evaluations", type=COUNT, default=200, help="most CMA-ES forward runs")
     f.add_argument("--lr", type=POSITIVE, default=0.05, help="Adam step in log-parameter space")
     f.add_argument(
         "--levels", type=COUNT, default=None, help="checkpoint nesting depth (default: automatic)"

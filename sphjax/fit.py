@@ -261,8 +261,8 @@ class Targets:
 class Objective:
     """The summed loss of several target series, its gradient, and overflow handling.
 
-    ``value_and_grad(params)`` returns (L, dL/dparams as Params, heights per series). A
-    dry forward run at the start parameters sizes the pair lists; if a list overflows in
+    ``value_and_grad(values)`` returns (L, dL/dtheta, heights per series), ``value(values)``
+    (L, heights) by forward runs alone (``search``). A dry forward run at the start parameters sizes the pair lists; if a list overflows in
     a later run (the parameters moved the particles more), the run is repeated with more
     capacity (``grow``), which recompiles.
     """
@@ -281,17 +281,12 @@ class Objective:
 
     def _compile(self):
         t = self.targets
-        self.fns = [
-            jax.jit(
-                jax.value_and_grad(
-                    make_loss(
-                        sim, s.times, s.heights, t.observable, t.tau, self.levels, extra, t.seeds
-                    ),
-                    has_aux=True,
-                )
-            )
+        losses = [
+            make_loss(sim, s.times, s.heights, t.observable, t.tau, self.levels, extra, t.seeds)
             for sim, s, extra in zip(self.sims, self.targets.series, self.extra, strict=True)
         ]
+        self.fns = [jax.jit(jax.value_and_grad(f, has_aux=True)) for f in losses]
+        self.forward = [jax.jit(f) for f in losses]  # compiled on first use, as fns
 
     def grow(self, k: int):
         self.extra[k] = self.sims[k].grow(self.extra[k])
@@ -301,36 +296,49 @@ class Objective:
         p = self.params0[k]
         return p._replace(**{n: jnp.asarray(v, p.K_ad.dtype) for n, v in values.items()})
 
+    def _series(self, k: int, values: dict, gradient: bool, retries: int):
+        """(L, aux, dL/dparams or None) of series k, re-run with more list room on overflow."""
+        for _ in range(retries + 1):
+            if gradient:
+                (value, aux), g = self.fns[k](self.params(k, values))
+            else:
+                (value, aux), g = self.forward[k](self.params(k, values)), None
+            if not bool(aux.overflow):
+                break
+            self.grow(k)
+        else:
+            raise PairOverflowError(
+                f"series {k}: pair lists overflowed even with {self.extra[k]} extra "
+                "slots per particle; the particles move far from their start (check the "
+                "parameters for an unstable run)"
+            )
+        if bool(aux.starved):
+            raise RuntimeError(
+                "the inflow park ran dry during the fit: increase Geometry.reserve_columns"
+            )
+        fitted = [float(value), *(float(getattr(g, n)) for n in values if g is not None)]
+        if not (bool(aux.finite) and all(map(math.isfinite, fitted))):
+            raise FloatingPointError(
+                f"series {k}: the loss or its gradient is not finite at {values}: the run "
+                "is unstable there (reduce the span, or check the start values)"
+            )
+        return float(value), aux, g
+
     def value_and_grad(self, values: dict, retries: int = 4):
         """L and dL/dtheta (dict) at the fitted values ``values``; heights per series."""
         total, grad, heights = 0.0, dict.fromkeys(values, 0.0), []
         for k in range(len(self.sims)):
-            for _ in range(retries + 1):
-                (value, aux), g = self.fns[k](self.params(k, values))
-                if not bool(aux.overflow):
-                    break
-                self.grow(k)
-            else:
-                raise PairOverflowError(
-                    f"series {k}: pair lists overflowed even with {self.extra[k]} extra "
-                    "slots per particle; the particles move far from their start (check the "
-                    "parameters for an unstable run)"
-                )
-            if bool(aux.starved):
-                raise RuntimeError(
-                    "the inflow park ran dry during the fit: increase Geometry.reserve_columns"
-                )
-            fitted = [float(value), *(float(getattr(g, n)) for n in values)]
-            if not (bool(aux.finite) and all(map(math.isfinite, fitted))):
-                raise FloatingPointError(
-                    f"series {k}: the loss or its gradient is not finite at {values}: the run "
-                    "is unstable there (reduce the span, or check the start values)"
-                )
-            total += float(value)
+            value, aux, g = self._series(k, values, True, retries)
+            total += value
             for n in values:
                 grad[n] += float(getattr(g, n))
             heights.append(np.asarray(aux.values).tolist())
         return total, grad, heights
+
+    def value(self, values: dict, retries: int = 4):
+        """L at ``values`` by forward runs alone (no gradient); heights per series."""
+        runs = [self._series(k, values, False, retries) for k in range(len(self.sims))]
+        return sum(r[0] for r in runs), [np.asarray(r[1].values).tolist() for r in runs]
 
 
 class Sensitivity(NamedTuple):
@@ -457,3 +465,59 @@ def fit(
         updates, state = opt.update(g_u, state, u)
         u = jnp.clip(optax.apply_updates(u, updates), -bound, bound)
     return FitResult(start, best, best_loss, history, time.perf_counter() - t0, stopped)
+
+
+def search(
+    objective: Objective,
+    evaluations: int = 200,
+    sigma: float = 0.3,
+    seed: int = 1,
+    loss_tol: float = 1e-6,
+    progress: bool = True,
+    record: Path | str | None = None,
+) -> FitResult:
+    """A derivative-free fit: CMA-ES (Hansen & Ostermeier 2001; the ``cma`` package, the
+    extra ``sphjax[cma]``) over the same u = log(theta / theta_start) within +-log(span) as
+    ``fit``, from u = 0 with step ``sigma``, by forward runs alone (``Objective.value``).
+    Stops when L < ``loss_tol``, after ``evaluations`` runs (a generation is finished), or
+    when CMA-ES itself stops. One history row per run, as ``fit``'s.
+
+    The reported thrombus measures are piecewise constant where the same platelets stay
+    members, so a gradient can be 0 on a loss far from its minimum; this search crosses
+    such plateaus (``docs/fitting.md``, "Against CMA-ES")."""
+    try:
+        import cma
+    except ImportError:
+        raise ImportError(
+            'the derivative-free fit needs the cma package: pip install -e ".[cma]"'
+        ) from None
+    start = dict(objective.targets.start)
+    names = list(start)
+    bound = math.log(objective.targets.span)
+    options = {"bounds": [-bound, bound], "seed": seed, "verbose": -9, "maxfevals": evaluations}
+    es = cma.CMAEvolutionStrategy(np.zeros(len(names)), sigma, options)
+    history, t0, stopped = [], time.perf_counter(), "evaluations"
+    while len(history) < evaluations and not es.stop():
+        us = es.ask()
+        losses = []
+        for u in us:
+            values = {n: start[n] * math.exp(float(u[i])) for i, n in enumerate(names)}
+            value, heights = objective.value(values)
+            losses.append(value)
+            row = {"iteration": len(history), "loss": value, "params": values}
+            history.append(row | {"heights": heights, "wall_s": time.perf_counter() - t0})
+            if progress:
+                shown = " ".join(f"{n}={v:.4g}" for n, v in values.items())
+                print(f"search {row['iteration']:4d}  loss {value:.4e}  {shown}", flush=True)
+        es.tell(us, losses)
+        if record is not None:
+            io.write_text(record, json.dumps(history, indent=1))
+        if min(losses) < loss_tol:
+            stopped = f"loss below {loss_tol:g}"
+            break
+    else:
+        if es.stop():
+            stopped = "CMA-ES: " + ", ".join(es.stop())
+    best_row = min(history, key=lambda r: r["loss"])
+    wall = time.perf_counter() - t0
+    return FitResult(start, best_row["params"], best_row["loss"], history, wall, stopped)

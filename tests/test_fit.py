@@ -195,6 +195,39 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
     assert edge.best["K_ad"] == pytest.approx(4.5e9, rel=1e-9)
 
 
+class _Staircase:
+    """A piecewise constant objective in (K_ad, d_ad), 0 within 1/8 in log of (6e9, 2.5e-6),
+    with gradient 0 everywhere: the kind of loss a thrombus membership makes."""
+
+    targets = fit.Targets(
+        (fit.Series(0.01, (1e-3,), (1e-6,)),), {"K_ad": 9e9, "d_ad": 3e-6}, {}, None, 2.0
+    )
+
+    def value(self, values):
+        steps = [
+            round(4 * math.log(values["K_ad"] / 6e9)),
+            round(4 * math.log(values["d_ad"] / 2.5e-6)),
+        ]
+        return float(sum(k * k for k in steps)), [[0.0]]
+
+    def value_and_grad(self, values):
+        return self.value(values)[0], dict.fromkeys(values, 0.0), [[0.0]]
+
+
+def test_the_derivative_free_search_crosses_plateaus_a_gradient_cannot(tmp_path):
+    pytest.importorskip("cma")
+    stairs = _Staircase()
+    stuck = fit.fit(stairs, iterations=20, progress=False)
+    start_loss = stairs.value(stairs.targets.start)[0]
+    assert start_loss > 0 and stuck.best_loss == start_loss  # gradient 0: never improves
+    found = fit.search(stairs, evaluations=300, progress=False, record=tmp_path / "h.json")
+    assert found.best_loss == 0.0 and found.stopped.startswith("loss below")
+    # the zero plateau: within exp(1/8) of the minimum in each parameter
+    assert abs(math.log(found.best["K_ad"] / 6e9)) <= 0.125
+    assert abs(math.log(found.best["d_ad"] / 2.5e-6)) <= 0.125
+    assert json.loads((tmp_path / "h.json").read_text())[-1]["loss"] == found.history[-1]["loss"]
+
+
 def _ensemble_scene(seed: int = 0):
     # the twin experiment's vessel (249 particles)
     return sphjax.scenes.vessel(
