@@ -34,6 +34,7 @@ nav:
   - Performance: performance.md
   - Stability: stability.md
   - Pulsatile flow: pulsatile.md
+  - Stenosis: stenosis.md
   - Sweeps and ensembles: sweeps.md
   - Fitting: fitting.md
   - Reproducing the paper: reproducing.md
