@@ -116,10 +116,11 @@ def constriction(
     one (``lumen.lubrication_flux``) as the aspect grows; the scales cover the throat's
     centreline speed 1.5 Q / ((1 - s) W) and the pressure's swing along the period. The
     pressure that holds the flow back must cross the period by sound: c0 is set so that it
-    does so ``ACOUSTIC_CROSSINGS`` (10) times in a viscous time W^2 / nu (at the speed of
+    does so ``ACOUSTIC_CROSSINGS`` (5) times in a viscous time W^2 / nu (at the speed of
     sound the density alone asks for, 3.7e-3 m/s at s = 0.3 and 8 widths, one crossing
-    takes 2.2 W^2 / nu, and the flow rate at t = W^2 / nu is 11 % above its steady value).
-    The period's one-way viscous time is W^2 / nu; the flow is steady to 1e-4 after 1.0 of it."""
+    takes 2.2 W^2 / nu, and the flow rate at t = W^2 / nu is 11 % above its steady value;
+    at 10 crossings a straight channel of 16 widths went unstable by t = 0.18 W^2 / nu).
+    From rest the flow is steady to 1e-4 by t = W^2 / nu (``validate``'s Poiseuille)."""
     dx = width / resolution
     length = aspect * width
     num = Numerics(dx=dx, **numerics)
