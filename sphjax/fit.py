@@ -1,4 +1,5 @@
-"""Fitting K_ad, K_ag, d_ad (and d_ag, r0) to target thrombus heights by gradient descent.
+"""Fitting K_ad, K_ag, d_ad (and d_ag, r0) to target thrombus heights: by gradient
+descent through the run (``fit``) or by a derivative-free search (``search``).
 
 The loss of one target series (a flow rate, values H_k at times t_k) is
 
@@ -262,9 +263,10 @@ class Objective:
     """The summed loss of several target series, its gradient, and overflow handling.
 
     ``value_and_grad(values)`` returns (L, dL/dtheta, heights per series), ``value(values)``
-    (L, heights) by forward runs alone (``search``). A dry forward run at the start parameters sizes the pair lists; if a list overflows in
-    a later run (the parameters moved the particles more), the run is repeated with more
-    capacity (``grow``), which recompiles.
+    (L, heights) by forward runs alone (``search``). A dry forward run at the start
+    parameters sizes the pair lists; if a list overflows in a later run (the parameters
+    moved the particles more), the run is repeated with more capacity (``grow``), which
+    recompiles.
     """
 
     def __init__(self, targets: Targets, levels: int | None = None):
