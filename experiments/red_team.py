@@ -67,6 +67,13 @@ CASES = (
     Case("seed not whole", ("run", "vessel", "--seed", "1.5"), words="--seed"),
     Case("tau-act negative", ("run", "vessel", "--tau-act", "-0.01"), words="--tau-act"),
     Case("tau-act on couette", ("run", "couette", "--tau-act", "0.01", *OUT), words="--tau"),
+    Case("stenosis of 1", ("run", "vessel", "--stenosis", "1"), words="--stenosis"),
+    Case(
+        "stenosis throat under 4 particles",
+        ("run", "vessel", "--quick", "--stenosis", "0.7", *OUT),
+        words="severity <=",
+    ),
+    Case("stenosis on couette", ("run", "couette", "--stenosis", "0.3", *OUT), words="--sten"),
     Case("re on poiseuille", ("run", "poiseuille", "--re", "0.02", *OUT), words="--re"),
     Case("dx on couette", ("run", "couette", "--dx", "1e-6", *OUT), words="--dx"),
     Case("resolution on vessel", ("run", "vessel", "--resolution", "10", *OUT), words="--res"),
