@@ -74,6 +74,16 @@ CASES = (
         words="severity <=",
     ),
     Case("stenosis on couette", ("run", "couette", "--stenosis", "0.3", *OUT), words="--sten"),
+    Case(
+        "eccentricity beyond 1",
+        ("run", "vessel", "--stenosis", "0.5", "--eccentricity", "2"),
+        words="--eccentricity",
+    ),
+    Case(
+        "eccentricity without a stenosis",
+        ("run", "vessel", "--quick", "--eccentricity", "1", *OUT),
+        words="--stenosis",
+    ),
     Case("re on poiseuille", ("run", "poiseuille", "--re", "0.02", *OUT), words="--re"),
     Case("dx on couette", ("run", "couette", "--dx", "1e-6", *OUT), words="--dx"),
     Case("resolution on vessel", ("run", "vessel", "--resolution", "10", *OUT), words="--res"),

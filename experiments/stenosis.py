@@ -1,8 +1,9 @@
 """Flow through a constriction, validated, and the thrombus at 0 / 30 / 50 % stenosis.
 
     python experiments/stenosis.py flow                 # ~3 min of one core
-    python experiments/stenosis.py thrombus [--seeds 5 --t-end 0.1]
-    python experiments/stenosis.py report
+    python experiments/stenosis.py eccentric            # ~2 min
+    python experiments/stenosis.py thrombus [--seeds 5 --t-end 0.1 --cases 0 0.3 0.5 0.5e1]
+    python experiments/stenosis.py report [--cases ...]
 
 ``flow``: the periodic constricted channel (``scenes.constriction``, body force, Stokes
 regime) at t = W^2 / nu (steady to 1e-4):
@@ -16,12 +17,18 @@ regime) at t = W^2 / nu (steady to 1e-4):
 - the vessel (dx = 2 um, Re 0.02, plasma), straight and 50 % stenosed: the flux through
   sections 10 dx wide upstream, at the throat and downstream, every ms over 10-40 ms.
 
+``eccentric``: the same checks with the constriction on the lower wall alone (eccentricity
+1): severity 0.3 over 4, 8 and 16 widths against lubrication theory, and the 50 % vessel's
+flux.
+
 ``thrombus``: the vessel at dx = 2 um, Re 0.02, the model's rules, the injury on the
-throat, severity 0 / 0.3 / 0.5, ``--seeds`` members each in one compiled program
-(``sphjax.sweep``). ``report``: per severity the thrombus count, thickness and robust
-height at the last output and over its second half, with 95 % intervals, each severity
-against the straight vessel (``ensemble.difference``), and the first separation times.
-Writes results/stenosis.json (each verb its part) and results/stenosis.png.
+throat, for each case of ``--cases`` (``CASES``: severity 0 / 0.3 / 0.5 narrowing both
+walls, and 0.5 on the injured wall alone), ``--seeds`` members each in one compiled program
+(``sphjax.sweep``). ``report``: per case the thrombus count, thickness and robust height at
+the last output and over its second half, with 95 % intervals, each case against the
+straight vessel (``ensemble.difference``; its runs must be among the cases), and the first
+separation times; the cases not given keep their saved rows. Writes results/stenosis.json
+(each verb its part) and results/stenosis.png.
 """
 
 from __future__ import annotations
@@ -36,18 +43,23 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "results" / "stenosis.json"
 OUT = ROOT / "runs" / "stenosis"
-SEVERITIES = (0.0, 0.3, 0.5)
+# label: (severity, eccentricity); "0.5e1" is the 50 % stenosis on the lower wall alone
+CASES = {"0": (0.0, 0.0), "0.3": (0.3, 0.0), "0.5": (0.5, 0.0), "0.5e1": (0.5, 1.0)}
 RE = 0.02
 MEASURES = ("thrombus", "thickness", "robust_height")
 
 
-def _steady_channel(resolution: int, severity: float, aspect: float) -> dict:
+def _steady_channel(
+    resolution: int, severity: float, aspect: float, eccentricity: float = 0.0
+) -> dict:
     """The constricted channel at t = W^2 / nu: flow rate and pressure against lubrication."""
     from sphjax import fluid, lumen, scenes
     from sphjax.simulation import build
     from sphjax.state import FLUID
 
-    scene = scenes.constriction(resolution=resolution, severity=severity, aspect=aspect)
+    scene = scenes.constriction(
+        resolution=resolution, severity=severity, aspect=aspect, eccentricity=eccentricity
+    )
     sim = build(scene)
     g, nu = scene.geometry, scene.fluid.nu
     width = g.width
@@ -74,6 +86,7 @@ def _steady_channel(resolution: int, severity: float, aspect: float) -> dict:
         "resolution": resolution,
         "severity": severity,
         "aspect": aspect,
+        "eccentricity": eccentricity,
         "particles": sim.n_particles,
         "steps": steps,
         "c0": scene.c0,
@@ -89,14 +102,20 @@ def _steady_channel(resolution: int, severity: float, aspect: float) -> dict:
     }
 
 
-def _vessel_flux(severity: float) -> dict:
+def _vessel_flux(severity: float, eccentricity: float = 0.0) -> dict:
     """The vessel's flux through sections 10 dx wide upstream, at the throat and downstream,
     sampled every ms over 10-40 ms, as a fraction of the inflow's (mean and spread)."""
     from sphjax import scenes
     from sphjax.simulation import build
     from sphjax.state import FLUID
 
-    scene = scenes.vessel(re=RE, dx=2e-6, stenosis=severity, platelet_density=None)
+    scene = scenes.vessel(
+        re=RE,
+        dx=2e-6,
+        stenosis=severity,
+        stenosis_eccentricity=eccentricity,
+        platelet_density=None,
+    )
     sim = build(scene)
     lay, dx = sim.layout, scene.numerics.dx
     inflow = RE * scene.fluid.nu
@@ -116,9 +135,27 @@ def _vessel_flux(severity: float) -> dict:
             samples[name].append(float(np.sum(v[slab, 0] * volume[slab]) / (10 * dx) / inflow))
     return {
         "severity": severity,
+        "eccentricity": eccentricity,
         "flux_over_inflow": {k: float(np.mean(v)) for k, v in samples.items()},
         "spread": {k: float(np.std(v)) for k, v in samples.items()},
     }
+
+
+def cmd_eccentric(args) -> None:
+    """The constriction on the lower wall alone (eccentricity 1): severity 0.3 over 4, 8
+    and 16 widths against lubrication theory, and the 50 % vessel's flux."""
+    lub = [_steady_channel(20, 0.3, a, 1.0) for a in (4.0, 8.0, 16.0)]
+    part = {
+        "lubrication": lub,
+        "vessel": {"re": RE, "dx": 2e-6, "t_s": [0.01, 0.04], "s0.5": _vessel_flux(0.5, 1.0)},
+    }
+    _write("eccentric", part)
+    for r in lub:
+        print(
+            f"s {r['severity']} e 1 aspect {r['aspect']:g}: Q/Q_lub - 1 = "
+            f"{r['flux_rel_error']:+.4f}, pressure {r['pressure_max_error_of_swing']:.4f}"
+        )
+    print(part["vessel"])
 
 
 def cmd_flow(args) -> None:
@@ -154,9 +191,10 @@ def cmd_thrombus(args) -> None:
     from sphjax import scenes, sweep
     from sphjax.sweep import stack
 
-    for severity in SEVERITIES:
-        scene = scenes.vessel(re=RE, dx=2e-6, stenosis=severity)
-        out = Path(args.out) / f"s{severity:g}"
+    for case in args.cases:
+        severity, eccentricity = CASES[case]
+        scene = scenes.vessel(re=RE, dx=2e-6, stenosis=severity, stenosis_eccentricity=eccentricity)
+        out = Path(args.out) / f"s{case}"
         seeds = range(args.seeds)
         sweep(scene, stack([scene.params]), args.t_end, args.every, out, seeds=seeds)
 
@@ -165,29 +203,30 @@ def cmd_report(args) -> None:
     from sphjax import ensemble
 
     rows, series = {}, {}
-    for severity in SEVERITIES:
-        dirs = sorted((Path(args.out) / f"s{severity:g}").glob("member_*"))
+    for case in args.cases:
+        dirs = sorted((Path(args.out) / f"s{case}").glob("member_*"))
         stats = ensemble.summary(dirs, windows=((0.5 * args.t_end, args.t_end),))
         (group,) = stats["groups"]
-        rows[severity] = group
-    base = rows[0.0]
-    table = {}
-    for severity, g in rows.items():
+        rows[case] = group
+    base = rows["0"]
+    saved = json.loads(RESULT.read_text()).get("thrombus", {}) if RESULT.exists() else {}
+    table = dict(saved.get("severities", {})) if saved.get("t_end") == args.t_end else {}
+    for case, g in rows.items():
         entry = {"members": len(g["members"]), "first_separation": g.get("first_separation")}
         for name in MEASURES:
             obs = g["observables"][name]
             last = [m[-1] for m in obs["members"]]
             window = g["windows"][0][name] if g["windows"] else None
             entry[name] = {"at_end": ensemble.interval(last), "second_half_mean": window}
-            if severity:
+            if case != "0":
                 ref = [m[-1] for m in base["observables"][name]["members"]]
                 entry[name]["minus_straight"] = ensemble.difference(ref, last)
-            series.setdefault(name, {})[severity] = (g["t"], obs["mean"], obs["lo"], obs["hi"])
-        table[f"{severity:g}"] = entry
+            series.setdefault(name, {})[case] = (g["t"], obs["mean"], obs["lo"], obs["hi"])
+        table[case] = entry | {"severity": CASES[case][0], "eccentricity": CASES[case][1]}
     _write("thrombus", {"re": RE, "dx": 2e-6, "t_end": args.t_end, "severities": table})
     _figure(series)
-    for severity, e in table.items():
-        print(severity, {k: round(e[k]["at_end"]["mean"], 8) for k in MEASURES})
+    for case in rows:
+        print(case, {k: round(table[case][k]["at_end"]["mean"], 8) for k in MEASURES})
 
 
 def _figure(series: dict) -> None:
@@ -204,9 +243,11 @@ def _figure(series: dict) -> None:
         "robust_height": "robust height (µm)",
     }
     for ax, name in zip(axes, MEASURES, strict=True):
-        for severity, (t, mean, lo, hi) in series[name].items():
+        for case, (t, mean, lo, hi) in series[name].items():
             k = scale[name]
-            ax.plot(np.asarray(t) * 1e3, np.asarray(mean) * k, label=f"{severity:.0%} stenosis")
+            severity, eccentricity = CASES[case]
+            side = ", lower wall" if eccentricity == 1 else ""
+            ax.plot(np.asarray(t) * 1e3, np.asarray(mean) * k, label=f"{severity:.0%}{side}")
             ax.fill_between(np.asarray(t) * 1e3, np.asarray(lo) * k, np.asarray(hi) * k, alpha=0.2)
         ax.set_xlabel("t (ms)")
         ax.set_ylabel(label[name])
@@ -226,8 +267,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="verb", required=True)
     sub.add_parser("flow").set_defaults(func=cmd_flow)
+    sub.add_parser("eccentric").set_defaults(func=cmd_eccentric)
     for verb, func in (("thrombus", cmd_thrombus), ("report", cmd_report)):
         r = sub.add_parser(verb)
+        r.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES))
         r.add_argument("--seeds", type=int, default=5)
         r.add_argument("--t-end", type=float, default=0.1)
         r.add_argument("--every", type=float, default=0.005)

@@ -27,6 +27,10 @@ STENOSIS_HELP = (
     "narrow the vessel by a smooth stenosis to (1 - S) of its width, its throat at the "
     "injury's middle and 30 um long (sphjax.lumen), vessel (default 0, straight)"
 )
+ECCENTRICITY_HELP = (
+    "share the stenosis between the walls: 0 both alike (default), 1 the lower (injured) "
+    "wall alone, -1 the upper alone, vessel with --stenosis"
+)
 TAU_ACT_HELP = (
     "activation delay, s: a triggered platelet activates (and adheres) this long after its "
     "first contact, vessel (default 0, the paper's instantaneous activation)"
@@ -66,6 +70,7 @@ COUNT = _number(int, lambda v: v > 0, "a positive whole number")
 SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
 SEVERITY = _number(float, lambda v: 0 <= v < 1, "a severity in [0, 1)")
+ECCENTRICITY = _number(float, lambda v: -1 <= v <= 1, "an eccentricity in [-1, 1]")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
 AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 
@@ -103,6 +108,7 @@ VESSEL_OPTIONS = (
     "pulse_period",
     "inlet_profile",
     "stenosis",
+    "eccentricity",
 )
 CHANNEL_OPTIONS = ("resolution",)
 
@@ -246,8 +252,7 @@ def _vessel_scene(args):
         kw["seed"] = args.seed
     if args.tau_act is not None:
         kw["tau_act"] = args.tau_act
-    if args.stenosis is not None:
-        kw["stenosis"] = args.stenosis
+    kw.update(_stenosis(args))
     if (args.pulse_amplitude is None) != (args.pulse_period is None):
         raise SceneError("a pulsatile inflow needs both --pulse-amplitude and --pulse-period")
     if args.pulse_period is not None:
@@ -457,8 +462,7 @@ def cmd_sweep(args) -> int:
         kw["paper_rules"] = True
     if args.tau_act is not None:
         kw["tau_act"] = args.tau_act
-    if args.stenosis is not None:
-        kw["stenosis"] = args.stenosis
+    kw.update(_stenosis(args))
     if args.inlet_profile is not None:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
@@ -647,6 +651,28 @@ def _add_run_resolution(r: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_stenosis(p: argparse.ArgumentParser) -> None:
+    """The vessel's stenosis options (``_stenosis`` reads them)."""
+    p.add_argument("--stenosis", type=SEVERITY, default=None, metavar="S", help=STENOSIS_HELP)
+    p.add_argument(
+        "--eccentricity", type=ECCENTRICITY, default=None, metavar="E", help=ECCENTRICITY_HELP
+    )
+
+
+def _stenosis(args) -> dict:
+    """``vessel``'s keyword arguments of ``--stenosis`` and ``--eccentricity``."""
+    from sphjax.scene import SceneError
+
+    if args.eccentricity is not None and not args.stenosis:
+        raise SceneError(
+            "--eccentricity shares a stenosis between the walls: give --stenosis S > 0"
+        )
+    kw = {} if args.stenosis is None else {"stenosis": args.stenosis}
+    if args.eccentricity is not None:
+        kw["stenosis_eccentricity"] = args.eccentricity
+    return kw
+
+
 def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
     """``run``'s options of the vessel's platelets and drive."""
     r.add_argument("--no-platelets", action="store_true", help="plasma only, vessel")
@@ -655,7 +681,7 @@ def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
         "--seed", type=SEED, default=None, help="key of the platelet draws, vessel (default 0)"
     )
     r.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
-    r.add_argument("--stenosis", type=SEVERITY, default=None, metavar="S", help=STENOSIS_HELP)
+    _add_stenosis(r)
     r.add_argument("--pulse-amplitude", type=AMPLITUDE, default=None, help=PULSE_AMPLITUDE_HELP)
     r.add_argument("--pulse-period", type=TIME, default=None, help=PULSE_PERIOD_HELP)
 
@@ -766,7 +792,7 @@ def _sweep_verb(sub, fmt) -> None:
     _add_sweep_vessel(w)
     w.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
     w.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
-    w.add_argument("--stenosis", type=SEVERITY, default=None, metavar="S", help=STENOSIS_HELP)
+    _add_stenosis(w)
     w.add_argument(
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
     )

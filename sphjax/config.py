@@ -31,7 +31,7 @@ UNITS = {
     "length": "m",
     "width": "m",
     "injury": "m (start, length)",
-    "constriction": "(severity, m, m): (severity, centre, length)",
+    "constriction": "(severity, m, m[, eccentricity]): (severity, centre, length[, e])",
     "dx": "m",
     "dt": "s",
     "skin": "dx",

@@ -89,8 +89,8 @@ def _lumen(g, bx: float, w: float) -> Lumen:
     ``w`` along y."""
     if g.constriction is None:
         return Lumen(w, w + g.width)
-    severity, centre, length = g.constriction
-    return Lumen(w, w + g.width, severity, bx + centre, length)
+    severity, centre, length, *eccentricity = g.constriction
+    return Lumen(w, w + g.width, severity, bx + centre, length, *eccentricity)
 
 
 def _narrowed(x, kind, side, lumen: Lumen, dx: float, layers: int):
@@ -107,15 +107,16 @@ def _narrowed(x, kind, side, lumen: Lumen, dx: float, layers: int):
     refit &= np.abs(x[:, 0] - lumen.centre) < half
     # one column per lattice index: the blocks' abscissae differ in their last bits
     columns = (np.unique(np.round(x[refit, 0] / dx - 0.5)) + 0.5) * dx
-    lo, hi, slope = lumen.walls(columns, np)
-    stretch = np.sqrt(1.0 + slope**2)  # vertical offset per unit normal distance
+    lo, hi, slope_lo, slope_hi = lumen.walls(columns, np)
+    # vertical offset per unit normal distance from each wall
+    stretch_lo, stretch_hi = np.sqrt(1.0 + slope_lo**2), np.sqrt(1.0 + slope_hi**2)
     blocks = []
-    for xc, a, b, k in zip(columns, lo, hi, stretch, strict=True):
-        first, last = a + 0.5 * dx * k, b - 0.5 * dx * k
+    for xc, a, b, k, m in zip(columns, lo, hi, stretch_lo, stretch_hi, strict=True):
+        first, last = a + 0.5 * dx * k, b - 0.5 * dx * m
         n = max(round((last - first) / dx), 0) + 1
         fluid_y = np.linspace(first, last, n)
         below = a - (np.arange(layers) + 0.5) * dx * k
-        above = b + (np.arange(layers) + 0.5) * dx * k
+        above = b + (np.arange(layers) + 0.5) * dx * m
         ys = np.concatenate([fluid_y, below, above])
         kinds = np.repeat([FLUID, WALL, WALL], [n, layers, layers])
         sides = np.repeat([0, 1, 2], [n, layers, layers])

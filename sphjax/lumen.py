@@ -1,15 +1,19 @@
 """The lumen: the channel between the walls, straight or narrowed by a smooth constriction.
 
-A constriction (``Geometry.constriction`` = (severity s, centre x_c, length l), x_c measured
-from the inlet like the injury) narrows both walls alike by a raised cosine, the shape of
-the idealised stenoses of the literature (e.g. Young & Tsai 1973; Ku 1997):
+A constriction (``Geometry.constriction`` = (severity s, centre x_c, length l[, eccentricity
+e]), x_c measured from the inlet like the injury) narrows the walls by a raised cosine, the
+shape of the idealised stenoses of the literature (e.g. Young & Tsai 1973; Ku 1997):
 
-    y_lo(x) = Y_lo + (s W / 2) b(x),    y_hi(x) = Y_hi - (s W / 2) b(x),
+    y_lo(x) = Y_lo + (1 + e) (s W / 2) b(x),    y_hi(x) = Y_hi - (1 - e) (s W / 2) b(x),
     b(x) = (1 + cos(2 pi (x - x_c) / l)) / 2   for |x - x_c| < l / 2, else 0,
 
 so the width h(x) = W (1 - s b(x)) falls to W (1 - s) at the throat x_c (s = 0.5: a 50 %
 stenosis by diameter), and each wall is continuous with its slope. With l the period of a
-periodic channel and x_c its middle, b is smooth everywhere.
+periodic channel and x_c its middle, b is smooth everywhere. The eccentricity e in [-1, 1]
+shares the narrowing between the walls: e = 0 narrows both alike (the default), e = 1 the
+lower wall alone (a plaque on the injured side, the throat's centreline s W / 2 above the
+channel's), e = -1 the upper alone. The width, and with it lubrication theory's flow rate
+and pressure drop, does not depend on e.
 
 A particle's distance to a wall is its distance to the wall's tangent at the particle's
 abscissa, and the normal is that tangent's, pointing into the lumen:
@@ -38,13 +42,15 @@ Array = jnp.ndarray
 
 class Lumen(NamedTuple):
     """The walls' surfaces: flat at y = y_lo and y = y_hi, narrowed where ``severity`` > 0
-    over ``length`` around ``centre`` (absolute x, not from the inlet)."""
+    over ``length`` around ``centre`` (absolute x, not from the inlet), shared between the
+    walls by ``eccentricity`` (module docstring)."""
 
     y_lo: float
     y_hi: float
     severity: float = 0.0
     centre: float = 0.0
     length: float = 1.0
+    eccentricity: float = 0.0
 
     @property
     def straight(self) -> bool:
@@ -59,19 +65,24 @@ class Lumen(NamedTuple):
         return b, slope
 
     def walls(self, x, xp=jnp):
-        """(y_lo(x), y_hi(x), y_lo'(x)): the surfaces over abscissae ``x`` (y_hi' = -y_lo')."""
+        """(y_lo(x), y_hi(x), y_lo'(x), y_hi'(x)): the surfaces over abscissae ``x`` and
+        their slopes."""
         b, slope = self.bump(x, xp)
-        depth = 0.5 * self.severity * (self.y_hi - self.y_lo)
-        return self.y_lo + depth * b, self.y_hi - depth * b, depth * slope
+        width = self.y_hi - self.y_lo
+        lower = 0.5 * (1 + self.eccentricity) * self.severity * width
+        upper = 0.5 * (1 - self.eccentricity) * self.severity * width
+        return self.y_lo + lower * b, self.y_hi - upper * b, lower * slope, -upper * slope
 
     def surfaces(self, x: Array, xp=jnp):
         """(d_lo, n_lo, d_hi, n_hi): each point's signed distance to the lower and upper
         surface (positive inside the lumen) and the surfaces' unit normals into the lumen."""
-        lo, hi, slope = self.walls(x[:, 0], xp)
-        norm = xp.sqrt(1 + slope**2)
-        n_lo = xp.stack([-slope, xp.ones_like(slope)], -1) / norm[:, None]
-        n_hi = xp.stack([-slope, -xp.ones_like(slope)], -1) / norm[:, None]
-        return (x[:, 1] - lo) / norm, n_lo, (hi - x[:, 1]) / norm, n_hi
+        lo, hi, slope_lo, slope_hi = self.walls(x[:, 0], xp)
+        norm_lo = xp.sqrt(1 + slope_lo**2)
+        # mirror walls share one norm (two, XLA may fuse differently: a round-off change)
+        norm_hi = norm_lo if self.eccentricity == 0 else xp.sqrt(1 + slope_hi**2)
+        n_lo = xp.stack([-slope_lo, xp.ones_like(slope_lo)], -1) / norm_lo[:, None]
+        n_hi = xp.stack([slope_hi, -xp.ones_like(slope_hi)], -1) / norm_hi[:, None]
+        return (x[:, 1] - lo) / norm_lo, n_lo, (hi - x[:, 1]) / norm_hi, n_hi
 
     def clearance(self, x: Array, xp=jnp) -> Array:
         """(N,) signed distance to the nearer wall surface, negative inside a wall."""
@@ -96,7 +107,7 @@ class Lumen(NamedTuple):
         d_lo, n_lo, _, _ = self.surfaces(x)
         foot = x - d_lo[:, None] * n_lo
         ends = jnp.asarray(span, x.dtype)
-        end_lo, _, _ = self.walls(ends)
+        end_lo = self.walls(ends)[0]
         before, after = foot[:, 0] < span[0], foot[:, 0] > span[1]
         end = jnp.where(before[:, None], jnp.stack([ends[0], end_lo[0]]), foot)
         end = jnp.where(after[:, None], jnp.stack([ends[1], end_lo[1]]), end)
@@ -104,7 +115,7 @@ class Lumen(NamedTuple):
 
     def width(self, x, xp=jnp):
         """h(x) = y_hi(x) - y_lo(x), the local width."""
-        lo, hi, _ = self.walls(x, xp)
+        lo, hi, _, _ = self.walls(x, xp)
         return hi - lo
 
 

@@ -106,9 +106,10 @@ class Geometry:
     developed flux and must shed particles sideways, which disorders the lattice within one channel width of the inlet and, over
     0.1 s at dx = 2 um, lets fluid particles through the walls (``inflow``). ``injury`` =
     (start, length) of the injured segment of the lower wall, measured from the inlet.
-    ``constriction`` = (severity, centre, length) narrows the lumen by a smooth stenosis
-    (``lumen``): the width falls to (1 - severity) of ``width`` at ``centre`` (measured from
-    the inlet), over ``length``; its walls are at rest.
+    ``constriction`` = (severity, centre, length[, eccentricity]) narrows the lumen by a
+    smooth stenosis (``lumen``): the width falls to (1 - severity) of ``width`` at ``centre``
+    (measured from the inlet), over ``length``, both walls alike or, with an eccentricity
+    in [-1, 1], more (1: only) the lower; its walls are at rest.
     """
 
     length: float
@@ -119,7 +120,7 @@ class Geometry:
     reserve_columns: int = 3
     injury: tuple[float, float] | None = None
     inlet_profile: str = "poiseuille"
-    constriction: tuple[float, float, float] | None = None
+    constriction: tuple[float, float, float] | tuple[float, float, float, float] | None = None
 
     @property
     def periodic(self) -> tuple[bool, bool]:
@@ -524,7 +525,12 @@ THROAT_PARTICLES = 4  # the fewest particles across a constriction's throat
 
 def _constriction(g: Geometry, dx: float) -> None:
     """A constriction on walls, inside the channel's length, with room at its throat."""
-    severity, centre, length = g.constriction
+    severity, centre, length, *rest = g.constriction
+    if rest and not (-1.0 <= rest[0] <= 1.0):
+        raise SceneError(
+            f"constriction eccentricity {rest[0]:g} must lie in [-1, 1]: 0 narrows both "
+            f"walls alike, 1 the lower wall alone, -1 the upper"
+        )
     if g.wall_layers == 0:
         raise SceneError("a constriction needs walls: set wall_layers > 0")
     if not (0.0 <= severity < 1.0):

@@ -504,7 +504,7 @@ def _developed(scene: Scene, lay: Layout, x, moving, u_mean):
         grad_p = 12.0 * fl.rho0 * fl.nu * u_mean / (lay.y_hi - lay.y_lo) ** 2
         p = jnp.where(moving, grad_p * jnp.maximum(lay.x_out - x[:, 0], 0.0), 0.0)
         return jnp.stack([vx, jnp.zeros_like(vx)], -1), p
-    lo, hi, _ = lay.lumen.walls(x[:, 0])
+    lo, hi, _, _ = lay.lumen.walls(x[:, 0])
     s = (x[:, 1] - lo) / (hi - lo)
     flux = u_mean * (lay.y_hi - lay.y_lo)
     vx = jnp.where(moving, 6.0 * flux / (hi - lo) * s * (1.0 - s), 0.0)

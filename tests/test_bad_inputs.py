@@ -60,3 +60,7 @@ def test_the_scene_options_reach_the_scene():
     scene = cli._vessel_scene(args)
     assert float(scene.params.tau_act) == 0.002 and scene.platelets.seed == 3
     assert scene.numerics.dx == cli.QUICK["dx"]
+    args = cli.parser().parse_args(
+        ["run", "vessel", "--quick", "--stenosis", "0.5", "--eccentricity", "1"]
+    )
+    assert cli._vessel_scene(args).geometry.constriction == (0.5, 55e-6, 30e-6, 1.0)

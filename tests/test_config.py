@@ -14,6 +14,7 @@ SCENES = [
     scenes.vessel(),
     scenes.vessel(re=0.1, dx=2e-6, dt=None, platelet_density=None, kernel="cubic", h_ratio=1.3),
     scenes.vessel(smoothing=2e-7, seed=3, integrator="euler", dtype="float32"),
+    scenes.vessel(dx=2e-6, stenosis=0.5, stenosis_eccentricity=1.0),
     scenes.poiseuille(10),
     scenes.couette(16, velocity=2e-5),
     scenes.taylor_green(16),

@@ -21,7 +21,7 @@ SEVERE = Lumen(0.0, 20 * UM, 0.5, 50 * UM, 30 * UM)
 def _nearest_on_curve(lumen: Lumen, point) -> float:
     """The distance from ``point`` to the lower surface, by brute force along the curve."""
     xs = np.linspace(point[0] - 10 * UM, point[0] + 10 * UM, 200001)
-    lo, _, _ = lumen.walls(xs, np)
+    lo = lumen.walls(xs, np)[0]
     return float(np.min(np.hypot(xs - point[0], lo - point[1])))
 
 
@@ -30,7 +30,7 @@ def test_distance_to_a_curved_wall_within_its_stated_error(d_um, bound_um):
     # lumen docstring: the tangent's distance is off by kappa (d sin theta)^2 / 2, measured
     # there as 0.005 um at d = 1 um and 0.075 um at 4 um on this constriction
     xs = np.linspace(30, 70, 81) * UM
-    lo, _, slope = SEVERE.walls(xs, np)
+    lo, _, slope, _ = SEVERE.walls(xs, np)
     x = np.stack([xs, lo + d_um * UM * np.sqrt(1 + slope**2)], -1)
     d_lo, n_lo, _, _ = SEVERE.surfaces(x, np)
     np.testing.assert_allclose(d_lo, d_um * UM, rtol=1e-12)
@@ -54,7 +54,7 @@ def test_a_straight_lumen_is_the_flat_channel():
 def test_reflection_across_a_sloped_wall_keeps_the_tangential_velocity():
     # a particle 0.1 um inside the lower wall on the constriction's steepest flank
     xf = 50 * UM - 7.5 * UM
-    lo, _, slope = SEVERE.walls(np.array([xf]), np)
+    lo, _, slope, _ = SEVERE.walls(np.array([xf]), np)
     n = np.array([-slope[0], 1.0]) / np.hypot(1.0, slope[0])
     x = jnp.asarray([[xf, lo[0]], [xf, lo[0] + 2 * UM]]) - 0.1 * UM * jnp.asarray([n, 0 * n])
     v = jnp.asarray([[3e-3, -1e-3], [3e-3, -1e-3]])
@@ -72,7 +72,7 @@ def test_reflection_across_a_sloped_wall_keeps_the_tangential_velocity():
 def test_repulsion_pushes_along_the_normal_within_half_a_spacing():
     dx, c0 = 1 * UM, 0.5
     xf = 45 * UM
-    lo, hi, slope = SEVERE.walls(np.array([xf]), np)
+    lo, hi, slope, _ = SEVERE.walls(np.array([xf]), np)
     k = np.hypot(1.0, slope[0])
     x = jnp.asarray(
         [[xf, lo[0] + 0.2 * dx * k], [xf, lo[0] + 3 * dx * k], [xf, hi[0] - 0.1 * dx * k]]
@@ -85,9 +85,12 @@ def test_repulsion_pushes_along_the_normal_within_half_a_spacing():
     np.testing.assert_allclose(a[2], (c0 / dx) ** 2 * 0.4 * dx * n_hi, rtol=1e-9)
 
 
-def test_the_stenosed_vessel_lays_its_particles_along_the_walls():
+@pytest.mark.parametrize("eccentricity", [0.0, 1.0])
+def test_the_stenosed_vessel_lays_its_particles_along_the_walls(eccentricity):
     dx = 2 * UM
-    scene = scenes.vessel(dx=dx, stenosis=0.5, platelet_density=None)
+    scene = scenes.vessel(
+        dx=dx, stenosis=0.5, stenosis_eccentricity=eccentricity, platelet_density=None
+    )
     lay = build(scene).layout
     lumen = lay.lumen
     clearance = lumen.clearance(lay.x, np)
@@ -110,6 +113,29 @@ def test_the_stenosed_vessel_lays_its_particles_along_the_walls():
     np.testing.assert_array_equal(np.sort(lay.x[outside], 0), np.sort(straight.x[far], 0))
 
 
+def test_an_eccentric_constriction_narrows_one_wall_by_the_same_width():
+    # e = 1: the lower wall takes the whole narrowing, the upper stays flat; e = -1 the
+    # other way round; the width h(x), and with it lubrication theory, is e's alone
+    xs = np.linspace(30, 70, 81) * UM
+    lower, upper = SEVERE._replace(eccentricity=1.0), SEVERE._replace(eccentricity=-1.0)
+    lo, hi, slope_lo, slope_hi = lower.walls(xs, np)
+    np.testing.assert_array_equal(hi, SEVERE.y_hi)
+    np.testing.assert_array_equal(slope_hi, 0.0)
+    np.testing.assert_allclose(lo, 0.5 * 20 * UM * lower.bump(xs, np)[0], rtol=1e-12)
+    np.testing.assert_allclose(lower.width(xs, np), SEVERE.width(xs, np), rtol=1e-12)
+    np.testing.assert_allclose(upper.width(xs, np), SEVERE.width(xs, np), rtol=1e-12)
+    np.testing.assert_array_equal(upper.walls(xs, np)[0], SEVERE.y_lo)
+    # the normals are the surfaces' own: across the sloped lower wall, straight down above
+    x = np.stack([xs, lo + 1 * UM * np.sqrt(1 + slope_lo**2)], -1)
+    d_lo, n_lo, d_hi, n_hi = lower.surfaces(x, np)
+    np.testing.assert_allclose(d_lo, 1 * UM, rtol=1e-12)
+    np.testing.assert_allclose(
+        np.sum(n_lo * np.stack([np.ones_like(xs), slope_lo], -1), -1), 0.0, atol=1e-12
+    )
+    np.testing.assert_array_equal(n_hi, np.tile([0.0, -1.0], (len(xs), 1)))
+    np.testing.assert_allclose(d_hi, SEVERE.y_hi - x[:, 1], rtol=1e-12)
+
+
 def test_a_constriction_that_cannot_be_simulated_is_refused():
     with pytest.raises(SceneError, match="severity"):
         scenes.vessel(dx=2 * UM, stenosis=1.2)
@@ -117,13 +143,22 @@ def test_a_constriction_that_cannot_be_simulated_is_refused():
         scenes.vessel(dx=2 * UM, stenosis=0.7)
     with pytest.raises(SceneError, match="inside the channel"):
         scenes.vessel(dx=2 * UM, stenosis=0.3, stenosis_centre=10 * UM, stenosis_length=30 * UM)
+    with pytest.raises(SceneError, match=r"eccentricity 1.5 must lie in \[-1, 1\]"):
+        scenes.vessel(dx=2 * UM, stenosis=0.3, stenosis_eccentricity=1.5)
+    with pytest.raises(SceneError, match="needs a stenosis"):
+        scenes.vessel(dx=2 * UM, stenosis_eccentricity=1.0)
 
 
-def test_flow_rate_through_a_gentle_constriction_meets_lubrication_theory():
-    # severity 0.3 over 8 widths, 20 across, t = 1 viscous time W^2 / nu (steady to 1e-4).
+@pytest.mark.parametrize("eccentricity, aspect", [(0.0, 8.0), (1.0, 16.0)])
+def test_flow_rate_through_a_gentle_constriction_meets_lubrication_theory(eccentricity, aspect):
+    # severity 0.3 over 8 widths, both walls alike, or over 16 on the lower wall alone (its
+    # slope is twice as steep), 20 across, t = 1 viscous time W^2 / nu (steady to 1e-4).
     # The tolerance: the straight channel's own error at 20 across (0.56 % in flux) plus
-    # lubrication theory's O(slope^2) = (pi s / 2 / 8)^2 = 0.35 %, rounded up to 1 %.
-    scene = scenes.constriction(resolution=20, severity=0.3, aspect=8.0)
+    # lubrication theory's O(slope^2), the steeper wall's: (pi s (1 + e) / 2 / aspect)^2 =
+    # 0.35 % in both cases, rounded up to 1 %.
+    scene = scenes.constriction(
+        resolution=20, severity=0.3, aspect=aspect, eccentricity=eccentricity
+    )
     sim = build(scene)
     carry = sim.advance(sim.init(), sim.params(), round(1.0 / scene.dt))
     s = carry.state

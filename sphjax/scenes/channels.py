@@ -107,12 +107,13 @@ def constriction(
     width: float = 1e-3,
     body_force: float = 1e-4,
     nu: float = 1e-6,
+    eccentricity: float = 0.0,
     **numerics,
 ) -> Scene:
     """A periodic channel narrowed by a smooth constriction, driven by a body force, from
     rest: ``aspect`` widths long, its width W (1 - s b(x)) with the raised cosine b spanning
     the period (``lumen``), so the walls are smooth everywhere and the throat, (1 - s) W
-    wide, lies in the middle. In the Stokes limit the flow rate tends to the lubrication
+    wide, lies in the middle, shared between the walls by ``eccentricity`` (0: alike). In the Stokes limit the flow rate tends to the lubrication
     one (``lumen.lubrication_flux``) as the aspect grows; the scales cover the throat's
     centreline speed 1.5 Q / ((1 - s) W) and the pressure's swing along the period. The
     pressure that holds the flow back must cross the period by sound: c0 is set so that it
@@ -124,14 +125,13 @@ def constriction(
     dx = width / resolution
     length = aspect * width
     num = Numerics(dx=dx, **numerics)
-    walls = lumen.Lumen(0.0, width, severity, 0.5 * length, length)
+    shape = (severity, 0.5 * length, length) + ((eccentricity,) if eccentricity else ())
+    walls = lumen.Lumen(0.0, width, *shape)
     flux = lumen.lubrication_flux(walls, body_force, nu, 0.0, length)
     p = lumen.periodic_pressure(walls, body_force, nu, 0.0, length, np.linspace(0, length, 401))
     return Scene(
         name="constriction",
-        geometry=Geometry(
-            length=length, width=width, constriction=(severity, 0.5 * length, length)
-        ),
+        geometry=Geometry(length=length, width=width, constriction=shape),
         numerics=num,
         scales=Scales(
             velocity=1.5 * flux / ((1.0 - severity) * width),

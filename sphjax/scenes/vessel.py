@@ -13,7 +13,16 @@ to 6 %).
 from __future__ import annotations
 
 from sphjax import drive, lumen
-from sphjax.scene import PAPER_RULES, Fluid, Geometry, Numerics, Platelets, Scales, Scene
+from sphjax.scene import (
+    PAPER_RULES,
+    Fluid,
+    Geometry,
+    Numerics,
+    Platelets,
+    Scales,
+    Scene,
+    SceneError,
+)
 from sphjax.state import Params
 
 # the arguments of ``vessel`` that a part of its scene takes under the same name (``_named``)
@@ -57,6 +66,7 @@ def vessel(
     stenosis: float = 0.0,
     stenosis_centre: float = 55e-6,
     stenosis_length: float = 30e-6,
+    stenosis_eccentricity: float = 0.0,
     **numerics,
 ) -> Scene:
     """The thrombus scene; ``platelet_density=None`` gives plain plasma.
@@ -82,11 +92,13 @@ def vessel(
     ``stenosis`` s > 0 narrows the vessel to (1 - s) of its width at ``stenosis_centre``
     (from the inlet) over ``stenosis_length`` (``lumen``; by default the throat lies at the
     middle of the injury); the scales cover the throat's speed and pressure drop.
+    ``stenosis_eccentricity`` e in [-1, 1] shares the narrowing between the walls: 0 both
+    alike, 1 the lower (injured) wall alone, a plaque under the injury (``lumen``).
     """
     given = dict(locals())
     u = re * nu / width
     platelets = _platelets(platelet_density, platelet_fraction, dx, paper_rules, seed, persist)
-    constriction = (stenosis, stenosis_centre, stenosis_length) if stenosis else None
+    constriction = _constriction(stenosis, stenosis_centre, stenosis_length, stenosis_eccentricity)
     walls = lumen.Lumen(0.0, width, *(constriction or (0.0, 0.0, 1.0)))
     scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), walls, length, rho0, nu)
     injury = (injury_start, injury_length)
@@ -106,6 +118,15 @@ def vessel(
         platelets=platelets,
         initial="poiseuille",
     )
+
+
+def _constriction(severity, centre, length, eccentricity) -> tuple | None:
+    """``Geometry.constriction`` of a stenosis, its eccentricity given only where it is not 0."""
+    if not severity:
+        if eccentricity:
+            raise SceneError("a stenosis_eccentricity needs a stenosis: set stenosis > 0")
+        return None
+    return (severity, centre, length) + ((eccentricity,) if eccentricity else ())
 
 
 def _named(given: dict, names: tuple[str, ...]) -> dict:
