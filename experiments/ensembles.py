@@ -345,7 +345,7 @@ def cmd_resolution(args) -> None:
         **{f"{k}_members": v["members"] for k, v in sides.items()},
         "rows": rows,
     }
-    (RESULTS / "ensemble_resolution.json").write_text(json.dumps(_rounded(out), indent=1) + "\n")
+    Path(args.out).write_text(json.dumps(_rounded(out), indent=1) + "\n")
     g = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
     for r in rows:
         print(
@@ -435,6 +435,9 @@ def main() -> None:
     )
     v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
+    v.add_argument(
+        "--out", default=str(RESULTS / "ensemble_resolution.json"), help="the JSON written"
+    )
     v.set_defaults(func=cmd_resolution)
     k = sub.add_parser("keep", help="copy the members' records and newest snapshots")
     k.add_argument("--root", required=True)

@@ -187,6 +187,33 @@ class Observed(NamedTuple):
     finite: Array  # () bool: the params, the values and the final state are finite
 
 
+def observed_fn(sim, observe: Callable, times: Sequence[float], levels=None) -> Callable:
+    """``observed(params, drawn, pairs, platelet_pairs) -> Observed``: ``sim`` from its
+    initial state at ``params`` with the platelet placement and inflow draws of ``drawn``
+    (a ``Simulation.initial_state``), on the given pair lists, primed and advanced to each of
+    ``times`` (s, whole numbers of dt), where ``observe(state, params)`` (a scalar) is taken;
+    pure and differentiable through the whole run (``rollout``). Every seed's inputs from
+    ``seeded`` have the same shapes, so one compiled program serves them all."""
+    run = rollout(sim.parts.step, observe, target_steps(times, sim.scene.dt), levels)
+
+    def observed(params, drawn: State, pairs, platelet_pairs) -> Observed:
+        state = sim.initial_state(params)._replace(platelet=drawn.platelet, seed=drawn.seed)
+        state = sim.parts.prime(state, pairs, platelet_pairs, params)
+        carry, values = run(Carry(state, pairs, platelet_pairs, jnp.asarray(False)), params)
+        return Observed(values, carry, overflowed(carry), finite(params, values, carry.state))
+
+    return observed
+
+
+def seeded(sim, seeds: Sequence[int], extra: int = 0) -> list[tuple]:
+    """(drawn, pairs, platelet_pairs) of each seed: its initial state and pair lists, every
+    seed's lists of the sizes of the largest (with ``extra`` more slots per particle)."""
+    drawn = [sim.initial_state(seed=int(s)) for s in seeds]
+    sizes = [sim.capacities(Carry(d, *sim.allocate(d, extra), None)) for d in drawn]
+    largest = jax.tree.map(max, *sizes) if len(sizes) > 1 else sizes[0]
+    return [(d, *sim.allocate(d, capacities=largest)) for d in drawn]
+
+
 def observed_run(
     sim,
     observe: Callable,
@@ -195,35 +222,17 @@ def observed_run(
     extra: int = 0,
     seeds: Sequence[int] | None = None,
 ):
-    """``run(params) -> Observed``: ``sim`` from its initial state at ``params``, primed and
-    advanced to each of ``times`` (s, whole numbers of dt), where ``observe(state, params)``
-    (a scalar) is taken; pure and differentiable through the whole run (``rollout``). The
-    pair lists are allocated once, at the scene's parameters, with ``extra`` more slots
-    per particle (``fit.capacity`` finds how many a run needs).
+    """``run(params) -> Observed``: ``observed_fn`` on the scene's own placement, with its
+    pair lists allocated once, at the scene's parameters, with ``extra`` more slots per
+    particle (``fit.capacity`` finds how many a run needs).
 
-    With ``seeds``, one run per seed (its platelet placement and inflow draws,
-    ``Simulation.initial_state(seed=...)``) batched by ``jax.vmap``: every field of the
-    ``Observed`` gains a leading seed axis; the lists of every seed have the sizes of the
-    largest."""
-    at = target_steps(times, sim.scene.dt)
-    run = rollout(sim.parts.step, observe, at, levels)
-
-    def observed(params, drawn: State, pairs, platelet_pairs) -> Observed:
-        state = sim.initial_state(params)._replace(platelet=drawn.platelet, seed=drawn.seed)
-        state = sim.parts.prime(state, pairs, platelet_pairs, params)
-        carry, values = run(Carry(state, pairs, platelet_pairs, jnp.asarray(False)), params)
-        return Observed(values, carry, overflowed(carry), finite(params, values, carry.state))
-
+    With ``seeds``, one run per seed (``seeded``) batched by ``jax.vmap``: every field of
+    the ``Observed`` gains a leading seed axis."""
+    observed = observed_fn(sim, observe, times, levels)
     if seeds is None:
         drawn = sim.initial_state()
         lists = sim.allocate(drawn, extra)
         return lambda params: observed(params, drawn, *lists)
-    drawn = [sim.initial_state(seed=int(s)) for s in seeds]
-    sizes = [sim.capacities(Carry(d, *sim.allocate(d, extra), None)) for d in drawn]
-    largest = jax.tree.map(max, *sizes) if len(sizes) > 1 else sizes[0]
-    lists = [sim.allocate(d, capacities=largest) for d in drawn]
-    stacked = jax.tree.map(
-        lambda *a: jnp.stack(a), *[(d, *l) for d, l in zip(drawn, lists, strict=True)]
-    )
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *seeded(sim, seeds, extra))
     batched = jax.vmap(observed, in_axes=(None, 0, 0, 0))
     return lambda params: batched(params, *stacked)

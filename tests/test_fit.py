@@ -255,3 +255,8 @@ def test_an_ensemble_loss_compares_the_members_mean():
     expected = np.mean(((mean - np.asarray(target)) / dx) ** 2)
     assert float(value) == pytest.approx(expected, rel=1e-9)
     assert aux.final.x.shape[0] == 2 and not bool(aux.overflow)
+    # one compiled program run on each seed's inputs in turn gives each member alone
+    observed = jax.jit(gradients.observed_fn(sim, observables.measure(sim), times))
+    for k, inputs in zip((0, 3), gradients.seeded(sim, [0, 3], extra=8), strict=True):
+        values = np.asarray(observed(sim.params(), *inputs).values)
+        np.testing.assert_allclose(values, alone[k], rtol=1e-9, atol=1e-15)
