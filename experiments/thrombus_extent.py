@@ -17,7 +17,7 @@ end, upstream of its start. Per member (mean over its snapshots in the window), 
   the injury (the reported ``robust_height`` restricted to it), m;
 - ``over_thickness``: that part's count x (sqrt(3)/2) r0^2 / L, m (``thickness`` restricted).
 
-Writes results/thrombus_extent.json.
+Writes the block of the root's name (``--tag``) in results/thrombus_extent.json.
 """
 
 from __future__ import annotations
@@ -88,6 +88,7 @@ def main() -> None:
     ap.add_argument("--root", required=True)
     ap.add_argument("--re", type=float, nargs="+", default=(0.01, 0.02, 0.03))
     ap.add_argument("--window", type=float, nargs=2, default=(0.6, 0.6))
+    ap.add_argument("--tag", default=None, help="the block written (default: the root's name)")
     args = ap.parse_args()
     window = tuple(args.window)
     groups = {}
@@ -114,7 +115,9 @@ def main() -> None:
         )
         print(f"{name:19s} {means} | {steps}")
     path = ROOT / "results" / "thrombus_extent.json"
-    path.write_text(json.dumps(out, indent=1) + "\n")
+    blocks = json.loads(path.read_text()) if path.exists() else {}
+    blocks[args.tag or Path(args.root).name] = out
+    path.write_text(json.dumps(blocks, indent=1) + "\n")
 
 
 if __name__ == "__main__":
