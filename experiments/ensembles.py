@@ -40,6 +40,7 @@ from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
 TIMES = (0.2, 0.6)
+TOL = 1e-6  # s: the last output falls on a whole step, within a step (<= 1e-6 s) of t_end
 WINDOWS = ((0.1, 0.2), (0.5, 0.6))
 
 
@@ -99,10 +100,10 @@ def claims(stats: dict, reached: float) -> dict:
     first separation at higher Re, and a separated part at 0.6 s."""
     groups, out = stats["groups"], {}
     for name in MEASURES:
-        for t in (t for t in TIMES if t <= reached + 1e-9):
+        for t in (t for t in TIMES if t <= reached + TOL):
             rows = _pairs(groups, lambda g, t=t, name=name: _at(g, name, t))
             out[f"{name}_lower_at_higher_re_{t:g}s"] = {"verdict": verdict(rows), "pairs": rows}
-        for t0, t1 in (w for w in WINDOWS if w[1] <= reached + 1e-9):
+        for t0, t1 in (w for w in WINDOWS if w[1] <= reached + TOL):
             rows = _pairs(groups, lambda g, a=t0, b=t1, name=name: _window(g, name, a, b))
             key = f"{name}_lower_at_higher_re_{t0:g}_{t1:g}s_mean"
             out[key] = {"verdict": verdict(rows), "pairs": rows}
@@ -112,7 +113,7 @@ def claims(stats: dict, reached: float) -> dict:
 
     rows = _pairs(groups, first)
     out["earlier_separation_at_higher_re"] = {"verdict": verdict(rows), "pairs": rows}
-    if reached >= 0.6 - 1e-9:
+    if reached >= 0.6 - TOL:
         share = {
             g["key"]: ensemble.interval([float(v > 0) for v in _at(g, "embolised", 0.6)])
             for g in groups
