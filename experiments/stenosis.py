@@ -202,6 +202,8 @@ def cmd_thrombus(args) -> None:
 def cmd_report(args) -> None:
     from sphjax import ensemble
 
+    if "0" not in args.cases:
+        raise SystemExit("report compares each case with the straight vessel: add 0 to --cases")
     rows, series = {}, {}
     for case in args.cases:
         dirs = sorted((Path(args.out) / f"s{case}").glob("member_*"))

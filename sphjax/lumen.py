@@ -119,6 +119,12 @@ class Lumen(NamedTuple):
         return hi - lo
 
 
+def constriction(severity: float, centre: float, length: float, eccentricity: float = 0.0):
+    """``Geometry.constriction`` of these values: three numbers, a fourth only where the
+    eccentricity is not 0 (so a symmetric constriction reads as it always has)."""
+    return (severity, centre, length) + ((eccentricity,) if eccentricity else ())
+
+
 def to_segment(x, span, y0):
     """(N, 2) vectors from points x to their nearest points of the segment span x [y0]."""
     nearest_x = jnp.clip(x[:, 0], span[0], span[1])

@@ -115,7 +115,7 @@ def test_the_stenosed_vessel_lays_its_particles_along_the_walls(eccentricity):
 
 def test_an_eccentric_constriction_narrows_one_wall_by_the_same_width():
     # e = 1: the lower wall takes the whole narrowing, the upper stays flat; e = -1 the
-    # other way round; the width h(x), and with it lubrication theory, is e's alone
+    # other way round; the width h(x), and with it lubrication theory, does not depend on e
     xs = np.linspace(30, 70, 81) * UM
     lower, upper = SEVERE._replace(eccentricity=1.0), SEVERE._replace(eccentricity=-1.0)
     lo, hi, slope_lo, slope_hi = lower.walls(xs, np)

@@ -113,7 +113,8 @@ def constriction(
     """A periodic channel narrowed by a smooth constriction, driven by a body force, from
     rest: ``aspect`` widths long, its width W (1 - s b(x)) with the raised cosine b spanning
     the period (``lumen``), so the walls are smooth everywhere and the throat, (1 - s) W
-    wide, lies in the middle, shared between the walls by ``eccentricity`` (0: alike). In the Stokes limit the flow rate tends to the lubrication
+    wide, lies in the middle, shared between the walls by ``eccentricity`` (0: alike). In
+    the Stokes limit the flow rate tends to the lubrication
     one (``lumen.lubrication_flux``) as the aspect grows; the scales cover the throat's
     centreline speed 1.5 Q / ((1 - s) W) and the pressure's swing along the period. The
     pressure that holds the flow back must cross the period by sound: c0 is set so that it
@@ -125,7 +126,7 @@ def constriction(
     dx = width / resolution
     length = aspect * width
     num = Numerics(dx=dx, **numerics)
-    shape = (severity, 0.5 * length, length) + ((eccentricity,) if eccentricity else ())
+    shape = lumen.constriction(severity, 0.5 * length, length, eccentricity)
     walls = lumen.Lumen(0.0, width, *shape)
     flux = lumen.lubrication_flux(walls, body_force, nu, 0.0, length)
     p = lumen.periodic_pressure(walls, body_force, nu, 0.0, length, np.linspace(0, length, 401))

@@ -121,12 +121,12 @@ def vessel(
 
 
 def _constriction(severity, centre, length, eccentricity) -> tuple | None:
-    """``Geometry.constriction`` of a stenosis, its eccentricity given only where it is not 0."""
+    """``Geometry.constriction`` of a stenosis (``lumen.constriction``), None without one."""
     if not severity:
         if eccentricity:
             raise SceneError("a stenosis_eccentricity needs a stenosis: set stenosis > 0")
         return None
-    return (severity, centre, length) + ((eccentricity,) if eccentricity else ())
+    return lumen.constriction(severity, centre, length, eccentricity)
 
 
 def _named(given: dict, names: tuple[str, ...]) -> dict:
