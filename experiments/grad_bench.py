@@ -14,6 +14,12 @@ XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" (o
 Horizons given to --memory-only are compiled, not run (XLA's temporaries only). Then, in
 one process: the gradient norm (in log parameters) against the smoothing width
 at 1,000 steps. Writes results/grad_bench.json.
+
+    PYTHONPATH=. python experiments/grad_bench.py --vessel --horizons 1000 10000
+
+The same forward and gradient runs on the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02,
+K_ad = 9e9, K_ag = 4.5e9, smoothing 0.2 um, the thrombus from a platelet's first link):
+block ``vessel`` of results/grad_bench.json.
 """
 
 from __future__ import annotations
@@ -37,7 +43,9 @@ NAMES = ("K_ad", "K_ag", "d_ad")
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def scene(smoothing=2e-7):
+def scene(smoothing=2e-7, vessel=False):
+    if vessel:  # the paper's vessel at its K, Re 0.02
+        return sphjax.scenes.vessel(re=0.02, dx=2e-6, smoothing=smoothing, persist=0.0)
     return sphjax.scenes.vessel(
         length=20e-6,
         width=10e-6,
@@ -68,7 +76,7 @@ def timed(fn, p, execute=True):
     return out, (time.perf_counter() - t0, time.process_time() - c0), mem
 
 
-def one(mode: str, n: int) -> dict:
+def one(mode: str, n: int, vessel: bool = False) -> dict:
     if mode.startswith("compile-"):
         # compiled memory only (XLA's buffer assignment), without running the horizon
         sim = sphjax.build(scene())
@@ -79,7 +87,7 @@ def one(mode: str, n: int) -> dict:
         return {"mode": mode, "steps": n, "temp_bytes": int(mem.temp_size_in_bytes)}
     extra = 0
     while True:  # the run itself is the dry run; on overflow, size the lists by a dry run
-        sim, p, loss = problem(n, scene(), extra=extra)
+        sim, p, loss = problem(n, scene(vessel=vessel), extra=extra)
         if mode == "forward":
             (value, aux), times, mem = timed(loss, p)
             grad = None
@@ -188,6 +196,11 @@ def main():
         action="store_true",
         help="only the per-step profile of the gradient (results/grad_bench_step.json)",
     )
+    ap.add_argument(
+        "--vessel",
+        action="store_true",
+        help="the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02, its K): block 'vessel'",
+    )
     ap.add_argument("--out", default=str(ROOT / "results" / "grad_bench.json"))
     args = ap.parse_args()
     if args.step_profile:
@@ -195,7 +208,7 @@ def main():
         out.write_text(json.dumps(step_profile(), indent=1))
         return
     if args.one:
-        print("RESULT " + json.dumps(one(args.one[0], int(args.one[1]))))
+        print("RESULT " + json.dumps(one(args.one[0], int(args.one[1]), args.vessel)))
         return
     runs, compiled = [], []
     for n, modes, rows in [(n, ("forward", "gradient"), runs) for n in args.horizons] + [
@@ -203,7 +216,7 @@ def main():
     ]:
         for mode in modes:
             proc = subprocess.run(
-                [sys.executable, __file__, "--one", mode, str(n)],
+                [sys.executable, __file__, "--one", mode, str(n)] + ["--vessel"] * args.vessel,
                 capture_output=True,
                 text=True,
                 check=True,
@@ -228,6 +241,18 @@ def main():
             }
         )
         print(json.dumps(ratios[-1]), flush=True)
+    path = Path(args.out)
+    if args.vessel:
+        out = json.loads(path.read_text()) if path.exists() else {}
+        sc = scene(vessel=True)
+        out["vessel"] = {
+            "scene": f"the paper's vessel 130 x 20 um, dx 2 um, Re 0.02, dt {sc.dt:.3g} s, "
+            "K_ad 9e9, K_ag 4.5e9, smoothing 0.2 um",
+            "runs": runs,
+            "ratios": ratios,
+        }
+        path.write_text(json.dumps(out, indent=1))
+        return
     sweep = smoothing_sweep([4e-7, 2e-7, 1e-7, 5e-8, 2.5e-8])
     out = {
         "scene": "vessel 20 x 10 um, dx 2 um, 249 particles, dt 5e-7 s",
@@ -236,8 +261,8 @@ def main():
         "compiled_only": compiled,
         "smoothing": sweep,
     }
-    Path(args.out).parent.mkdir(exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1))
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

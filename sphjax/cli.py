@@ -413,6 +413,9 @@ def cmd_fit(args) -> int:
             record=record,
         )
     else:
+        import optax
+
+        lbfgs = args.optimizer == "lbfgs"
         result = fit.fit(
             objective,
             iterations=args.iterations,
@@ -421,6 +424,8 @@ def cmd_fit(args) -> int:
             patience=args.patience,
             progress=not args.quiet,
             record=record,
+            optimizer=optax.lbfgs(linesearch=None) if lbfgs else None,
+            linesearch=lbfgs,
         )
     summary = {
         "targets": targets.to_dict(),
@@ -744,12 +749,13 @@ def _fit_verb(sub, fmt) -> None:
     )
     f.add_argument(
         "--optimizer",
-        choices=["adam", "cma"],
+        choices=["adam", "lbfgs", "cma"],
         default="adam",
-        help="adam: gradient descent through the run; cma: CMA-ES by forward runs alone "
+        help="adam: gradient descent through the run; lbfgs: L-BFGS, its steps checked by "
+        "a backtracking search of forward runs; cma: CMA-ES by forward runs alone "
         '(pip install -e ".[cma]"), which crosses the plateaus of a piecewise constant loss',
     )
-    f.add_argument("--iterations", type=COUNT, default=100, help="most Adam iterations")
+    f.add_argument("--iterations", type=COUNT, default=100, help="most gradient iterations")
     f.add_argument("--evaluations", type=COUNT, default=200, help="most CMA-ES forward runs")
     f.add_argument("--lr", type=POSITIVE, default=0.05, help="Adam step in log-parameter space")
     f.add_argument(

@@ -81,6 +81,7 @@ def make_loss(
     levels: int | None = None,
     extra: int = 0,
     seeds: Sequence[int] | None = None,
+    window: float | None = None,
 ) -> Callable[[Params], tuple[jnp.ndarray, Aux]]:
     """``loss(params) -> (L, Aux)`` for one target series, pure and differentiable: wrap
     in ``jax.value_and_grad(loss, has_aux=True)``. ``observable``: the measure of the
@@ -91,7 +92,13 @@ def make_loss(
 
     With ``seeds``, the targets are ensemble means: L compares the mean over one run per
     seed (batched, ``gradients.observed_run``) with them; ``Aux.values`` is that mean, its
-    flags hold for any member, and ``Aux.final`` holds every member's state."""
+    flags hold for any member, and ``Aux.final`` holds every member's state.
+
+    With ``window`` (s, a whole number of dt), the gradient is truncated: the run is cut
+    into segments of that length ending at the last target time, and no gradient crosses
+    a cut (``gradients.rollout``). L is unchanged; its gradient drops the parameters'
+    effect on the state at each cut, a bias bought for a smaller spread across seeds over
+    long horizons (``docs/fitting.md``)."""
     if sim.scene.platelets is None:
         raise SceneError("fitting needs platelets: build the scene with a platelet fraction")
     if observable not in observables.SMOOTH:
@@ -101,7 +108,8 @@ def make_loss(
     if target.shape != (len(times),):
         raise SceneError(f"{len(times)} target times but {target.shape[0]} values: give one each")
     observe = observables.measure(sim, observable, tau)
-    run = gradients.observed_run(sim, observe, times, levels, extra, seeds)
+    steps = None if window is None else gradients.target_steps([window], sim.scene.dt)[0]
+    run = gradients.observed_run(sim, observe, times, levels, extra, seeds, steps)
 
     def loss(params: Params):
         out = run(params)
@@ -176,6 +184,7 @@ class Targets:
     scene's values. ``observable``: the measure the heights are of (``make_loss``, default
     the robust height). ``tau``: temperature of the soft maximum (m, default dx / 4).
     ``seeds``: with them, each target is the mean of one run per seed (``make_loss``).
+    ``window``: truncate the gradient to segments of this length (s, ``make_loss``).
     """
 
     series: tuple[Series, ...]
@@ -185,10 +194,12 @@ class Targets:
     span: float = 2.0
     observable: str = "robust_height"
     seeds: tuple[int, ...] | None = None
+    window: float | None = None
 
     @classmethod
     def from_dict(cls, d: dict) -> Targets:
-        unknown = set(d) - {"series", "fit", "scene", "tau", "span", "observable", "seeds"}
+        keys = {"series", "fit", "scene", "tau", "span", "observable", "seeds", "window"}
+        unknown = set(d) - keys
         if unknown:
             raise SceneError(f"unknown keys in the target file: {sorted(unknown)}")
         if not d.get("series"):
@@ -205,7 +216,7 @@ class Targets:
         span = _number(d.get("span", 2.0), "span", positive=True)
         if not span > 1:
             raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
-        tau = d.get("tau")
+        tau, window = d.get("tau"), d.get("window")
         observable = d.get("observable", "robust_height")
         if observable not in observables.SMOOTH:
             raise SceneError(f"cannot fit {observable!r}: choose one of {observables.SMOOTH}")
@@ -219,6 +230,7 @@ class Targets:
             span,
             observable,
             _seeds(d.get("seeds")),
+            None if window is None else _number(window, "window (s)", positive=True),
         )
 
     @classmethod
@@ -237,6 +249,7 @@ class Targets:
             "span": self.span,
             "observable": self.observable,
             "seeds": None if self.seeds is None else list(self.seeds),
+            "window": self.window,
         }
 
     def scene_for(self, re: float) -> Scene:
@@ -284,7 +297,9 @@ class Objective:
     def _compile(self):
         t = self.targets
         losses = [
-            make_loss(sim, s.times, s.heights, t.observable, t.tau, self.levels, extra, t.seeds)
+            make_loss(
+                sim, s.times, s.heights, t.observable, t.tau, self.levels, extra, t.seeds, t.window
+            )
             for sim, s, extra in zip(self.sims, self.targets.series, self.extra, strict=True)
         ]
         self.fns = [jax.jit(jax.value_and_grad(f, has_aux=True)) for f in losses]
@@ -410,10 +425,15 @@ def fit(
     progress: bool = True,
     record: Path | str | None = None,
     optimizer: optax.GradientTransformation | None = None,
+    linesearch: bool = False,
 ) -> FitResult:
     """Gradient descent in u = log(theta / theta_start), u kept within +-log(span):
     ``optimizer`` (any optax transformation of the vector u), by default Adam with a
-    cosine-decayed step size (lr to lr * decay over ``iterations``).
+    cosine-decayed step size (lr to lr * decay over ``iterations``). With ``linesearch``
+    the optimizer's update is a direction, along which a backtracking search by forward
+    runs (``Objective.value``) takes the first of the steps 1, 1/2, 1/4, ... that lowers
+    the loss by the Armijo condition (``backtrack``): what L-BFGS needs,
+    ``fit(objective, optimizer=optax.lbfgs(linesearch=None), linesearch=True)``.
 
     ``objective`` is anything with ``targets`` (``start``, ``span``) and
     ``value_and_grad(values) -> (L, dL/dtheta, heights)`` (``Objective``). Stops when
@@ -465,8 +485,27 @@ def fit(
             stopped = f"no {rel_improvement:g} relative improvement in {patience} iterations"
             break
         updates, state = opt.update(g_u, state, u)
-        u = jnp.clip(optax.apply_updates(u, updates), -bound, bound)
+        target = jnp.clip(optax.apply_updates(u, updates), -bound, bound)
+        if linesearch:  # the forward runs of the search are counted on this row
+            target, row["line_search_runs"] = backtrack(objective, start, u, value, g_u, target)
+        u = target
+    if record is not None:
+        io.write_text(record, json.dumps(history, indent=1))
     return FitResult(start, best, best_loss, history, time.perf_counter() - t0, stopped)
+
+
+def backtrack(objective, start: dict, u, value: float, g_u, target, c: float = 1e-4, halvings=10):
+    """(the accepted point, forward runs): the first of u + (target - u) / 2^k, k = 0, 1, ...,
+    ``halvings``, whose loss lies below value + c g.(step) (Armijo); the last tried if
+    none does (the loop's patience then ends a fit that cannot descend)."""
+    names = list(start)
+    for k in range(halvings + 1):
+        step = (target - u) / 2**k
+        values = {n: start[n] * math.exp(float(u[i] + step[i])) for i, n in enumerate(names)}
+        trial, _ = objective.value(values)
+        if trial <= value + c * float(jnp.dot(g_u, step)):
+            break
+    return u + step, k + 1
 
 
 def search(

@@ -14,7 +14,8 @@ each step runs forward L + 1 times, then backward once. ``auto_levels`` picks th
 levels whose carries fit a memory budget (one level, a carry per step, where they fit).
 
 ``rollout`` adds observations at chosen steps (the carry holds a small array of them, and
-an observation is taken only at those steps, under ``lax.cond``); ``observed_run`` is a
+an observation is taken only at those steps, under ``lax.cond``), and with a ``window``
+truncates the gradient to the last steps before the end; ``observed_run`` is a
 simulation's run from its parameters, observed at target times, with the checks that say
 whether its values can be trusted.
 """
@@ -99,6 +100,7 @@ def rollout(
     observe: Callable,
     at_steps: Sequence[int],
     levels: int | None = None,
+    window: int | None = None,
 ) -> Callable:
     """``run(carry, params) -> (carry, obs)``: advance to the last of ``at_steps`` (step
     counts from the carry's start, increasing, > 0) and return ``observe(state, params)``
@@ -107,6 +109,12 @@ def rollout(
     Memory grows like ``levels`` n^(1/levels) carries (``nested``); the observation costs
     nothing at steps where none is asked (``lax.cond`` runs one branch, forward and
     backward).
+
+    ``window``: truncated backpropagation. The run is cut into segments of ``window`` steps
+    that end at the last observation, and no gradient crosses a cut: the state at a cut
+    counts as given, so an observation's gradient is that of the steps since the cut
+    before it (all ``window`` of them for the last one), with the parameters' effect on
+    the earlier run dropped (``cut``). The values are unchanged; None: no cut.
     """
     at = np.asarray(at_steps, dtype=np.int64)
     if at.ndim != 1 or len(at) == 0 or np.any(at <= 0) or np.any(np.diff(at) <= 0):
@@ -114,7 +122,10 @@ def rollout(
             f"observation steps must be positive and strictly increasing, got {at.tolist()}: "
             "give target times that are distinct multiples of dt after t = 0"
         )
+    if window is not None and window <= 0:
+        raise ValueError(f"window must be a positive number of steps, got {window}")
     marks = jnp.asarray(at, dtype=jnp.int32)
+    last = int(at[-1])
 
     def step_and_observe(c, params):
         carry, obs, taken = c
@@ -127,6 +138,8 @@ def rollout(
             lambda o: o,
             obs,
         )
+        if window is not None:
+            carry = cut(carry, (taken < last) & ((last - taken) % window == 0))
         return carry, obs, taken
 
     advance = nested(step_and_observe, int(at[-1]), levels)
@@ -137,6 +150,18 @@ def rollout(
         return carry, obs
 
     return run
+
+
+def cut(tree, where: Array):
+    """``tree`` with its gradient stopped where ``where`` holds (a traced bool): its values
+    pass unchanged, and no cotangent flows back through it."""
+
+    def one(a):
+        if not jnp.issubdtype(a.dtype, jnp.inexact):
+            return a
+        return jnp.where(where, jax.lax.stop_gradient(a), a)
+
+    return jax.tree.map(one, tree)
 
 
 def plain(step: Step, n: int) -> Step:
@@ -187,14 +212,17 @@ class Observed(NamedTuple):
     finite: Array  # () bool: the params, the values and the final state are finite
 
 
-def observed_fn(sim, observe: Callable, times: Sequence[float], levels=None) -> Callable:
+def observed_fn(
+    sim, observe: Callable, times: Sequence[float], levels=None, window: int | None = None
+) -> Callable:
     """``observed(params, drawn, pairs, platelet_pairs) -> Observed``: ``sim`` from its
     initial state at ``params`` with the platelet placement and inflow draws of ``drawn``
     (a ``Simulation.initial_state``), on the given pair lists, primed and advanced to each of
     ``times`` (s, whole numbers of dt), where ``observe(state, params)`` (a scalar) is taken;
-    pure and differentiable through the whole run (``rollout``). Every seed's inputs from
-    ``seeded`` have the same shapes, so one compiled program serves them all."""
-    run = rollout(sim.parts.step, observe, target_steps(times, sim.scene.dt), levels)
+    pure and differentiable through the whole run, or within segments of ``window`` steps
+    (truncated backpropagation, ``rollout``). Every seed's inputs from ``seeded`` have the
+    same shapes, so one compiled program serves them all."""
+    run = rollout(sim.parts.step, observe, target_steps(times, sim.scene.dt), levels, window)
 
     def observed(params, drawn: State, pairs, platelet_pairs) -> Observed:
         state = sim.initial_state(params)._replace(platelet=drawn.platelet, seed=drawn.seed)
@@ -221,14 +249,16 @@ def observed_run(
     levels=None,
     extra: int = 0,
     seeds: Sequence[int] | None = None,
+    window: int | None = None,
 ):
     """``run(params) -> Observed``: ``observed_fn`` on the scene's own placement, with its
     pair lists allocated once, at the scene's parameters, with ``extra`` more slots per
-    particle (``fit.capacity`` finds how many a run needs).
+    particle (``fit.capacity`` finds how many a run needs); gradients within segments of
+    ``window`` steps (``rollout``; None: through the whole run).
 
     With ``seeds``, one run per seed (``seeded``) batched by ``jax.vmap``: every field of
     the ``Observed`` gains a leading seed axis."""
-    observed = observed_fn(sim, observe, times, levels)
+    observed = observed_fn(sim, observe, times, levels, window)
     if seeds is None:
         drawn = sim.initial_state()
         lists = sim.allocate(drawn, extra)

@@ -3,6 +3,7 @@ pieces of the fit (target file, log-space bounds, checkpoint blocks)."""
 
 import json
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -115,6 +116,43 @@ def test_nested_scan_gives_the_plain_result_and_gradient():
         assert jnp.allclose(g1, g2, rtol=1e-12)
 
 
+class _Point(NamedTuple):
+    x: jnp.ndarray
+
+
+class _Toy(NamedTuple):  # a carry: a state with a position
+    state: _Point
+
+
+def test_a_window_truncates_the_gradient_to_the_segments_before_the_end():
+    # x <- a x + 1, observed at steps 40 and 100 with windows of 30: the cuts fall at
+    # steps 70, 40 and 10, so x_100 depends on a through its last 30 steps with x_70
+    # given, and x_40 through 30 steps with x_10 given (an exact derivative of each)
+    def step(c, a):
+        return _Toy(_Point(a * c.state.x + 1.0))
+
+    a, x0, w = jnp.asarray(0.97), 0.5, 30
+    xs = [x0]
+    for _ in range(100):
+        xs.append(0.97 * xs[-1] + 1.0)
+
+    def truncated(n):  # d/da of a^w x_(n-w) + sum_(j<w) a^j, x_(n-w) held
+        return w * 0.97 ** (w - 1) * xs[n - w] + sum(j * 0.97 ** (j - 1) for j in range(1, w))
+
+    def observed(a, window):
+        run = gradients.rollout(step, lambda s, a: s.x, [40, 100], levels=2, window=window)
+        return run(_Toy(_Point(jnp.asarray(x0))), a)[1]
+
+    np.testing.assert_allclose(observed(a, w), observed(a, None), rtol=1e-14)  # values kept
+    jac = jax.jacrev(observed)(a, w)
+    np.testing.assert_allclose(jac, [truncated(40), truncated(100)], rtol=1e-12)
+    full = jax.jacrev(observed)(a, None)
+    np.testing.assert_allclose(jax.jacrev(observed)(a, 100), full, rtol=1e-14)  # no cut
+    assert np.all(np.asarray(jac) < np.asarray(full))  # the earlier steps' terms are dropped
+    with pytest.raises(ValueError, match="window must be a positive"):
+        gradients.rollout(step, lambda s, a: s.x, [10], window=0)
+
+
 def test_target_file_errors(tmp_path):
     good = {
         "scene": {"length": 20e-6, "width": 10e-6, "smoothing": 2e-7},
@@ -127,6 +165,7 @@ def test_target_file_errors(tmp_path):
     assert t.start == {"K_ad": 6e9, "d_ad": 2e-6} and t.series[0].heights == (3e-6,)
     assert t.observable == "robust_height" and t.seeds is None
     assert fit.Targets.from_dict({**good, "seeds": 3}).seeds == (0, 1, 2)
+    assert fit.Targets.from_dict({**good, "window": 1e-4}).to_dict()["window"] == 1e-4
     for bad, words in [
         ({**good, "fit": {"rho0": 1.0}}, "cannot fit"),
         ({**good, "fit": {"K_ad": -1.0}}, "positive"),
@@ -135,6 +174,7 @@ def test_target_file_errors(tmp_path):
         ({**good, "seeds": 0}, "seeds"),
         ({**good, "seeds": [1, 1]}, "seeds"),
         ({**good, "observable": "volume"}, "cannot fit"),
+        ({**good, "window": -1e-4}, "window"),
     ]:
         with pytest.raises(SceneError, match=words):
             fit.Targets.from_dict(bad)
@@ -193,6 +233,38 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
     )
     edge = fit.fit(far, iterations=300, progress=False, optimizer=optax.sgd(0.3))
     assert edge.best["K_ad"] == pytest.approx(4.5e9, rel=1e-9)
+
+
+class _Valley:
+    """A stand-in objective, L = a^2 + 100 b^2 in a = log(K_ad / 6e9), b = log(d_ad /
+    2.5e-6): a valley a hundred times steeper across than along."""
+
+    targets = fit.Targets(
+        (fit.Series(0.01, (1e-3,), (1e-6,)),), {"K_ad": 9e9, "d_ad": 3e-6}, {}, None, 2.0
+    )
+
+    def value(self, values):
+        a, b = math.log(values["K_ad"] / 6e9), math.log(values["d_ad"] / 2.5e-6)
+        return a * a + 100 * b * b, [[0.0]]
+
+    def value_and_grad(self, values):
+        a, b = math.log(values["K_ad"] / 6e9), math.log(values["d_ad"] / 2.5e-6)
+        grad = {"K_ad": 2 * a / values["K_ad"], "d_ad": 200 * b / values["d_ad"]}
+        return self.value(values)[0], grad, [[0.0]]
+
+
+def test_lbfgs_with_a_line_search_crosses_a_steep_valley_in_few_iterations():
+    import optax
+
+    # L-BFGS learns the valley's curvature from its first steps and, with steps the
+    # search has checked, reaches the minimum to the tolerance in a handful of
+    # iterations; Adam at its default step has not reached it in 60
+    kw = {"iterations": 60, "progress": False, "loss_tol": 1e-12}
+    lbfgs = fit.fit(_Valley(), optimizer=optax.lbfgs(linesearch=None), linesearch=True, **kw)
+    assert lbfgs.best_loss < 1e-12 and len(lbfgs.history) <= 12
+    assert all(row["line_search_runs"] >= 1 for row in lbfgs.history[:-1])
+    adam = fit.fit(_Valley(), **kw)
+    assert adam.best_loss > 1e-6
 
 
 class _Staircase:
@@ -260,3 +332,29 @@ def test_an_ensemble_loss_compares_the_members_mean():
     for k, inputs in zip((0, 3), gradients.seeded(sim, [0, 3], extra=8), strict=True):
         values = np.asarray(observed(sim.params(), *inputs).values)
         np.testing.assert_allclose(values, alone[k], rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.slow  # two gradient programs to compile: ~100 s
+def test_a_windowed_gradient_is_that_of_the_last_steps_from_their_start():
+    # on the twin's vessel: the gradient of the robust height at 200 steps within a window
+    # of 60 equals that of a 60-step run from the state at step 140 taken as given (the
+    # same steps in another program: round-off), and differs from the whole run's
+    sim = sphjax.build(_ensemble_scene())
+    p, dt = sim.params(), sim.scene.dt
+    observe = observables.measure(sim)
+    drawn = sim.initial_state()
+    lists = sim.allocate(drawn, 8)
+
+    def height(params, window):
+        run = gradients.observed_fn(sim, observe, [200 * dt], window=window)
+        return run(params, drawn, *lists).values[-1]
+
+    whole = jax.jit(jax.grad(lambda q: height(q, None)))(p)
+    windowed = jax.jit(jax.grad(lambda q: height(q, 60)))(p)
+    start = jax.jit(gradients.observed_fn(sim, observe, [140 * dt]))(p, drawn, *lists).final
+    tail = gradients.rollout(sim.parts.step, observe, [60])
+    ref = jax.jit(jax.grad(lambda q: tail(start, q)[1][-1]))(p)
+    for name in ("K_ad", "K_ag", "d_ad"):
+        g, r, w = (float(getattr(x, name)) for x in (windowed, ref, whole))
+        assert g == pytest.approx(r, rel=1e-9, abs=1e-12 * abs(w))
+    assert any(float(getattr(windowed, n)) != float(getattr(whole, n)) for n in ("K_ag", "d_ad"))
