@@ -31,6 +31,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from ensembles import TOL
 from reproduce_paper import RESULTS, Run, round_robin
 
 from sphjax import ensemble
@@ -40,10 +41,11 @@ WIDTH, NU = 20e-6, 1e-6
 
 
 def members(args):
-    """(U, tau_act, seed, root of its delay) of every member."""
-    for tau in (0.0, args.tau_act):
+    """(U, tau_act, seed, root of its delay) of every member: seeds ``--first-seed`` to
+    ``--seeds`` - 1, without the delay and with it (``--delay-only``: with it alone)."""
+    for tau in (args.tau_act,) if args.delay_only else (0.0, args.tau_act):
         for u in args.velocities:
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.seeds):
                 yield u, tau, seed, Path(args.root) / f"tau{tau:g}"
 
 
@@ -62,47 +64,60 @@ def cmd_run(args) -> None:
     round_robin(runs, stops, show)
 
 
-def growth_rate(rows: list[dict], t0: float) -> float | None:
-    """Slope of the thrombus count against time over t >= t0 (platelets / s)."""
+def growth_rate(rows: list[dict], t0: float, t1: float) -> float | None:
+    """Least-squares slope of the thrombus count against time over [t0, t1] (platelets /
+    s); None where the run has not reached t1 or the window holds fewer than three outputs."""
     t = np.array([r["t"] for r in rows])
     n = np.array([r["thrombus"] for r in rows], float)
-    inside = t >= t0 - 1e-9
-    return float(np.polyfit(t[inside], n[inside], 1)[0]) if inside.sum() >= 3 else None
+    inside = (t >= t0 - TOL) & (t <= t1 + TOL)
+    if t[-1] < t1 - TOL or inside.sum() < 3:
+        return None
+    return float(np.polyfit(t[inside], n[inside], 1)[0])
+
+
+def onset(rows: list[dict]) -> float | None:
+    """The first output time with a thrombus (s), None if none yet."""
+    return next((r["t"] for r in rows if r["thrombus"] > 0), None)
 
 
 def cmd_report(args) -> None:
-    curves = {}
+    members_at = {}
     for u, tau, seed, root in members(args):
         d = root / f"re{u * WIDTH / NU:g}_seed{seed}"
-        if not (d / "observables.json").exists():
-            continue
-        rows = json.loads((d / "observables.json").read_text())
-        curve = curves.setdefault(tau, {}).setdefault(u, {"rates": [], "t_reached": []})
-        curve["rates"].append(growth_rate(rows, args.t0))
-        curve["t_reached"].append(rows[-1]["t"])
-    reached = [t for by_u in curves.values() for c in by_u.values() for t in c["t_reached"]]
+        if (d / "observables.json").exists():
+            rows = json.loads((d / "observables.json").read_text())
+            members_at.setdefault(tau, {}).setdefault(u, []).append(rows)
+    reached = [rows[-1]["t"] for by_u in members_at.values() for m in by_u.values() for rows in m]
+    t1 = args.t1 if args.t1 is not None else min(reached)
     out = {
-        "t0_s": args.t0,
+        "window_s": [args.t0, t1],
         "tau_act_s": args.tau_act,
         "t_reached_s": [min(reached), max(reached)] if reached else None,
         "curves": {},
     }
-    for tau, by_u in curves.items():
-        rows = []
+    for tau, by_u in members_at.items():
+        points = []
         for u in sorted(by_u):
-            rates = [r for r in by_u[u]["rates"] if r is not None]
-            rows.append(
+            runs = by_u[u]
+            rates = [r for r in (growth_rate(m, args.t0, t1) for m in runs) if r is not None]
+            onsets = [onset(m) for m in runs]
+            points.append(
                 {
                     "U_um_s": u * 1e6,
                     "re": u * WIDTH / NU,
                     "rates": rates,
                     **ensemble.interval(rates),
+                    "first_thrombus_s": onsets,
+                    "thrombus_at_t1": [
+                        next((r["thrombus"] for r in m if abs(r["t"] - t1) <= TOL), None)
+                        for m in runs
+                    ],
                 }
             )
-        top = max((r["mean"] for r in rows if r["mean"] is not None), default=None)
-        for r in rows:
-            r["normalised"] = None if top in (None, 0) or r["mean"] is None else r["mean"] / top
-        out["curves"][f"{tau:g}"] = {"points": rows, "interior_maximum": interior(rows)}
+        top = max((p["mean"] for p in points if p["mean"] is not None), default=None)
+        for p in points:
+            p["normalised"] = None if top in (None, 0) or p["mean"] is None else p["mean"] / top
+        out["curves"][f"{tau:g}"] = {"points": points, "interior_maximum": interior(points)}
     (RESULTS / "begent_born.json").write_text(json.dumps(out, indent=1) + "\n")
     figure(out, RESULTS / "begent_born.png")
     print(json.dumps({k: v["interior_maximum"] for k, v in out["curves"].items()}, indent=1))
@@ -137,7 +152,7 @@ def figure(out: dict, path: Path) -> None:
         label = "no delay" if float(tau) == 0 else f"tau_act = {1e3 * float(tau):g} ms"
         ax.errorbar(u, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3, label=label)
     ax.set(xscale="log", xlabel="mean velocity U (µm/s)", ylabel="growth rate / its maximum")
-    t0, t1 = out["t0_s"], min(out["t_reached_s"])
+    t0, t1 = out["window_s"]
     ax.set_title(
         f"thrombus growth rate over {t0:g}-{t1:.3g} s against flow, 95 % intervals over seeds",
         fontsize=8,
@@ -157,6 +172,8 @@ def main() -> None:
         p.add_argument("--seeds", type=int, default=3)
         p.add_argument("--tau-act", type=float, default=0.02)
         p.add_argument("--velocities", type=float, nargs="+", default=list(VELOCITIES))
+        p.add_argument("--first-seed", type=int, default=0, help="seeds K..seeds-1 only")
+        p.add_argument("--delay-only", action="store_true", help="the members with the delay")
         p.set_defaults(func=func)
         if name == "run":
             p.add_argument("--dx", type=float, default=2e-6)
@@ -165,7 +182,10 @@ def main() -> None:
             p.add_argument("--reserve-columns", type=int, default=3)
             p.add_argument("--c0", type=float, default=None, help="sound speed, m/s")
         else:
-            p.add_argument("--t0", type=float, default=0.01, help="start of the rate fit, s")
+            p.add_argument("--t0", type=float, default=0.05, help="start of the rate fit, s")
+            p.add_argument(
+                "--t1", type=float, default=None, help="end of the rate fit, s (default: reached)"
+            )
     args = ap.parse_args()
     args.func(args)
 

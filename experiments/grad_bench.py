@@ -18,7 +18,8 @@ at 1,000 steps. Writes results/grad_bench.json.
     PYTHONPATH=. python experiments/grad_bench.py --vessel --horizons 1000 10000
 
 The same forward and gradient runs on the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02,
-K_ad = 9e9, K_ag = 4.5e9, smoothing 0.2 um, the thrombus from a platelet's first link):
+K_ad = 9e9, K_ag = 4.5e9, smoothing 0.2 um, the paper's rules: platelets on the injury from
+t = 0, so a thrombus forms within the horizon; the thrombus from a platelet's first link):
 block ``vessel`` of results/grad_bench.json.
 """
 
@@ -44,8 +45,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def scene(smoothing=2e-7, vessel=False):
-    if vessel:  # the paper's vessel at its K, Re 0.02
-        return sphjax.scenes.vessel(re=0.02, dx=2e-6, smoothing=smoothing, persist=0.0)
+    if vessel:  # the paper's vessel at its K and rules (platelets on the injury at t = 0)
+        return sphjax.scenes.vessel(
+            re=0.02, dx=2e-6, smoothing=smoothing, persist=0.0, paper_rules=True
+        )
     return sphjax.scenes.vessel(
         length=20e-6,
         width=10e-6,
@@ -247,7 +250,7 @@ def main():
         sc = scene(vessel=True)
         out["vessel"] = {
             "scene": f"the paper's vessel 130 x 20 um, dx 2 um, Re 0.02, dt {sc.dt:.3g} s, "
-            "K_ad 9e9, K_ag 4.5e9, smoothing 0.2 um",
+            "K_ad 9e9, K_ag 4.5e9, smoothing 0.2 um, the paper's rules",
             "runs": runs,
             "ratios": ratios,
         }
