@@ -33,6 +33,7 @@ nav:
   - Validation: validation.md
   - Performance: performance.md
   - Stability: stability.md
+  - Growth against flow: begent_born.md
   - Pulsatile flow: pulsatile.md
   - Stenosis: stenosis.md
   - Sweeps and ensembles: sweeps.md

@@ -1,12 +1,12 @@
 """Thrombus growth rate against flow velocity, with and without an activation delay.
 
-    python experiments/begent_born.py run --root runs/begent_born --seeds 3 --t-end 0.05
-    python experiments/begent_born.py report --root runs/begent_born
+    python experiments/begent_born.py run --root runs/begent_born --seeds 3 --t-end 0.2
+    python experiments/begent_born.py report --root runs/begent_born --seeds 8
 
 Begent & Born (Nature 227:926, 1970) found that the growth rate of a thrombus rises with
 blood velocity to a maximum and then falls; Pivkin, Richardson & Karniadakis (PNAS
-103:17164, 2006) reproduce the maximum only once each platelet has an activation delay. The
-paper's model (activation at first contact) makes capture grow with flow. Here the vessel
+103:17164, 2006) reproduce the maximum only once each platelet has an activation delay; the
+paper's model activates a platelet at its first contact. Here the vessel
 at dx = 2 um (the model's rules) runs at mean velocities U from 100 to 3,000 um/s
 (Re = U W / nu = 0.002-0.06), each with ``--seeds`` seeds, without a delay and with
 ``--tau-act`` (default 20 ms: near the wall a platelet crosses the 30 um injury in about
@@ -15,13 +15,16 @@ flows a triggered platelet is still over the injury when it becomes adhesive).
 
 ``run`` advances every member in turns of ``--every`` (members of one U and delay share
 one compiled program; resumable: the same command continues from the newest snapshots).
-``report`` fits each member's growth rate, the least-squares slope of its thrombus count
-against time over [--t0, the time reached], and writes ``results/begent_born.json`` and
+``--first-seed`` and ``--delay-only`` add members to a point (seeds K to --seeds - 1, with
+the delay alone) in another process. ``report`` fits each member's growth rate, the
+least-squares slope of its thrombus count against time over [--t0, --t1] (default 0.05 s
+to the time every member has reached), and writes ``results/begent_born.json`` and
 ``results/begent_born.png``: per U and delay the member rates, their mean and 95 %
-bootstrap interval, the rates normalised by the largest mean, and whether the curve has
-an interior maximum that the intervals resolve (the largest mean's interval lies above
-the intervals at both ends). The experimental points are not read here: the comparison is
-of shape only (a rise to a maximum, then a fall).
+bootstrap interval, the rates normalised by the largest mean, each member's first
+thrombus and its count at --t1, and whether the curve has an interior maximum that the
+intervals resolve (the largest mean's interval lies above the intervals at both ends).
+The experimental points are not read here: the comparison is of shape only (a rise to a
+maximum, then a fall).
 """
 
 from __future__ import annotations
