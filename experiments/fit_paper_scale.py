@@ -1,0 +1,192 @@
+"""The twin experiment at the paper's scale: K_ad, K_ag and d_ad from ensemble-mean heights.
+
+    PYTHONPATH=. python experiments/fit_paper_scale.py [--evaluations 60]
+
+Scene: the paper's vessel (130 x 20 um, 30 um injury) at dx = 2 um, 1,344 particles, the
+paper's rules (platelets on the injury from t = 0, so a thrombus forms within the horizon),
+the thrombus from a platelet's first link, springs smoothed over 0.2 um (which d_ad needs
+for a gradient; the truth and the fit share it), Re 0.01, 0.02 and 0.03.
+Targets: the mean robust height of 4 seeds (0-3) per Re at 2,500, 5,000, 7,500 and 10,000
+steps of the fit's dt, made by the true parameters, the paper's K_ad = 9e9, K_ag = 4.5e9
+1/s^2, d_ad = 3 um. Start: 40 %, 40 % and 30 % below them; each parameter within a factor
+1.75 of its start (``Targets.span``), which holds the truth and sets dt = 4.1e-7 s.
+
+The fit is derivative-free (``fit.search``, CMA-ES on the same seeds 0-3): over 10^4
+steps a trajectory's gradient does not predict the ensemble's (``grad_ensemble.py``), and a
+gradient costs 13-16 forward runs at this size (``grad_bench.py --vessel``). The loss is
+``fit``'s, L = sum over Re of the mean over times of ((h - H) / dx)^2.
+
+What the targets can tell apart: the truth run on four other seeds (4-7) against the
+targets gives the loss a fresh ensemble of the same model makes, L_noise. Every evaluated
+point whose loss lies below L_noise fits the targets as well as the truth does on other
+seeds; the range of each parameter over those points is its interval. A parameter whose
+interval is narrower than 10 % either way is determined by these targets.
+
+Cost, measured: a forward evaluation (12 runs of 10^4 steps in three batched programs)
+took about 6 min on a core shared with another simulation, so 60 evaluations are some
+hours of one core: run it in the background. The first two evaluations (d_ad of 1.8 and
+1.2 um, below r0 = 2 um) formed no thrombus at all, L = 120.6 dx^2, the targets' own
+size: below r0 the search meets a plateau.
+
+Writes block ``paper_scale`` of results/fit_parameters.json and
+results/fit_paper_scale.png; the targets and every evaluation are kept in runs/ as they
+are made (``--report WHY`` summarises them, e.g. for a search stopped early).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sphjax import fit
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUE = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
+START = {"K_ad": 0.6 * 9e9, "K_ag": 0.6 * 4.5e9, "d_ad": 0.7 * 3e-6}
+SPAN = 1.75
+RES = (0.01, 0.02, 0.03)
+STEPS = (2500, 5000, 7500, 10000)
+SCENE = {"dx": 2e-6, "paper_rules": True, "persist": 0.0, "smoothing": 2e-7}
+DETERMINED = 0.1
+
+
+def targets_for(seeds, times) -> fit.Targets:
+    """Every Re's series at ``times`` (heights to be filled), the ensemble of ``seeds``."""
+    series = tuple(fit.Series(re, tuple(times), (0.0,) * len(times)) for re in RES)
+    return fit.Targets(series, dict(START), dict(SCENE), None, SPAN, seeds=tuple(seeds))
+
+
+def loss(heights: list, targets: list, dx: float) -> float:
+    """``fit``'s loss: the sum over Re of the mean over times of ((h - H) / dx)^2."""
+    return sum(
+        float(np.mean(((np.asarray(h) - np.asarray(t)) / dx) ** 2))
+        for h, t in zip(heights, targets, strict=True)
+    )
+
+
+class Against:
+    """``fit.search``'s objective: the loss of an objective's heights against fixed
+    targets (each Re's heights, m), so that the program need not be rebuilt for them."""
+
+    def __init__(self, objective: fit.Objective, targets: list, dx: float):
+        self.objective, self.heights, self.dx = objective, targets, dx
+        self.targets = objective.targets
+
+    def value(self, values: dict):
+        _, heights = self.objective.value(values)
+        return loss(heights, self.heights, self.dx), heights
+
+
+def figure(history: list, noise: float, path: Path) -> None:
+    from sphjax.plot import plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    k = np.arange(len(history))
+    loss = np.array([r["loss"] for r in history])
+    a.semilogy(k, loss, ".", ms=4, label="evaluation")
+    a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
+    a.axhline(noise, color="k", ls="--", lw=1, label="truth on 4 other seeds")
+    a.set(xlabel="forward evaluation (12 runs each)", ylabel="loss (dx²)")
+    a.legend(fontsize=8)
+    for name in TRUE:
+        ratio = np.array([r["params"][name] / TRUE[name] for r in history])
+        b.plot(k, ratio, ".", ms=3, label=name)
+    b.axhline(1.0, color="k", lw=1)
+    b.set(xlabel="forward evaluation", ylabel="parameter / truth")
+    b.legend(fontsize=8)
+    fig.suptitle(
+        "Twin at the paper's scale: CMA-ES on 4-seed mean robust heights at Re 0.01-0.03",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+SETUP = ROOT / "runs" / "fit_paper_scale.setup.json"
+HISTORY = ROOT / "runs" / "fit_paper_scale.history.json"
+
+
+def run(evaluations: int) -> str:
+    """Targets, the noise level and the search; the setup and every evaluation are kept
+    in runs/ as they are made, so ``report`` can summarise a search stopped early."""
+    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
+    times = [n * dt for n in STEPS]
+    fitted = fit.Objective(targets_for(range(4), times))
+    _, targets = fitted.value(TRUE)
+    _, fresh = fit.Objective(targets_for(range(4, 8), times)).value(TRUE)
+    dx = SCENE["dx"]
+    noise = loss(fresh, targets, dx)
+    SETUP.parent.mkdir(exist_ok=True)
+    setup = {"dt": dt, "targets": targets, "fresh": fresh, "noise": noise}
+    SETUP.write_text(json.dumps(setup, indent=1))
+    print(f"dt {dt:.4g} s; targets {targets}; L_noise {noise:.4g} dx^2", flush=True)
+    return fit.search(Against(fitted, targets, dx), evaluations=evaluations, record=HISTORY).stopped
+
+
+def report(stopped: str) -> None:
+    setup, history = json.loads(SETUP.read_text()), json.loads(HISTORY.read_text())
+    noise = setup["noise"]
+    best = min(history, key=lambda r: r["loss"])
+    within = [r for r in history if r["loss"] <= noise]
+    intervals = {
+        n: [min(r["params"][n] for r in within), max(r["params"][n] for r in within)]
+        if within
+        else None
+        for n in TRUE
+    }
+    out = {
+        "scale": f"the paper's vessel 130 x 20 um, dx 2 um, 1344 particles, the paper's rules, "
+        f"persist 0, smoothing 0.2 um, dt {setup['dt']:.4g} s, {STEPS[-1]} steps",
+        "re": list(RES),
+        "steps": list(STEPS),
+        "seeds": {"targets_and_fit": [0, 1, 2, 3], "noise": [4, 5, 6, 7]},
+        "true": TRUE,
+        "start": START,
+        "span": SPAN,
+        "targets_m": setup["targets"],
+        "truth_on_other_seeds_m": setup["fresh"],
+        "loss_noise_dx2": noise,
+        "setup_note": setup.get("note"),
+        "evaluations": len(history),
+        "stopped": stopped,
+        "best": best["params"],
+        "best_loss_dx2": best["loss"],
+        "best_relative_error": {n: best["params"][n] / TRUE[n] - 1 for n in TRUE},
+        "points_below_noise": len(within),
+        "interval_below_noise": intervals,
+        "determined": {
+            n: None
+            if iv is None
+            else bool(iv[0] >= (1 - DETERMINED) * TRUE[n] and iv[1] <= (1 + DETERMINED) * TRUE[n])
+            for n, iv in intervals.items()
+        },
+        "wall_s": history[-1]["wall_s"],
+    }
+    path = ROOT / "results" / "fit_parameters.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data["paper_scale"] = out
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    figure(history, noise, ROOT / "results" / "fit_paper_scale.png")
+    shown = ("best", "best_relative_error", "interval_below_noise", "determined")
+    print(json.dumps({k: out[k] for k in shown}, indent=1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--evaluations", type=int, default=60)
+    ap.add_argument(
+        "--report",
+        metavar="WHY",
+        default=None,
+        help="only summarise the kept setup and evaluations, saying why the search ended",
+    )
+    args = ap.parse_args()
+    report(args.report if args.report else run(args.evaluations))
+
+
+if __name__ == "__main__":
+    main()
