@@ -23,7 +23,7 @@ seeds; the range of each parameter over those points is its interval. A paramete
 interval is narrower than 10 % either way is determined by these targets.
 
 Cost, measured: a forward evaluation (12 runs of 10^4 steps in three batched programs)
-took about 6 min on a core shared with another simulation, so 60 evaluations are some
+took about 6 min on a core shared with three other processes, so 60 evaluations are some
 hours of one core: run it in the background. The first two evaluations (d_ad of 1.8 and
 1.2 um, below r0 = 2 um) formed no thrombus at all, L = 120.6 dx^2, the targets' own
 size: below r0 the search meets a plateau.

@@ -28,7 +28,8 @@ walls, and 0.5 on the injured wall alone), ``--seeds`` members each in one compi
 the last output and over its second half, with 95 % intervals, each case against the
 straight vessel (``ensemble.difference``; its runs must be among the cases), and the first
 separation times; the cases not given keep their saved rows. Writes results/stenosis.json
-(each verb its part) and results/stenosis.png.
+(each verb its part) and the figure of the cases given (``--figure``, default
+results/stenosis.png).
 """
 
 from __future__ import annotations
@@ -226,12 +227,12 @@ def cmd_report(args) -> None:
             series.setdefault(name, {})[case] = (g["t"], obs["mean"], obs["lo"], obs["hi"])
         table[case] = entry | {"severity": CASES[case][0], "eccentricity": CASES[case][1]}
     _write("thrombus", {"re": RE, "dx": 2e-6, "t_end": args.t_end, "severities": table})
-    _figure(series)
+    _figure(series, Path(args.figure))
     for case in rows:
         print(case, {k: round(table[case][k]["at_end"]["mean"], 8) for k in MEASURES})
 
 
-def _figure(series: dict) -> None:
+def _figure(series: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -256,7 +257,7 @@ def _figure(series: dict) -> None:
     axes[0].legend()
     fig.suptitle(f"Thrombus on the throat, Re {RE}, dx = 2 µm: ensemble mean and 95 % interval")
     fig.tight_layout()
-    fig.savefig(ROOT / "results" / "stenosis.png", dpi=110)
+    fig.savefig(path, dpi=110)
 
 
 def _write(key: str, part: dict) -> None:
@@ -277,6 +278,8 @@ def main() -> None:
         r.add_argument("--t-end", type=float, default=0.1)
         r.add_argument("--every", type=float, default=0.005)
         r.add_argument("--out", default=str(OUT))
+        if verb == "report":
+            r.add_argument("--figure", default=str(ROOT / "results" / "stenosis.png"))
         r.set_defaults(func=func)
     args = ap.parse_args()
     args.func(args)
