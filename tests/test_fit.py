@@ -334,7 +334,7 @@ def test_an_ensemble_loss_compares_the_members_mean():
         np.testing.assert_allclose(values, alone[k], rtol=1e-9, atol=1e-15)
 
 
-@pytest.mark.slow  # two gradient programs to compile: ~100 s
+@pytest.mark.slow  # two gradient programs to compile: ~30 s beside other runs
 def test_a_windowed_gradient_is_that_of_the_last_steps_from_their_start():
     # on the twin's vessel: the gradient of the robust height at 200 steps within a window
     # of 60 equals that of a 60-step run from the state at step 140 taken as given (the
