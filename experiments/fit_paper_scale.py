@@ -22,11 +22,11 @@ point whose loss lies below L_noise fits the targets as well as the truth does o
 seeds; the range of each parameter over those points is its interval. A parameter whose
 interval is narrower than 10 % either way is determined by these targets.
 
-Cost, measured: a forward evaluation (12 runs of 10^4 steps in three batched programs)
-took about 6 min on a core shared with three other processes, so 60 evaluations are some
-hours of one core: run it in the background. The first two evaluations (d_ad of 1.8 and
-1.2 um, below r0 = 2 um) formed no thrombus at all, L = 120.6 dx^2, the targets' own
-size: below r0 the search meets a plateau.
+Cost, measured: a forward evaluation is 12 runs of 10^4 steps, about a minute of one
+core with the members in turn (``gradients.observed_run``); batched by ``jax.vmap``, as
+they first were, it took about 6 min on a shared core. The first two evaluations (d_ad of
+1.8 and 1.2 um, below r0 = 2 um) formed no thrombus at all, L = 120.6 dx^2, the targets'
+own size: below r0 the search meets a plateau.
 
 Writes block ``paper_scale`` of results/fit_parameters.json and
 results/fit_paper_scale.png; the targets and every evaluation are kept in runs/ as they

@@ -91,7 +91,7 @@ def make_loss(
     ``Aux.finite`` false, where the parameters or the run are not finite.
 
     With ``seeds``, the targets are ensemble means: L compares the mean over one run per
-    seed (batched, ``gradients.observed_run``) with them; ``Aux.values`` is that mean, its
+    seed (in one program, ``gradients.observed_run``) with them; ``Aux.values`` is that mean, its
     flags hold for any member, and ``Aux.final`` holds every member's state.
 
     With ``window`` (s, a whole number of dt), the gradient is truncated: the run is cut

@@ -256,13 +256,14 @@ def observed_run(
     particle (``fit.capacity`` finds how many a run needs); gradients within segments of
     ``window`` steps (``rollout``; None: through the whole run).
 
-    With ``seeds``, one run per seed (``seeded``) batched by ``jax.vmap``: every field of
-    the ``Observed`` gains a leading seed axis."""
+    With ``seeds``, one run per seed (``seeded``), in turn within one program
+    (``jax.lax.map``): every field of the ``Observed`` gains a leading seed axis. In turn,
+    not ``jax.vmap``: batched, the members of the paper's vessel took 9.4x longer per step
+    (4.0 against 0.43 ms, ``experiments/ensemble_loss_bench.py``), with the same values."""
     observed = observed_fn(sim, observe, times, levels, window)
     if seeds is None:
         drawn = sim.initial_state()
         lists = sim.allocate(drawn, extra)
         return lambda params: observed(params, drawn, *lists)
     stacked = jax.tree.map(lambda *a: jnp.stack(a), *seeded(sim, seeds, extra))
-    batched = jax.vmap(observed, in_axes=(None, 0, 0, 0))
-    return lambda params: batched(params, *stacked)
+    return lambda params: jax.lax.map(lambda inputs: observed(params, *inputs), stacked)

@@ -309,9 +309,9 @@ def _ensemble_scene(seed: int = 0):
 
 @pytest.mark.slow  # three programs to compile: ~200 s on a loaded CPU
 def test_an_ensemble_loss_compares_the_members_mean():
-    # one run per seed batched by vmap: each member is its seed's run alone (the same
-    # arithmetic in a batch: round-off of the order of 1e-12 of a height over 200 steps),
-    # and the loss is that of the members' mean
+    # one run per seed in one program: each member is its seed's run alone (the same
+    # arithmetic in another program: round-off of the order of 1e-12 of a height over 200
+    # steps), and the loss is that of the members' mean
     times, target = [5e-5, 1e-4], [3e-6, 3e-6]
     sims = {k: sphjax.build(_ensemble_scene(k)) for k in (0, 3)}
     alone = {}
