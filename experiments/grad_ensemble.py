@@ -49,26 +49,42 @@ def scaled(p, name: str, factor: float):
     return p._replace(**{name: jnp.asarray(float(getattr(p, name)) * factor)})
 
 
-def horizon(sim, n: int, seeds, fd_steps) -> dict:
-    """Per-seed pathwise gradients and the ensemble's finite differences at ``n`` steps."""
-    p = sim.params()
-    extra = fit.capacity(sim, p, n) + 4  # room for the perturbed runs' extra pairs
-    observed = gradients.observed_fn(sim, observables.measure(sim), [n * sim.scene.dt])
-    inputs = gradients.seeded(sim, seeds, extra)
+def height_fn(sim, n: int, window: int | None = None):
+    """``height(params, *inputs) -> (h(T), bad)``: the robust height after ``n`` steps from
+    a seed's inputs, and whether its run overflowed or went non-finite."""
+    observed = gradients.observed_fn(
+        sim, observables.measure(sim), [n * sim.scene.dt], window=window
+    )
 
     def height(params, drawn, pairs, platelet_pairs):
         out = observed(params, drawn, pairs, platelet_pairs)
         return out.values[-1], out.overflow | ~out.finite
 
-    forward = jax.jit(height)
+    return height
+
+
+def pathwise(height, p, inputs) -> tuple[list, list, int]:
+    """Each seed's height (um) and gradient theta dh/dtheta (um) by reverse mode, and how
+    many of the runs were bad."""
     value_and_grad = jax.jit(jax.value_and_grad(height, has_aux=True))
-    t0 = time.perf_counter()
     h, g, bad = [], [], 0
     for args in inputs:
         (value, flag), grad = value_and_grad(p, *args)
         bad += int(flag)
         h.append(float(value) * 1e6)
         g.append({k: float(getattr(grad, k)) * float(getattr(p, k)) * 1e6 for k in NAMES})
+    return h, g, bad
+
+
+def horizon(sim, n: int, seeds, fd_steps) -> dict:
+    """Per-seed pathwise gradients and the ensemble's finite differences at ``n`` steps."""
+    p = sim.params()
+    extra = fit.capacity(sim, p, n) + 4  # room for the perturbed runs' extra pairs
+    inputs = gradients.seeded(sim, seeds, extra)
+    height = height_fn(sim, n)
+    forward = jax.jit(height)
+    t0 = time.perf_counter()
+    h, g, bad = pathwise(height, p, inputs)
     t_grad = time.perf_counter() - t0
     t0 = time.perf_counter()
     fd = {}

@@ -26,12 +26,11 @@ import argparse
 import json
 import time
 
-import jax
 import numpy as np
 
 from experiments.fit_parameters import RE, SCENE
-from experiments.grad_ensemble import NAMES, PAPER, ROOT
-from sphjax import build, ensemble, fit, gradients, observables, scenes
+from experiments.grad_ensemble import NAMES, PAPER, ROOT, height_fn, pathwise
+from sphjax import build, ensemble, fit, gradients, scenes
 
 
 def windowed(sim, row: dict, windows, seeds) -> list[dict]:
@@ -40,35 +39,15 @@ def windowed(sim, row: dict, windows, seeds) -> list[dict]:
     inputs = gradients.seeded(sim, seeds, row["extra_slots"])
     out = []
     for w in windows:
-        observed = gradients.observed_fn(
-            sim, observables.measure(sim), [n * sim.scene.dt], window=w
-        )
-
-        def height(params, drawn, pairs, platelet_pairs, observed=observed):
-            got = observed(params, drawn, pairs, platelet_pairs)
-            return got.values[-1], got.overflow | ~got.finite
-
-        value_and_grad = jax.jit(jax.value_and_grad(height, has_aux=True))
         t0 = time.perf_counter()
-        h, g = [], []
-        for args in inputs:
-            (value, bad), grad = value_and_grad(p, *args)
-            if bool(bad):
-                raise fit.PairOverflowError(
-                    f"T = {n}, w = {w}: a run overflowed or went non-finite"
-                )
-            h.append(float(value) * 1e6)
-            g.append({k: float(getattr(grad, k)) * float(getattr(p, k)) * 1e6 for k in NAMES})
-        out.append(
-            {
-                "steps": n,
-                "window": w,
-                "height_um": h,
-                "grad_um": g,
-                "wall_s": time.perf_counter() - t0,
-            }
-        )
-        print(f"T = {n} w = {w}: {out[-1]['wall_s']:.0f} s", flush=True)
+        h, g, bad = pathwise(height_fn(sim, n, w), p, inputs)
+        if bad:
+            raise fit.PairOverflowError(
+                f"T = {n}, w = {w}: {bad} runs overflowed or went non-finite"
+            )
+        wall = time.perf_counter() - t0
+        out.append({"steps": n, "window": w, "height_um": h, "grad_um": g, "wall_s": wall})
+        print(f"T = {n} w = {w}: {wall:.0f} s", flush=True)
     return out
 
 

@@ -142,7 +142,7 @@ def rollout(
             carry = cut(carry, (taken < last) & ((last - taken) % window == 0))
         return carry, obs, taken
 
-    advance = nested(step_and_observe, int(at[-1]), levels)
+    advance = nested(step_and_observe, last, levels)
 
     def run(carry, params):
         obs0 = jnp.zeros(len(at), carry.state.x.dtype)
