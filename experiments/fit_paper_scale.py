@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import numpy as np
+from fit_vs_cma import reached
 
 from sphjax import fit
 
@@ -53,9 +55,13 @@ SCENE = {"dx": 2e-6, "paper_rules": True, "persist": 0.0, "smoothing": 2e-7}
 DETERMINED = 0.1
 
 
-def targets_for(seeds, times) -> fit.Targets:
-    """Every Re's series at ``times`` (heights to be filled), the ensemble of ``seeds``."""
-    series = tuple(fit.Series(re, tuple(times), (0.0,) * len(times)) for re in RES)
+def targets_for(seeds, times, heights=None) -> fit.Targets:
+    """Every Re's series at ``times`` (``heights``, m, one list per Re, or zeros to be
+    filled), the ensemble of ``seeds``."""
+    heights = heights or [(0.0,) * len(times)] * len(RES)
+    series = tuple(
+        fit.Series(re, tuple(times), tuple(h)) for re, h in zip(RES, heights, strict=True)
+    )
     return fit.Targets(series, dict(START), dict(SCENE), None, SPAN, seeds=tuple(seeds))
 
 
@@ -175,6 +181,69 @@ def report(stopped: str) -> None:
     print(json.dumps({k: out[k] for k in shown}, indent=1))
 
 
+GRADIENT = ROOT / "runs" / "fit_paper_scale.gradient.json"
+
+
+def gradient_fit(iterations: int, lr: float) -> None:
+    """The gradient fit on the search's loss, seeds, start and bounds (``fit.fit``: Adam in
+    u = log(theta / theta_start), lr cosine-decayed), against the search's kept history:
+    each method's best, and the forward-run equivalents each takes to reach the loss both
+    reach and the targets' noise level, a gradient iteration counted as the ratio of its
+    cost to a forward evaluation's, measured here on the same objective. Every iteration is
+    kept in runs/ as it is made; writes block ``paper_scale`` of results/fit_vs_cma.json."""
+    block = json.loads((ROOT / "results" / "fit_parameters.json").read_text())["paper_scale"]
+    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
+    objective = fit.Objective(targets_for(range(4), [n * dt for n in STEPS], block["targets_m"]))
+    start = dict(START)
+    cost = {}
+    for name, f in (("forward", objective.value), ("gradient", objective.value_and_grad)):
+        f(start)  # compiled before it is timed
+        t0 = time.perf_counter()
+        f(start)
+        cost[name] = time.perf_counter() - t0
+    ratio = cost["gradient"] / cost["forward"]
+    print(f"forward {cost['forward']:.1f} s, gradient {cost['gradient']:.1f} s: {ratio:.2f}x")
+    result = fit.fit(objective, iterations, lr, loss_tol=0.0, patience=iterations, record=GRADIENT)
+    rows = {
+        "gradient": result.history,
+        "cma": json.loads((ROOT / "results" / "fit_paper_scale.history.json").read_text()),
+    }
+    noise = block["loss_noise_dx2"]
+    best = {m: min(r, key=lambda x: x["loss"]) for m, r in rows.items()}
+    common = max(b["loss"] for b in best.values())
+    unit = {"gradient": ratio, "cma": 1.0}  # forward evaluations per row
+    out = {
+        "scale": block["scale"] + ", 3 Re x 4 seeds",
+        "true": TRUE,
+        "start": START,
+        "loss_noise_dx2": noise,
+        "forward_evaluation_s": cost["forward"],
+        "gradient_evaluation_s": cost["gradient"],
+        "gradient_over_forward": ratio,
+        "lr": lr,
+        "common_level": common,
+        "gradient_stopped": result.stopped,
+        "methods": {},
+    }
+    for m, r in rows.items():
+        levels = {"common": reached(r, common), "noise": reached(r, noise)}
+        out["methods"][m] = {
+            "evaluations": len(r),
+            "best_loss": best[m]["loss"],
+            "best_params": best[m]["params"],
+            "relative_error": {n: best[m]["params"][n] / TRUE[n] - 1 for n in TRUE},
+            "forward_run_equivalents_to": {
+                k: None if hit is None else hit["runs"] * unit[m] for k, hit in levels.items()
+            },
+            "history": [{k: x[k] for k in ("loss", "params", "wall_s")} for x in r],
+        }
+        print(f"{m}: best {best[m]['loss']:.4g} dx^2 in {len(r)}; to {common:.4g}: {levels}")
+    path = ROOT / "results" / "fit_vs_cma.json"
+    data = json.loads(path.read_text())
+    data["paper_scale"] = out
+    path.write_text(json.dumps(data, indent=1) + "\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--evaluations", type=int, default=60)
@@ -184,7 +253,18 @@ def main() -> None:
         default=None,
         help="only summarise the kept setup and evaluations, saying why the search ended",
     )
+    ap.add_argument(
+        "--gradient",
+        type=int,
+        metavar="ITERATIONS",
+        default=None,
+        help="instead, the gradient fit of that many iterations against the kept search",
+    )
+    ap.add_argument("--lr", type=float, default=0.08, help="the gradient fit's step in u")
     args = ap.parse_args()
+    if args.gradient:
+        gradient_fit(args.gradient, args.lr)
+        return
     report(args.report if args.report else run(args.evaluations))
 
 

@@ -30,7 +30,7 @@ from sphjax import fit
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _reached(rows: list, level: float) -> dict | None:
+def reached(rows: list, level: float) -> dict | None:
     """The first row whose loss is at or below ``level``: its index (1-based) and time."""
     for k, r in enumerate(rows):
         if r["loss"] <= level:
@@ -89,7 +89,7 @@ def main() -> None:
         "methods": {},
     }
     for name, rows in (("gradient", grad_rows), ("cma", cma_rows)):
-        hit = _reached(rows, level)
+        hit = reached(rows, level)
         runs = None if hit is None else hit["runs"] * (ratio if name == "gradient" else 1.0)
         out["methods"][name] = {
             "runs": len(rows),

@@ -3,17 +3,20 @@
     PYTHONPATH=. python experiments/grad_bench.py [--horizons 1000 10000 100000]
 
 Scene: a tiny vessel (20 um x 10 um, dx = 2 um, 249 particles, 30 % platelets, smoothing
-0.2 um, K_ad = 9e8, K_ag = 4.5e8 1/s^2). Loss: L = (h(T) / dx)^2, h the smooth
-thrombus height at the horizon T. Each (mode, horizon) runs in its own process so that its
+0.2 um, K_ad = 9e8, K_ag = 4.5e8 1/s^2). Loss: L = (h(T) / dx)^2, h the robust thrombus
+height at the horizon T (``fit.make_loss``). Each (mode, horizon) runs in its own process so that its
 peak resident memory (ru_maxrss) is its own; XLA's compiled memory analysis (temporaries)
 is recorded as well. Forward = the jitted loss; gradient = jitted value_and_grad of the
 same loss (nested checkpointing, levels from ``gradients.auto_levels``: the fewest whose
-carries fit in 256 MiB). Times are of one call after compilation (compiled ahead), wall and
-the process's CPU time; on a shared machine read the CPU-time ratio, and run with
+carries fit in 256 MiB). Times are the least of ``--repeat`` calls (default 3) after
+compilation (compiled ahead), wall and the process's CPU time. The gradient's process times
+the forward run too, the two in turn, and the ratios are of those (the forward's own
+process gives its memory): on a shared machine read the CPU-time ratio, and run with
 XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" (one thread).
 Horizons given to --memory-only are compiled, not run (XLA's temporaries only). Then, in
 one process: the gradient norm (in log parameters) against the smoothing width
-at 1,000 steps. Writes results/grad_bench.json.
+at 10,000 steps (at 1,000 the tiny vessel's robust height is still 0: no gradient). Writes
+results/grad_bench.json.
 
     PYTHONPATH=. python experiments/grad_bench.py --vessel --horizons 1000 10000
 
@@ -69,33 +72,43 @@ def problem(n, sc, levels=None, extra=0):
     return sim, sim.params(), fit.make_loss(sim, [n * sc.dt], [0.0], extra=extra, levels=levels)
 
 
-def timed(fn, p, execute=True):
-    compiled = jax.jit(fn).lower(p).compile()
-    mem = compiled.memory_analysis()
+def timed(fns, p, execute=True, repeat=1):
+    """Each of ``fns`` compiled for ``p``: its last result, its (wall, CPU) seconds and its
+    memory analysis. The calls take turns, ``repeat`` rounds of them, and each keeps its
+    least time: a shared machine's speed drifts (a forward run of 10^4 steps of the paper's
+    vessel took 3.8-7.1 CPU s in one hour here), and a slow spell then slows them alike."""
+    compiled = [jax.jit(f).lower(p).compile() for f in fns]
+    mems = [c.memory_analysis() for c in compiled]
     if not execute:
-        return None, None, mem
-    t0, c0 = time.perf_counter(), time.process_time()
-    out = jax.block_until_ready(compiled(p))
-    return out, (time.perf_counter() - t0, time.process_time() - c0), mem
+        return None, None, mems
+    outs, best = [None] * len(fns), [(float("inf"), float("inf"))] * len(fns)
+    for _ in range(repeat):
+        for k, c in enumerate(compiled):
+            t0, c0 = time.perf_counter(), time.process_time()
+            outs[k] = jax.block_until_ready(c(p))
+            took = (time.perf_counter() - t0, time.process_time() - c0)
+            best[k] = (min(best[k][0], took[0]), min(best[k][1], took[1]))
+    return outs, best, mems
 
 
-def one(mode: str, n: int, vessel: bool = False) -> dict:
+def one(mode: str, n: int, vessel: bool = False, repeat: int = 1) -> dict:
     if mode.startswith("compile-"):
         # compiled memory only (XLA's buffer assignment), without running the horizon
         sim = sphjax.build(scene())
         p = sim.params()
         loss = fit.make_loss(sim, [n * sim.scene.dt], [0.0])  # lists as allocated at t = 0
         fn = loss if mode == "compile-forward" else jax.value_and_grad(loss, has_aux=True)
-        _, _, mem = timed(fn, p, execute=False)
+        _, _, (mem,) = timed([fn], p, execute=False)
         return {"mode": mode, "steps": n, "temp_bytes": int(mem.temp_size_in_bytes)}
     extra = 0
     while True:  # the run itself is the dry run; on overflow, size the lists by a dry run
         sim, p, loss = problem(n, scene(vessel=vessel), extra=extra)
         if mode == "forward":
-            (value, aux), times, mem = timed(loss, p)
+            ((value, aux),), times, mems = timed([loss], p, repeat=repeat)
             grad = None
-        else:
-            ((value, aux), g), times, mem = timed(jax.value_and_grad(loss, has_aux=True), p)
+        else:  # the forward run in turn with it, in the same process: the ratio's base
+            vg = jax.value_and_grad(loss, has_aux=True)
+            (((value, aux), g), _), times, mems = timed([vg, loss], p, repeat=repeat)
             grad = {k: float(getattr(g, k)) * float(getattr(p, k)) for k in NAMES}
         if not bool(aux.overflow) or extra > 0:
             break
@@ -105,22 +118,24 @@ def one(mode: str, n: int, vessel: bool = False) -> dict:
         "mode": mode,
         "steps": n,
         "particles": sim.n_particles,
-        "wall_s": times[0],
-        "cpu_s": times[1],
+        "wall_s": times[0][0],
+        "cpu_s": times[0][1],
+        "repeat": repeat,
         "loss": float(value),
         "height": float(aux.values[-1]),
-        "temp_bytes": int(mem.temp_size_in_bytes) if mem is not None else None,
+        "temp_bytes": int(mems[0].temp_size_in_bytes),
         "levels": gradients.auto_levels(n, gradients.carry_bytes(sim.init(p, None))),
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
     if grad is not None:
+        row["forward_wall_s"], row["forward_cpu_s"] = times[1]
         row["grad_log"] = grad
         row["grad_norm"] = float(jnp.linalg.norm(jnp.asarray(list(grad.values()))))
         row["finite"] = all(map(jnp.isfinite, grad.values()))
     return row
 
 
-def smoothing_sweep(widths, n=1000) -> list:
+def smoothing_sweep(widths, n=10000) -> list:
     # one compiled gradient for every width: the pair lists are built for the widest
     _, p, loss = problem(n, scene(max(widths)))
     vg = jax.jit(jax.value_and_grad(lambda q: loss(q)[0]))
@@ -204,6 +219,9 @@ def main():
         action="store_true",
         help="the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02, its K): block 'vessel'",
     )
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="calls timed per run; the least time is kept"
+    )
     ap.add_argument("--out", default=str(ROOT / "results" / "grad_bench.json"))
     args = ap.parse_args()
     if args.step_profile:
@@ -211,7 +229,8 @@ def main():
         out.write_text(json.dumps(step_profile(), indent=1))
         return
     if args.one:
-        print("RESULT " + json.dumps(one(args.one[0], int(args.one[1]), args.vessel)))
+        row = one(args.one[0], int(args.one[1]), args.vessel, args.repeat)
+        print("RESULT " + json.dumps(row))
         return
     runs, compiled = [], []
     for n, modes, rows in [(n, ("forward", "gradient"), runs) for n in args.horizons] + [
@@ -219,7 +238,8 @@ def main():
     ]:
         for mode in modes:
             proc = subprocess.run(
-                [sys.executable, __file__, "--one", mode, str(n)] + ["--vessel"] * args.vessel,
+                [sys.executable, __file__, "--one", mode, str(n), "--repeat", str(args.repeat)]
+                + ["--vessel"] * args.vessel,
                 capture_output=True,
                 text=True,
                 check=True,
@@ -236,8 +256,8 @@ def main():
         ratios.append(
             {
                 "steps": n,
-                "time_ratio": g["wall_s"] / f["wall_s"],
-                "cpu_ratio": g["cpu_s"] / f["cpu_s"],
+                "time_ratio": g["wall_s"] / g["forward_wall_s"],
+                "cpu_ratio": g["cpu_s"] / g["forward_cpu_s"],
                 "temp_ratio": g["temp_bytes"] / max(f["temp_bytes"], 1),
                 "rss_ratio": g["peak_rss_bytes"] / f["peak_rss_bytes"],
                 "grad_norm": g["grad_norm"],
@@ -245,6 +265,7 @@ def main():
         )
         print(json.dumps(ratios[-1]), flush=True)
     path = Path(args.out)
+    path.parent.mkdir(exist_ok=True)
     if args.vessel:
         out = json.loads(path.read_text()) if path.exists() else {}
         sc = scene(vessel=True)
@@ -257,14 +278,14 @@ def main():
         path.write_text(json.dumps(out, indent=1))
         return
     sweep = smoothing_sweep([4e-7, 2e-7, 1e-7, 5e-8, 2.5e-8])
-    out = {
+    out = json.loads(path.read_text()) if path.exists() else {}  # keeps block "vessel"
+    out |= {
         "scene": "vessel 20 x 10 um, dx 2 um, 249 particles, dt 5e-7 s",
         "runs": runs,
         "ratios": ratios,
         "compiled_only": compiled,
         "smoothing": sweep,
     }
-    path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps(out, indent=1))
 
 

@@ -5,8 +5,9 @@ that compute over pairs: the pair lists (``neighbors.pair_list``), the fluid pas
 (``fluid.pair_pass``) and the platelet springs (``platelets.platelet_fns``). The XLA forms
 are the reference. Each place builds its XLA form and asks the backend for what runs: the
 XLA backend returns it as it is, the compiled one (``sphjax.native``) a loop that computes
-the same to round-off and takes that form's derivatives. A scene's geometry, its compiled
-program's shapes and its results do not depend on the backend beyond round-off.
+the same to round-off and takes that form's derivatives (in reverse mode from a compiled
+adjoint). A scene's geometry, its compiled program's shapes and its results do not depend
+on the backend beyond round-off.
 """
 
 from __future__ import annotations

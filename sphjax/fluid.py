@@ -178,7 +178,8 @@ def pair_pass(
     ``backend`` (``sphjax.backend``) may take the sums in one compiled loop over both lists
     instead (``sphjax.native``, float64 on a CPU), from the same fields with the same
     arithmetic (it forms the quotients itself and skips the padding pairs); its derivatives
-    are this pass's.
+    are this pass's (forward mode runs this pass's JVP, reverse mode a compiled adjoint that
+    gives the same cotangents).
     """
     cfg = PassConfig(
         kernel,

@@ -30,12 +30,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sphjax import native
 from sphjax.integrate import Carry
 from sphjax.scene import SceneError
 from sphjax.state import State
 
 Array = jnp.ndarray
 Step = Callable  # (carry, params) -> carry
+# a checkpointed step keeps the results of the compiled kernels (``native.KEPT``), so that
+# its backward pass re-runs only the XLA part of the step
+KEEP = jax.checkpoint_policies.save_only_these_names(native.KEPT)
 
 
 def block_size(n: int, levels: int) -> int:
@@ -77,7 +81,7 @@ def nested(step: Step, n: int, levels: int | None = None) -> Step:
     if n <= 0:
         return lambda carry, params: carry
     if levels <= 1 or n <= 2:
-        one = jax.checkpoint(step)
+        one = jax.checkpoint(step, policy=KEEP)
 
         def run_steps(carry, params):
             return jax.lax.scan(lambda c, _: (one(c, params), None), carry, length=n)[0]

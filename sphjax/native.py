@@ -1,4 +1,4 @@
-"""The pair passes as compiled loops: C++ kernels called through the XLA FFI.
+"""The pair passes as compiled loops, and their adjoints: C++ kernels called through the XLA FFI.
 
 XLA on a CPU runs the pair pass (``fluid.pair_pass``) as some eighty kernels: each gathered
 field and each per-pair intermediate is written to memory and read back, and at small sizes
@@ -12,11 +12,18 @@ lists with a cell list (``neighbors``), where jax-md's rebuild took ~30 ms at th
 size.
 
 It is compiled on first use with the system's C++ compiler into a cache
-(``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the source, the compiler flags,
+(``$SPHJAX_CACHE``, default ``~/.cache/sphjax``), keyed by the sources, the compiler flags,
 the jax version and the CPU. Where that fails the pass stays in XLA (``available``).
-Derivatives are the XLA passes' (``custom_jvp``: forward and reverse mode), so a fit
-differentiates exactly what the forward run computed, to round-off; under ``vmap`` the
-members are called one after the other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
+The derivatives are the XLA passes' (``_with_adjoint``), so a fit differentiates exactly what
+the forward run computed, to round-off. Forward mode (``jax.jvp``, ``jacfwd``) runs the XLA
+forms' JVPs; reverse mode runs compiled adjoints, ``csrc/pair_adjoint.cc`` for the pair pass
+and one in ``csrc/springs.cc`` for the springs, which give the cotangents XLA's vjp gives
+(``tests/test_native.py``) at a fraction of its cost: on the paper's vessel a gradient over
+10^4 steps costs 3.2 forward runs, against 16 with XLA's vjp
+(``experiments/grad_bench.py --vessel``). Their results are kept by a checkpointed step
+(``KEPT``, ``gradients.nested``), so that its backward pass runs the kernels' adjoints
+without running the kernels again. Under ``vmap`` the members are called one after the
+other. The pairs are shared among the threads of XLA's CPU pool, at least 16,384 per thread
 (the vessel at dx = 1 um: two chunks on two cores), in chunks summed into buffers of their
 own and added in a fixed order, so that a machine repeats its results bit for bit (another
 thread count changes them by round-off).
@@ -33,18 +40,31 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax._src import core as jax_core
+from jax._src.custom_derivatives import linear_call_p
+from jax._src.interpreters import batching
+from jax.ad_checkpoint import checkpoint_name
+from jax.custom_derivatives import SymbolicZero
 
 from sphjax.kernels import NORMS
 
+CSRC = Path(__file__).parent / "csrc"
 SOURCES = tuple(
-    Path(__file__).parent / "csrc" / name for name in ("pair_pass.cc", "springs.cc", "pairs.cc")
+    CSRC / name for name in ("pair_pass.cc", "pair_adjoint.cc", "springs.cc", "pairs.cc")
 )
+HEADERS = (CSRC / "pair_common.h",)
 TARGET = "sphjax_pair_pass"
+ADJOINT = "sphjax_pair_adjoint"
+SPRINGS_ADJOINT = "sphjax_springs_adjoint"
+# the name of the compiled kernels' results, which a checkpointed step keeps for its
+# backward pass instead of running the kernels again (``gradients.nested``)
+KEPT = "sphjax_compiled"
 SPRINGS = "sphjax_springs"
 FIND_PAIRS = "sphjax_find_pairs"
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
@@ -70,7 +90,7 @@ def _cpu_id() -> str:
 def _library() -> Path:
     """The compiled kernels, built into the cache if they are not there yet."""
     include = jax.ffi.include_dir()
-    sources = [src.read_text() for src in SOURCES]
+    sources = [src.read_text() for src in (*SOURCES, *HEADERS)]
     key = hashlib.sha256(
         "\n".join([*sources, " ".join(FLAGS), jax.__version__, _cpu_id()]).encode()
     ).hexdigest()[:16]
@@ -101,7 +121,9 @@ def available() -> bool:
         handle = ctypes.cdll.LoadLibrary(str(_library()))
         for name, symbol in (
             (TARGET, handle.SphjaxPairPass),
+            (ADJOINT, handle.SphjaxPairAdjoint),
             (SPRINGS, handle.SphjaxSprings),
+            (SPRINGS_ADJOINT, handle.SphjaxSpringsAdjoint),
             (FIND_PAIRS, handle.SphjaxFindPairs),
         ):
             jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(symbol), platform="cpu")
@@ -112,6 +134,86 @@ def available() -> bool:
         )
         return False
     return True
+
+
+def _leaves(tree) -> list:
+    """The leaves of ``tree``, None and symbolic zeros among them."""
+    return jax.tree.leaves(tree, is_leaf=lambda t: t is None or isinstance(t, SymbolicZero))
+
+
+def _with_adjoint(call: Callable, xla: Callable, adjoint: Callable) -> Callable:
+    """``call`` (a compiled kernel) with the derivatives of ``xla``, the same function in XLA.
+
+    Forward mode runs the XLA form's JVP. That JVP enters a linear call whose transpose is
+    ``adjoint(args, cotangents)`` (a compiled kernel): reverse mode runs the compiled adjoint,
+    not the XLA form's. ``adjoint`` returns the cotangents of every argument, in its
+    structure, None for the arguments that have none; the arguments whose tangent is zero
+    are left out of the linear call (its transpose wants only tangents that vary). The
+    results are named ``KEPT``, which a checkpointed step keeps (``gradients.KEEP``).
+    """
+
+    @jax.custom_jvp
+    def run(*args):
+        return call(*args)
+
+    @functools.partial(run.defjvp, symbolic_zeros=True)
+    def run_jvp(primals, tangents):
+        dt = _leaves(tangents)
+        live = [k for k, t in enumerate(dt) if t is not None and not isinstance(t, SymbolicZero)]
+
+        def tangent(primals, dt):
+            leaves, tree = jax.tree.flatten(primals, is_leaf=lambda t: t is None)
+
+            def of_live(*values):
+                args = list(leaves)
+                for k, value in zip(live, values, strict=True):
+                    args[k] = value
+                return xla(*jax.tree.unflatten(tree, args))
+
+            return jax.jvp(of_live, [leaves[k] for k in live], list(dt))[1]
+
+        def transpose(primals, cts):
+            cotangents = _leaves(adjoint(primals, [jnp.asarray(ct) for ct in cts]))
+            return [cotangents[k] for k in live]
+
+        out = jax.custom_derivatives.linear_call(tangent, transpose, primals, [dt[k] for k in live])
+        return call(*primals), out
+
+    def named(*args):
+        return jax.tree.map(lambda a: checkpoint_name(a, KEPT), run(*args))
+
+    return named
+
+
+def _batched_linear_call(
+    axis_data, args, dims, *, callee, transpose_thunk, num_callee_consts, num_res
+):
+    """``jax.custom_derivatives.linear_call`` under ``vmap``, which jax leaves undefined: a
+    linear call of the callee and of its transpose, each mapped over the batch (every
+    argument brought to a leading batch axis)."""
+    size = axis_data.size
+    args = [
+        jnp.broadcast_to(a, (size, *jnp.shape(a))) if d is None else jnp.moveaxis(a, d, 0)
+        for a, d in zip(args, dims, strict=True)
+    ]
+    consts, res, lin = (
+        args[:num_callee_consts],
+        args[num_callee_consts:][:num_res],
+        args[num_callee_consts + num_res :],
+    )
+
+    def forward(r, x):
+        return jax.vmap(lambda c, r, x: jax_core.jaxpr_as_fun(callee)(*c, *r, *x))(*r, x)
+
+    def transpose(r, ct):
+        jaxpr, t_consts = transpose_thunk()
+        return jax.vmap(lambda r, ct: jax_core.jaxpr_as_fun(jaxpr)(*t_consts, *r, *ct))(r[1], ct)
+
+    out = jax.custom_derivatives.linear_call(forward, transpose, (consts, res), lin)
+    return out, [0] * len(out)
+
+
+batching.fancy_primitive_batchers[linear_call_p] = _batched_linear_call
 
 
 def pair_rates(
@@ -152,12 +254,12 @@ def pair_rates(
         period_y=np.float64(period[1]),
     )
 
-    def call(f, i, j, i_in, j_in):
-        n = f["x"].shape[0]
-        corr = f["L"] is not None
-        flags = (
+    adjoint_attrs = {k: v for k, v in attrs.items() if k not in ("k", "moment_at", "grad_at")}
+
+    def flags(f):
+        return np.int64(
             BOUNDARIES * boundaries
-            | CORR * corr
+            | CORR * (f["L"] is not None)
             | WALLS * (f["d"] is not None)
             | DIFFUSION * bool(diffusion)
             | CORRECTED_CONTINUITY * corrected_continuity
@@ -165,29 +267,36 @@ def pair_rates(
             | PERIODIC_X * bool(periodic[0])
             | PERIODIC_Y * bool(periodic[1])
         )
+
+    def arguments(f, i, j, i_in, j_in):
         empty = jnp.zeros((0,), jnp.float64)
         fields = [empty if f[name] is None else f[name] for name in FIELDS]
-        index = [a.astype(jnp.int32) for a in (i, j, i_in, j_in)]
+        return fields + [a.astype(jnp.int32) for a in (i, j, i_in, j_in)]
+
+    def call(f, i, j, i_in, j_in):
+        n = f["x"].shape[0]
         widths = [columns.get(name, (0, 0))[1] for name in ("bsum", "moment", "grad_rho")]
         shapes = [(n, 2), (n,)] + [(n, w) if w else (0,) for w in widths]
         out = [jax.ShapeDtypeStruct(s, jnp.float64) for s in shapes]
         return tuple(
             jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")(
-                *fields, *index, flags=np.int64(flags), **attrs
+                *arguments(f, i, j, i_in, j_in), flags=flags(f), **attrs
             )
         )
 
-    @jax.custom_jvp
-    def rates(f, i, j, i_in, j_in):
-        return call(f, i, j, i_in, j_in)
+    def adjoint(primals, cts):
+        """The fields' cotangents from those of the sums ``cts`` (csrc/pair_adjoint.cc)."""
+        f = primals[0]
+        out = [
+            jax.ShapeDtypeStruct((0,) if f[k] is None else f[k].shape, jnp.float64) for k in FIELDS
+        ]
+        got = jax.ffi.ffi_call(ADJOINT, out, vmap_method="sequential")(
+            *arguments(*primals), *cts, flags=flags(f), **adjoint_attrs
+        )
+        cotangents = {k: None if f[k] is None else ct for k, ct in zip(FIELDS, got, strict=True)}
+        return (cotangents, None, None, None, None)
 
-    @rates.defjvp
-    def rates_jvp(primals, tangents):
-        f, i, j, i_in, j_in = primals
-        _, dout = jax.jvp(lambda f: xla_rates(f, i, j, i_in, j_in), (f,), (tangents[0],))
-        return call(*primals), dout
-
-    return rates
+    return _with_adjoint(call, xla_rates, adjoint)
 
 
 def _axes(periodic: tuple[bool, ...], period) -> dict:
@@ -216,21 +325,17 @@ def springs(periodic: tuple[bool, ...], period, xla_springs):
             x, ints[0], act, *ints[1:], spring_params, **attrs
         )
 
-    @jax.custom_jvp
-    def run(x, act, spring_params, kind, particle_of, is_wall, i, j):
-        return call(x, act, spring_params, kind, particle_of, is_wall, i, j)
-
-    @run.defjvp
-    def run_jvp(primals, tangents):
+    def adjoint(primals, cts):
+        """The cotangents of x, act and spring_params from those of (acc, activation)."""
         x, act, spring_params, *ints = primals
-        _, dout = jax.jvp(
-            lambda x, act, spring_params: xla_springs(x, act, spring_params, *ints),
-            (x, act, spring_params),
-            tuple(tangents[:3]),
+        out = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in (x, act, spring_params)]
+        ints = [a.astype(jnp.int32) for a in ints]
+        got = jax.ffi.ffi_call(SPRINGS_ADJOINT, out, vmap_method="sequential")(
+            x, ints[0], act, *ints[1:], spring_params, *cts, **attrs
         )
-        return call(*primals), dout
+        return (*got, None, None, None, None, None)
 
-    return run
+    return _with_adjoint(call, xla_springs, adjoint)
 
 
 def find_pairs(radius: float, periodic: tuple[bool, ...], period):

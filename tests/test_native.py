@@ -8,8 +8,10 @@ largest term: 1e-12 of a column's largest value, or, for the sums whose terms ca
 optional term is on in one of the scenes: walls and inflow (vessel, with platelets),
 periodic axes (Poiseuille, Taylor-Green), no boundaries at all (Taylor-Green), the
 Wendland and cubic kernels, delta-SPH diffusion and the corrected continuity equation.
-The gradient through a few steps is the XLA pass's, and a batch under ``vmap`` runs. The
-platelet springs (``csrc/springs.cc``) are checked the same way.
+The platelet springs (``csrc/springs.cc``) are checked the same way. In reverse mode the
+compiled adjoints (``csrc/pair_adjoint.cc``, the springs' in ``csrc/springs.cc``) give the
+cotangents XLA's vjp gives, to round-off; the gradient through a few steps is the XLA
+backend's, and a batch under ``vmap`` runs, forward and backward.
 """
 
 import dataclasses
@@ -19,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import build, native, scenes
+from sphjax import build, gradients, integrate, native, scenes
 from sphjax.runner import pressure
 from sphjax.scene import SceneError
 
@@ -146,7 +148,7 @@ def assert_native_derivative_is_xla(scene, scaled, observe, derivative, **params
     assert out["native"] == pytest.approx(out["xla"], rel=1e-10)
 
 
-@pytest.mark.slow  # the springs' gradient test below covers the compiled kernels' vjp
+@pytest.mark.slow  # the adjoints' own tests below cover the compiled kernels' vjp
 def test_gradient_through_native_steps_is_the_xla_gradient():
     assert_native_derivative_is_xla(
         scenes.poiseuille(8, **CHANNEL), ["body_force"], lambda s: jnp.sum(s.v[:, 0] ** 2), grad
@@ -199,7 +201,97 @@ def test_native_springs_match_xla(smoothing):
         np.testing.assert_array_equal(act_n, act_x)
 
 
-@pytest.mark.slow  # the forward springs are checked in the default suite
+@pytest.mark.parametrize("smoothing", [0.0, 2e-7])
+def test_native_springs_adjoint_is_the_xla_vjp(smoothing):
+    """Reverse mode through the compiled springs runs their compiled adjoint, and the
+    cotangents of the positions, the activations and all six spring parameters are XLA's:
+    to 1e-12 of the largest (a platelet has a few springs, so a few terms in another
+    order). With hard cutoffs an activation's maximum is attained by several offers at
+    once (1 against 1), and its cotangent is shared among them as jax shares a
+    scatter-max's; with tapers the cutoffs' edges carry cotangents to d_ad, d_ag and w."""
+    scene = SCENES["vessel, paper rules"]
+    sim_x = build(backend(scene, "xla"))
+    params = sim_x.params(smoothing=smoothing)
+    carry = sim_x.advance(sim_x.init(params), params, 50)
+    state, pairs = carry.state, carry.platelet_pairs
+    rng = np.random.default_rng(2)
+    out, cts = {}, None
+    for b in ("xla", "native"):
+        fns = build(backend(scene, b)).parts.platelet_fns
+
+        def cotangents(x, act, p, cts, fns=fns):
+            forces = lambda x, act, p: fns.forces(state._replace(x=x, activation=act), pairs, p)  # noqa: E731
+            return jax.vjp(forces, x, act, p)[1](cts)
+
+        if cts is None:
+            acc, act = fns.forces(state, pairs, params)
+            cts = (
+                rng.standard_normal(acc.shape) / np.max(np.abs(acc)),
+                rng.standard_normal(act.shape),
+            )
+        args = (state.x, state.activation, params, cts)
+        hlo = jax.jit(cotangents).lower(*args).as_text()
+        assert (native.SPRINGS_ADJOINT in hlo) is (b == "native"), b
+        out[b] = jax.jit(cotangents)(*args)
+    for k, name in enumerate(("x", "activation")):
+        a, b = (np.asarray(out[m][k]) for m in ("xla", "native"))
+        assert np.any(a), name
+        np.testing.assert_allclose(b, a, rtol=0, atol=RTOL * np.max(np.abs(a)), err_msg=name)
+    for name in native_spring_params(smoothing):
+        a, b = (float(getattr(out[m][2], name)) for m in ("xla", "native"))
+        assert a != 0.0 and b == pytest.approx(a, rel=RTOL), name
+
+
+def native_spring_params(smoothing):
+    """The spring parameters a run's springs depend on: the cutoffs only through tapers."""
+    tapered = ("d_ad", "d_ag", "smoothing") if smoothing else ()
+    return ("K_ad", "K_ag", "r0", *tapered)
+
+
+def test_gradient_of_a_batch_through_native_steps_is_each_members():
+    """Under vmap the compiled adjoints run member by member (the linear call that holds
+    them has a batching rule of its own): the gradients of a batch, taken either way round,
+    are the members' own."""
+    sim = build(scenes.poiseuille(8))
+    base = sim.params()
+    carry = sim.init(base)
+
+    def loss(k):
+        p = base._replace(body_force=k * base.body_force)
+        c = jax.lax.fori_loop(0, 3, lambda _, c: sim.parts.step(c, p), carry)
+        return jnp.sum(c.state.v[:, 0] ** 2)
+
+    ks = jnp.asarray([1.0, 2.0])
+    alone = np.asarray([jax.grad(loss)(k) for k in ks])
+    assert np.all(alone != 0.0)
+    np.testing.assert_allclose(np.asarray(jax.vmap(jax.grad(loss))(ks)), alone, rtol=1e-12)
+    batch = jax.grad(lambda ks: jnp.sum(jax.vmap(loss)(ks)))(ks)
+    np.testing.assert_allclose(np.asarray(batch), alone, rtol=1e-12)
+
+
+def test_a_checkpointed_step_keeps_the_kernels_results():
+    """The backward pass of a checkpointed step (``gradients.nested``) re-runs the step's
+    XLA part only: the compiled kernels' results are kept (``native.KEPT``), so the
+    gradient's program runs the pair pass and the springs once per step, in its forward
+    loop, where without the policy the backward loop runs them again."""
+    sim = build(SCENES["vessel, paper rules"])
+    params = sim.params()
+    carry = sim.init(params)
+    one = jax.checkpoint(sim.parts.step)  # without the policy
+    runs = {
+        "nested": gradients.nested(sim.parts.step, 4, levels=1),
+        "plain": lambda c, p: jax.lax.scan(lambda c, _: (one(c, p), None), c, length=4)[0],
+    }
+    targets = (native.TARGET, native.SPRINGS, native.ADJOINT, native.SPRINGS_ADJOINT)
+    counts = {}
+    for name, run in runs.items():
+        loss = lambda p, run=run: jnp.sum(run(carry, p).state.v ** 2)  # noqa: E731
+        hlo = jax.jit(jax.grad(loss)).lower(params).compile().as_text()
+        counts[name] = [hlo.count(f'custom_call_target="{t}"') for t in targets]
+    assert counts == {"nested": [1, 1, 1, 1], "plain": [2, 2, 1, 1]}
+
+
+@pytest.mark.slow  # the springs' adjoint is checked in the default suite
 def test_gradient_through_native_springs_is_the_xla_gradient():
     assert_native_derivative_is_xla(
         SCENES["vessel, paper rules"],
@@ -208,6 +300,69 @@ def test_gradient_through_native_springs_is_the_xla_gradient():
         grad,
         smoothing=2e-7,
     )
+
+
+# The adjoints against XLA's vjp: each cotangent adds up some hundred pair terms of either
+# sign, which cancel as the forward sums' do (a developed channel's pressure terms are ~500
+# times their sum), so the two orders of addition differ by up to ~1e-11 of a field's
+# largest cotangent (measured: 2e-11 in the channel with the corrected continuity, 1e-13 in
+# the vessel); a wrong or missing term shows at its own size, far above.
+ADJOINT_RTOL = 1e-10
+
+
+def perturbed_pass_input(sim, carry, params):
+    """The pass's fields at a moved state, the constant ones (masses, boundary sources,
+    fluid flags) given generic values, so that every cotangent has something to carry."""
+    ctx = integrate.context(sim.scene, sim.layout)
+    inp = integrate._pass_input(ctx, carry.state, params, jnp.zeros(2))
+    rng = np.random.default_rng(0)
+    jitter = lambda a: None if a is None else a * rng.uniform(0.5, 1.5, a.shape)  # noqa: E731
+    return inp._replace(m=jitter(inp.m), source=jitter(inp.source), fluid=jitter(inp.fluid))
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_SCENES else []) for n in SCENES]
+)
+def test_native_pass_adjoint_is_the_xla_vjp(name):
+    """Reverse mode through the compiled pass runs its compiled adjoint, and the cotangents
+    of every field the pass reads (positions, velocities, densities, pressures, masses,
+    sources, correction matrices and their Laplacian factors, wall distances, the
+    diffusion's flags and density gradients) are XLA's to ``ADJOINT_RTOL`` of each field's
+    largest; the wall flags, which only select a branch, and the fields a scene's pass
+    does not read have none on either backend."""
+    scene = SCENES[name]
+    sim_x = build(backend(scene, "xla"))
+    params = sim_x.params()
+    carry = sim_x.advance(sim_x.init(params), params, 20)
+    inp = perturbed_pass_input(sim_x, carry, params)
+    pairs = carry.pairs
+    rng = np.random.default_rng(1)
+    out, cts = {}, None
+    for b in ("xla", "native"):
+        ctx = integrate.context(backend(scene, b), sim_x.layout)
+
+        def cotangents(inp, cts, ctx=ctx):
+            _, vjp = jax.vjp(lambda f: ctx.rates(f, pairs.i, pairs.j, pairs.i_in, pairs.j_in), inp)
+            return vjp(cts)[0]
+
+        if cts is None:
+            rates = ctx.rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
+            cts = jax.tree.map(
+                lambda a: rng.standard_normal(a.shape) / (np.max(np.abs(a)) or 1), rates
+            )
+        hlo = jax.jit(cotangents).lower(inp, cts).as_text()
+        assert (native.ADJOINT in hlo) is (b == "native"), b
+        out[b] = jax.jit(cotangents)(inp, cts)
+    leaves = {k: jax.tree_util.tree_leaves_with_path(v) for k, v in out.items()}
+    for (path, a), (_, b) in zip(leaves["xla"], leaves["native"], strict=True):
+        field, a, b = jax.tree_util.keystr(path), np.asarray(a), np.asarray(b)
+        if not np.any(a):  # the wall flags, or a field this scene's pass does not read
+            assert not np.any(b), field
+            continue
+        np.testing.assert_allclose(
+            b, a, rtol=0, atol=ADJOINT_RTOL * np.max(np.abs(a)), err_msg=field
+        )
+    assert np.any(np.asarray(out["xla"].x))
 
 
 def pair_set(i, j, n):

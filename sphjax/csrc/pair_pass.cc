@@ -8,84 +8,13 @@
 // flags). A large list is cut into one chunk per thread of XLA's intra-op pool, each summed
 // into a buffer of its own; the buffers are added in a fixed order, so a machine repeats
 // its results bit for bit. The column sums are returned as the pass's separate rates.
-#include <algorithm>
-#include <atomic>
-#include <cmath>
-#include <cstdint>
-#include <cstring>
-#include <memory>
-#include <thread>
-#include <vector>
-
-#include "xla/ffi/api/ffi.h"
+#include "pair_common.h"
 
 namespace ffi = xla::ffi;
-using F64 = ffi::Buffer<ffi::F64>;
-using S32 = ffi::Buffer<ffi::S32>;
 
 namespace {
 
-enum Flags : int64_t {
-  kBoundaries = 1, kCorr = 2, kWalls = 4, kDiffusion = 8, kCorrectedContinuity = 16,
-  kWendland = 32, kPeriodicX = 64, kPeriodicY = 128,
-};
-
-struct Tables {
-  const double *x, *v, *rho, *inv_rho, *p_rho2, *m, *vol, *p, *source, *L, *lap, *d, *inv_d,
-      *wall, *fluid, *grad_rho;
-};
-
-struct Consts {
-  int64_t flags, k, moment_at, grad_at, n;
-  double h, inv_h, nu, beta_max, diffusion, norm_w, norm_f, period_x, period_y;
-};
-
-// W and (1/r) dW/dr of the kernel at q = min(r / h, 2) (sphjax.kernels), without branches;
-// both are exactly 0 at and beyond the support
-template <bool WENDLAND>
-inline void kernel(const Consts& c, double r2, double* w, double* f) {
-  const double r = std::sqrt(r2);
-  const double q = std::min(r * c.inv_h, 2.0);
-  if constexpr (WENDLAND) {
-    const double s = 1.0 - 0.5 * q, s3 = s * s * s;
-    *w = c.norm_w * (s3 * s) * (2.0 * q + 1.0);
-    *f = -5.0 * c.norm_f * s3;
-  } else {
-    const double s = 2.0 - q;
-    const bool in = q < 1.0;
-    const double wi = 1.0 - 1.5 * q * q + 0.75 * q * q * q, wo = 0.25 * s * s * s;
-    const double fi = -3.0 + 2.25 * q, fo = -0.75 * s * s / std::max(q, 1.0);
-    *w = c.norm_w * (in ? wi : wo);
-    *f = c.norm_f * (in ? fi : fo);
-  }
-}
-
-constexpr int64_t kBlock = 64;  // pairs whose geometry is taken together
-
-// The geometry of a block of pairs: x_ab, r^2, W and F, in a loop the compiler vectorises,
-// so that the square roots and divisions of successive pairs overlap. Padding pairs read
-// the last particle and are skipped later.
-template <bool WENDLAND>
-inline void geometry(const Tables& t, const Consts& c, const int32_t* __restrict ii,
-                     const int32_t* __restrict jj, int64_t m, double* __restrict gdx,
-                     double* __restrict gdy, double* __restrict gr2, double* __restrict gw,
-                     double* __restrict gf) {
-  // minimum image along a periodic axis: dr - L round(dr / L); 0 and 0 along the others
-  const double lx = c.flags & kPeriodicX ? c.period_x : 0.0, ix = lx ? 1.0 / lx : 0.0;
-  const double ly = c.flags & kPeriodicY ? c.period_y : 0.0, iy = ly ? 1.0 / ly : 0.0;
-  const int32_t last = static_cast<int32_t>(c.n) - 1;
-  for (int64_t q = 0; q < m; ++q) {
-    const int32_t a = std::min(ii[q], last), b = std::min(jj[q], last);
-    double dx = t.x[2 * a] - t.x[2 * b], dy = t.x[2 * a + 1] - t.x[2 * b + 1];
-    dx -= lx * std::nearbyint(dx * ix);
-    dy -= ly * std::nearbyint(dy * iy);
-    const double r2 = dx * dx + dy * dy;
-    kernel<WENDLAND>(c, r2, gw + q, gf + q);
-    gdx[q] = dx;
-    gdy[q] = dy;
-    gr2[q] = r2;
-  }
-}
+using namespace sphjax;
 
 // Accumulator slots of the current row a: acc (2), drho, bsum (6), moment (3), grad_rho (2);
 // constant, so that they live in registers; flush maps them to the output's columns.
@@ -208,82 +137,12 @@ void pairs(const Tables& tab, const Consts& cst, const int32_t* __restrict ii,
   flush();
 }
 
-template <bool WENDLAND, bool CORR, bool DIFF>
-void both(const Tables& t, const Consts& c, const int32_t* i, const int32_t* j, int64_t n,
-          const int32_t* i_in, const int32_t* j_in, int64_t n_in, double* out) {
-  const bool walls = c.flags & kWalls, bnd = c.flags & kBoundaries;
-  if (walls && bnd) pairs<WENDLAND, true, true, CORR, DIFF>(t, c, i, j, n, out);
-  else if (walls) pairs<WENDLAND, true, false, CORR, DIFF>(t, c, i, j, n, out);
-  else if (bnd) pairs<WENDLAND, false, true, CORR, DIFF>(t, c, i, j, n, out);
-  else pairs<WENDLAND, false, false, CORR, DIFF>(t, c, i, j, n, out);
-  pairs<WENDLAND, false, false, CORR, DIFF>(t, c, i_in, j_in, n_in, out);
-}
-
-template <bool WENDLAND>
-void dispatch_kernel(const Tables& t, const Consts& c, const int32_t* i, const int32_t* j,
-                     int64_t n, const int32_t* i_in, const int32_t* j_in, int64_t n_in,
-                     double* out) {
-  const bool corr = c.flags & kCorr, diff = c.flags & kDiffusion;
-  if (corr && diff) both<WENDLAND, true, true>(t, c, i, j, n, i_in, j_in, n_in, out);
-  else if (corr) both<WENDLAND, true, false>(t, c, i, j, n, i_in, j_in, n_in, out);
-  else if (diff) both<WENDLAND, false, true>(t, c, i, j, n, i_in, j_in, n_in, out);
-  else both<WENDLAND, false, false>(t, c, i, j, n, i_in, j_in, n_in, out);
-}
-
-void dispatch(const Tables& t, const Consts& c, const int32_t* i, const int32_t* j, int64_t n,
-              const int32_t* i_in, const int32_t* j_in, int64_t n_in, double* out) {
-  if (c.flags & kWendland) dispatch_kernel<true>(t, c, i, j, n, i_in, j_in, n_in, out);
-  else dispatch_kernel<false>(t, c, i, j, n, i_in, j_in, n_in, out);
-}
-
-// The pairs (outer, then inner) in equal chunks, taken by whichever thread comes first; it
-// outlives the call if a scheduled task starts late (and then finds nothing left to do).
-struct Work {
-  Tables t;
-  Consts c;
-  const int32_t *i, *j, *i_in, *j_in;
-  int64_t n, n_in, chunks, size, cells;
-  std::vector<double> scratch;  // chunk q sums at q * cells
-  std::atomic<int64_t> next{0}, done{0};
-
-  void run(int64_t chunk) {
-    double* o = scratch.data() + chunk * cells;
-    const int64_t lo = chunk * size, hi = std::min(lo + size, n + n_in);
-    const int64_t a = std::min(lo, n), b = std::min(hi, n);
-    const int64_t a_in = std::max(lo, n) - n, b_in = std::max(hi, n) - n;
-    dispatch(t, c, i + a, j + a, b - a, i_in + a_in, j_in + a_in, b_in - a_in, o);
-  }
-
-  void drain() {
-    for (int64_t k; (k = next.fetch_add(1)) < chunks;) {
-      run(k);
-      done.fetch_add(1, std::memory_order_release);
-    }
+template <bool WENDLAND, bool WALLS, bool BND, bool CORR, bool DIFF>
+struct Sums {
+  static void run(const Work& w, const int32_t* i, const int32_t* j, int64_t n, double* out) {
+    pairs<WENDLAND, WALLS, BND, CORR, DIFF>(w.t, w.c, i, j, n, out);
   }
 };
-
-constexpr int64_t kMinChunk = 16384;  // pairs; below this one thread is faster
-constexpr int64_t kMaxChunks = 8;
-
-// The quotients of each particle that its pairs read, formed once.
-struct Quotients {
-  std::vector<double> inv_rho, p_rho2, vol, inv_d;
-
-  Quotients(int64_t n, const double* rho, const double* p, const double* m, const double* d)
-      : inv_rho(n), p_rho2(n), vol(n), inv_d(d ? n : 0) {
-    for (int64_t a = 0; a < n; ++a) {
-      const double r = 1.0 / rho[a];
-      inv_rho[a] = r;
-      p_rho2[a] = p[a] * r * r;
-      vol[a] = m[a] * r;
-    }
-    for (int64_t a = 0; d && a < n; ++a) inv_d[a] = 1.0 / d[a];
-  }
-};
-
-inline const double* data_or_null(F64& b) {
-  return b.element_count() ? b.typed_data() : nullptr;
-}
 
 ffi::Error PairPassImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 p, F64 m, F64 source,
                         F64 L, F64 lap, F64 d, F64 wall, F64 fluid, F64 grad_rho, S32 i, S32 j,
@@ -312,19 +171,8 @@ ffi::Error PairPassImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 p, F64 
   w->n = i.element_count();
   w->n_in = i_in.element_count();
   w->cells = n * k;
-  const int64_t total = w->n + w->n_in;
-  const int64_t threads = std::max<int64_t>(1, pool.num_threads());
-  w->chunks = std::clamp<int64_t>(std::min(threads, total / kMinChunk), 1, kMaxChunks);
-  w->size = (total + w->chunks - 1) / w->chunks;
-  w->scratch.assign(w->chunks * w->cells, 0.0);
-  for (int64_t q = 1; q < w->chunks; ++q) pool.Schedule([w] { w->drain(); });
-  w->drain();
-  while (w->done.load(std::memory_order_acquire) < w->chunks) std::this_thread::yield();
-  double* sums = w->scratch.data();
-  for (int64_t q = 1; q < w->chunks; ++q) {
-    const double* part = sums + q * w->cells;
-    for (int64_t e = 0; e < w->cells; ++e) sums[e] += part[e];
-  }
+  w->pass = over_pairs<Sums>;
+  const double* sums = run_chunks(pool, w);
   // the columns: acc (2), drho, [bsum (6)], [moment (3)], [grad_rho (2)]
   auto columns = [&](ffi::ResultBuffer<ffi::F64>& res, int64_t at, int64_t width) {
     double* o = res->typed_data();
