@@ -12,8 +12,8 @@ steps of the fit's dt, made by the true parameters, the paper's K_ad = 9e9, K_ag
 1.75 of its start (``Targets.span``), which holds the truth and sets dt = 4.1e-7 s.
 
 The fit is derivative-free (``fit.search``, CMA-ES on the same seeds 0-3): over 10^4
-steps a trajectory's gradient does not predict the ensemble's (``grad_ensemble.py``), and a
-gradient costs 13-16 forward runs at this size (``grad_bench.py --vessel``). The loss is
+steps a trajectory's gradient does not predict the ensemble's (``grad_ensemble.py``); a
+gradient costs about 5 forward runs at this size (``grad_bench.py --vessel``). The loss is
 ``fit``'s, L = sum over Re of the mean over times of ((h - H) / dx)^2.
 
 What the targets can tell apart: the truth run on four other seeds (4-7) against the
@@ -31,6 +31,12 @@ own size: below r0 the search meets a plateau.
 Writes block ``paper_scale`` of results/fit_parameters.json and
 results/fit_paper_scale.png; the targets and every evaluation are kept in runs/ as they
 are made (``--report WHY`` summarises them, e.g. for a search stopped early).
+
+    PYTHONPATH=. python experiments/fit_paper_scale.py --gradient 12
+
+The gradient fit on the same loss, seeds, start and bounds (``fit.fit``, Adam), against the
+search's kept history (``results/fit_paper_scale.history.json``): block ``paper_scale`` of
+results/fit_vs_cma.json (``--gradient-report`` compares a fit stopped early).
 """
 
 from __future__ import annotations
@@ -182,32 +188,47 @@ def report(stopped: str) -> None:
 
 
 GRADIENT = ROOT / "runs" / "fit_paper_scale.gradient.json"
+FORWARD_COST = ROOT / "runs" / "fit_paper_scale.forward_s.json"
+
+
+def paper_objective() -> tuple[fit.Objective, dict]:
+    """The search's objective with its targets' heights in it (so that it has a gradient),
+    and the search's block of results/fit_parameters.json."""
+    block = json.loads((ROOT / "results" / "fit_parameters.json").read_text())["paper_scale"]
+    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
+    targets = targets_for(range(4), [n * dt for n in STEPS], block["targets_m"])
+    return fit.Objective(targets), block
 
 
 def gradient_fit(iterations: int, lr: float) -> None:
     """The gradient fit on the search's loss, seeds, start and bounds (``fit.fit``: Adam in
-    u = log(theta / theta_start), lr cosine-decayed), against the search's kept history:
-    each method's best, and the forward-run equivalents each takes to reach the loss both
-    reach and the targets' noise level, a gradient iteration counted as the ratio of its
-    cost to a forward evaluation's, measured here on the same objective. Every iteration is
-    kept in runs/ as it is made; writes block ``paper_scale`` of results/fit_vs_cma.json."""
+    u = log(theta / theta_start), lr cosine-decayed). A forward evaluation of the same
+    objective is timed first; the fit's iterations are kept in runs/ as they are made."""
+    objective, _ = paper_objective()
+    objective.value(START)  # compiled before it is timed
+    t0 = time.perf_counter()
+    objective.value(START)
+    forward = time.perf_counter() - t0
+    FORWARD_COST.write_text(json.dumps({"forward_evaluation_s": forward}))
+    print(f"a forward evaluation: {forward:.1f} s", flush=True)
+    fit.fit(objective, iterations, lr, loss_tol=0.0, patience=iterations, record=GRADIENT)
+    gradient_report(lr)
+
+
+def gradient_report(lr: float) -> None:
+    """The kept gradient fit against the kept search: each method's best, and the
+    forward-evaluation equivalents each takes to reach the loss both reach and the targets'
+    noise level, a gradient iteration counted as its cost over a forward evaluation's (the
+    median time between iterations after the first, which compiles, over the timed forward
+    evaluation). Writes block ``paper_scale`` of results/fit_vs_cma.json."""
     block = json.loads((ROOT / "results" / "fit_parameters.json").read_text())["paper_scale"]
-    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
-    objective = fit.Objective(targets_for(range(4), [n * dt for n in STEPS], block["targets_m"]))
-    start = dict(START)
-    cost = {}
-    for name, f in (("forward", objective.value), ("gradient", objective.value_and_grad)):
-        f(start)  # compiled before it is timed
-        t0 = time.perf_counter()
-        f(start)
-        cost[name] = time.perf_counter() - t0
-    ratio = cost["gradient"] / cost["forward"]
-    print(f"forward {cost['forward']:.1f} s, gradient {cost['gradient']:.1f} s: {ratio:.2f}x")
-    result = fit.fit(objective, iterations, lr, loss_tol=0.0, patience=iterations, record=GRADIENT)
+    forward = json.loads(FORWARD_COST.read_text())["forward_evaluation_s"]
     rows = {
-        "gradient": result.history,
+        "gradient": json.loads(GRADIENT.read_text()),
         "cma": json.loads((ROOT / "results" / "fit_paper_scale.history.json").read_text()),
     }
+    per_iteration = float(np.median(np.diff([r["wall_s"] for r in rows["gradient"]])))
+    ratio = per_iteration / forward
     noise = block["loss_noise_dx2"]
     best = {m: min(r, key=lambda x: x["loss"]) for m, r in rows.items()}
     common = max(b["loss"] for b in best.values())
@@ -217,12 +238,12 @@ def gradient_fit(iterations: int, lr: float) -> None:
         "true": TRUE,
         "start": START,
         "loss_noise_dx2": noise,
-        "forward_evaluation_s": cost["forward"],
-        "gradient_evaluation_s": cost["gradient"],
+        "forward_evaluation_s": forward,
+        "gradient_iteration_s": per_iteration,
         "gradient_over_forward": ratio,
         "lr": lr,
         "common_level": common,
-        "gradient_stopped": result.stopped,
+        "gradient_at_start_u": rows["gradient"][0]["grad_u"],  # dL/du, u = log theta
         "methods": {},
     }
     for m, r in rows.items():
@@ -232,7 +253,7 @@ def gradient_fit(iterations: int, lr: float) -> None:
             "best_loss": best[m]["loss"],
             "best_params": best[m]["params"],
             "relative_error": {n: best[m]["params"][n] / TRUE[n] - 1 for n in TRUE},
-            "forward_run_equivalents_to": {
+            "forward_evaluations_to": {
                 k: None if hit is None else hit["runs"] * unit[m] for k, hit in levels.items()
             },
             "history": [{k: x[k] for k in ("loss", "params", "wall_s")} for x in r],
@@ -261,9 +282,17 @@ def main() -> None:
         help="instead, the gradient fit of that many iterations against the kept search",
     )
     ap.add_argument("--lr", type=float, default=0.08, help="the gradient fit's step in u")
+    ap.add_argument(
+        "--gradient-report",
+        action="store_true",
+        help="only compare the kept gradient fit (e.g. one stopped early) with the search",
+    )
     args = ap.parse_args()
     if args.gradient:
         gradient_fit(args.gradient, args.lr)
+        return
+    if args.gradient_report:
+        gradient_report(args.lr)
         return
     report(args.report if args.report else run(args.evaluations))
 
