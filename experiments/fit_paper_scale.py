@@ -1,13 +1,13 @@
 """The twin experiment at the paper's scale: K_ad, K_ag and d_ad from ensemble-mean heights.
 
-    PYTHONPATH=. python experiments/fit_paper_scale.py [--evaluations 60]
+    PYTHONPATH=. python experiments/fit_paper_scale.py [--evaluations 60] [--seeds 4]
 
 Scene: the paper's vessel (130 x 20 um, 30 um injury) at dx = 2 um, 1,344 particles, the
 paper's rules (platelets on the injury from t = 0, so a thrombus forms within the horizon),
 the thrombus from a platelet's first link, springs smoothed over 0.2 um (which d_ad needs
 for a gradient; the truth and the fit share it), Re 0.01, 0.02 and 0.03.
-Targets: the mean robust height of 4 seeds (0-3) per Re at 2,500, 5,000, 7,500 and 10,000
-steps of the fit's dt, made by the true parameters, the paper's K_ad = 9e9, K_ag = 4.5e9
+Targets: the mean robust height of 4 seeds (0-3; ``--seeds``) per Re at 2,500, 5,000,
+7,500 and 10,000 steps of the fit's dt, made by the true parameters, the paper's K_ad = 9e9, K_ag = 4.5e9
 1/s^2, d_ad = 3 um. Start: 40 %, 40 % and 30 % below them; each parameter within a factor
 1.75 of its start (``Targets.span``), which holds the truth and sets dt = 4.1e-7 s.
 
@@ -45,6 +45,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from fit_vs_cma import reached
@@ -92,7 +93,7 @@ class Against:
         return loss(heights, self.heights, self.dx), heights
 
 
-def figure(history: list, noise: float, path: Path) -> None:
+def figure(history: list, noise: float, path: Path, seeds: int) -> None:
     from sphjax.plot import plt
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -100,8 +101,8 @@ def figure(history: list, noise: float, path: Path) -> None:
     loss = np.array([r["loss"] for r in history])
     a.semilogy(k, loss, ".", ms=4, label="evaluation")
     a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
-    a.axhline(noise, color="k", ls="--", lw=1, label="truth on 4 other seeds")
-    a.set(xlabel="forward evaluation (12 runs each)", ylabel="loss (dx²)")
+    a.axhline(noise, color="k", ls="--", lw=1, label=f"truth on {seeds} other seeds")
+    a.set(xlabel=f"forward evaluation ({3 * seeds} runs each)", ylabel="loss (dx²)")
     a.legend(fontsize=8)
     for name in TRUE:
         ratio = np.array([r["params"][name] / TRUE[name] for r in history])
@@ -110,7 +111,7 @@ def figure(history: list, noise: float, path: Path) -> None:
     b.set(xlabel="forward evaluation", ylabel="parameter / truth")
     b.legend(fontsize=8)
     fig.suptitle(
-        "Twin at the paper's scale: CMA-ES on 4-seed mean robust heights at Re 0.01-0.03",
+        f"Twin at the paper's scale: CMA-ES on {seeds}-seed mean robust heights at Re 0.01-0.03",
         fontsize=9,
     )
     fig.tight_layout()
@@ -118,29 +119,50 @@ def figure(history: list, noise: float, path: Path) -> None:
     plt.close(fig)
 
 
-SETUP = ROOT / "runs" / "fit_paper_scale.setup.json"
-HISTORY = ROOT / "runs" / "fit_paper_scale.history.json"
+class Files(NamedTuple):
+    """Where a search with ``seeds`` seeds per Re keeps its setup and evaluations (runs/),
+    and the block and figure its report writes; 4 seeds, the first search, has no suffix."""
+
+    setup: Path
+    history: Path
+    block: str
+    figure: Path
 
 
-def run(evaluations: int) -> str:
-    """Targets, the noise level and the search; the setup and every evaluation are kept
-    in runs/ as they are made, so ``report`` can summarise a search stopped early."""
-    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
+def files(seeds: int) -> Files:
+    tail = "" if seeds == 4 else f"_{seeds}seeds"
+    name = f"fit_paper_scale{tail}"
+    return Files(
+        ROOT / "runs" / f"{name}.setup.json",
+        ROOT / "runs" / f"{name}.history.json",
+        f"paper_scale{tail}",
+        ROOT / "results" / f"{name}.png",
+    )
+
+
+def run(evaluations: int, seeds: int) -> str:
+    """Targets (seeds 0 .. seeds - 1), the noise level (the next ``seeds``) and the search;
+    the setup and every evaluation are kept in runs/ as they are made, so ``report`` can
+    summarise a search stopped early."""
+    where = files(seeds)
+    dt = targets_for(range(seeds), [0.0]).scene_for(RES[0]).dt
     times = [n * dt for n in STEPS]
-    fitted = fit.Objective(targets_for(range(4), times))
+    fitted = fit.Objective(targets_for(range(seeds), times))
     _, targets = fitted.value(TRUE)
-    _, fresh = fit.Objective(targets_for(range(4, 8), times)).value(TRUE)
+    _, fresh = fit.Objective(targets_for(range(seeds, 2 * seeds), times)).value(TRUE)
     dx = SCENE["dx"]
     noise = loss(fresh, targets, dx)
-    SETUP.parent.mkdir(exist_ok=True)
+    where.setup.parent.mkdir(exist_ok=True)
     setup = {"dt": dt, "targets": targets, "fresh": fresh, "noise": noise}
-    SETUP.write_text(json.dumps(setup, indent=1))
+    where.setup.write_text(json.dumps(setup, indent=1))
     print(f"dt {dt:.4g} s; targets {targets}; L_noise {noise:.4g} dx^2", flush=True)
-    return fit.search(Against(fitted, targets, dx), evaluations=evaluations, record=HISTORY).stopped
+    objective = Against(fitted, targets, dx)
+    return fit.search(objective, evaluations=evaluations, record=where.history).stopped
 
 
-def report(stopped: str) -> None:
-    setup, history = json.loads(SETUP.read_text()), json.loads(HISTORY.read_text())
+def report(stopped: str, seeds: int) -> None:
+    where = files(seeds)
+    setup, history = json.loads(where.setup.read_text()), json.loads(where.history.read_text())
     noise = setup["noise"]
     best = min(history, key=lambda r: r["loss"])
     within = [r for r in history if r["loss"] <= noise]
@@ -155,7 +177,7 @@ def report(stopped: str) -> None:
         f"persist 0, smoothing 0.2 um, dt {setup['dt']:.4g} s, {STEPS[-1]} steps",
         "re": list(RES),
         "steps": list(STEPS),
-        "seeds": {"targets_and_fit": [0, 1, 2, 3], "noise": [4, 5, 6, 7]},
+        "seeds": {"targets_and_fit": list(range(seeds)), "noise": list(range(seeds, 2 * seeds))},
         "true": TRUE,
         "start": START,
         "span": SPAN,
@@ -180,9 +202,10 @@ def report(stopped: str) -> None:
     }
     path = ROOT / "results" / "fit_parameters.json"
     data = json.loads(path.read_text()) if path.exists() else {}
-    data["paper_scale"] = out
+    data[where.block] = out
     path.write_text(json.dumps(data, indent=1) + "\n")
-    figure(history, noise, ROOT / "results" / "fit_paper_scale.png")
+    (ROOT / "results" / where.history.name).write_text(json.dumps(history, indent=1) + "\n")
+    figure(history, noise, where.figure, seeds)
     shown = ("best", "best_relative_error", "interval_below_noise", "determined")
     print(json.dumps({k: out[k] for k in shown}, indent=1))
 
@@ -268,6 +291,7 @@ def gradient_report(lr: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--evaluations", type=int, default=60)
+    ap.add_argument("--seeds", type=int, default=4, help="seeds per Re in the targets and the fit")
     ap.add_argument(
         "--report",
         metavar="WHY",
@@ -294,7 +318,7 @@ def main() -> None:
     if args.gradient_report:
         gradient_report(args.lr)
         return
-    report(args.report if args.report else run(args.evaluations))
+    report(args.report if args.report else run(args.evaluations, args.seeds), args.seeds)
 
 
 if __name__ == "__main__":
