@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     result = {
         "device": f"CPU ({platform.processor() or platform.machine()}), "
         f"{os.cpu_count()} cores, {jax.devices()[0].platform}",
-        "gpu": "none lent in this session: no GPU numbers",
+        "gpu": "no GPU on the machine that ran it: no GPU numbers",
         "load_average_at_start": load,
         "load_average_at_end": os.getloadavg(),
         "jax": jax.__version__,
