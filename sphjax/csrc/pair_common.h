@@ -142,6 +142,25 @@ inline const double* data_or_null(F64& b) {
   return b.element_count() ? b.typed_data() : nullptr;
 }
 
+// The fields and the lists a pass reads, into w (its tables: the fields as they are and the
+// quotients ``quo`` formed of them, which must outlive the pass).
+inline void read(Work& w, const Quotients& quo, F64& x, F64& v, F64& rho, F64& p, F64& m,
+                 F64& source, F64& L, F64& lap, F64& d, F64& wall, F64& fluid, F64& grad_rho,
+                 S32& i, S32& j, S32& i_in, S32& j_in) {
+  w.t = Tables{x.typed_data(),     v.typed_data(),       rho.typed_data(),
+               quo.inv_rho.data(), quo.p_rho2.data(),    m.typed_data(),
+               quo.vol.data(),     p.typed_data(),       data_or_null(source),
+               data_or_null(L),    data_or_null(lap),    data_or_null(d),
+               quo.inv_d.data(),   data_or_null(wall),   data_or_null(fluid),
+               data_or_null(grad_rho)};
+  w.i = i.typed_data();
+  w.j = j.typed_data();
+  w.i_in = i_in.typed_data();
+  w.j_in = j_in.typed_data();
+  w.n = i.element_count();
+  w.n_in = i_in.element_count();
+}
+
 // Loop<WENDLAND, WALLS, BND, CORR, DIFF>::run(w, i, j, n, out) over the outer pairs with the
 // scene's wall and boundary terms, then over the inner pairs without: the flags of w.c as
 // template arguments, so that the terms a scene does not use are compiled out.

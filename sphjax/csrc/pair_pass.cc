@@ -156,20 +156,10 @@ ffi::Error PairPassImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 p, F64 
   const int64_t n = rho.element_count();
   auto w = std::make_shared<Work>();
   const Quotients quo(n, rho.typed_data(), p.typed_data(), m.typed_data(), data_or_null(d));
-  w->t = Tables{x.typed_data(),      v.typed_data(),        rho.typed_data(),
-                quo.inv_rho.data(),  quo.p_rho2.data(),     m.typed_data(),
-                quo.vol.data(),      p.typed_data(),        data_or_null(source),
-                data_or_null(L),     data_or_null(lap),     data_or_null(d),
-                quo.inv_d.data(),    data_or_null(wall),    data_or_null(fluid),
-                data_or_null(grad_rho)};
+  read(*w, quo, x, v, rho, p, m, source, L, lap, d, wall, fluid, grad_rho, i, j, i_in,
+       j_in);
   w->c = Consts{flags, k,  moment_at, grad_at,  n,      h,      1.0 / h,  nu,
                 beta_max, diffusion, norm_w, norm_f, period_x, period_y};
-  w->i = i.typed_data();
-  w->j = j.typed_data();
-  w->i_in = i_in.typed_data();
-  w->j_in = j_in.typed_data();
-  w->n = i.element_count();
-  w->n_in = i_in.element_count();
   w->cells = n * k;
   w->pass = over_pairs<Sums>;
   const double* sums = run_chunks(pool, w);
