@@ -329,12 +329,7 @@ ffi::Error PairAdjointImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 p, F
 }  // namespace
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(SphjaxPairAdjoint, PairAdjointImpl,
-                              ffi::Ffi::Bind()
-                                  .Ctx<ffi::ThreadPool>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<S32>().Arg<S32>().Arg<S32>().Arg<S32>()
+                              bind_fields()
                                   .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
                                   .Ret<F64>().Ret<F64>().Ret<F64>().Ret<F64>()
                                   .Ret<F64>().Ret<F64>().Ret<F64>().Ret<F64>()

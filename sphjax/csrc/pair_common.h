@@ -161,6 +161,17 @@ inline void read(Work& w, const Quotients& quo, F64& x, F64& v, F64& rho, F64& p
   w.n_in = i_in.element_count();
 }
 
+// The FFI binding of what a pass reads (``read``): the thread pool, the twelve fields of
+// sphjax.native.FIELDS and the four lists; a handler adds its own arguments and results.
+inline auto bind_fields() {
+  return ffi::Ffi::Bind()
+      .Ctx<ffi::ThreadPool>()
+      .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
+      .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
+      .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
+      .Arg<S32>().Arg<S32>().Arg<S32>().Arg<S32>();
+}
+
 // Loop<WENDLAND, WALLS, BND, CORR, DIFF>::run(w, i, j, n, out) over the outer pairs with the
 // scene's wall and boundary terms, then over the inner pairs without: the flags of w.c as
 // template arguments, so that the terms a scene does not use are compiled out.

@@ -181,12 +181,7 @@ ffi::Error PairPassImpl(ffi::ThreadPool pool, F64 x, F64 v, F64 rho, F64 p, F64 
 }  // namespace
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(SphjaxPairPass, PairPassImpl,
-                              ffi::Ffi::Bind()
-                                  .Ctx<ffi::ThreadPool>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<F64>().Arg<F64>().Arg<F64>().Arg<F64>()
-                                  .Arg<S32>().Arg<S32>().Arg<S32>().Arg<S32>()
+                              bind_fields()
                                   .Ret<F64>().Ret<F64>().Ret<F64>().Ret<F64>().Ret<F64>()
                                   .Attr<int64_t>("flags").Attr<int64_t>("k")
                                   .Attr<int64_t>("moment_at").Attr<int64_t>("grad_at")
