@@ -30,7 +30,8 @@ own size: below r0 the search meets a plateau.
 
 Writes block ``paper_scale`` of results/fit_parameters.json and
 results/fit_paper_scale.png; the targets and every evaluation are kept in runs/ as they
-are made (``--report WHY`` summarises them, e.g. for a search stopped early).
+are made (``--report WHY`` summarises them, e.g. for a search stopped early, and
+``--resume`` goes on with them, to ``--evaluations`` in all).
 
     PYTHONPATH=. python experiments/fit_paper_scale.py --gradient 12
 
@@ -140,24 +141,33 @@ def files(seeds: int) -> Files:
     )
 
 
-def run(evaluations: int, seeds: int) -> str:
+def run(evaluations: int, seeds: int, resume: bool = False) -> str:
     """Targets (seeds 0 .. seeds - 1), the noise level (the next ``seeds``) and the search;
     the setup and every evaluation are kept in runs/ as they are made, so ``report`` can
-    summarise a search stopped early."""
+    summarise a search stopped early, and ``resume`` go on with it (from the kept setup,
+    replaying the kept evaluations) up to ``evaluations`` in all."""
     where = files(seeds)
     dt = targets_for(range(seeds), [0.0]).scene_for(RES[0]).dt
     times = [n * dt for n in STEPS]
     fitted = fit.Objective(targets_for(range(seeds), times))
-    _, targets = fitted.value(TRUE)
-    _, fresh = fit.Objective(targets_for(range(seeds, 2 * seeds), times)).value(TRUE)
     dx = SCENE["dx"]
-    noise = loss(fresh, targets, dx)
-    where.setup.parent.mkdir(exist_ok=True)
-    setup = {"dt": dt, "targets": targets, "fresh": fresh, "noise": noise}
-    where.setup.write_text(json.dumps(setup, indent=1))
+    kept = []
+    if resume:
+        setup = json.loads(where.setup.read_text())
+        if not np.isclose(setup["dt"], dt, rtol=1e-12):
+            raise SystemExit(f"{where.setup} was made with dt {setup['dt']:.6g} s, not {dt:.6g}")
+        kept = json.loads(where.history.read_text()) if where.history.exists() else []
+        targets, noise = setup["targets"], setup["noise"]
+    else:
+        _, targets = fitted.value(TRUE)
+        _, fresh = fit.Objective(targets_for(range(seeds, 2 * seeds), times)).value(TRUE)
+        noise = loss(fresh, targets, dx)
+        where.setup.parent.mkdir(exist_ok=True)
+        setup = {"dt": dt, "targets": targets, "fresh": fresh, "noise": noise}
+        where.setup.write_text(json.dumps(setup, indent=1))
     print(f"dt {dt:.4g} s; targets {targets}; L_noise {noise:.4g} dx^2", flush=True)
     objective = Against(fitted, targets, dx)
-    return fit.search(objective, evaluations=evaluations, record=where.history).stopped
+    return fit.search(objective, evaluations=evaluations, record=where.history, resume=kept).stopped
 
 
 def report(stopped: str, seeds: int) -> None:
@@ -311,6 +321,11 @@ def main() -> None:
         action="store_true",
         help="only compare the kept gradient fit (e.g. one stopped early) with the search",
     )
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with the search kept in runs/ (its setup, replaying its evaluations)",
+    )
     args = ap.parse_args()
     if args.gradient:
         gradient_fit(args.gradient, args.lr)
@@ -318,7 +333,8 @@ def main() -> None:
     if args.gradient_report:
         gradient_report(args.lr)
         return
-    report(args.report if args.report else run(args.evaluations, args.seeds), args.seeds)
+    stopped = args.report or run(args.evaluations, args.seeds, args.resume)
+    report(stopped, args.seeds)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,9 @@ Cutoff steps: ``taper`` is ``platelets.taper``, the springs' own; ``logistic`` i
 sigmoid((d - r) / w), put in its place for this script's runs only (with the springs in
 XLA: the C++ kernel has the taper). One program per step, seed and horizon serves every
 width (the scene is built for the widest). Writes results/grad_horizon.json and
-results/grad_horizon.png (|g - FD| / |FD| against the horizon) and prints a table;
-``--replot`` summarises and plots an earlier results file again.
+results/grad_horizon.png (|g - FD| / |FD| against the horizon) and prints a table, as it
+goes; ``--resume`` goes on with a results file (``--out``) that a stopped run left, and
+``--replot`` summarises and plots an earlier one again.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.fit_parameters import RE, SCENE
-from sphjax import fit, native, platelets, scenes
+from sphjax import backend, fit, native, platelets, scenes
 from sphjax.integrate import make_step
 from sphjax.lattice import layout
 from sphjax.simulation import Simulation
@@ -58,13 +59,13 @@ def cutoff_step(kind: str):
     if kind == "taper":
         yield
         return
-    saved = platelets.taper, native.springs
+    saved = platelets.taper, backend.NATIVE
     platelets.taper = logistic
-    native.springs = lambda periodic, period, xla_springs: xla_springs
+    backend.NATIVE = backend.NATIVE._replace(springs=lambda periodic, period, xla: xla)
     try:
         yield
     finally:
-        platelets.taper, native.springs = saved
+        platelets.taper, backend.NATIVE = saved
 
 
 def fresh(scene) -> Simulation:
@@ -231,6 +232,9 @@ def main():
     ap.add_argument("--steps", nargs="+", default=["taper", "logistic"])
     ap.add_argument("--out", default=str(ROOT / "results" / "grad_horizon.json"))
     ap.add_argument("--replot", action="store_true", help="summarise and plot --out again")
+    ap.add_argument(
+        "--resume", action="store_true", help="keep the runs in --out and make only the others"
+    )
     args = ap.parse_args()
     out = Path(args.out)
     if args.replot:
@@ -242,9 +246,14 @@ def main():
         return
     out.parent.mkdir(exist_ok=True)
     rows, t0 = [], time.perf_counter()
+    if args.resume and out.exists():
+        earlier = json.loads(out.read_text())
+        rows, t0 = earlier["runs"], t0 - earlier["wall_s"]
     for n in args.horizons:
         for kind in args.steps:
             for seed in args.seeds:
+                if any((r["step"], r["seed"], r["steps"]) == (kind, seed, n) for r in rows):
+                    continue
                 for row in run_one(kind, seed, n, args.widths):
                     rows.append(row)
                     print(json.dumps(row), flush=True)
@@ -259,7 +268,7 @@ def main():
                     "runs": rows,
                 }
                 out.write_text(json.dumps(result, indent=1))
-    print(table(summary))
+    print(table(summarise(rows)))
     plot(rows, out.with_suffix(".png"))
 
 

@@ -516,12 +516,18 @@ def search(
     loss_tol: float = 1e-6,
     progress: bool = True,
     record: Path | str | None = None,
+    resume: Sequence[dict] = (),
 ) -> FitResult:
     """A derivative-free fit: CMA-ES (Hansen & Ostermeier 2001; the ``cma`` package, the
     extra ``sphjax[cma]``) over the same u = log(theta / theta_start) within +-log(span) as
     ``fit``, from u = 0 with step ``sigma``, by forward runs alone (``Objective.value``).
     Stops when L < ``loss_tol``, after ``evaluations`` runs (a generation is finished), or
     when CMA-ES itself stops. One history row per run, as ``fit``'s.
+
+    ``resume``: the history of an earlier search with the same objective, ``sigma`` and
+    ``seed`` (what ``record`` kept: whole generations), which goes on where it stopped. Its
+    generations are replayed, not run: the same seed asks for the same points, and each is
+    told its recorded loss (a point that differs raises ``ValueError``).
 
     The reported thrombus measures are piecewise constant where the same platelets stay
     members, so a gradient can be 0 on a loss far from its minimum; this search crosses
@@ -537,12 +543,18 @@ def search(
     bound = math.log(objective.targets.span)
     options = {"bounds": [-bound, bound], "seed": seed, "verbose": -9, "maxfevals": evaluations}
     es = cma.CMAEvolutionStrategy(np.zeros(len(names)), sigma, options)
-    history, t0, stopped = [], time.perf_counter(), "evaluations"
+    history, stopped = [], "evaluations"
+    t0 = time.perf_counter() - (resume[-1]["wall_s"] if resume else 0.0)
     while len(history) < evaluations and not es.stop():
         us = es.ask()
         losses = []
         for u in us:
             values = {n: start[n] * math.exp(float(u[i])) for i, n in enumerate(names)}
+            if len(history) < len(resume):
+                row = _replayed(resume[len(history)], values)
+                losses.append(row["loss"])
+                history.append(row)
+                continue
             value, heights = objective.value(values)
             losses.append(value)
             row = {"iteration": len(history), "loss": value, "params": values}
@@ -562,3 +574,16 @@ def search(
     best_row = min(history, key=lambda r: r["loss"])
     wall = time.perf_counter() - t0
     return FitResult(start, best_row["params"], best_row["loss"], history, wall, stopped)
+
+
+def _replayed(row: dict, values: dict) -> dict:
+    """A resumed search's recorded ``row``, checked to be the point it asks for now."""
+    if row["params"].keys() != values.keys() or any(
+        not math.isclose(row["params"][n], v, rel_tol=1e-9) for n, v in values.items()
+    ):
+        raise ValueError(
+            f"the resumed history's evaluation {row['iteration']} was at {row['params']}, "
+            f"but this search asks for {values}: resume only the history of a search with "
+            "the same targets (start, span), sigma and seed"
+        )
+    return row

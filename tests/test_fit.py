@@ -300,6 +300,33 @@ def test_the_derivative_free_search_crosses_plateaus_a_gradient_cannot(tmp_path)
     assert json.loads((tmp_path / "h.json").read_text())[-1]["loss"] == found.history[-1]["loss"]
 
 
+def test_a_search_resumed_from_its_record_goes_on_as_if_never_stopped(tmp_path):
+    pytest.importorskip("cma")
+
+    class Counted(_Staircase):
+        calls = 0
+
+        def value(self, values):
+            Counted.calls += 1
+            return super().value(values)
+
+    whole = fit.search(Counted(), evaluations=24, progress=False, loss_tol=-1.0)
+    Counted.calls = 0
+    record = tmp_path / "h.json"
+    fit.search(Counted(), evaluations=12, progress=False, loss_tol=-1.0, record=record)
+    kept = json.loads(record.read_text())
+    Counted.calls = 0
+    resumed = fit.search(
+        Counted(), evaluations=24, progress=False, loss_tol=-1.0, record=record, resume=kept
+    )
+    # the kept evaluations are replayed, not run again; the rest are those of the whole run
+    assert Counted.calls == len(whole.history) - len(kept) > 0
+    assert [r["params"] for r in resumed.history] == [r["params"] for r in whole.history]
+    assert [r["loss"] for r in resumed.history] == [r["loss"] for r in whole.history]
+    with pytest.raises(ValueError, match="same targets"):
+        fit.search(Counted(), evaluations=24, progress=False, seed=2, resume=kept)
+
+
 def _ensemble_scene(seed: int = 0):
     # the twin experiment's vessel (249 particles)
     return sphjax.scenes.vessel(
