@@ -24,15 +24,24 @@ The same forward and gradient runs on the paper's vessel (130 x 20 um, dx = 2 um
 K_ad = 9e9, K_ag = 4.5e9, smoothing 0.2 um, the paper's rules: platelets on the injury from
 t = 0, so a thrombus forms within the horizon; the thrombus from a platelet's first link):
 block ``vessel`` of results/grad_bench.json.
+
+    PYTHONPATH=. python experiments/grad_bench.py --trace
+
+Where the gradient's time goes on the paper's vessel, piece by piece (the pass, its
+adjoint, the springs, theirs, the pair lists, the rest of the step in XLA forward and
+backward), from a trace of each compiled thunk: results/grad_profile.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
+import re
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -40,10 +49,11 @@ import jax
 import jax.numpy as jnp
 
 import sphjax
-from sphjax import fit, gradients
+from sphjax import fit, gradients, native
 from sphjax.neighbors import pair_arrays
 
 NAMES = ("K_ad", "K_ag", "d_ad")
+MODES = ("forward", "gradient")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -91,7 +101,7 @@ def timed(fns, p, execute=True, repeat=1):
     return outs, best, mems
 
 
-def one(mode: str, n: int, vessel: bool = False, repeat: int = 1) -> dict:
+def one(mode: str, n: int, vessel: bool = False, repeat: int = 1, budget: int = 256) -> dict:
     if mode.startswith("compile-"):
         # compiled memory only (XLA's buffer assignment), without running the horizon
         sim = sphjax.build(scene())
@@ -102,7 +112,10 @@ def one(mode: str, n: int, vessel: bool = False, repeat: int = 1) -> dict:
         return {"mode": mode, "steps": n, "temp_bytes": int(mem.temp_size_in_bytes)}
     extra = 0
     while True:  # the run itself is the dry run; on overflow, size the lists by a dry run
-        sim, p, loss = problem(n, scene(vessel=vessel), extra=extra)
+        sc = scene(vessel=vessel)  # levels as a fit's carry (no event log) gets them
+        carry = sphjax.build(sc).init()._replace(events=None)
+        levels = gradients.auto_levels(n, gradients.carry_bytes(carry), budget << 20)
+        sim, p, loss = problem(n, sc, levels, extra=extra)
         if mode == "forward":
             ((value, aux),), times, mems = timed([loss], p, repeat=repeat)
             grad = None
@@ -124,8 +137,10 @@ def one(mode: str, n: int, vessel: bool = False, repeat: int = 1) -> dict:
         "loss": float(value),
         "height": float(aux.values[-1]),
         "temp_bytes": int(mems[0].temp_size_in_bytes),
-        "levels": gradients.auto_levels(n, gradients.carry_bytes(sim.init(p, None))),
+        "levels": levels,
+        "budget_mib": budget,
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
     }
     if grad is not None:
         row["forward_wall_s"], row["forward_cpu_s"] = times[1]
@@ -133,6 +148,26 @@ def one(mode: str, n: int, vessel: bool = False, repeat: int = 1) -> dict:
         row["grad_norm"] = float(jnp.linalg.norm(jnp.asarray(list(grad.values()))))
         row["finite"] = all(map(jnp.isfinite, grad.values()))
     return row
+
+
+def ratios_of(runs: list) -> list:
+    """Gradient against forward at each horizon of ``runs``: time (the two timed in turn in
+    the gradient's process), compiled temporaries and peak memory (their own processes)."""
+    ratios = []
+    for n in sorted({r["steps"] for r in runs}):
+        f, g = (next(r for r in runs if r["steps"] == n and r["mode"] == m) for m in MODES)
+        ratios.append(
+            {
+                "steps": n,
+                "time_ratio": g["wall_s"] / g["forward_wall_s"],
+                "cpu_ratio": g["cpu_s"] / g["forward_cpu_s"],
+                "temp_ratio": g["temp_bytes"] / max(f["temp_bytes"], 1),
+                "rss_ratio": g["peak_rss_bytes"] / f["peak_rss_bytes"],
+                "grad_norm": g["grad_norm"],
+            }
+        )
+        print(json.dumps(ratios[-1]), flush=True)
+    return ratios
 
 
 def smoothing_sweep(widths, n=10000) -> list:
@@ -202,6 +237,63 @@ def step_profile(n: int = 20, reps: int = 10) -> dict:
     return out
 
 
+PIECES = {
+    native.TARGET: "pass",
+    native.ADJOINT: "pass adjoint",
+    native.SPRINGS: "springs",
+    native.SPRINGS_ADJOINT: "springs adjoint",
+    native.FIND_PAIRS: "pair lists",
+}
+
+
+def _pieces(hlo: str) -> dict:
+    """Each instruction of a compiled module's text: the piece of the step it runs (the
+    compiled kernels by their targets; the rest XLA's, its backward where jax named it a
+    transpose)."""
+    pieces = {}
+    for line in hlo.splitlines():
+        m = re.match(r"\s*(?:ROOT )?%?([\w.\-]+) = ", line)
+        if m is None:
+            continue
+        target = re.search(r'custom_call_target="(\w+)"', line)
+        op = re.search(r'op_name="([^"]*)"', line)
+        if target and target.group(1) in PIECES:
+            pieces[m.group(1)] = PIECES[target.group(1)]
+        else:
+            backward = op is not None and "transpose(" in op.group(1)
+            pieces[m.group(1)] = "XLA backward" if backward else "XLA forward"
+    return pieces
+
+
+def trace_profile(n: int = 200) -> dict:
+    """Where a gradient's time goes on the paper's vessel: a forward run and a gradient of
+    ``n`` steps with a checkpoint per step (one level), each traced once by
+    ``jax.profiler``, and every compiled thunk's time summed by the piece it runs
+    (``_pieces``), in ms per step. Control flow (conditionals, loops) is left out: it holds
+    thunks counted on their own."""
+    sim, p, loss = problem(n, scene(vessel=True), levels=1)
+    fns = {"forward": loss, "gradient": jax.value_and_grad(loss, has_aux=True)}
+    out = {"scene": "the paper's vessel (grad_bench --vessel)", "steps": n, "levels": 1}
+    for name, fn in fns.items():
+        compiled = jax.jit(fn).lower(p).compile()
+        pieces = _pieces(compiled.as_text())
+        jax.block_until_ready(compiled(p))
+        with tempfile.TemporaryDirectory() as tmp:
+            with jax.profiler.trace(tmp, create_perfetto_trace=True):
+                jax.block_until_ready(compiled(p))
+            (trace,) = Path(tmp).rglob("perfetto_trace.json.gz")
+            events = json.loads(gzip.decompress(trace.read_bytes()))["traceEvents"]
+        ms = dict.fromkeys([*PIECES.values(), "XLA forward", "XLA backward"], 0.0)
+        for e in events:
+            op = e.get("args", {}).get("hlo_op")
+            if e.get("ph") != "X" or op is None or op.startswith(("cond", "while", "call")):
+                continue
+            ms[pieces.get(op, "XLA forward")] += e["dur"] / 1e3 / n
+        out[name] = {k: v for k, v in ms.items() if v > 0} | {"total": sum(ms.values())}
+        print(name, json.dumps(out[name]), flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--horizons", type=int, nargs="+", default=[1000, 10000, 100000])
@@ -215,6 +307,11 @@ def main():
         help="only the per-step profile of the gradient (results/grad_bench_step.json)",
     )
     ap.add_argument(
+        "--trace",
+        action="store_true",
+        help="only where a gradient's time goes on the paper's vessel (results/grad_profile.json)",
+    )
+    ap.add_argument(
         "--vessel",
         action="store_true",
         help="the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02, its K): block 'vessel'",
@@ -222,23 +319,35 @@ def main():
     ap.add_argument(
         "--repeat", type=int, default=3, help="calls timed per run; the least time is kept"
     )
+    ap.add_argument(
+        "--budget",
+        type=int,
+        default=256,
+        help="MiB of carries the checkpoint levels may hold (gradients.auto_levels)",
+    )
+    ap.add_argument("--block", default="vessel", help="the block --vessel writes")
     ap.add_argument("--out", default=str(ROOT / "results" / "grad_bench.json"))
     args = ap.parse_args()
     if args.step_profile:
         out = Path(args.out).with_name("grad_bench_step.json")
         out.write_text(json.dumps(step_profile(), indent=1))
         return
+    if args.trace:
+        out = Path(args.out).with_name("grad_profile.json")
+        out.write_text(json.dumps(trace_profile(), indent=1))
+        return
     if args.one:
-        row = one(args.one[0], int(args.one[1]), args.vessel, args.repeat)
+        row = one(args.one[0], int(args.one[1]), args.vessel, args.repeat, args.budget)
         print("RESULT " + json.dumps(row))
         return
     runs, compiled = [], []
-    for n, modes, rows in [(n, ("forward", "gradient"), runs) for n in args.horizons] + [
+    for n, modes, rows in [(n, MODES, runs) for n in args.horizons] + [
         (n, ("compile-forward", "compile-gradient"), compiled) for n in args.memory_only
     ]:
         for mode in modes:
             proc = subprocess.run(
                 [sys.executable, __file__, "--one", mode, str(n), "--repeat", str(args.repeat)]
+                + ["--budget", str(args.budget)]
                 + ["--vessel"] * args.vessel,
                 capture_output=True,
                 text=True,
@@ -247,36 +356,23 @@ def main():
             line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")][-1]
             rows.append(json.loads(line[7:]))
             print(json.dumps(rows[-1]), flush=True)
-    ratios = []
-    for n in args.horizons:
-        f, g = (
-            next(r for r in runs if r["steps"] == n and r["mode"] == m)
-            for m in ("forward", "gradient")
-        )
-        ratios.append(
-            {
-                "steps": n,
-                "time_ratio": g["wall_s"] / g["forward_wall_s"],
-                "cpu_ratio": g["cpu_s"] / g["forward_cpu_s"],
-                "temp_ratio": g["temp_bytes"] / max(f["temp_bytes"], 1),
-                "rss_ratio": g["peak_rss_bytes"] / f["peak_rss_bytes"],
-                "grad_norm": g["grad_norm"],
-            }
-        )
-        print(json.dumps(ratios[-1]), flush=True)
     path = Path(args.out)
     path.parent.mkdir(exist_ok=True)
-    if args.vessel:
+    if args.vessel:  # the horizons run now replace theirs; the others' rows are kept
         out = json.loads(path.read_text()) if path.exists() else {}
+        earlier = out.get(args.block, {}).get("runs", [])
+        kept = [r for r in earlier if r["steps"] not in args.horizons]
+        runs = sorted(kept + runs, key=lambda r: (r["steps"], r["mode"] != "forward"))
         sc = scene(vessel=True)
-        out["vessel"] = {
+        out[args.block] = {
             "scene": f"the paper's vessel 130 x 20 um, dx 2 um, Re 0.02, dt {sc.dt:.3g} s, "
             "K_ad 9e9, K_ag 4.5e9, smoothing 0.2 um, the paper's rules",
             "runs": runs,
-            "ratios": ratios,
+            "ratios": ratios_of(runs),
         }
         path.write_text(json.dumps(out, indent=1))
         return
+    ratios = ratios_of(runs)
     sweep = smoothing_sweep([4e-7, 2e-7, 1e-7, 5e-8, 2.5e-8])
     out = json.loads(path.read_text()) if path.exists() else {}  # keeps block "vessel"
     out |= {

@@ -19,7 +19,7 @@ the forward run computed, to round-off. Forward mode (``jax.jvp``, ``jacfwd``) r
 forms' JVPs; reverse mode runs compiled adjoints, ``csrc/pair_adjoint.cc`` for the pair pass
 and one in ``csrc/springs.cc`` for the springs, which give the cotangents XLA's vjp gives
 (``tests/test_native.py``) at a fraction of its cost: on the paper's vessel a gradient over
-10^4 steps costs 3.2 forward runs, against 16 with XLA's vjp
+10^4 steps costs about 5 forward runs, against 16 with XLA's vjp
 (``experiments/grad_bench.py --vessel``). Their results are kept by a checkpointed step
 (``KEPT``, ``gradients.nested``), so that its backward pass runs the kernels' adjoints
 without running the kernels again. Under ``vmap`` the members are called one after the
