@@ -33,6 +33,13 @@ results/fit_paper_scale.png; the targets and every evaluation are kept in runs/ 
 are made (``--report WHY`` summarises them, e.g. for a search stopped early, and
 ``--resume`` goes on with them, to ``--evaluations`` in all).
 
+    PYTHONPATH=. python experiments/fit_paper_scale.py --seeds 8 --gauss-newton 0.25
+
+What the targets determine before a fit: the Gauss-Newton matrix of the loss at the
+truth, from central differences of the ensemble-mean heights at log steps +-0.25 (the
+fit's own seeds at every point), and the region where it puts the loss below L_noise
+(``gauss_newton``).
+
     PYTHONPATH=. python experiments/fit_paper_scale.py --gradient 12
 
 The gradient fit on the same loss, seeds, start and bounds (``fit.fit``, Adam), against the
@@ -44,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -212,11 +220,63 @@ def report(stopped: str, seeds: int) -> None:
     }
     path = ROOT / "results" / "fit_parameters.json"
     data = json.loads(path.read_text()) if path.exists() else {}
+    if "gauss_newton" in data.get(where.block, {}):  # made apart (``gauss_newton``)
+        out["gauss_newton"] = data[where.block]["gauss_newton"]
     data[where.block] = out
     path.write_text(json.dumps(data, indent=1) + "\n")
     (ROOT / "results" / where.history.name).write_text(json.dumps(history, indent=1) + "\n")
     figure(history, noise, where.figure, seeds)
     shown = ("best", "best_relative_error", "interval_below_noise", "determined")
+    print(json.dumps({k: out[k] for k in shown}, indent=1))
+
+
+def gauss_newton(seeds: int, step: float) -> None:
+    """What the targets determine before any fit: the Gauss-Newton matrix of the fit's
+    own loss at the truth, M = J^T W J, near which L(u) = u^T M u (u the log parameters
+    from the truth, W the loss's weights: the mean over times, summed over Re), with J the
+    central differences of the ensemble-mean heights at u = +-``step`` (the fit's seeds at
+    every point, so the placements cancel from the difference). Within u^T M u <= L_noise a
+    point fits the targets as well as the truth does on other seeds: each parameter's
+    half-width there is sqrt(L_noise (M^-1)_pp) with the others free, sqrt(L_noise / M_pp)
+    with them held. Block ``STEP`` of ``gauss_newton`` in the search's results block."""
+    where = files(seeds)
+    setup = json.loads(where.setup.read_text())
+    times = [n * setup["dt"] for n in STEPS]
+    objective = fit.Objective(targets_for(range(seeds), times))
+    dx, names, columns, points = SCENE["dx"], list(TRUE), [], {}
+    for name in names:
+        ends = []
+        for sign in (1, -1):
+            values = {**TRUE, name: TRUE[name] * math.exp(sign * step)}
+            ends.append(np.asarray(objective.value(values)[1]))
+            print(f"{name} x exp({sign * step:+g}): {ends[-1].tolist()}", flush=True)
+        columns.append(((ends[0] - ends[1]) / (2 * step * dx)).ravel())
+        points[name] = {"plus_m": ends[0].tolist(), "minus_m": ends[1].tolist()}
+    J = np.stack(columns, axis=1)  # (Re x times, parameters), dx per unit of log parameter
+    M = J.T @ (J / len(STEPS))
+    noise = setup["noise"]
+    eig, vec = np.linalg.eigh(M)
+    joint = fit.standard_errors(M / noise)  # sqrt(L_noise (M^-1)_pp); inf if undetermined
+    alone = np.sqrt(noise / np.diag(M))
+    out = {
+        "step_log": step,
+        "heights_m": points,
+        "jacobian_dx_per_log": J.tolist(),
+        "matrix_dx2": M.tolist(),
+        "eigenvalues_dx2": eig.tolist(),
+        "eigenvectors": vec.T.tolist(),
+        "loss_noise_dx2": noise,
+        "half_width_log_others_free": dict(zip(names, joint.tolist(), strict=True)),
+        "half_width_log_others_held": dict(zip(names, alone.tolist(), strict=True)),
+        "determined": {
+            n: bool(np.expm1(j) <= DETERMINED) for n, j in zip(names, joint, strict=True)
+        },
+    }
+    path = ROOT / "results" / "fit_parameters.json"
+    data = json.loads(path.read_text())
+    data[where.block].setdefault("gauss_newton", {})[f"{step:g}"] = out
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    shown = ("eigenvalues_dx2", "half_width_log_others_free", "half_width_log_others_held")
     print(json.dumps({k: out[k] for k in shown}, indent=1))
 
 
@@ -322,6 +382,14 @@ def main() -> None:
         help="only compare the kept gradient fit (e.g. one stopped early) with the search",
     )
     ap.add_argument(
+        "--gauss-newton",
+        type=float,
+        metavar="STEP",
+        default=None,
+        help="instead, the Gauss-Newton matrix of the loss at the truth, by differences at "
+        "log steps +-STEP (results: the search's block, 'gauss_newton')",
+    )
+    ap.add_argument(
         "--resume",
         action="store_true",
         help="go on with the search kept in runs/ (its setup, replaying its evaluations)",
@@ -329,6 +397,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.gradient:
         gradient_fit(args.gradient, args.lr)
+        return
+    if args.gauss_newton:
+        gauss_newton(args.seeds, args.gauss_newton)
         return
     if args.gradient_report:
         gradient_report(args.lr)
