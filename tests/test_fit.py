@@ -83,6 +83,48 @@ def test_gradient_matches_finite_differences(small):
         assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)
 
 
+def test_at_the_paper_stiffness_the_gradient_matches_finite_differences_over_1000_steps():
+    # the twin vessel (20 x 10 um, dx = 2 um, 30 % platelets, Re 0.05) at the paper's
+    # K_ad = 9e9, K_ag = 4.5e9 1/s^2, springs tapered over 0.5 um; L = (h / dx)^2 of the
+    # robust height at 1,000 steps. A placement whose loss is smooth at the scale of the
+    # differences (seed 1: on other placements an outlet crossing within the step makes a
+    # jump there; results/grad_horizon.json)
+    scene = sphjax.scenes.vessel(
+        re=0.05,
+        length=20e-6,
+        width=10e-6,
+        injury_start=5e-6,
+        injury_length=10e-6,
+        dx=2e-6,
+        dt=5e-7,
+        platelet_fraction=0.3,
+        paper_rules=True,
+        persist=0.0,
+        smoothing=5e-7,
+        seed=1,
+    )
+    sim = sphjax.build(scene)
+    p = sim.params()
+    assert (float(p.K_ad), float(p.K_ag)) == (9e9, 4.5e9)
+    loss = fit.make_loss(sim, [STEPS * scene.dt], [0.0])
+    (value, aux), g = jax.jit(jax.value_and_grad(loss, has_aux=True))(p)
+    assert not bool(aux.overflow) and float(aux.values[-1]) > 0  # a thrombus to move
+    forward = jax.jit(lambda q: loss(q)[0])
+
+    def central(name, eps):  # dL / dlog(theta)
+        p0 = float(getattr(p, name))
+        at = [forward(p._replace(**{name: jnp.asarray(p0 * (1 + s * eps))})) for s in (1, -1)]
+        return float(at[0] - at[1]) / (2 * eps)
+
+    for name in ("K_ad", "K_ag", "d_ad"):
+        coarse, fine = central(name, 1e-3), central(name, 1e-4)
+        ad = float(getattr(g, name)) * float(getattr(p, name))
+        # the two differences agree (no jump within the steps; truncation O(eps^2) and
+        # round-off 1e-16 L / eps are far below 1e-3), and reverse mode agrees with them
+        assert abs(coarse - fine) <= 2e-3 * abs(fine), (name, coarse, fine)
+        assert abs(ad - fine) <= 1e-3 * abs(fine), (name, ad, fine)
+
+
 def test_block_sizes_cover_the_horizon():
     for n, levels in [(1000, 2), (1000, 3), (100_000, 2), (997, 2), (7, 3)]:
         b = gradients.block_size(n, levels)
