@@ -400,7 +400,21 @@ def cmd_fit(args) -> int:
         raise SceneError(
             f"--targets {args.targets}: cannot read a JSON target file ({err})"
         ) from None
-    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite)
+    kept = []
+    if args.resume:
+        if args.optimizer != "cma" or args.out is None:
+            raise SceneError(
+                "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
+                "of the search it continues"
+            )
+        record = Path(args.out).with_suffix(".history.json")
+        try:
+            kept = json.loads(record.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise SceneError(
+                f"--resume: cannot read the search's history {record} ({err})"
+            ) from None
+    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite or args.resume)
     objective = fit.Objective(targets, levels=args.levels)
     out.parent.mkdir(parents=True, exist_ok=True)
     record = out.with_suffix(".history.json")
@@ -411,6 +425,7 @@ def cmd_fit(args) -> int:
             loss_tol=args.loss_tol,
             progress=not args.quiet,
             record=record,
+            resume=kept,
         )
     else:
         import optax
@@ -769,6 +784,12 @@ def _fit_verb(sub, fmt) -> None:
         help="result JSON (+ .history.json; default runs/fit-DATE-TIME.json, a new one)",
     )
     f.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    f.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with the CMA-ES search of --out from its .history.json, to --evaluations "
+        "in all (its generations replayed, not run)",
+    )
     f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     f.set_defaults(func=cmd_fit)
 

@@ -369,6 +369,21 @@ def test_a_search_resumed_from_its_record_goes_on_as_if_never_stopped(tmp_path):
         fit.search(Counted(), evaluations=24, progress=False, seed=2, resume=kept)
 
 
+def test_the_command_line_resumes_only_a_search_it_can_read(tmp_path, capsys):
+    from sphjax import cli
+
+    targets = tmp_path / "t.json"
+    series = [{"re": 0.01, "times": [5e-4], "heights": [3e-6]}]
+    targets.write_text(json.dumps({"series": series, "fit": {"K_ad": 6e9}}))
+    out = tmp_path / "fit.json"
+    fit_args = ["fit", "--targets", str(targets), "--out", str(out), "--resume"]
+    assert cli.main(fit_args) == 2  # adam: nothing to resume
+    assert "--optimizer cma" in capsys.readouterr().err
+    assert cli.main([*fit_args, "--optimizer", "cma"]) == 2  # no history at --out
+    assert "fit.history.json" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def _ensemble_scene(seed: int = 0):
     # the twin experiment's vessel (249 particles)
     return sphjax.scenes.vessel(
