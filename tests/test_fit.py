@@ -89,20 +89,8 @@ def test_at_the_paper_stiffness_the_gradient_matches_finite_differences_over_100
     # robust height at 1,000 steps. A placement whose loss is smooth at the scale of the
     # differences (seed 1: on other placements an outlet crossing within the step makes a
     # jump there; results/grad_horizon.json)
-    scene = sphjax.scenes.vessel(
-        re=0.05,
-        length=20e-6,
-        width=10e-6,
-        injury_start=5e-6,
-        injury_length=10e-6,
-        dx=2e-6,
-        dt=5e-7,
-        platelet_fraction=0.3,
-        paper_rules=True,
-        persist=0.0,
-        smoothing=5e-7,
-        seed=1,
-    )
+    paper = {**TINY, "K_ad": 9e9, "K_ag": 4.5e9, "smoothing": 5e-7, "seed": 1}
+    scene = sphjax.scenes.vessel(re=0.05, dx=2e-6, dt=5e-7, platelet_fraction=0.3, **paper)
     sim = sphjax.build(scene)
     p = sim.params()
     assert (float(p.K_ad), float(p.K_ag)) == (9e9, 4.5e9)
