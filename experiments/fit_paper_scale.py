@@ -230,7 +230,7 @@ def report(stopped: str, seeds: int) -> None:
     print(json.dumps({k: out[k] for k in shown}, indent=1))
 
 
-def gauss_newton(seeds: int, step: float) -> None:
+def gauss_newton(seeds: int, step: float, points: dict | None = None) -> None:
     """What the targets determine before any fit: the Gauss-Newton matrix of the fit's
     own loss at the truth, M = J^T W J, near which L(u) = u^T M u (u the log parameters
     from the truth, W the loss's weights: the mean over times, summed over Re), with J the
@@ -238,29 +238,40 @@ def gauss_newton(seeds: int, step: float) -> None:
     every point, so the placements cancel from the difference). Within u^T M u <= L_noise a
     point fits the targets as well as the truth does on other seeds: each parameter's
     half-width there is sqrt(L_noise (M^-1)_pp) with the others free, sqrt(L_noise / M_pp)
-    with them held. Block ``STEP`` of ``gauss_newton`` in the search's results block."""
+    with them held. The loss at each of the points is kept too, the model's check.
+    ``points`` (each parameter's heights at +-step, as kept): summarise those instead of
+    running them. Block ``STEP`` of ``gauss_newton`` in the search's results block."""
     where = files(seeds)
     setup = json.loads(where.setup.read_text())
-    times = [n * setup["dt"] for n in STEPS]
-    objective = fit.Objective(targets_for(range(seeds), times))
-    dx, names, columns, points = SCENE["dx"], list(TRUE), [], {}
-    for name in names:
-        ends = []
-        for sign in (1, -1):
-            values = {**TRUE, name: TRUE[name] * math.exp(sign * step)}
-            ends.append(np.asarray(objective.value(values)[1]))
-            print(f"{name} x exp({sign * step:+g}): {ends[-1].tolist()}", flush=True)
-        columns.append(((ends[0] - ends[1]) / (2 * step * dx)).ravel())
-        points[name] = {"plus_m": ends[0].tolist(), "minus_m": ends[1].tolist()}
-    J = np.stack(columns, axis=1)  # (Re x times, parameters), dx per unit of log parameter
+    dx, names, noise = SCENE["dx"], list(TRUE), setup["noise"]
+    if points is None:
+        times = [n * setup["dt"] for n in STEPS]
+        objective = fit.Objective(targets_for(range(seeds), times))
+        points = {}
+        for name in names:
+            ends = {}
+            for sign, end in ((1, "plus_m"), (-1, "minus_m")):
+                values = {**TRUE, name: TRUE[name] * math.exp(sign * step)}
+                ends[end] = objective.value(values)[1]
+                print(f"{name} x exp({sign * step:+g}): {ends[end]}", flush=True)
+            points[name] = ends
+    columns = [
+        ((np.asarray(points[n]["plus_m"]) - np.asarray(points[n]["minus_m"])) / (2 * step * dx))
+        for n in names
+    ]
+    J = np.stack([c.ravel() for c in columns], axis=1)  # (Re x times, parameters): dx / log
     M = J.T @ (J / len(STEPS))
-    noise = setup["noise"]
     eig, vec = np.linalg.eigh(M)
     joint = fit.standard_errors(M / noise)  # sqrt(L_noise (M^-1)_pp); inf if undetermined
     alone = np.sqrt(noise / np.diag(M))
     out = {
         "step_log": step,
         "heights_m": points,
+        "loss_dx2": {
+            n: {end: loss(points[n][end], setup["targets"], dx) for end in ("plus_m", "minus_m")}
+            for n in names
+        },
+        "loss_predicted_dx2": {n: float(M[k, k] * step**2) for k, n in enumerate(names)},
         "jacobian_dx_per_log": J.tolist(),
         "matrix_dx2": M.tolist(),
         "eigenvalues_dx2": eig.tolist(),
@@ -276,7 +287,7 @@ def gauss_newton(seeds: int, step: float) -> None:
     data = json.loads(path.read_text())
     data[where.block].setdefault("gauss_newton", {})[f"{step:g}"] = out
     path.write_text(json.dumps(data, indent=1) + "\n")
-    shown = ("eigenvalues_dx2", "half_width_log_others_free", "half_width_log_others_held")
+    shown = ("loss_dx2", "loss_predicted_dx2", "eigenvalues_dx2", "half_width_log_others_free")
     print(json.dumps({k: out[k] for k in shown}, indent=1))
 
 
@@ -390,6 +401,13 @@ def main() -> None:
         "log steps +-STEP (results: the search's block, 'gauss_newton')",
     )
     ap.add_argument(
+        "--gauss-newton-report",
+        type=float,
+        metavar="STEP",
+        default=None,
+        help="only summarise the kept heights of --gauss-newton STEP again",
+    )
+    ap.add_argument(
         "--resume",
         action="store_true",
         help="go on with the search kept in runs/ (its setup, replaying its evaluations)",
@@ -400,6 +418,12 @@ def main() -> None:
         return
     if args.gauss_newton:
         gauss_newton(args.seeds, args.gauss_newton)
+        return
+    if args.gauss_newton_report:
+        kept = json.loads((ROOT / "results" / "fit_parameters.json").read_text())
+        step = args.gauss_newton_report
+        points = kept[files(args.seeds).block]["gauss_newton"][f"{step:g}"]["heights_m"]
+        gauss_newton(args.seeds, step, points)
         return
     if args.gradient_report:
         gradient_report(args.lr)
