@@ -234,8 +234,8 @@ def gauss_newton(seeds: int, step: float, points: dict | None = None) -> None:
     """What the targets determine before any fit: the Gauss-Newton matrix of the fit's
     own loss at the truth, M = J^T W J, near which L(u) = u^T M u (u the log parameters
     from the truth, W the loss's weights: the mean over times, summed over Re), with J the
-    central differences of the ensemble-mean heights at u = +-``step`` (the fit's seeds at
-    every point, so the placements cancel from the difference). Within u^T M u <= L_noise a
+    central differences of the ensemble-mean heights at u = +-``step`` (the fit's own seeds
+    at every point: common random numbers). Within u^T M u <= L_noise a
     point fits the targets as well as the truth does on other seeds: each parameter's
     half-width there is sqrt(L_noise (M^-1)_pp) with the others free, sqrt(L_noise / M_pp)
     with them held. The loss at each of the points is kept too, the model's check.

@@ -8,7 +8,7 @@ height at the horizon T (``fit.make_loss``). Each (mode, horizon) runs in its ow
 peak resident memory (ru_maxrss) is its own; XLA's compiled memory analysis (temporaries)
 is recorded as well. Forward = the jitted loss; gradient = jitted value_and_grad of the
 same loss (nested checkpointing, levels from ``gradients.auto_levels``: the fewest whose
-carries fit in 256 MiB). Times are the least of ``--repeat`` calls (default 3) after
+carries fit in 256 MiB, or ``--budget`` MiB). Times are the least of ``--repeat`` calls (default 3) after
 compilation (compiled ahead), wall and the process's CPU time. The gradient's process times
 the forward run too, the two in turn, and the ratios are of those (the forward's own
 process gives its memory): on a shared machine read the CPU-time ratio, and run with
@@ -23,7 +23,8 @@ results/grad_bench.json.
 The same forward and gradient runs on the paper's vessel (130 x 20 um, dx = 2 um, Re 0.02,
 K_ad = 9e9, K_ag = 4.5e9, smoothing 0.2 um, the paper's rules: platelets on the injury from
 t = 0, so a thrombus forms within the horizon; the thrombus from a platelet's first link):
-block ``vessel`` of results/grad_bench.json.
+block ``vessel`` of results/grad_bench.json (``--block``), whose rows of other horizons
+are kept.
 
     PYTHONPATH=. python experiments/grad_bench.py --trace
 
