@@ -400,24 +400,23 @@ def cmd_fit(args) -> int:
         raise SceneError(
             f"--targets {args.targets}: cannot read a JSON target file ({err})"
         ) from None
+    if args.resume and (args.optimizer != "cma" or args.out is None):
+        raise SceneError(
+            "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
+            "of the search it continues"
+        )
+    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite or args.resume)
+    record = out.with_suffix(".history.json")
     kept = []
     if args.resume:
-        if args.optimizer != "cma" or args.out is None:
-            raise SceneError(
-                "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
-                "of the search it continues"
-            )
-        record = Path(args.out).with_suffix(".history.json")
         try:
             kept = json.loads(record.read_text())
         except (OSError, json.JSONDecodeError) as err:
             raise SceneError(
                 f"--resume: cannot read the search's history {record} ({err})"
             ) from None
-    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite or args.resume)
     objective = fit.Objective(targets, levels=args.levels)
     out.parent.mkdir(parents=True, exist_ok=True)
-    record = out.with_suffix(".history.json")
     if args.optimizer == "cma":
         result = fit.search(
             objective,
