@@ -527,7 +527,9 @@ def search(
     ``resume``: the history of an earlier search with the same objective, ``sigma`` and
     ``seed`` (what ``record`` kept: whole generations), which goes on where it stopped. Its
     generations are replayed, not run: the same seed asks for the same points, and each is
-    told its recorded loss (a point that differs raises ``ValueError``).
+    told its recorded loss (a point that differs raises ``ValueError``). CMA-ES draws from
+    numpy's global generator, which it seeds; an objective that draws from it as well
+    cannot be resumed (sphjax's draw from their own).
 
     The reported thrombus measures are piecewise constant where the same platelets stay
     members, so a gradient can be 0 on a loss far from its minimum; this search crosses
@@ -584,6 +586,7 @@ def _replayed(row: dict, values: dict) -> dict:
         raise ValueError(
             f"the resumed history's evaluation {row['iteration']} was at {row['params']}, "
             f"but this search asks for {values}: resume only the history of a search with "
-            "the same targets (start, span), sigma and seed"
+            "the same targets (start, span), sigma and seed, and an objective that leaves "
+            "numpy's global random generator alone"
         )
     return row
