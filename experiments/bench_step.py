@@ -1,6 +1,6 @@
 """Cost of one time step: ms/step, us per particle-step, rebuild rate, split between passes.
 
-    python experiments/bench_step.py [--quick] [--cases vessel,poiseuille,taylor-green,xla,skin,block]
+    python experiments/bench_step.py [--quick] [--cases vessel,bodies,poiseuille,taylor-green,xla,skin,block]
     python experiments/bench_step.py --developed RUN/snapshots/000600000.h5  # adds that case
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
@@ -180,6 +180,16 @@ def cases(which: set[str], snapshot: str | None = None):
             (
                 "vessel dx=1um, no platelets",
                 scenes.vessel(re=0.02, platelet_density=None),
+                40,
+                240,
+            ),
+        ]
+    if "bodies" in which:  # the same placement seed: 2 x 2 bodies against one particle each
+        out += [
+            ("vessel dx=1um, platelet bodies 2x2", scenes.vessel(re=0.02), 40, 240),
+            (
+                "vessel dx=1um, one-particle platelets",
+                scenes.vessel(re=0.02, platelet_area=0.0),
                 40,
                 240,
             ),

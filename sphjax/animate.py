@@ -64,7 +64,11 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
             for k, snap in enumerate(frames):
                 ax.clear()
                 state = SimpleNamespace(
-                    **{k: snap[k] for k in ("x", "kind", "platelet", "activation")},
+                    **{
+                        k: snap[k]
+                        for k in ("x", "kind", "platelet", "activation", "body")
+                        if k in snap
+                    },
                     t=np.float64(snap["t"]),
                 )
                 plot.snapshot(state, lay, ax=ax)

@@ -229,7 +229,9 @@ def observed_fn(
     run = rollout(sim.parts.step, observe, target_steps(times, sim.scene.dt), levels, window)
 
     def observed(params, drawn: State, pairs, platelet_pairs) -> Observed:
-        state = sim.initial_state(params)._replace(platelet=drawn.platelet, seed=drawn.seed)
+        state = sim.initial_state(params)._replace(
+            platelet=drawn.platelet, body=drawn.body, offset=drawn.offset, seed=drawn.seed
+        )
         state = sim.parts.prime(state, pairs, platelet_pairs, params)
         carry, values = run(Carry(state, pairs, platelet_pairs, jnp.asarray(False)), params)
         return Observed(values, carry, overflowed(carry), finite(params, values, carry.state))

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from sphjax import (
     backend,
+    bodies,
     draws,
     drive,
     events,
@@ -64,6 +65,7 @@ class Parts(NamedTuple):
     platelet_fns: platelets.PlateletFns | None
     fluid_pass: Callable[[State, neighbors.Pairs, Params], State]  # the pair pass alone
     roles: Callable[[State], Array | None]  # the roles the fluid list is split by, or None
+    points: Callable[[State], Array]  # where the platelet code sees each particle (``points``)
 
 
 class Context(NamedTuple):
@@ -97,6 +99,7 @@ class Context(NamedTuple):
     inlet_speed: Callable[[Array, Array], Array]  # ``inflow.profile``
     share: float | None  # platelet share of the particles entering (open supply), or None
     persist: float  # s, a thrombus link's persistence (``events``)
+    bodies: bodies.BodyFns | None  # platelet bodies of several particles, or None
 
 
 def _own_update(fns, x, pairs, *role):
@@ -165,6 +168,9 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
         inlet_speed=inflow.profile(g.inlet_profile, lay.y_lo, lay.y_hi),
         share=pl.fraction(dx) if open_supply else None,
         persist=pl.persist if pl is not None else 0.0,
+        bodies=None
+        if pl is None
+        else bodies.body_fns(pl.side(dx), dx, jnp.where(periodic, extent, 0.0), g.periodic),
     )
 
 
@@ -184,7 +190,26 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
         ctx.platelet_fns,
         functools.partial(_fluid_pass, ctx),
         functools.partial(_roles, ctx),
+        functools.partial(points, ctx),
     )
+
+
+def points(ctx: Context, state: State) -> Array:
+    """(N, 2) the positions the platelet springs, lists and links see: a body's centroid
+    at each of its members (``bodies``), else the particles' own."""
+    if ctx.bodies is None:
+        return state.x
+    return ctx.bodies.centres(state.x, state.body)
+
+
+def _platelet_view(ctx: Context, state: State) -> State:
+    """The state as the platelet code sees it (``points``)."""
+    return state if ctx.bodies is None else state._replace(x=points(ctx, state))
+
+
+def _rigid(ctx: Context, state: State, v: Array) -> Array:
+    """Velocities with the bodies' members moving rigidly (``bodies.project``)."""
+    return v if ctx.bodies is None else ctx.bodies.project(state.x, v, state.body)
 
 
 def _waveform(ctx: Context, params: Params, t) -> Array:
@@ -267,8 +292,10 @@ def _evaluate(ctx: Context, state: State, pairs, platelet_pairs, params: Params,
     if fns is None:
         return _fluid_pass(ctx, state, pairs, params, t=t)
     with jax.named_scope("platelet_pass"):
-        a_pl, triggered = fns.forces(state, platelet_pairs, params)
+        a_pl, triggered = fns.forces(_platelet_view(ctx, state), platelet_pairs, params)
         activation, contact = platelets.delay(state, triggered, params)
+        if ctx.bodies is not None:
+            a_pl = ctx.bodies.spread(a_pl, state.body)
     s = _fluid_pass(ctx, state, pairs, params, a_pl, activation, t)
     return s._replace(contact=contact)
 
@@ -284,6 +311,9 @@ def _fluid_pass(
     r = ctx.rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
     is_fluid = state.kind == FLUID
     acc = r.acc + force
+    if ctx.bodies is not None:  # a body moves by the forces from outside it alone
+        with jax.named_scope("bodies"):
+            acc = acc - ctx.rates(inp, *ctx.bodies.pairs(state.body)).acc
     if ctx.has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
         acc = walls.repel(acc, state.x, ctx.lay.lumen, ctx.dx, ctx.c0)
     if extra_acc is not None:
@@ -306,12 +336,15 @@ def _fluid_pass(
     )
 
 
-def _drift(ctx: Context, x: Array, v: Array, is_fluid: Array) -> tuple[Array, Array]:
-    """x + dt v, wrapped into periodic boxes and kept out of the walls."""
-    x = x + ctx.dt * v
+def _drift(ctx: Context, s: State, v: Array, is_fluid: Array) -> tuple[Array, Array]:
+    """x + dt v, wrapped into periodic boxes and kept out of the walls; the bodies'
+    members placed rigidly again (``bodies.rigidify``)."""
+    x = s.x + ctx.dt * v
     x = x - ctx.period * jnp.floor(x * ctx.inv_period)
     if ctx.has_walls:
         x, v = walls.reflect(x, v, is_fluid, ctx.lay.lumen)
+    if ctx.bodies is not None:
+        x = ctx.bodies.rigidify(x, s.body, s.offset)
     return x, v
 
 
@@ -352,6 +385,9 @@ def _transitions(ctx: Context, state: State, params: Params, starved, t):
         platelet=rc.platelet,
         contact=contact,
     )
+    if ctx.bodies is not None:
+        with jax.named_scope("bodies"):
+            state = ctx.bodies.nucleate(ctx.bodies.dissolve(state))
     return state, starved | rc.starved
 
 
@@ -373,7 +409,8 @@ def _update_pairs(ctx: Context, state: State, pairs, platelet_pairs):
     pairs = ctx.update(ctx.pair_fns, state.x, pairs, _roles(ctx, state))
     if ctx.platelet_fns is not None:
         with jax.named_scope("platelet_pairs"):
-            platelet_pairs = ctx.update(ctx.platelet_fns, state.x, platelet_pairs, state.platelet)
+            x = points(ctx, state)
+            platelet_pairs = ctx.update(ctx.platelet_fns, x, platelet_pairs, state.platelet)
     return pairs, platelet_pairs
 
 
@@ -383,9 +420,10 @@ def _finish(
     """The links of the new state and the step's events."""
     log = carry.events
     if ctx.platelet_fns is not None:
-        s = ctx.platelet_fns.link(s, platelet_pairs, params)
+        view = ctx.platelet_fns.link(_platelet_view(ctx, s), platelet_pairs, params)
+        s = s._replace(hops=view.hops, linked_since=view.linked_since)
         if log is not None:
-            log = events.record(log, carry.state, s, ctx.persist)
+            log = events.record(log, _platelet_view(ctx, carry.state), view, ctx.persist)
     return Carry(s, pairs, platelet_pairs, starved, log)
 
 
@@ -395,15 +433,15 @@ def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
     s, dt = carry.state, ctx.dt
     t = s.t + dt
     is_fluid = s.kind == FLUID
-    v_half = jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v)
-    x, v_half = _drift(ctx, s.x, v_half, is_fluid)
+    v_half = _rigid(ctx, s, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
+    x, v_half = _drift(ctx, s, v_half, is_fluid)
     rho = s.rho + 0.5 * dt * s.drho
     s = s._replace(x=x, v=v_half, rho=rho)
     s, starved = _transitions(ctx, s, params, carry.starved, t)
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params, t)
     s = s._replace(
-        v=s.v + 0.5 * dt * s.acc,
+        v=_rigid(ctx, s, s.v + 0.5 * dt * s.acc),
         rho=s.rho + 0.5 * dt * s.drho,
         t=t,
         step=s.step + 1,
@@ -416,8 +454,8 @@ def _step_euler(ctx: Context, carry: Carry, params: Params) -> Carry:
     s, dt = carry.state, ctx.dt
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params)
-    v = s.v + dt * s.acc
-    x, v = _drift(ctx, s.x, v, s.kind == FLUID)
+    v = _rigid(ctx, s, s.v + dt * s.acc)
+    x, v = _drift(ctx, s, v, s.kind == FLUID)
     s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
     s, starved = _transitions(ctx, s, params, carry.starved, s.t)
     return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params)

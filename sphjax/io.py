@@ -85,6 +85,15 @@ def scene_json(scene) -> str:
     return json.dumps(encode(scene) | {"resolved": {"c0": scene.c0, "dt": scene.dt}})
 
 
+def stored_scene(data: dict) -> dict:
+    """A scene's dict as sphjax wrote it (scene.json, a snapshot's ``scene``), read under
+    today's defaults: platelets written without an ``area`` were one particle each."""
+    pl = data.get("platelets")
+    if isinstance(pl, dict) and "area" not in pl:
+        data = data | {"platelets": pl | {"area": 0.0}}
+    return data
+
+
 # numerics that change how fast a run goes (and its round-off), not what it computes
 SPEED_ONLY = ("pair_block", "pair_backend")
 
@@ -109,7 +118,7 @@ def same_scene(stored: Path, scene) -> bool:
         d["fluid"]["c0"], d["numerics"]["dt"] = made["c0"], made["dt"]
         return d
 
-    data = json.loads(stored.read_text())
+    data = stored_scene(json.loads(stored.read_text()))
     toml = stored.with_name("scene.toml")
     made = data.get("resolved")
     if made is None and toml.exists():
@@ -462,5 +471,5 @@ def load(path) -> dict:
             snap = {k: g[k][...] for k in g}
             snap.update({k: v for k, v in g.attrs.items()})
             snaps.append(snap)
-        scene = json.loads(f.attrs["scene"])
+        scene = stored_scene(json.loads(f.attrs["scene"]))
     return {"scene": scene, "t": np.array([s["t"] for s in snaps]), "snapshots": snaps}

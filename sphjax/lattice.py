@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sphjax import draws
+from sphjax import bodies, draws
 from sphjax.lumen import Lumen
 from sphjax.scene import Scene, SceneError
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL
@@ -27,6 +27,16 @@ class Layout(NamedTuple):
     y_hi: float  # upper wall surface (where the lumen is straight)
     lumen: Lumen  # the walls' surfaces
     injury: tuple[float, float] | None = None  # (x0, x1) of the injured stretch of the lower wall
+    body: np.ndarray | None = None  # (N,) int32 platelet bodies' anchors, N for plasma (``bodies``)
+    offset: np.ndarray | None = None  # (N, 2) members' offsets in their bodies' frames
+
+
+class Placed(NamedTuple):
+    """The platelets at t = 0 (``placement``); body and offset None for one-particle ones."""
+
+    platelet: np.ndarray  # (N,) bool
+    body: np.ndarray | None = None
+    offset: np.ndarray | None = None
 
 
 def _grid(x0, nx, y0, ny, dx):
@@ -66,9 +76,9 @@ def layout(scene: Scene) -> Layout:
         xs = x[:, 0] - bx
         injured = (side == 1) & (xs >= start) & (xs <= start + length)
     span = None if g.injury is None else (bx + g.injury[0], bx + g.injury[0] + g.injury[1])
-    platelet = np.zeros(len(x), bool)
+    placed = Placed(np.zeros(len(x), bool))
     if scene.platelets is not None:
-        platelet = placement(scene, x, kind, span, lumen, scene.platelets.seed)
+        placed = placement(scene, x, kind, span, lumen, scene.platelets.seed)
     if g.inflow:
         extent = np.array([2 * bx + g.length + g.reserve_columns * dx, 2 * w + g.width])
     else:
@@ -81,7 +91,7 @@ def layout(scene: Scene) -> Layout:
             f"periodic axis"
         )
     ends = (bx, bx + g.length, w, w + g.width)
-    return Layout(x, kind, side, injured, platelet, extent, *ends, lumen, span)
+    return Layout(x, kind, side, injured, placed.platelet, extent, *ends, lumen, span, *placed[1:])
 
 
 def _lumen(g, bx: float, w: float) -> Lumen:
@@ -127,15 +137,34 @@ def _narrowed(x, kind, side, lumen: Lumen, dx: float, layers: int):
     return x, kind, side
 
 
-def placement(scene: Scene, x, kind, span, lumen: Lumen, seed: int) -> np.ndarray:
-    """Which particles are platelets at t = 0: each non-wall particle with probability
-    density dx^2 (``draws`` keyed on ``seed``, counter ``INITIAL``), none within
-    d_ad + d_ag of the injured surface for a quiet start (``scene.Platelets``)."""
-    pl, p = scene.platelets, scene.params
+def placement(scene: Scene, x, kind, span, lumen: Lumen, seed: int) -> Placed:
+    """The platelets at t = 0 (draws keyed on ``seed``, counter ``INITIAL``): each non-wall
+    particle with probability density dx^2, or, for bodies of k x k particles
+    (``Platelets.side``), each k x k block of the fluid lattice with probability
+    density (k dx)^2 and each inlet-buffer particle as a pending anchor with probability
+    density dx^2 (``bodies``); none within d_ad + d_ag of the injured surface for a quiet
+    start (``scene.Platelets``)."""
+    pl, p, dx = scene.platelets, scene.params, scene.numerics.dx
+    k = pl.side(dx)
+    quiet = pl.start == "quiet" and span is not None
+
+    def far(points):
+        if not quiet:
+            return np.ones(len(points), bool)
+        gap = np.asarray(lumen.to_injury(points, span))
+        return np.sqrt(np.sum(gap**2, -1)) > float(p.d_ad) + float(p.d_ag)
+
     n = len(x)
     u = np.asarray(draws.uniform(seed, np.arange(n), draws.INITIAL))
-    chosen = (kind != WALL) & (u < pl.fraction(scene.numerics.dx))
-    if pl.start == "quiet" and span is not None:
-        gap = np.asarray(lumen.to_injury(x, span))
-        chosen &= np.sqrt(np.sum(gap**2, -1)) > float(p.d_ad) + float(p.d_ag)
-    return chosen
+    if k == 1:
+        return Placed((kind != WALL) & (u < pl.fraction(dx)) & far(x))
+    members, centroids = bodies.tile(x, kind, k, dx)
+    chosen = (u[members[:, 0]] < pl.density * (k * dx) ** 2) & far(centroids)
+    members, centroids = members[chosen], centroids[chosen]
+    platelet = (kind == INLET) & (u < pl.fraction(dx))
+    platelet[members[:, 0]] = True
+    body = np.full(n, n, np.int32)
+    body[members] = members[:, :1]
+    offset = np.zeros((n, 2))
+    offset[members] = x[members] - centroids[:, None, :]
+    return Placed(platelet, body, offset)

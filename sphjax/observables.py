@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import gradients
+from sphjax import bodies, gradients
 from sphjax.events import in_thrombus
 from sphjax.platelets import ACTIVE, LINK_CAP
 from sphjax.state import FLUID, WALL
@@ -76,7 +76,7 @@ def _largest_group(points: np.ndarray, d: float) -> int:
 
 def thrombus(state, lay, params, persist: float = 3e-3) -> dict:
     """The hard thrombus measures of the module docstring, in m and platelet counts."""
-    x = np.asarray(state.x)
+    x = np.asarray(bodies.points(state))
     live = np.asarray(state.platelet) & (np.asarray(state.kind) == FLUID)
     act = live & (np.asarray(state.activation) >= ACTIVE)
     hops = np.asarray(state.hops)
@@ -156,7 +156,7 @@ def differentiable(state, lay, params, persist: float = 3e-3, tau: float = 2.5e-
     ``thickness`` and ``count`` (sum of the members' activations)."""
     member = in_thrombus(state, persist) & (state.activation >= ACTIVE)
     weight = jnp.where(member, state.activation, 0.0)
-    y = lay.lumen.height(state.x)
+    y = lay.lumen.height(bodies.points(state))
     count = jnp.sum(weight)
     span = lay.injury
     length = span[1] - span[0] if span is not None else jnp.nan

@@ -12,6 +12,7 @@ if "MPLBACKEND" not in os.environ and "matplotlib.pyplot" not in sys.modules:
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sphjax import bodies  # noqa: E402
 from sphjax.state import FLUID, RESERVE, WALL  # noqa: E402
 
 
@@ -22,8 +23,7 @@ def snapshot(state, lay, path=None, title: str = "", ax=None):
     not drawn. Drawn on ``ax``, or on a new figure saved to ``path`` (if given)."""
     x = np.asarray(state.x) * 1e6
     kind = np.asarray(state.kind)
-    plate = np.asarray(state.platelet)
-    act = np.asarray(state.activation) >= 0.5
+    plate, act = bodies.shown(state)
     shown = kind != RESERVE
     own = ax is None
     if own:

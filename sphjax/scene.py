@@ -128,7 +128,12 @@ class Geometry:
 
 
 SUPPLIES, STARTS, ADHESIONS = ("open", "closed"), ("quiet", "random"), ("surface", "particles")
-PAPER_RULES = {"supply": "closed", "start": "random", "adhesion": "particles"}  # the paper's
+PAPER_RULES = {  # the paper's: one particle per platelet at every dx
+    "supply": "closed",
+    "start": "random",
+    "adhesion": "particles",
+    "area": 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -154,6 +159,12 @@ class Platelets:
       number grows as dx^-2.
     - ``persist`` (s): how long a platelet must have been linked to the injury by an
       unbroken chain of bonds to count as part of the thrombus (``observables``).
+    - ``area`` (m^2): a platelet is a rigid body of this area, whatever dx (``bodies``):
+      the k x k particles that tile it, k = sqrt(area) / dx (1 at dx = 2 um, 2 x 2 at
+      1 um, 4 x 4 at 0.5 um), so that its size, its mass rho0 area and a bond's force
+      K (r - r0) rho0 area are the same at every resolution. A spacing at or above
+      sqrt(area) gives one-particle platelets; below it, sqrt(area) must be a whole
+      number of spacings. 0: one particle per platelet at every dx (the paper's).
     """
 
     density: float = 8.8e10
@@ -162,10 +173,17 @@ class Platelets:
     start: str = "quiet"
     adhesion: str = "surface"
     persist: float = 3e-3
+    area: float = 4e-12
 
     def fraction(self, dx: float) -> float:
-        """The probability that a particle of spacing dx is a platelet."""
+        """The probability that a particle of spacing dx is a platelet (a body's anchor)."""
         return self.density * dx**2
+
+    def side(self, dx: float) -> int:
+        """k: a platelet body is k x k particles of spacing dx (1: one particle)."""
+        if not self.area or dx * (1 + 1e-9) >= math.sqrt(self.area):
+            return 1
+        return round(math.sqrt(self.area) / dx)
 
 
 @dataclass(frozen=True)
@@ -354,6 +372,28 @@ def _platelets(pl: Platelets, dx: float) -> None:
         raise SceneError(f"platelet persist must be a time >= 0 (s), got {pl.persist!r}")
     if not isinstance(pl.seed, int) or not 0 <= pl.seed < 2**32:
         raise SceneError(f"platelet seed must be a whole number in [0, 2^32), got {pl.seed!r}")
+    _platelet_body(pl, dx)
+
+
+def _platelet_body(pl: Platelets, dx: float) -> None:
+    """A platelet body of ``pl.area`` must be tiled by whole particles of spacing dx."""
+    area = pl.area
+    if isinstance(area, bool) or not isinstance(area, int | float) or not area >= 0:
+        raise SceneError(f"platelet area must be an area >= 0 (m^2), got {area!r}")
+    if not math.isfinite(area):
+        raise SceneError(f"platelet area must be finite, got {area!r}")
+    side, k = math.sqrt(area), pl.side(dx)
+    if k > 1 and abs(side / dx - k) > 1e-6 * k:
+        raise SceneError(
+            f"a platelet of area {area:g} m^2 (side {side:g} m) is not a whole number of "
+            f"spacings dx = {dx:g} m: choose dx = {side / k:g} m or {side / (k + 1):g} m, or "
+            f"Platelets(area=0) for one-particle platelets"
+        )
+    if k > 1 and pl.supply != "open":
+        raise SceneError(
+            "platelet bodies of several particles need the open supply (a body is drawn "
+            "whole at the inlet): give supply='open', or area=0 for one-particle platelets"
+        )
 
 
 def _conforms(value, hint) -> bool:

@@ -33,7 +33,7 @@ import numpy as np
 
 from sphjax import drive, events, fluid, inflow, lumen
 from sphjax.integrate import Carry, Parts, make_step
-from sphjax.lattice import Layout, layout, placement
+from sphjax.lattice import Layout, Placed, layout, placement
 from sphjax.platelets import LINK_CAP
 from sphjax.scene import Scene, SceneError, covers
 from sphjax.state import FLUID, INLET, KIND_NAMES, OUTLET, Params, State
@@ -175,8 +175,10 @@ class Simulation:
         if seed is None or self.scene.platelets is None:
             return state
         lay = self.layout
-        plate = placement(self.scene, lay.x, lay.kind, lay.injury, lay.lumen, seed)
-        return state._replace(platelet=jnp.asarray(plate), seed=jnp.asarray(seed, jnp.uint32))
+        placed = placement(self.scene, lay.x, lay.kind, lay.injury, lay.lumen, seed)
+        return state._replace(
+            **placed_fields(placed, self.dtype), seed=jnp.asarray(seed, jnp.uint32)
+        )
 
     @property
     def guard(self) -> Guard:
@@ -215,7 +217,8 @@ class Simulation:
         platelet_pairs = None
         if platelet_fns is not None:
             more = extra if platelet_extra is None else platelet_extra
-            platelet_pairs = platelet_fns.allocate(state.x, more, state.platelet)
+            x = self.parts.points(state)
+            platelet_pairs = platelet_fns.allocate(x, more, state.platelet)
         if capacities is None:
             return pairs, platelet_pairs
         sizes, plate = Capacities(*capacities)
@@ -231,7 +234,7 @@ class Simulation:
             template = platelet_pairs._replace(
                 members=members, i=empty(plate[1]), j=empty(plate[1])
             )
-            platelet_pairs = jax.jit(platelet_fns.rebuild)(state.x, template, state.platelet)
+            platelet_pairs = jax.jit(platelet_fns.rebuild)(x, template, state.platelet)
             platelet_pairs = platelet_pairs._replace(rebuilds=jnp.int32(0))
         return pairs, platelet_pairs
 
@@ -283,7 +286,8 @@ class Simulation:
         pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs, parts.roles(s))
         platelet_pairs = carry.platelet_pairs
         if parts.platelet_fns is not None:
-            platelet_pairs = jax.jit(parts.platelet_fns.rebuild)(s.x, platelet_pairs, s.platelet)
+            x = parts.points(s)
+            platelet_pairs = jax.jit(parts.platelet_fns.rebuild)(x, platelet_pairs, s.platelet)
         return carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
@@ -550,7 +554,6 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         moment=jnp.zeros((n, 3), dtype),
         grad_rho=jnp.zeros((n, 2), dtype),
         kind=kind,
-        platelet=jnp.asarray(lay.platelet),
         activation=zeros,
         hops=jnp.full(n, LINK_CAP, jnp.int32),
         linked_since=jnp.full(n, jnp.inf, dtype),
@@ -558,7 +561,17 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         t=jnp.asarray(0.0, dtype),
         step=jnp.asarray(0, jnp.int32),
         seed=jnp.asarray(0 if scene.platelets is None else scene.platelets.seed, jnp.uint32),
+        **placed_fields(Placed(lay.platelet, lay.body, lay.offset), dtype),
     )
+
+
+def placed_fields(placed: Placed, dtype) -> dict:
+    """The State fields of a platelet placement (``lattice.placement``)."""
+    return {
+        "platelet": jnp.asarray(placed.platelet),
+        "body": None if placed.body is None else jnp.asarray(placed.body, jnp.int32),
+        "offset": None if placed.offset is None else jnp.asarray(placed.offset, dtype),
+    }
 
 
 def build(scene: Scene) -> Simulation:

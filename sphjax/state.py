@@ -82,3 +82,6 @@ class State(NamedTuple):
     t: Array  # () simulated time, s
     step: Array  # () int, steps taken
     seed: Array  # () uint32: the run's key for its platelet draws (``draws``)
+    # platelet bodies of several particles (``bodies``; None where a platelet is one):
+    body: Array | None = None  # (N,) int32 the anchor of the particle's body, N for plasma
+    offset: Array | None = None  # (N, 2) a member's offset in its body's frame, m

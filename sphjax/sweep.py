@@ -194,7 +194,7 @@ class Batched:
                 pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, roles)
                 if parts.platelet_fns is not None:
                     platelet_pairs = jax.vmap(parts.platelet_fns.rebuild)(
-                        states.x, platelet_pairs, states.platelet
+                        jax.vmap(parts.points)(states), platelet_pairs, states.platelet
                     )
                 return pairs, platelet_pairs
 
@@ -222,7 +222,7 @@ class Batched:
             platelet_pairs = None
             if platelet_fns is not None:
                 plists = {
-                    k: platelet_fns.allocate(jnp.asarray(xs[k]), extra, one(k).platelet)
+                    k: platelet_fns.allocate(self.parts.points(one(k)), extra, one(k).platelet)
                     for k in distinct
                 }
                 platelet_pairs = _broadcast(
@@ -247,9 +247,13 @@ class Batched:
         states = self._jitted("initial", lambda: jax.vmap(sim.initial_state))(params_b)
         if seeds is not None and sim.scene.platelets is not None:
             drawn = [sim.initial_state(seed=int(s)) for s in seeds]
+            placed = ("platelet", "body", "offset", "seed")
             states = states._replace(
-                platelet=self.place(jnp.stack([d.platelet for d in drawn])),
-                seed=self.place(jnp.asarray([d.seed for d in drawn])),
+                **{
+                    k: self.place(jnp.stack([getattr(d, k) for d in drawn]))
+                    for k in placed
+                    if getattr(drawn[0], k) is not None
+                }
             )
         pairs, platelet_pairs = self.allocate(states)
         prime = self._jitted("prime", lambda: jax.vmap(sim.parts.prime))

@@ -45,6 +45,7 @@ def vessel(
     c0: float | None = None,
     platelet_density: float | None = 8.8e10,
     platelet_fraction: float | None = None,
+    platelet_area: float = 4e-12,
     paper_rules: bool = False,
     seed: int = 0,
     persist: float = 3e-3,
@@ -74,7 +75,8 @@ def vessel(
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
     ``persist`` (s): how long a platelet stays linked before it counts as thrombus
-    (``Platelets``). ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
+    (``Platelets``). ``platelet_area`` (m^2): a platelet is a rigid body of this area,
+    k x k particles (``Platelets.area``; 0: one particle). ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
@@ -97,7 +99,9 @@ def vessel(
     """
     given = dict(locals())
     u = re * nu / width
-    platelets = _platelets(platelet_density, platelet_fraction, dx, paper_rules, seed, persist)
+    platelets = _platelets(
+        platelet_density, platelet_fraction, platelet_area, dx, paper_rules, seed, persist
+    )
     constriction = _constriction(stenosis, stenosis_centre, stenosis_length, stenosis_eccentricity)
     walls = lumen.Lumen(0.0, width, *(constriction or (0.0, 0.0, 1.0)))
     scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), walls, length, rho0, nu)
@@ -137,18 +141,20 @@ def _named(given: dict, names: tuple[str, ...]) -> dict:
 def _platelets(
     density: float | None,
     fraction: float | None,
+    area: float,
     dx: float,
     paper_rules: bool,
     seed: int,
     persist: float,
 ) -> Platelets | None:
     """The vessel's platelets, ``fraction`` of the particles at ``dx`` if given, else
-    ``density`` per m^2; None (plain plasma) for neither."""
+    ``density`` per m^2, bodies of ``area`` (the paper's rules: one particle each); None
+    (plain plasma) for neither."""
     if fraction is not None:
         density = fraction / dx**2
     if density is None:
         return None
-    rules = PAPER_RULES if paper_rules else {}
+    rules = {"area": area} | (PAPER_RULES if paper_rules else {})
     return Platelets(density, seed, persist=persist, **rules)
 
 

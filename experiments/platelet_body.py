@@ -1,0 +1,228 @@
+"""A platelet body against resolution, in simple shear: writes results/platelet_body.json.
+
+    python experiments/platelet_body.py shear --dx 2e-6 1e-6 5e-7
+    python experiments/platelet_body.py hold --dx 2e-6 1e-6 5e-7
+    python experiments/platelet_body.py doublet --dx 2e-6 1e-6 5e-7
+
+A plane Couette flow 20 um wide and 20 um long (periodic), nu = 1e-6 m^2/s, holds platelet
+bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 2 at 1 um,
+4 x 4 at 0.5 um), placed on the lattice's k x k blocks:
+
+- ``shear``: one free body at mid-channel in a shear rate of 500 /s. Its speed against the
+  flow's at its centre, and its mean rotation rate (the slope of its angle over the second
+  half of 12 ms, six viscous times W^2 / nu) against -gamma / 2, the rate of a free
+  circular body (Jeffery 1922).
+- ``hold``: one body resting on the lower wall (its centre 1 um above it), held still in a
+  wall shear of 0.5 Pa (gamma = 500 /s): the force the fluid exerts on it (N per m of
+  depth), averaged over the second half of 2 ms, and the drag coefficient F / (tau_w a).
+- ``doublet``: two activated bodies side by side on the wall, 2 um apart (the bond's rest
+  length r0), bonded by the aggregation spring (K_ag = 4.5e9 /s^2, d_ag = 3 um); the upstream
+  one held (adhered), the wall shear raised linearly from 0 to 10 Pa over 4 ms: the wall
+  shear at which the bond breaks (the centres d_ag apart).
+
+The pass is what ``Simulation.advance`` runs; a held body has its members put back at
+rest after each step. Each block is written to results/platelet_body.json under its name
+and spacing, with the wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sphjax import bodies, simulation
+from sphjax.scene import Platelets
+from sphjax.scenes import channels
+
+OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_body.json"
+WIDTH = LENGTH = 20e-6
+NU, RHO0 = 1e-6, 1000.0
+K_AG, D_AG, R0 = 4.5e9, 3e-6, 2e-6
+
+
+def save(block: str, dx: float, value: dict) -> None:
+    data = json.loads(OUT.read_text()) if OUT.exists() else {}
+    data.setdefault(block, {})[f"{dx:g}"] = value
+    OUT.write_text(json.dumps(data, indent=1))
+    print(json.dumps({block: {f"{dx:g}": value}}, indent=1))
+
+
+def channel(dx: float, wall_speed: float):
+    """The Couette channel with room for bodies (none placed) and the aggregation spring."""
+    scene = channels.couette(resolution=round(WIDTH / dx), width=WIDTH, velocity=wall_speed)
+    params = scene.params._replace(K_ag=K_AG, d_ag=D_AG, r0=R0, d_ad=D_AG)
+    return dataclasses.replace(
+        scene,
+        geometry=dataclasses.replace(scene.geometry, length=LENGTH),
+        platelets=Platelets(density=0.0, start="random"),
+        params=params,
+    )
+
+
+def placed(sim, centres, activated=False):
+    """The initial state with a body on the lattice's block nearest each of ``centres``
+    (m, from the lower wall's surface at mid-length), and the member indices of each."""
+    lay, state = sim.layout, sim.initial_state()
+    dx = sim.scene.numerics.dx
+    k = sim.scene.platelets.side(dx)
+    x = np.asarray(lay.x)
+    members, cen = bodies.tile(x, np.asarray(lay.kind), k, dx)
+    origin = np.array([x[:, 0].mean(), lay.y_lo])
+    chosen = [members[np.argmin(np.sum((cen - origin - c) ** 2, 1))] for c in centres]
+    plate = np.asarray(state.platelet).copy()
+    act = np.asarray(state.activation).copy()
+    for m in chosen:
+        plate[m[0]] = True
+        act[m[0]] = 1.0 if activated else 0.0
+    state = state._replace(
+        platelet=jnp.asarray(plate), activation=jnp.asarray(act, state.rho.dtype)
+    )
+    if state.body is not None:
+        body, off = np.asarray(state.body).copy(), np.asarray(state.offset).copy()
+        for m in chosen:
+            body[m] = m[0]
+            off[m] = x[m] - x[m].mean(0)
+        state = state._replace(
+            body=jnp.asarray(body, state.body.dtype), offset=jnp.asarray(off, state.x.dtype)
+        )
+    return state, chosen
+
+
+def stepper(sim, held=None):
+    """jit(carry, params, n) -> n steps, the members ``held`` put back at rest each step."""
+    step = sim.parts.step
+
+    def run(carry, params, n, x0):
+        def body(_, c):
+            c = step(c, params)
+            if held is None:
+                return c
+            s = c.state
+            return c._replace(state=s._replace(x=s.x.at[held].set(x0), v=s.v.at[held].set(0.0)))
+
+        return jax.lax.fori_loop(0, n, body, carry)
+
+    return jax.jit(run, static_argnums=2)
+
+
+def advance(sim, run, carry, params, n, x0):
+    """n steps on lists large enough (grown and re-run on overflow); stops on an unhealthy
+    state."""
+    extra = [0, 0]
+    while True:
+        new = run(carry, params, n, x0)
+        ok, *over, _ = simulation.health(new, sim.guard)
+        if not ok:
+            raise FloatingPointError(f"unhealthy at t = {float(new.state.t):g} s")
+        if not any(over):
+            return sim.refresh(new)
+        extra = [sim.grow(e) if o else e for e, o in zip(extra, over, strict=True)]
+        pairs, plate = sim.allocate(carry.state, *extra)
+        carry = carry._replace(pairs=pairs, platelet_pairs=plate)
+
+
+def _kinematics(state, m):
+    x, v = np.asarray(state.x)[m], np.asarray(state.v)[m]
+    centre = x.mean(0)
+    return centre, x - centre, v.mean(0)
+
+
+def shear(dx: float, rate: float = 500.0, t_end: float = 12e-3) -> dict:
+    sim = simulation.build(channel(dx, rate * WIDTH))
+    state, (m,) = placed(sim, [(0.0, 0.5 * WIDTH)])
+    q = np.asarray(state.x)[m] - np.asarray(state.x)[m].mean(0)
+    carry, params = sim.init(state=state), sim.params()
+    run, chunk = stepper(sim), max(1, round(2e-5 / sim.scene.dt))
+    rows, wall = [], time.perf_counter()
+    while float(carry.state.t) < t_end:
+        carry = advance(sim, run, carry, params, chunk, None)
+        centre, r, v = _kinematics(carry.state, m)
+        angle = np.arctan2(np.sum(q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]), np.sum(q * r))
+        rows.append((float(carry.state.t), centre[1], v[0], angle))
+    t, y, u, angle = map(np.array, zip(*rows, strict=True))
+    late = t > 0.5 * t_end
+    flow = rate * (y[late] - sim.layout.y_lo)
+    out = {
+        "particles_per_body": len(m),
+        "speed_ratio": float(np.mean(u[late] / flow)),
+        "height_over_width": float(np.mean((y[late] - sim.layout.y_lo) / WIDTH)),
+        "wall_s": round(time.perf_counter() - wall, 1),
+    }
+    if len(m) > 1:
+        slope = np.polyfit(t[late], np.unwrap(angle)[late], 1)[0]
+        out |= {"rotation_rate": float(slope), "rotation_ratio": float(slope / (-0.5 * rate))}
+    return out
+
+
+def hold(dx: float, rate: float = 500.0, t_end: float = 2e-3) -> dict:
+    sim = simulation.build(channel(dx, rate * WIDTH))
+    state, (m,) = placed(sim, [(0.0, 1e-6)])
+    held = jnp.asarray(m)
+    x0 = state.x[held]
+    carry, params = sim.init(state=state), sim.params()
+    run, chunk = stepper(sim, held), max(1, round(2e-5 / sim.scene.dt))
+    mass = sim.scene.particle_mass
+    rows, wall = [], time.perf_counter()
+    while float(carry.state.t) < t_end:
+        carry = advance(sim, run, carry, params, chunk, x0)
+        rows.append((float(carry.state.t), *(mass * np.asarray(carry.state.acc)[m].sum(0))))
+    t, fx, fy = map(np.array, zip(*rows, strict=True))
+    late = t > 0.5 * t_end
+    tau = RHO0 * NU * rate
+    return {
+        "particles_per_body": len(m),
+        "wall_shear": tau,
+        "force": [float(fx[late].mean()), float(fy[late].mean())],
+        "force_spread": float(fx[late].std()),
+        "drag_coefficient": float(fx[late].mean() / (tau * 2e-6)),
+        "wall_s": round(time.perf_counter() - wall, 1),
+    }
+
+
+def doublet(dx: float, tau_max: float = 10.0, ramp: float = 4e-3) -> dict:
+    top = tau_max / (RHO0 * NU) * WIDTH
+    sim = simulation.build(channel(dx, top))
+    state, (a, b) = placed(sim, [(0.0, 1e-6), (R0, 1e-6)], activated=True)
+    held = jnp.asarray(a)
+    x0 = state.x[held]
+    params = sim.params(wall_velocity=0.0)
+    carry = sim.init(params, state=state)
+    run, chunk = stepper(sim, held), max(1, round(1e-5 / sim.scene.dt))
+    wall, tau, gap = time.perf_counter(), 0.0, R0
+    while tau < tau_max:
+        t = float(carry.state.t)
+        tau = tau_max * min(t / ramp, 1.0)
+        params = params._replace(wall_velocity=jnp.asarray(tau / (RHO0 * NU) * WIDTH))
+        carry = advance(sim, run, carry, params, chunk, x0)
+        ca, cb = (_kinematics(carry.state, m)[0] for m in (a, b))
+        gap = float(np.linalg.norm(cb - ca))
+        if gap > D_AG:
+            break
+    return {
+        "particles_per_body": len(a),
+        "broken": gap > D_AG,
+        "break_wall_shear": tau if gap > D_AG else None,
+        "gap_at_end": gap,
+        "wall_s": round(time.perf_counter() - wall, 1),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("check", choices=("shear", "hold", "doublet"))
+    ap.add_argument("--dx", type=float, nargs="+", default=[2e-6, 1e-6, 5e-7])
+    args = ap.parse_args()
+    check = {"shear": shear, "hold": hold, "doublet": doublet}[args.check]
+    for dx in args.dx:
+        save(args.check, dx, check(dx))
+
+
+if __name__ == "__main__":
+    main()
