@@ -18,6 +18,14 @@ of its members' forces and torques (Newton-Euler for the body), and after each d
 between the bodies' centres (``centres``) with the body's acceleration: K keeps its
 meaning per unit mass and a bond's force, K (r - r0) rho0 A_p, is the same at every dx.
 
+The members' pairs with one another stay in the fluid pass. Their forces sum to zero, but
+not their torques: the viscous term (Morris, Fox & Zhu 1997) acts along v_ab, across x_ab
+for a rigid rotation, so it brakes any rigidly turning cluster of particles, a body's
+members as much as the fluid's own. Kept, a body turns as a blob of that fluid held
+rigid, near the free circular body's gamma / 2 once it has 4 x 4 particles; taken out (as
+floating bodies in DualSPHysics take out their particles' pairs) it turns faster than
+that (``experiments/platelet_body.py``, ``docs/decisions.md``).
+
 Each member's ``State.body`` is the index of its body's anchor (its first member), which
 carries the platelet's state (``platelet``, activation, hops, persistence), so that every
 per-platelet rule and observable counts bodies; ``body`` is N for plasma. A platelet that
@@ -55,7 +63,6 @@ class BodyFns(NamedTuple):
     """The rigid-body operations of a scene (``body_fns``)."""
 
     k: int
-    pairs: Callable  # (body) -> (i, j), each body's own pairs (``internal_pairs``)
     frame: Callable  # (x, body) -> Frame
     centres: Callable  # (x, body) -> (N, 2)
     project: Callable  # (x, v, body) -> v
@@ -152,31 +159,6 @@ def rigidify(x: Array, body: Array, offset: Array, period: Array, periodic) -> A
     return jnp.where(f.member[:, None], placed, x)
 
 
-def internal_pairs(body: Array, k: int) -> tuple[Array, Array]:
-    """The pairs (i, j), i < j, of two members of one body, sorted by i and padded with N:
-    what a pass over them sums is the forces the members exert on one another.
-
-    A rigid body moves by the forces from outside it alone. Those between its members sum
-    to zero force but not to zero torque: the viscous term (Morris et al. 1997) acts along
-    v_ab, across x_ab for a rotating body, and the corrected gradient (Bonet & Lok 1999)
-    turns the pressure term off x_ab; they brake a body's rotation (a 2 x 2 platelet in
-    simple shear turned at 0.46 of the free body's rate with them), so the pass over these
-    pairs is taken out of the members' accelerations (``integrate``). Every body has k^2
-    members, so sorted by anchor they fill consecutive groups of k^2."""
-    n, size = body.shape[0], k * k
-    order = jnp.argsort(body, stable=True)
-    a, c = np.triu_indices(size, 1)
-    groups = n // size
-    start = (np.arange(groups) * size)[:, None]
-    i = order[(start + a).ravel()]
-    j = order[(start + c).ravel()]
-    ok = (body[i] < n) & (body[i] == body[j])
-    lo, hi = jnp.minimum(i, j), jnp.maximum(i, j)
-    lo, hi = jnp.where(ok, lo, n), jnp.where(ok, hi, n)
-    by = jnp.argsort(lo, stable=True)
-    return lo[by], hi[by]
-
-
 def spread(acc: Array, body: Array) -> Array:
     """The anchors' accelerations (the springs, per unit mass) given to all their members."""
     n = acc.shape[0]
@@ -248,7 +230,6 @@ def body_fns(k: int, dx: float, period: Array, periodic) -> BodyFns | None:
         return None
     return BodyFns(
         k,
-        lambda body: internal_pairs(body, k),
         lambda x, body: frame(x, body, period, periodic),
         lambda x, body: centres(x, body, period, periodic),
         lambda x, v, body: project(x, v, body, period, periodic),

@@ -311,9 +311,6 @@ def _fluid_pass(
     r = ctx.rates(inp, pairs.i, pairs.j, pairs.i_in, pairs.j_in)
     is_fluid = state.kind == FLUID
     acc = r.acc + force
-    if ctx.bodies is not None:  # a body moves by the forces from outside it alone
-        with jax.named_scope("bodies"):
-            acc = acc - ctx.rates(inp, *ctx.bodies.pairs(state.body)).acc
     if ctx.has_walls:  # the surface's own pressure on a particle closer than dx / 2 (walls)
         acc = walls.repel(acc, state.x, ctx.lay.lumen, ctx.dx, ctx.c0)
     if extra_acc is not None:

@@ -69,19 +69,6 @@ def test_the_projection_keeps_each_bodys_momentum_and_angular_momentum():
     assert np.array_equal(np.asarray(w)[12:], np.asarray(v)[12:])  # plasma untouched
 
 
-def test_internal_pairs_are_each_bodys_pairs_once_sorted():
-    _, _, body = _bodies(k=2)
-    i, j = bodies.internal_pairs(body, 2)
-    n = body.shape[0]
-    real = np.asarray(i) < n
-    got = {(int(a), int(b)) for a, b in zip(np.asarray(i)[real], np.asarray(j)[real], strict=True)}
-    want = {
-        (a, b) for g in range(3) for a in range(4 * g, 4 * g + 4) for b in range(a + 1, 4 * g + 4)
-    }
-    assert got == want
-    assert np.all(np.diff(np.asarray(i)) >= 0)  # sorted by i, the padding N last
-
-
 def test_a_platelet_area_that_does_not_tile_is_refused_with_the_spacings_that_do():
     with pytest.raises(SceneError, match=r"whole number of spacings.*dx = 1e-06"):
         sphjax.build(tiny(area=(1.5e-6) ** 2 * 1.4))
