@@ -141,6 +141,7 @@ def test_the_thrombus_counts_bodies(run_1um):
     assert 0 < hard["thrombus"] <= n_bodies
 
 
+@pytest.mark.slow  # ~45 s: two compiles of 600 steps at dx = 1 um and seven forward runs
 def test_the_gradient_through_the_bodies_matches_finite_differences():
     # 1.5e11 platelets per m^2 (60 % of the lattice's blocks at t = 0), so that bodies bond
     # within the 600 steps and K_ag moves the loss
