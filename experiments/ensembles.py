@@ -262,18 +262,24 @@ def _separated_by(g: dict, t: float) -> list[float]:
     return [float(v is not None and v <= t + 1e-9) for v in g["first_separation"]["members"]]
 
 
+MARGIN = 0.25  # the equivalence margin: a fraction of the coarse mean
+
+
 def _compared(re: float, name: str, a: list, b: list) -> dict:
     """Fine minus coarse of one measure, ``a`` the coarse members' values, ``b`` the fine:
-    "no difference resolved" where the interval holds 0 (its width says how small a
-    difference could hide in it), "differs" where it excludes 0 with enough members
+    "equivalent" where the whole 95 % interval lies within +-MARGIN of the coarse mean
+    (an equivalence test: an interval that merely holds 0 says nothing about how large a
+    difference it hides), "differs" where it excludes 0 with enough members
     (``ensemble.MIN_MEMBERS``) on each side, "no data" without two members a side, else
-    "undecided"."""
+    "undecided" (``bound``: the margin, in the measure's units)."""
     d = ensemble.difference(a, b)
-    same = d["lo"] is not None and d["lo"] <= 0 <= d["hi"]
-    verdict = "no difference resolved" if same else ("differs" if d["sign"] else "undecided")
+    coarse = ensemble.interval(a)
+    bound = None if coarse["mean"] is None else MARGIN * abs(coarse["mean"])
+    within = d["lo"] is not None and bound is not None and -bound <= d["lo"] <= d["hi"] <= bound
+    verdict = "equivalent" if within else ("differs" if d["sign"] else "undecided")
     verdict = "no data" if d["diff"] is None else verdict
-    return {"re": re, "measure": name, "verdict": verdict, **d} | {
-        "coarse": ensemble.interval(a),
+    return {"re": re, "measure": name, "verdict": verdict, "bound": bound, **d} | {
+        "coarse": coarse,
         "fine": ensemble.interval(b),
     }
 
