@@ -164,7 +164,7 @@ def run(evaluations: int, seeds: int, resume: bool = False) -> str:
         setup = json.loads(where.setup.read_text())
         if not np.isclose(setup["dt"], dt, rtol=1e-12):
             raise SystemExit(f"{where.setup} was made with dt {setup['dt']:.6g} s, not {dt:.6g}")
-        kept = json.loads(where.history.read_text()) if where.history.exists() else []
+        kept = fit.read_history(where.history) if where.history.exists() else []
         targets, noise = setup["targets"], setup["noise"]
     else:
         _, targets = fitted.value(TRUE)
@@ -180,7 +180,7 @@ def run(evaluations: int, seeds: int, resume: bool = False) -> str:
 
 def report(stopped: str, seeds: int) -> None:
     where = files(seeds)
-    setup, history = json.loads(where.setup.read_text()), json.loads(where.history.read_text())
+    setup, history = json.loads(where.setup.read_text()), fit.read_history(where.history)
     noise = setup["noise"]
     best = min(history, key=lambda r: r["loss"])
     within = [r for r in history if r["loss"] <= noise]

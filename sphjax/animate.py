@@ -12,9 +12,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from sphjax import config, io, plot
+from sphjax import config, io, owned, plot
 from sphjax.lattice import layout
 from sphjax.state import RESERVE
+
+FRAME = ("x", "kind", "platelet", "activation")  # what a frame draws of a snapshot
 
 
 class AnimationError(RuntimeError):
@@ -22,11 +24,25 @@ class AnimationError(RuntimeError):
 
 
 def _writer(out: Path, fps: float):
+    """The writer of ``out``'s format, which marks the file as sphjax's (``owned``)."""
     from matplotlib import animation
+
+    class MarkedGif(animation.PillowWriter):
+        """Pillow's GIF writer, with sphjax's mark as the GIF's comment."""
+
+        def finish(self):
+            self._frames[0].save(
+                self.outfile,
+                save_all=True,
+                append_images=self._frames[1:],
+                duration=int(1000 / self.fps),
+                loop=0,
+                comment=owned.comment(),
+            )
 
     suffix = out.suffix.lower()
     if suffix == ".gif":
-        return animation.PillowWriter(fps=fps)
+        return MarkedGif(fps=fps)
     if suffix == ".mp4":
         if not animation.FFMpegWriter.isAvailable():
             raise AnimationError(
@@ -34,7 +50,7 @@ def _writer(out: Path, fps: float):
                 "(apt install ffmpeg, brew install ffmpeg or conda install ffmpeg) or write "
                 "a .gif instead"
             )
-        return animation.FFMpegWriter(fps=fps)
+        return animation.FFMpegWriter(fps=fps, metadata={"comment": owned.comment()})
     raise AnimationError(f"cannot write {out.name!r}: the file name must end in .gif or .mp4")
 
 
@@ -47,7 +63,15 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
     out = Path(out)
     writer = _writer(out, fps)
     traj = io.load(source)
+    if not traj["snapshots"]:
+        raise AnimationError(f"{source} holds no snapshot: there is nothing to animate")
     lay = layout(config.from_dict(traj["scene"]))
+    for snap in traj["snapshots"]:
+        if any(k not in snap for k in FRAME) or len(snap["x"]) != len(lay.x):
+            raise AnimationError(
+                f"{source}: a snapshot at t = {snap['t']} lacks {', '.join(FRAME)} or has "
+                f"another number of particles than its scene's {len(lay.x)}"
+            )
     shown = lay.kind != RESERVE
     lo = lay.x[shown].min(0) * 1e6 - 1.0
     hi = lay.x[shown].max(0) * 1e6 + 1.0
@@ -64,7 +88,7 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
             for k, snap in enumerate(frames):
                 ax.clear()
                 state = SimpleNamespace(
-                    **{k: snap[k] for k in ("x", "kind", "platelet", "activation")},
+                    **{k: snap[k] for k in FRAME},
                     t=np.float64(snap["t"]),
                 )
                 plot.snapshot(state, lay, ax=ax)

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+
+from sphjax import owned
 
 OBSERVABLES = (
     "height",
@@ -47,18 +48,18 @@ class Member:
 
     def __init__(self, directory):
         self.dir = Path(directory)
-        self.rows = json.loads((self.dir / "observables.json").read_text())
+        self.rows = _rows(self.dir / "observables.json")
         stored = self.dir / "events.json"
-        self.events = json.loads(stored.read_text())["events"] if stored.exists() else None
-        scene = tomllib.loads((self.dir / "scene.toml").read_text())
-        self.params, self.geometry = scene["params"], scene["geometry"]
-        self.seed = scene.get("platelets", {}).get("seed")
-        self.nu = scene.get("fluid", {}).get("nu", 1e-6)
+        self.events = _events(stored) if stored.exists() else None
+        self.scene = _scene(self.dir / "scene.toml")
+        self.params, self.geometry = self.scene.params._asdict(), self.scene.geometry
+        self.seed = None if self.scene.platelets is None else self.scene.platelets.seed
+        self.nu = self.scene.fluid.nu
 
     @property
     def re(self) -> float:
         """U W / nu of the mean inlet velocity, to 6 significant digits."""
-        u = self.params["inlet_velocity"] * self.geometry["width"] / self.nu
+        u = float(self.params["inlet_velocity"]) * self.geometry.width / self.nu
         return float(f"{u:.6g}")
 
     @property
@@ -75,6 +76,101 @@ class Member:
 
     def emboli(self) -> list[int]:
         return [e["count"] for e in self.events or [] if e["kind"] == "embolisation"]
+
+
+def _refused(path: Path, why: str):
+    """The refusal of a run directory's file that cannot be used."""
+    from sphjax.scene import SceneError
+
+    return SceneError(f"{path}: {why}: is {path.parent} a finished sphjax run directory?")
+
+
+def _json(path: Path):
+    """The JSON in ``path``, else a refusal naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise _refused(path, f"cannot be read ({err})") from None
+
+
+def _rows(path: Path) -> list[dict]:
+    """A run's observables: a non-empty list of rows, each with a number ``t``."""
+    rows = _json(path)
+    ok = (
+        isinstance(rows, list)
+        and rows
+        and all(isinstance(r, dict) and isinstance(r.get("t"), (int, float)) for r in rows)
+    )
+    if not ok:
+        raise _refused(path, "it is not a list of output rows with their time t")
+    return rows
+
+
+def _events(path: Path) -> list[dict]:
+    """A run's merged events (``events.json``'s ``events``): rows with kind and time."""
+    record = _json(path)
+    found = record.get("events") if isinstance(record, dict) else None
+    ok = isinstance(found, list) and all(
+        isinstance(e, dict) and isinstance(e.get("kind"), str) and "t" in e for e in found
+    )
+    if not ok:
+        raise _refused(path, 'it holds no list "events" of rows with kind and t')
+    return found
+
+
+def _scene(path: Path):
+    """The scene a run was made of (its ``scene.toml``, ``sphjax.config``)."""
+    from sphjax import config
+    from sphjax.scene import SceneError
+
+    try:
+        return config.load(path)
+    except SceneError as err:
+        raise _refused(path, str(err)) from None
+
+
+def run_directories(paths: Sequence) -> list[Path]:
+    """``paths`` as distinct run directories, else SceneError: each a directory with
+    ``observables.json``, none named twice (the same run would count as two members)."""
+    from sphjax.scene import SceneError
+
+    dirs = [Path(p) for p in paths]
+    missing = [str(d) for d in dirs if not (d / "observables.json").is_file()]
+    if missing:
+        raise SceneError(f"not run directories (no observables.json): {' '.join(missing)}")
+    seen: dict[Path, Path] = {}
+    for d in dirs:
+        if d.resolve() in seen:
+            raise SceneError(f"{d} and {seen[d.resolve()]} are the same run: name each run once")
+        seen[d.resolve()] = d
+    return dirs
+
+
+def windows(values: Sequence[float]) -> list[tuple[float, float]]:
+    """``--window T0 T1 [T0 T1 ...]`` as (t0, t1) pairs, each with t0 < t1."""
+    from sphjax.scene import SceneError
+
+    if len(values) % 2:
+        raise SceneError("--window takes pairs T0 T1 (s)")
+    pairs = list(zip(values[::2], values[1::2], strict=True))
+    for t0, t1 in pairs:
+        if not t0 < t1:
+            raise SceneError(f"--window {t0:g} {t1:g} is empty or reversed: give T0 < T1 (s)")
+    return pairs
+
+
+def _same_scene(members: list[Member]) -> None:
+    """Refuse members of different scenes (name or geometry): their statistics would mix
+    different flows. They may differ in Re, seed and parameters."""
+    from sphjax.scene import SceneError
+
+    first = members[0]
+    for m in members[1:]:
+        if (m.scene.name, m.geometry) != (first.scene.name, first.geometry):
+            raise SceneError(
+                f"{m.dir} is a run of another scene than {first.dir} (its name or geometry "
+                f"differs): pool runs of one scene"
+            )
 
 
 def interval(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> dict:
@@ -153,6 +249,7 @@ def summary(
     had none; the interval is over those that had one) and every embolus size.
     """
     members = [Member(d) for d in dirs]
+    _same_scene(members)
     groups: dict[float, list[Member]] = {}
     for m in members:
         groups.setdefault(key(m), []).append(m)
@@ -163,7 +260,15 @@ def summary(
 
 
 def _group(label, members: list[Member], windows, block: int) -> dict:
+    from sphjax.scene import SceneError
+
     n = min(len(m.rows) for m in members)
+    for m in members[1:]:
+        if not np.allclose(m.t[:n], members[0].t[:n], rtol=1e-6, atol=1e-12):
+            raise SceneError(
+                f"{m.dir} was output at other times than {members[0].dir}: pool runs made "
+                f"with the same output interval (every)"
+            )
     series = {name: np.stack([m.series(name)[:n] for m in members]) for name in OBSERVABLES}
     info = [{"dir": str(m.dir), "seed": m.seed} for m in members]
     out = _statistics(label, info, members[0].t[:n], series, windows, block)
@@ -267,6 +372,6 @@ def figure(stats: dict, path, names=("robust_height", "thickness", "thrombus")) 
     axes[-1].set(xlabel="platelets", title="embolus sizes")
     axes[0].legend(fontsize=7, title="Re")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    owned.save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -33,11 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from sphjax import gradients, io, observables, scenes
+from sphjax import gradients, observables, owned, scenes, work
 from sphjax.integrate import Carry
-from sphjax.scene import Scene, SceneError
+from sphjax.scene import Scene, SceneError, brief
 from sphjax.simulation import Simulation, build
 from sphjax.state import Params, State
+from sphjax.work import Limits
 
 FITTABLE = ("K_ad", "K_ag", "d_ad", "d_ag", "r0")
 
@@ -152,9 +154,27 @@ def _series(s, k: int) -> Series:
     heights = tuple(_number(h, f"series {k}: a height (m)") for h in s["heights"])
     if len(times) != len(heights):
         raise SceneError(f"series {k}: {len(times)} times but {len(heights)} heights")
+    if any(later <= earlier for earlier, later in zip(times, times[1:], strict=False)):
+        raise SceneError(
+            f"series {k}: times must be strictly increasing (sorted, none twice), got "
+            f"{brief(list(times))}"
+        )
     if min(heights) < 0:
         raise SceneError(f"series {k}: heights must be >= 0 (m), got {min(heights)!r}")
     return Series(re, times, heights)
+
+
+def _scene_keywords(scene, start: dict) -> None:
+    """The target file's ``scene``: keywords of ``sphjax.scenes.vessel`` other than ``re``
+    (each series gives it) and the fitted parameters (``fit`` gives their start)."""
+    if not isinstance(scene, dict):
+        raise SceneError('"scene" must be a table of sphjax.scenes.vessel keywords')
+    taken = sorted({"re", *start} & set(scene))
+    if taken:
+        raise SceneError(
+            f'"scene" sets {", ".join(taken)}, which each series ("re") or "fit" (the start '
+            f'values) gives: drop it from "scene"'
+        )
 
 
 def _seeds(value) -> tuple[int, ...] | None:
@@ -220,8 +240,7 @@ class Targets:
         observable = d.get("observable", "robust_height")
         if observable not in observables.SMOOTH:
             raise SceneError(f"cannot fit {observable!r}: choose one of {observables.SMOOTH}")
-        if not isinstance(d.get("scene", {}), dict):
-            raise SceneError('"scene" must be a table of sphjax.scenes.vessel keywords')
+        _scene_keywords(d.get("scene", {}), start)
         return cls(
             tuple(series),
             start,
@@ -235,7 +254,30 @@ class Targets:
 
     @classmethod
     def load(cls, path) -> Targets:
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        """The targets in the JSON file at ``path``; a file that cannot be read, is no JSON
+        object or fails ``from_dict`` is refused (SceneError naming it)."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise SceneError(f"{path}: cannot read a JSON target file ({err})") from None
+        if not isinstance(data, dict):
+            raise SceneError(f"{path}: a target file is a JSON object, not {type(data).__name__}")
+        try:
+            return cls.from_dict(data)
+        except SceneError as err:
+            raise SceneError(f"{path}: {err}") from None
+
+    def plan(self, limits: Limits | None = None) -> list[dict]:
+        """Check every series before anything is built: its vessel (``scene_for``), its
+        times whole numbers of steps, and the work of a run to its last time
+        (``work.check``, against ``limits``); return the sizes, one per series."""
+        sizes = []
+        members = 1 if self.seeds is None else len(self.seeds)
+        for s in self.series:
+            scene = self.scene_for(s.re)
+            gradients.target_steps(s.times, scene.dt)
+            sizes.append(work.check(scene, max(s.times), None, members, limits))
+        return sizes
 
     def to_dict(self) -> dict:
         return {
@@ -259,7 +301,9 @@ class Targets:
         kw.update({k: v * self.span for k, v in self.start.items()})
         # before the scene is built: its dt check would otherwise speak first (the springs
         # at the upper end set c0, ``scene.spring_scale``)
-        if float(kw.get("smoothing", 0.0)) <= 0 and ({"d_ad", "d_ag"} & set(self.start)):
+        smoothing = kw.get("smoothing", 0.0)
+        hard = isinstance(smoothing, numbers.Real) and smoothing <= 0
+        if hard and ({"d_ad", "d_ag"} & set(self.start)):
             raise SceneError(
                 "d_ad / d_ag have no gradient with hard cutoffs: set scene.smoothing > 0 "
                 "(e.g. 0.1 dx)"
@@ -282,7 +326,8 @@ class Objective:
     recompiles.
     """
 
-    def __init__(self, targets: Targets, levels: int | None = None):
+    def __init__(self, targets: Targets, levels: int | None = None, limits: Limits | None = None):
+        targets.plan(limits)
         self.targets, self.levels = targets, levels
         self.sims = [build(targets.scene_for(s.re)) for s in targets.series]
         self.params0 = [
@@ -468,7 +513,7 @@ def fit(
         }
         history.append(row)
         if record is not None:
-            io.write_text(record, json.dumps(history, indent=1))
+            owned.write_json(record, {"history": history})
         if progress:
             shown = " ".join(f"{n}={v:.4g}" for n, v in values.items())
             print(f"fit {it:4d}  loss {value:.4e}  |g| {gnorm:.3e}  {shown}", flush=True)
@@ -490,7 +535,7 @@ def fit(
             target, row["line_search_runs"] = backtrack(objective, start, u, value, g_u, target)
         u = target
     if record is not None:
-        io.write_text(record, json.dumps(history, indent=1))
+        owned.write_json(record, {"history": history})
     return FitResult(start, best, best_loss, history, time.perf_counter() - t0, stopped)
 
 
@@ -566,7 +611,7 @@ def search(
                 print(f"search {row['iteration']:4d}  loss {value:.4e}  {shown}", flush=True)
         es.tell(us, losses)
         if record is not None:
-            io.write_text(record, json.dumps(history, indent=1))
+            owned.write_json(record, {"history": history})
         if min(losses) < loss_tol:
             stopped = f"loss below {loss_tol:g}"
             break
@@ -578,12 +623,37 @@ def search(
     return FitResult(start, best_row["params"], best_row["loss"], history, wall, stopped)
 
 
+def read_history(path) -> list[dict]:
+    """The rows of a fit's or search's history file (``record``): sphjax's JSON object
+    ``{"sphjax": version, "history": [...]}``, or the plain list written before the mark;
+    a file that cannot be read or holds no list of rows is refused (SceneError naming it)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SceneError(f"cannot read the history {path} ({err})") from None
+    rows = data.get("history") if isinstance(data, dict) else data
+    if not isinstance(rows, list) or not all(_row(r) for r in rows):
+        raise SceneError(f"{path} is not a fit history (a list of rows: iteration, loss, params)")
+    return rows
+
+
+def _row(row) -> bool:
+    """Whether ``row`` is a history row: its iteration, loss and parameters by name."""
+    return (
+        isinstance(row, dict)
+        and isinstance(row.get("iteration"), int)
+        and isinstance(row.get("loss"), (int, float))
+        and isinstance(row.get("params"), dict)
+        and all(isinstance(v, (int, float)) for v in row["params"].values())
+    )
+
+
 def _replayed(row: dict, values: dict) -> dict:
     """A resumed search's recorded ``row``, checked to be the point it asks for now."""
     if row["params"].keys() != values.keys() or any(
         not math.isclose(row["params"][n], v, rel_tol=1e-9) for n, v in values.items()
     ):
-        raise ValueError(
+        raise SceneError(
             f"the resumed history's evaluation {row['iteration']} was at {row['params']}, "
             f"but this search asks for {values}: resume only the history of a search with "
             "the same targets (start, span), sigma and seed, and an objective that leaves "

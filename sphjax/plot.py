@@ -12,6 +12,7 @@ if "MPLBACKEND" not in os.environ and "matplotlib.pyplot" not in sys.modules:
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sphjax import owned  # noqa: E402
 from sphjax.state import FLUID, RESERVE, WALL  # noqa: E402
 
 
@@ -49,7 +50,7 @@ def snapshot(state, lay, path=None, title: str = "", ax=None):
     if own:
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            owned.save_figure(fig, path, dpi=120)
         plt.close(fig)
     return ax
 
@@ -66,6 +67,6 @@ def series(rows, key: str, path, ylabel: str, scale: float = 1.0, label=None, ax
         ax.legend()
     if own:
         fig.tight_layout()
-        fig.savefig(path, dpi=120)
+        owned.save_figure(fig, path, dpi=120)
         plt.close(fig)
     return ax

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -13,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, events, fluid, io, observables, xdmf
+from sphjax import config, events, fluid, io, observables, work, xdmf
 from sphjax.integrate import Carry
-from sphjax.scene import Scene, SceneError
+from sphjax.scene import Scene, SceneError, typed_arguments
 from sphjax.simulation import NonFiniteError, Simulation, build
 from sphjax.state import Params
+from sphjax.work import Limits
 
 PROGRESS_STEPS = 2048  # the most steps between two updates of a run's progress bar
 
@@ -52,18 +54,22 @@ def observe(sim: Simulation, state, params) -> dict:
     return row
 
 
+@typed_arguments
 def simulate(
     scene: Scene,
     t_end: float,
-    out=None,
+    out: str | os.PathLike | None = None,
     every: float | None = None,
     params: Params | None = None,
     progress: bool = True,
     restart: bool = False,
     overwrite: bool = False,
+    limits: Limits | None = None,
 ) -> Result:
     """Run ``scene`` to ``t_end`` (s), writing a snapshot every ``every`` s to ``out``.
 
+    Everything is checked first (``plan``: the arguments, the work's size against
+    ``limits``, the output directory), before anything is built or compiled.
     ``out`` is claimed as a run directory (``io.claim``): a new or empty directory, else
     refused with a ``SceneError``, unless it holds an earlier run and ``restart`` or
     ``overwrite`` is given; every file written there is owned (listed in its manifest).
@@ -72,14 +78,16 @@ def simulate(
     kill; stray temporary files are removed). Pair lists are rebuilt at every output, so
     with the same ``every`` the continued run repeats the uninterrupted one bit for bit. A
     run that becomes non-finite raises ``NonFiniteError``; what was written stays readable,
-    ``trajectory.h5`` is assembled and the error is recorded in ``error.json``. With
-    ``progress``, a bar (``progress_bar``) shows the simulated time and, with platelets,
-    the thrombus's robust height at each output.
+    ``trajectory.h5`` is assembled and the error is recorded in ``error.json``. A write
+    that fails (``OSError``: a full disk) leaves the files written before it complete and
+    no temporary file, and the run continues with ``restart`` once the fault is mended.
+    With ``progress``, a bar (``progress_bar``) shows the steps done, their rate and the
+    time left, the simulated time and, with platelets, the thrombus's robust height.
     """
-    _times(t_end, every)
-    sim = build(_scene(scene))
+    plan(scene, t_end, out, every, restart, overwrite, limits)
+    sim = build(scene)
     params = sim.params() if params is None else sim.check(params)
-    n_total, n_every = output_steps(t_end, every, scene.dt)
+    n_total, n_every = work.steps(t_end, every, scene.dt)
     out = Path(out) if out is not None else None
     if out is not None:
         io.claim(out, scene, "run", restart=restart, overwrite=overwrite)
@@ -92,6 +100,7 @@ def simulate(
     rows.append(observe(sim, carry.state, params))
     bar = progress_bar(n_total, int(carry.state.step), progress, scene.name, compiling=True)
     start = time.perf_counter()
+    written = True  # whether the run directory can take its trajectory at the end
     try:
         for n in chunks(int(carry.state.step), n_total, n_every):
             carry, new = sim.drain(in_pieces(sim.advance, carry, params, n, bar, scene.name))
@@ -105,19 +114,43 @@ def simulate(
         if out is not None:
             _write_error(out, err)
         raise
+    except OSError:
+        written = False  # a failed write: the next one would fail too; restart assembles
+        raise
     finally:
         bar.close()
-        if out is not None:
+        if out is not None and written:
             assemble(out)
     return Result(sim, carry, params, rows, log, time.perf_counter() - start, out)
 
 
-def output_steps(t_end: float, every: float | None, dt: float) -> tuple[int, int]:
-    """The steps to ``t_end`` and between outputs (``every``, default a tenth of them), at
-    least 1 each."""
-    n_total = max(round(t_end / dt), 1)
-    n_every = max(round(every / dt), 1) if every else max(n_total // 10, 1)
-    return n_total, n_every
+@typed_arguments
+def plan(
+    scene: Scene,
+    t_end: float,
+    out: str | os.PathLike | None = None,
+    every: float | None = None,
+    restart: bool = False,
+    overwrite: bool = False,
+    limits: Limits | None = None,
+    members: int = 1,
+) -> dict:
+    """Check a run before anything is built, compiled or written, and return its size
+    (``work.check``: steps, outputs, particles, members, memory): the scene, the times,
+    the flags, the work against ``limits`` and, with ``out``, that the directory can be
+    claimed (``io.claimable``). What ``simulate`` checks first, and what ``sphjax run
+    --check`` reports."""
+    _scene(scene)
+    _times(t_end, every)
+    found = work.check(scene, t_end, every, members, limits)
+    if out is not None:
+        io.claimable(Path(out), "run" if members == 1 else "sweep", restart, overwrite)
+    elif restart or overwrite:
+        raise SceneError("restart and overwrite act on an output directory: give out")
+    return found
+
+
+output_steps = work.steps  # the steps to t_end and between outputs (``work.steps``)
 
 
 def chunks(done: int, n_total: int, n_every: int) -> Iterator[int]:

@@ -62,6 +62,7 @@ from sphjax.runner import (
     in_pieces,
     observe,
     output_steps,
+    plan,
     pressure,
     progress_bar,
     report,
@@ -76,6 +77,7 @@ from sphjax.simulation import (
     healthy,
 )
 from sphjax.state import Params, State
+from sphjax.work import Limits
 
 AXIS = "batch"
 
@@ -394,6 +396,7 @@ def sweep(
     progress: bool = True,
     overwrite: bool = False,
     seeds: Sequence[int] | None = None,
+    limits: Limits | None = None,
 ) -> SweepResult:
     """Run B members of ``scene`` (``params_batch``: stacked Params) to ``t_end`` (s) at once;
     with ``seeds``, every member once per seed (B x S members, member-major: member k with
@@ -406,8 +409,12 @@ def sweep(
     member's parameters and observables side by side. ``out`` is claimed as a sweep and each
     member directory as a run (``io.claim``): an earlier sweep there is refused unless
     ``overwrite``, which first deletes what it wrote (its members' files included), so no
-    snapshot of another run mixes into a member's trajectory.
+    snapshot of another run mixes into a member's trajectory. The times, the work's size
+    (steps, particles and memory of all members) against ``limits`` and the output
+    directory are checked before anything is built (``runner.plan``).
     """
+    members = size(params_batch) * (1 if seeds is None else len(seeds))
+    plan(scene, t_end, out, every, overwrite=overwrite, limits=limits, members=members)
     bat = batched(scene, devices)
     check(scene, params_batch, bat.sim)
     params_batch, seeds = _ensemble(scene, params_batch, seeds)

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sphjax import analytic, runner, scenes
+from sphjax import analytic, owned, runner, scenes, work
 from sphjax.integrate import Carry
 from sphjax.scene import Scene
 from sphjax.scenes import channels
@@ -63,6 +63,7 @@ def validate(
     times=None,
     progress: bool = False,
     repeats: int = 1,
+    limits: work.Limits | None = None,
     **numerics,
 ) -> dict:
     """Run a case and compare with its analytic solution (``progress``: a bar on a terminal).
@@ -73,7 +74,8 @@ def validate(
     with the analytic solution between the compared times; with ``repeats`` > 1 the run is
     repeated from the same start (the same result) and ``wall_s`` is the fastest.
     ``"womersley"`` samples its own times (``womersley``, which takes ``numerics`` as its
-    scene options: alpha, amplitude, ...) and is run once.
+    scene options: alpha, amplitude, ...) and is run once. The run's size is checked
+    against ``limits`` before it is built (``work.check``).
     """
     if case not in CASES:
         raise ValueError(f"unknown case {case!r}: choose one of {CASES}")
@@ -82,16 +84,17 @@ def validate(
             raise ValueError(
                 "the womersley case samples one period of its own: drop times, repeats"
             )
-        return womersley(resolution or 20, progress=progress, **numerics)
+        return womersley(resolution or 20, progress=progress, limits=limits, **numerics)
     resolution = resolution or (32 if case == "taylor-green" else 20)
     scene = scenes.SCENES[case](resolution, **numerics)
-    sim = build(scene)
-    carry, params, compile_s = _first_step(sim)
     if case == "taylor-green":
         rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
         times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
     else:
         times = times or POISEUILLE_TIMES
+    work.check(scene, max(times), limits=limits)
+    sim = build(scene)
+    carry, params, compile_s = _first_step(sim)
     states, done, wall_s = _timed(sim, carry, params, times, repeats, progress, case)
     result = {
         "case": case,
@@ -193,7 +196,12 @@ def startup_periods(width, force, nu, amplitude, period, tolerance=TRANSIENT) ->
     return max(1, math.ceil(t / period))
 
 
-def womersley(resolution: int = 20, progress: bool = False, **scene_kw) -> dict:
+def womersley(
+    resolution: int = 20,
+    progress: bool = False,
+    limits: work.Limits | None = None,
+    **scene_kw,
+) -> dict:
     """The Womersley channel (``scenes.womersley``, options ``scene_kw``) from rest against
     ``analytic.womersley``, over one period once the start-up transient is below
     ``TRANSIENT`` = 1e-4 of the oscillation's amplitude (``startup_periods``).
@@ -208,12 +216,13 @@ def womersley(resolution: int = 20, progress: bool = False, **scene_kw) -> dict:
     startup_periods; ``errors`` and ``profiles`` per phase.
     """
     scene = scenes.womersley(resolution, **scene_kw)
-    sim = build(scene)
     g, nu, p = scene.geometry, scene.fluid.nu, scene.params
     force, amplitude = float(p.body_force[0]), float(p.pulse_amplitude)
     period = float(p.pulse_period)
-    carry, params, compile_s = _first_step(sim)
     start = startup_periods(g.width, force, nu, amplitude, period)
+    work.check(scene, (start + 1) * period, limits=limits)
+    sim = build(scene)
+    carry, params, compile_s = _first_step(sim)
     phases = channels.PHASES
     marks = [round((start + k / phases) * period / scene.dt) for k in range(phases)]
     bar = runner.progress_bar(marks[-1], 1, progress, "womersley")
@@ -290,5 +299,5 @@ def plot_profiles(result: dict, path) -> None:
         ax.legend(fontsize=7)
     ax.set_title(f"{result['case']}, {result['resolution']} particles across")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    owned.save_figure(fig, path, dpi=110)
     plt.close(fig)

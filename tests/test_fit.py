@@ -252,7 +252,7 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
         )
         assert abs(math.log(result.best["K_ad"] / 6e9)) <= tol, optimizer
         assert (
-            json.loads((tmp_path / "h.json").read_text())[-1]["loss"] == result.history[-1]["loss"]
+            fit.read_history(tmp_path / "h.json")[-1]["loss"] == result.history[-1]["loss"]
         )
     # a target outside the span: the fit stops at its edge, 9e9 / 2
     far = _Bowl()
@@ -327,7 +327,7 @@ def test_the_derivative_free_search_crosses_plateaus_a_gradient_cannot(tmp_path)
     # the zero plateau: within exp(1/8) of the minimum in each parameter
     assert abs(math.log(found.best["K_ad"] / 6e9)) <= 0.125
     assert abs(math.log(found.best["d_ad"] / 2.5e-6)) <= 0.125
-    assert json.loads((tmp_path / "h.json").read_text())[-1]["loss"] == found.history[-1]["loss"]
+    assert fit.read_history(tmp_path / "h.json")[-1]["loss"] == found.history[-1]["loss"]
 
 
 def test_a_search_resumed_from_its_record_goes_on_as_if_never_stopped(tmp_path):
@@ -344,7 +344,7 @@ def test_a_search_resumed_from_its_record_goes_on_as_if_never_stopped(tmp_path):
     Counted.calls = 0
     record = tmp_path / "h.json"
     fit.search(Counted(), evaluations=12, progress=False, loss_tol=-1.0, record=record)
-    kept = json.loads(record.read_text())
+    kept = fit.read_history(record)
     Counted.calls = 0
     resumed = fit.search(
         Counted(), evaluations=24, progress=False, loss_tol=-1.0, record=record, resume=kept
