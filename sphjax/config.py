@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sphjax import io
-from sphjax.scene import PARTS, Scene, SceneError, limits
+from sphjax.scene import PARTS, Scene, SceneError, brief, limits
 from sphjax.state import Params
 
 RUN_KEYS = ("t_end", "every")
@@ -95,7 +95,7 @@ def _tuples(value):
 
 def _part(cls, table: dict, where: str):
     if not isinstance(table, dict):
-        raise SceneError(f"[{where}] must be a table, got {table!r}")
+        raise SceneError(f"[{where}] must be a table, got {brief(table)}")
     if dataclasses.is_dataclass(cls):
         known = [f.name for f in dataclasses.fields(cls)]
     else:
@@ -113,6 +113,10 @@ def _part(cls, table: dict, where: str):
 
 def from_dict(data: dict) -> Scene:
     """A validated Scene from ``to_dict``'s form (also the JSON in snapshots and scene.json)."""
+    if not isinstance(data, dict):
+        raise SceneError(
+            f"a scene is a table (JSON object) of its parts, not {type(data).__name__}"
+        )
     top = {"name", "initial", "params", "bounds", *PARTS}
     unknown = sorted(set(data) - top - {"run", "resolved"})
     if unknown:
@@ -124,6 +128,9 @@ def from_dict(data: dict) -> Scene:
     for key in ("name", "geometry", "numerics", "scales", "params"):
         if key not in data:
             raise SceneError(f"the scene has no {key!r}: add it (see sphjax.config)")
+    for key in ("name", "initial"):
+        if not isinstance(data.get(key, ""), str):
+            raise SceneError(f"the scene's {key} must be a string, got {brief(data[key])}")
     return Scene(name=data["name"], initial=data.get("initial", "rest"), **kw)
 
 
@@ -187,11 +194,15 @@ def dumps(scene: Scene, params: Params | None = None, run: dict | None = None) -
 
 
 def loads(text: str) -> Scene:
+    return from_dict(_parsed(text))
+
+
+def _parsed(text: str) -> dict:
+    """The TOML ``text`` as a table, else SceneError (what does not parse and where)."""
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"not a valid TOML scene: {err}") from None
-    return from_dict(data)
 
 
 def save(path, scene: Scene, params: Params | None = None, run: dict | None = None) -> Path:
@@ -201,14 +212,41 @@ def save(path, scene: Scene, params: Params | None = None, run: dict | None = No
 
 
 def load(path) -> Scene:
-    """The Scene in a TOML file (a run directory's scene.toml, or one written by hand)."""
-    return loads(Path(path).read_text())
+    """The Scene in a TOML file (a run directory's scene.toml, or one written by hand); a
+    file that cannot be read, does not parse or is no valid scene is refused (SceneError
+    naming it)."""
+    return _named(path, lambda data: from_dict(data))
 
 
 def run_settings(path) -> dict:
-    """The ``[run]`` table of a scene file (``t_end``, ``every``, s), or {} if it has none."""
-    run = tomllib.loads(Path(path).read_text()).get("run", {})
+    """The ``[run]`` table of a scene file (``t_end``, ``every``, s), or {} if it has none;
+    refused (SceneError naming the file) unless a table of those keys with positive finite
+    times."""
+    return _named(path, _run_table)
+
+
+def _named(path, read):
+    """``read`` of the TOML table in the file at ``path``; a refusal names the file."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(f"{path}: cannot read a scene file ({err})") from None
+    try:
+        return read(_parsed(text))
+    except SceneError as err:
+        raise SceneError(f"{path}: {err}") from None
+
+
+def _run_table(data: dict) -> dict:
+    """The ``[run]`` table of a parsed scene file, checked."""
+    run = data.get("run", {})
+    if not isinstance(run, dict):
+        raise SceneError(f"run must be a table [run] of {', '.join(RUN_KEYS)}, got {brief(run)}")
     unknown = sorted(set(run) - set(RUN_KEYS))
     if unknown:
         raise SceneError(f"unknown key(s) {unknown} in [run]: the known keys are {RUN_KEYS}")
+    for key, value in run.items():
+        real = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not real or not math.isfinite(value) or value <= 0:
+            raise SceneError(f"[run] {key} must be a positive finite time in s, got {brief(value)}")
     return run

@@ -171,22 +171,37 @@ def atomic_h5(path: Path):
             return self.f
 
         def __exit__(self, exc_type, exc, tb):
-            self.f.close()
-            if exc_type is None:
-                _durable_replace(self.tmp, Path(path))
-            else:
+            try:
+                self.f.close()
+                if exc_type is None:
+                    _durable_replace(self.tmp, Path(path))
+            except BaseException:
+                self.tmp.unlink(missing_ok=True)
+                raise
+            if exc_type is not None:
                 self.tmp.unlink(missing_ok=True)
 
     return _Atomic()
 
 
-def write_text(path, text: str) -> Path:
-    """Replace a text file atomically (a reader sees the old or the new file, never a part)."""
+def replace_with(path, write) -> Path:
+    """Replace ``path`` atomically by what ``write(tmp)`` writes to a temporary file beside
+    it (a reader sees the old or the new file, never a part); if writing fails (a full
+    disk), the temporary file is removed and the error raised."""
     path = Path(path)
     tmp = Path(str(path) + ".tmp")
-    tmp.write_text(text)
-    _durable_replace(tmp, path)
+    try:
+        write(tmp)
+        _durable_replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+def write_text(path, text: str) -> Path:
+    """Replace a text file atomically (``replace_with``)."""
+    return replace_with(path, lambda tmp: tmp.write_text(text))
 
 
 @functools.cache
@@ -204,9 +219,60 @@ def scene_hash(scene) -> str:
 
 
 def manifest(directory) -> dict | None:
-    """The manifest of a directory sphjax claimed, or None."""
+    """The manifest of a directory sphjax claimed, or None; a manifest that does not parse
+    or fails ``_checked`` is refused (SceneError naming it), never followed."""
     path = Path(directory) / MANIFEST
-    return json.loads(path.read_text()) if path.exists() else None
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SceneError(_bad_manifest(path, f"it does not parse ({err})")) from None
+    why = _checked(Path(directory), record)
+    if why:
+        raise SceneError(_bad_manifest(path, why))
+    return record
+
+
+MANIFEST_FIELDS = {"sphjax": str, "kind": str, "scene": str, "files": list}
+
+
+def _checked(directory: Path, record) -> str | None:
+    """What is wrong with a manifest's ``record``, or None: it must be an object with
+    ``MANIFEST_FIELDS`` of their types, a known kind, and every listed path (``files``,
+    ``skipped``) a string naming a file strictly inside ``directory``."""
+    if not isinstance(record, dict):
+        return f"it is not a JSON object but {type(record).__name__}"
+    for name, kind in MANIFEST_FIELDS.items():
+        if not isinstance(record.get(name), kind):
+            return f"its {name!r} is not a {kind.__name__}"
+    if record["kind"] not in ("run", "sweep"):
+        return f"its kind {record['kind']!r} is neither 'run' nor 'sweep'"
+    skipped = record.get("skipped", [])
+    if not isinstance(skipped, list):
+        return "its 'skipped' is not a list"
+    for name in record["files"] + skipped:
+        if not _inside(directory, name):
+            return f"it lists {str(name)[:80]!r}, not a path strictly inside {directory}"
+    return None
+
+
+def _inside(directory: Path, name) -> bool:
+    """Whether ``name`` is a relative path of plain parts that resolves strictly inside
+    ``directory`` (no '..', '.', empty part, absolute path or link leading out)."""
+    if not isinstance(name, str) or "\\" in name or "\0" in name:
+        return False
+    if any(part in ("", ".", "..") for part in name.split("/")):  # also "" and "/abs"
+        return False
+    return (directory / name).resolve().is_relative_to(directory.resolve())
+
+
+def _bad_manifest(path: Path, why: str) -> str:
+    """The refusal of a damaged manifest: what is wrong and what to do."""
+    return (
+        f"{path} is not a sphjax manifest sphjax can follow: {why}; nothing in "
+        f"{path.parent} was touched: move the directory away or choose another --out"
+    )
 
 
 def _save(directory: Path, record: dict) -> None:
@@ -235,6 +301,27 @@ def claim(
     ``clear_run``).
     """
     directory = Path(directory)
+    if claimable(directory, kind, restart, overwrite) == "continue":
+        return directory
+    clear_run(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fresh = {"sphjax": version(), "kind": kind, "scene": scene_hash(scene), "files": []}
+    _save(directory, fresh)
+    return directory
+
+
+def claimable(directory, kind: str = "run", restart: bool = False, overwrite: bool = False):
+    """What ``claim`` would do with ``directory``, touching nothing: "continue" (a run
+    restarted) or "claim" (made fresh); SceneError for what it refuses (see ``claim``).
+    A path that exists but is no directory, or ``restart`` with ``overwrite``, is refused."""
+    directory = Path(directory)
+    if restart and overwrite:
+        raise SceneError(
+            "restart continues the run in the output directory, overwrite replaces it: "
+            "pick one (--restart or --overwrite)"
+        )
+    if directory.exists() and not directory.is_dir():
+        raise SceneError(f"{directory} is a file, not a run directory: name a directory")
     record = manifest(directory)
     if record is None and _holds_files(directory):
         raise SceneError(
@@ -243,13 +330,9 @@ def claim(
         )
     if record is not None and not overwrite:
         if restart and record["kind"] == kind == "run":
-            return directory
+            return "continue"
         raise SceneError(_taken(directory, record["kind"], kind))
-    clear_run(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    fresh = {"sphjax": version(), "kind": kind, "scene": scene_hash(scene), "files": []}
-    _save(directory, fresh)
-    return directory
+    return "claim"
 
 
 def _taken(directory: Path, found: str, kind: str) -> str:
@@ -277,6 +360,11 @@ def own(directory, path) -> Path:
     record = manifest(directory)
     name = _name(directory, path)
     if record is not None and name not in record["files"]:
+        if Path(path).is_file():
+            raise SceneError(
+                f"{path} exists in the run directory {directory} but sphjax did not write it "
+                f"(its manifest does not list it): move it away, then run again"
+            )
         record["files"].append(name)
         _save(Path(directory), record)
     return Path(path)
@@ -449,18 +537,30 @@ def _read_snapshot(path: Path) -> tuple[dict, dict]:
 
 
 def load(path) -> dict:
-    """A trajectory (file or run directory) as numpy arrays: {"t", "scene", "snapshots": [...]}."""
+    """A trajectory (file or run directory) as numpy arrays: {"t", "scene", "snapshots": [...]}.
+
+    A directory without ``trajectory.h5``, or a file that is not a trajectory sphjax wrote
+    (not HDF5, no ``snapshots`` group or no scene), is refused (SceneError naming it)."""
     path = Path(path)
     if path.is_dir():
-        path = path / "trajectory.h5" if (path / "trajectory.h5").exists() else None
-        if path is None:
-            raise FileNotFoundError("no trajectory.h5 in that directory (is the run finished?)")
-    with h5py.File(path, "r") as f:
-        snaps = []
-        for name in sorted(f["snapshots"]):
-            g = f["snapshots"][name]
-            snap = {k: g[k][...] for k in g}
-            snap.update({k: v for k, v in g.attrs.items()})
-            snaps.append(snap)
-        scene = json.loads(f.attrs["scene"])
+        if not (path / "trajectory.h5").is_file():
+            raise SceneError(f"{path}: no trajectory.h5 in that directory (is the run finished?)")
+        path = path / "trajectory.h5"
+    try:
+        with h5py.File(path, "r") as f:
+            snaps = [_group(f["snapshots"][name]) for name in sorted(f["snapshots"])]
+            scene = json.loads(f.attrs["scene"])
+    except (OSError, KeyError, TypeError, ValueError) as err:  # JSONDecodeError: ValueError
+        raise SceneError(
+            f"{path} is not a sphjax trajectory ({type(err).__name__}: {err})"
+        ) from None
+    if not isinstance(scene, dict) or any("t" not in s for s in snaps):
+        raise SceneError(f"{path} is not a sphjax trajectory (its scene or times are missing)")
     return {"scene": scene, "t": np.array([s["t"] for s in snaps]), "snapshots": snaps}
+
+
+def _group(g: h5py.Group) -> dict:
+    """A snapshot group of a trajectory: its datasets and attributes, read whole."""
+    snap = {k: g[k][...] for k in g}
+    snap.update({k: v for k, v in g.attrs.items()})
+    return snap
