@@ -7,7 +7,6 @@ import importlib.metadata
 import json
 import math
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -66,6 +65,7 @@ def _number(kind, test, what: str):
 
 
 POSITIVE = _number(float, lambda v: math.isfinite(v) and v > 0, "a positive finite number")
+POSITIVE_OR_INF = _number(float, lambda v: v > 0, "a number > 0 (inf: no limit)")
 COUNT = _number(int, lambda v: v > 0, "a positive whole number")
 SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
@@ -87,7 +87,20 @@ class Parser(argparse.ArgumentParser):
     """Refuses a bad command line with one line and exit status 2 (no usage block)."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: {one_line(message)} (see {self.prog} --help)\n")
+
+
+MESSAGE = 400  # the most characters of a refusal (an echoed input is cut)
+
+
+def one_line(text: str, most: int = MESSAGE) -> str:
+    """``text`` on one line, at most ``most`` characters (a longer one is cut in its middle,
+    where an echoed input sits, keeping how it starts and what to do at its end)."""
+    text = " ".join(str(text).split())
+    if len(text) <= most:
+        return text
+    half = (most - 5) // 2
+    return f"{text[:half]} ... {text[-half:]}"
 
 
 def _flags(args, names) -> list[str]:
@@ -129,40 +142,21 @@ def _uses_only(args, scene: str) -> None:
 
 def _directory(path: Path, option: str = "--out") -> Path:
     """A directory that can be created or written, else SceneError (before any work)."""
+    from sphjax import owned
     from sphjax.scene import SceneError
 
     if path.exists() and not path.is_dir():
         raise SceneError(f"{option} {path} is a file: name a directory")
-    _writable(path, option)
+    owned.writable(path, option)
     return path
 
 
-def _file(path: Path, option: str, overwrite: bool = True) -> Path:
-    """A file that can be written (replaced only if ``overwrite``), else SceneError."""
-    from sphjax.scene import SceneError
+def _outputs(args, *named: tuple[str, Path]) -> list[Path]:
+    """The files a verb writes, each (what names it, path) checked by the ownership rule
+    (``owned.check``, with the verb's ``--overwrite``) before any work."""
+    from sphjax import owned
 
-    if path.is_dir():
-        raise SceneError(f"{option} {path} is a directory: name a file")
-    if path.exists() and not overwrite:
-        raise SceneError(f"{option} {path} exists: name another file or pass --overwrite")
-    _writable(path, option, path.parent)
-    return path
-
-
-def _writable(path: Path, option: str, start: Path | None = None) -> None:
-    """Refuse ``path`` unless its nearest existing folder (from ``start``) takes a file."""
-    from sphjax.scene import SceneError
-
-    existing = (path if start is None else start).absolute()
-    while not existing.exists():
-        existing = existing.parent
-    try:  # an unnamed file, gone when closed: the test leaves nothing behind
-        with tempfile.TemporaryFile(dir=existing):
-            pass
-    except OSError:
-        raise SceneError(
-            f"{option} {path}: {existing} is not writable: choose another path"
-        ) from None
+    return [owned.check(path, option, args.overwrite) for option, path in named]
 
 
 def _stamp(prefix: str) -> str:
@@ -312,19 +306,14 @@ def cmd_run(args) -> int:
         scene = _vessel_scene(args) if args.scene == "vessel" else _other_scene(args)
     t_end = _first(args.t_end, run.get("t_end"), QUICK["t_end"] if args.quick else 0.2)
     every = _first(args.every, run.get("every"), t_end / 10)
-    if args.restart and args.overwrite:
-        raise SceneError("--restart continues the run in --out, --overwrite replaces it: pick one")
     out = _directory(Path(args.out or _stamp(scene.name)))
+    limits = _limits(args)
+    kw = {"restart": args.restart, "overwrite": args.overwrite, "limits": limits}
+    size = runner.plan(scene, t_end, out, every, **kw)
+    if args.check:
+        return _checked(args, size, out=str(out), t_end=t_end, every=every)
     args.out = str(out)
-    result = runner.simulate(
-        scene,
-        t_end,
-        out=out,
-        every=every,
-        progress=not args.quiet,
-        restart=args.restart,
-        overwrite=args.overwrite,
-    )
+    result = runner.simulate(scene, t_end, out=out, every=every, progress=not args.quiet, **kw)
     plot.snapshot(
         result.state,
         result.sim.layout,
@@ -344,23 +333,42 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _checked(args, size: dict, **given) -> int:
+    """``--check``: print what was checked (the work's size and the settings) and stop."""
+    print(json.dumps({"check": "ok", "verb": args.verb, **given, **size}))
+    return 0
+
+
+def _limits(args):
+    """The ``Limits`` of the ``--max-*`` options (``sphjax.work``; --max-memory in GB)."""
+    from sphjax.work import Limits
+
+    given = {
+        name: getattr(args, f"max_{name}") * (1e9 if name == "memory" else 1)
+        for name in ("steps", "outputs", "particles", "members", "memory")
+        if getattr(args, f"max_{name}", None) is not None
+    }
+    return Limits(**given)
+
+
 def _first(*values):
     """The first value that is given (not None): an option, then the file, then the default."""
     return next(v for v in values if v is not None)
 
 
 def cmd_validate(args) -> int:
-    from sphjax import io
+    from sphjax import owned
     from sphjax.validate import plot_profiles, validate
 
-    json_out = None if args.json is None else _file(Path(args.json), "--json")
-    png = args.png or (json_out.with_suffix(".png") if json_out else None)
-    png = None if png is None else _file(Path(png), "--png")
-    result = validate(args.case, args.resolution, progress=not args.quiet)
+    json_out = None if args.json is None else Path(args.json)
+    png = Path(args.png) if args.png else json_out and json_out.with_suffix(".png")
+    figure = "--png" if args.png else "the figure beside --json"
+    _outputs(args, *[(o, p) for o, p in (("--json", json_out), (figure, png)) if p is not None])
+    result = validate(args.case, args.resolution, progress=not args.quiet, limits=_limits(args))
     summary = {k: v for k, v in result.items() if k != "profiles"}
     print(json.dumps(summary, indent=1))
     if json_out:
-        io.write_text(json_out, json.dumps(summary, indent=1))
+        owned.write_json(json_out, summary)
     if png:
         plot_profiles(result, png)
     return 0
@@ -370,11 +378,12 @@ def cmd_animate(args) -> int:
     from sphjax.animate import AnimationError, animate
 
     source = Path(args.source)
-    out = args.out or (source if source.is_dir() else source.parent) / "animation.gif"
+    out = Path(args.out or (source if source.is_dir() else source.parent) / "animation.gif")
+    _outputs(args, ("--out", out))
     try:
         path = animate(source, out, fps=args.fps, dpi=args.dpi, progress=not args.quiet)
-    except (AnimationError, FileNotFoundError) as err:
-        print(f"sphjax animate: {err}", file=sys.stderr)
+    except AnimationError as err:
+        print(f"sphjax animate: {one_line(err)}", file=sys.stderr)
         return 2
     print(json.dumps({"out": str(path)}))
     return 0
@@ -391,31 +400,28 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def cmd_fit(args) -> int:
-    from sphjax import fit, io
+    from sphjax import fit, owned
     from sphjax.scene import SceneError
 
     try:
         targets = fit.Targets.load(args.targets)
-    except (OSError, json.JSONDecodeError) as err:
-        raise SceneError(
-            f"--targets {args.targets}: cannot read a JSON target file ({err})"
-        ) from None
+    except SceneError as err:  # it names the file
+        raise SceneError(f"--targets {err}") from None
     if args.resume and (args.optimizer != "cma" or args.out is None):
         raise SceneError(
             "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
             "of the search it continues"
         )
-    out = _file(Path(args.out or _stamp("fit") + ".json"), "--out", args.overwrite or args.resume)
+    _fit_options(args)
+    out = Path(args.out or _stamp("fit") + ".json")
     record = out.with_suffix(".history.json")
-    kept = []
-    if args.resume:
-        try:
-            kept = json.loads(record.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise SceneError(
-                f"--resume: cannot read the search's history {record} ({err})"
-            ) from None
-    objective = fit.Objective(targets, levels=args.levels)
+    kept = fit.read_history(record) if args.resume else []  # read: sphjax's, marked or not
+    args.overwrite = args.overwrite or args.resume
+    _outputs(args, ("--out", out), *([] if args.resume else [("its history", record)]))
+    sizes = targets.plan(_limits(args))
+    if args.check:
+        return _checked(args, {"series": sizes}, out=str(out))
+    objective = fit.Objective(targets, levels=args.levels, limits=_limits(args))
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.optimizer == "cma":
         result = fit.search(
@@ -450,23 +456,45 @@ def cmd_fit(args) -> int:
         "stopped": result.stopped,
         "wall_s": round(result.wall_s, 2),
     }
-    io.write_text(out, json.dumps({**summary, "history": result.history}, indent=1))
+    owned.write_json(out, {**summary, "history": result.history})
     print(json.dumps(summary, indent=1))
     return 0
 
 
+FIT_OPTIONS = {  # the options of each optimizer that the others ignore (with their defaults)
+    "cma": {"evaluations": 200},
+    "gradient": {"iterations": 100, "lr": 0.05, "patience": 15},
+}
+
+
+def _fit_options(args) -> None:
+    """Refuse an option of one optimizer given to another (it would do nothing): CMA-ES
+    takes --evaluations, Adam and L-BFGS --iterations, --lr (Adam), --patience."""
+    from sphjax.scene import SceneError
+
+    other = "gradient" if args.optimizer == "cma" else "cma"
+    unused = {**FIT_OPTIONS[other]}
+    if args.optimizer == "lbfgs":
+        unused["lr"] = FIT_OPTIONS["gradient"]["lr"]
+    given = [f"--{k}" for k, default in unused.items() if getattr(args, k) != default]
+    if given:
+        raise SceneError(
+            f"--optimizer {args.optimizer} does not use {' '.join(given)}: drop it, or choose "
+            f"the optimizer that does (see sphjax fit --help)"
+        )
+
+
 def cmd_sweep(args) -> int:
     """Members that differ in Re, run as one batched program (sphjax.sweep)."""
-    if args.distributed or args.coordinator:
-        import jax
-
-        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    from sphjax import ensemble, io, plot
+    from sphjax import ensemble, io, owned, plot, runner, work
     from sphjax.scene import SceneError
     from sphjax.sweep import re_sweep, sweep
 
+    _processes(args)
+    limits = _limits(args)
+    members = len(args.re) * (args.seeds or 1)
+    work.members_limit(members, limits)  # before a seed list of that length is made
     out = _directory(Path(args.out or _stamp("sweep")))
-    args.out = str(out)
     kw = {}
     if args.quick:
         kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
@@ -492,9 +520,23 @@ def cmd_sweep(args) -> int:
             f"sweep: --set {' '.join(rest)} is not a keyword of sphjax.scenes.vessel, which "
             f"builds every member (inlet_velocity comes from --re): drop it"
         )
+    if len(set(args.re)) < len(args.re):
+        raise SceneError(
+            f"--re {' '.join(f'{r:g}' for r in args.re)} names a Reynolds number twice: give "
+            f"each once (--seeds N runs several seeds of each)"
+        )
     scene, params = re_sweep(args.re, **kw)
     t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
     seeds = None if args.seeds is None else list(range(args.seeds))
+    plan = {"overwrite": args.overwrite, "limits": limits, "members": members}
+    size = runner.plan(scene, t_end, out, args.every, **plan)
+    if args.check:
+        return _checked(args, size, out=str(out), t_end=t_end, every=args.every)
+    if args.distributed or args.coordinator:
+        import jax
+
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    args.out = str(out)
     result = sweep(
         scene,
         params,
@@ -504,6 +546,7 @@ def cmd_sweep(args) -> int:
         progress=not args.quiet,
         overwrite=args.overwrite,
         seeds=seeds,
+        limits=limits,
     )
     res = [re for re in args.re for _ in range(args.seeds or 1)]  # member-major, as the sweep
     summary = json.loads((out / "observables.json").read_text())
@@ -518,7 +561,7 @@ def cmd_sweep(args) -> int:
         label = f"Re = {re:g}" + (f", seed {seed}" if seeds else "")
         plot.series(rows, "height", None, "thrombus height (µm)", 1e6, label, ax)
     fig.tight_layout()
-    fig.savefig(io.own(out, out / "thrombus_height.png"), dpi=120)
+    owned.save_figure(fig, io.own(out, out / "thrombus_height.png"), dpi=120)
     plot.plt.close(fig)
     last = [
         {"re": re, "seed": seed, **rows[-1]}
@@ -528,21 +571,36 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def cmd_ensemble(args) -> int:
-    """Statistics over run directories (sphjax.ensemble), grouped by Re."""
-    from sphjax import ensemble, io
+def _processes(args) -> None:
+    """Refuse the options of several processes without ``--distributed`` (or
+    ``--coordinator``, which implies it), and a process id beyond their number."""
     from sphjax.scene import SceneError
 
-    dirs = [Path(d) for d in args.runs]
-    missing = [str(d) for d in dirs if not (d / "observables.json").exists()]
-    if missing:
-        raise SceneError(f"not run directories (no observables.json): {' '.join(missing)}")
-    if args.window and len(args.window) % 2:
-        raise SceneError("--window takes pairs T0 T1 (s)")
-    windows = list(zip(args.window[::2], args.window[1::2], strict=True)) if args.window else []
-    out = _file(Path(args.out), "--out", args.overwrite)
+    given = _flags(args, ("num_processes", "process_id"))
+    if given and not (args.distributed or args.coordinator):
+        verb = "describes" if len(given) == 1 else "describe"
+        raise SceneError(
+            f"{' '.join(given)} {verb} a run over several processes: add --distributed "
+            f"(or drop {' and '.join(given)})"
+        )
+    if args.num_processes is not None and args.process_id is not None:
+        if args.process_id >= args.num_processes:
+            raise SceneError(
+                f"--process-id {args.process_id} is not below --num-processes "
+                f"{args.num_processes}: ids run from 0 to {args.num_processes - 1}"
+            )
+
+
+def cmd_ensemble(args) -> int:
+    """Statistics over run directories (sphjax.ensemble), grouped by Re."""
+    from sphjax import ensemble, owned
+
+    dirs = ensemble.run_directories(args.runs)
+    windows = ensemble.windows(args.window or [])
+    out = Path(args.out)
+    _outputs(args, ("--out", out), ("the figure beside --out", out.with_suffix(".png")))
     stats = ensemble.summary(dirs, windows=windows, block=args.block)
-    io.write_text(out, json.dumps(stats, indent=1))
+    owned.write_json(out, stats)
     ensemble.figure(stats, out.with_suffix(".png"))
     brief = [
         {
@@ -601,8 +659,37 @@ def _run_verb(sub, fmt) -> None:
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
     )
     _add_overwrite(r, "run")
+    _add_check(r)
+    _add_limits(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+
+
+def _add_check(p: argparse.ArgumentParser) -> None:
+    """``--check``: validate everything, report the work's size, stop before compiling."""
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="check every input and output path, print the work's size (steps, outputs, "
+        "particles, members, memory estimate) as JSON and stop before compiling or writing",
+    )
+
+
+def _add_limits(p: argparse.ArgumentParser) -> None:
+    """The ``--max-*`` options of ``sphjax.work.Limits``: the largest run accepted."""
+    for name, default, what in (
+        ("steps", "1e8", "time steps of a run"),
+        ("outputs", "1e5", "snapshots a run writes"),
+        ("particles", "1e7", "particles of one run (member)"),
+        ("members", "1e4", "members of a sweep (Re x seeds)"),
+        ("memory", "the machine's memory", "GB of the memory estimate"),
+    ):
+        p.add_argument(
+            f"--max-{name}",
+            type=POSITIVE_OR_INF,
+            default=None,
+            help=f"refuse a run of more {what} (default {default}; inf: no limit)",
+        )
 
 
 def _add_time_and_out(p: argparse.ArgumentParser, name: str) -> None:
@@ -728,6 +815,10 @@ def _validate_verb(sub, fmt) -> None:
     v.add_argument(
         "--png", default=None, help="write the profile figure here (default: beside --json)"
     )
+    v.add_argument(
+        "--overwrite", action="store_true", help="replace the --json and --png sphjax wrote"
+    )
+    _add_limits(v)
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_validate)
 
@@ -746,6 +837,7 @@ def _animate_verb(sub, fmt) -> None:
     )
     a.add_argument("--fps", type=POSITIVE, default=8.0, help="frames (snapshots) per second")
     a.add_argument("--dpi", type=COUNT, default=100, help="resolution of the frames, dots per inch")
+    a.add_argument("--overwrite", action="store_true", help="replace an --out sphjax wrote")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)
 
@@ -782,13 +874,17 @@ def _fit_verb(sub, fmt) -> None:
         default=None,
         help="result JSON (+ .history.json; default runs/fit-DATE-TIME.json, a new one)",
     )
-    f.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    f.add_argument(
+        "--overwrite", action="store_true", help="replace the --out (and history) sphjax wrote"
+    )
     f.add_argument(
         "--resume",
         action="store_true",
         help="go on with the CMA-ES search of --out from its .history.json, to --evaluations "
         "in all (its generations replayed, not run)",
     )
+    _add_check(f)
+    _add_limits(f)
     f.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     f.set_defaults(func=cmd_fit)
 
@@ -831,6 +927,8 @@ def _sweep_verb(sub, fmt) -> None:
         help="run every Re with seeds 0..N-1 (an ensemble: observables.json gets the mean "
         "and 95 %% interval per Re, ensemble.png the bands; default: the scene's seed only)",
     )
+    _add_check(w)
+    _add_limits(w)
     w.add_argument("--quiet", action="store_true", help="no progress bar")
     w.set_defaults(func=cmd_sweep)
 
@@ -892,7 +990,9 @@ def _ensemble_verb(sub, fmt) -> None:
     )
     e.add_argument("runs", nargs="+", help="run directories (each with observables.json)")
     e.add_argument("--out", default="ensemble.json", help="statistics JSON (+ .png beside it)")
-    e.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    e.add_argument(
+        "--overwrite", action="store_true", help="replace the --out (and figure) sphjax wrote"
+    )
     e.add_argument(
         "--window",
         type=TIME,
@@ -908,26 +1008,67 @@ def _ensemble_verb(sub, fmt) -> None:
     e.set_defaults(func=cmd_ensemble)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler's stop, ``kill``), raised where the program is, as Ctrl-C is."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)  # before JAX is imported: --help answers at once
     from sphjax.fit import PairOverflowError
     from sphjax.scene import SceneError
     from sphjax.simulation import StarvedError
 
+    handler = _on_sigterm(_terminate)
     try:
         return args.func(args)
     except SceneError as err:
-        print(f"sphjax: {err}", file=sys.stderr)
+        print(f"sphjax: {one_line(err)}", file=sys.stderr)
         return 2
     except (FloatingPointError, StarvedError, PairOverflowError) as err:
-        print(f"sphjax: {err}", file=sys.stderr)
+        print(f"sphjax: {one_line(err)}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        where = getattr(args, "out", None)
-        kept = f"; what was written in {where} is kept" if where else ""
-        again = " (sphjax run: continue it with --restart)" if args.verb == "run" else ""
-        print(f"sphjax: interrupted{kept}{again}", file=sys.stderr)
-        return 130
+    except OSError as err:  # a fault of the machine: a full disk, a file system gone
+        print(f"sphjax: {one_line(_fault(args, err))}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt as stop:
+        signal_name = "terminated (SIGTERM)" if isinstance(stop, Terminated) else "interrupted"
+        print(f"sphjax: {signal_name}{_resumable(args)}", file=sys.stderr)
+        return 143 if isinstance(stop, Terminated) else 130
+    finally:
+        _on_sigterm(handler)
+
+
+def _on_sigterm(handler):
+    """Install ``handler`` for SIGTERM and return the one it replaces (in the main thread
+    only, where Python delivers signals; None elsewhere, and then nothing is changed)."""
+    import signal
+    import threading
+
+    if handler is None or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def _resumable(args) -> str:
+    """What a stopped command kept, and how a run goes on."""
+    where = getattr(args, "out", None)
+    kept = f"; what was written in {where} is kept" if where else ""
+    again = " (sphjax run: continue it with --restart)" if args.verb == "run" else ""
+    return kept + again
+
+
+def _fault(args, err: OSError) -> str:
+    """The message of a write or read the machine failed: the path, the cause, what next."""
+    import errno
+
+    path = err.filename or "a file"
+    why = err.strerror or str(err)
+    mend = "free some space" if err.errno in (errno.ENOSPC, errno.EDQUOT) else "mend the fault"
+    return f"cannot write or read {path}: {why}: {mend}, then run again{_resumable(args)}"
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ outlet buffer beyond it (B = buffer_layers dx).
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
 import numbers
 import types
@@ -378,7 +380,62 @@ def _conforms(value, hint) -> bool:
             and len(value) == len(args)
             and all(_conforms(v, h) for v, h in zip(value, args, strict=True))
         )
+    if isinstance(hint, type):  # a class (Scene, Params, os.PathLike): an instance of it
+        return isinstance(value, hint)
     return True
+
+
+def typed_arguments(fn):
+    """``fn`` whose arguments are checked against its annotations as it is called: an
+    argument not of its declared type (``_conforms``: no coercion, bools are no numbers)
+    raises a SceneError naming it, at the boundary rather than from deep inside."""
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def checked(*args, **kwargs):
+        hints = typing.get_type_hints(fn)
+        try:
+            bound = signature.bind(*args, **kwargs)
+        except TypeError as err:
+            raise SceneError(f"{fn.__name__}: {err}") from None
+        for name, value in bound.arguments.items():
+            hint = hints.get(name)
+            if name == "numerics" and signature.parameters[name].kind is VAR_KEYWORD:
+                _numerics_options(fn.__name__, value)
+            elif hint is not None and not _conforms(value, hint):
+                raise SceneError(
+                    f"{fn.__name__}({name}=...): {name} must be of type {_type_name(hint)}, "
+                    f"got {brief(value)} ({type(value).__name__})"
+                )
+        return fn(*args, **kwargs)
+
+    return checked
+
+
+VAR_KEYWORD = inspect.Parameter.VAR_KEYWORD
+
+
+def _numerics_options(where: str, options: dict) -> None:
+    """Refuse a scene function's ``**numerics`` entry that is no field of ``Numerics`` (or
+    is ``dx``, which the function sets itself)."""
+    known = [f.name for f in dataclasses.fields(Numerics) if f.name != "dx"]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise SceneError(
+            f"{where}: unknown option(s) {', '.join(map(brief, unknown))}: its numerics "
+            f"options are {', '.join(known)}"
+        )
+
+
+def _type_name(hint) -> str:
+    """A type hint as the refusal says it (``float | None``)."""
+    return hint.__name__ if isinstance(hint, type) else str(hint).replace("NoneType", "None")
+
+
+def brief(value, most: int = 80) -> str:
+    """``repr(value)``, cut to ``most`` characters (an echoed input stays readable)."""
+    text = repr(value)
+    return text if len(text) <= most else text[: most - 3] + "..."
 
 
 def _typed(part, where: str) -> None:
@@ -387,11 +444,9 @@ def _typed(part, where: str) -> None:
     for f in dataclasses.fields(part):
         value, hint = getattr(part, f.name), hints[f.name]
         if not _conforms(value, hint):
-            want = (
-                hint.__name__ if isinstance(hint, type) else str(hint).replace("NoneType", "None")
-            )
             raise SceneError(
-                f"{where}.{f.name} must be of type {want}, got {value!r} ({type(value).__name__})"
+                f"{where}.{f.name} must be of type {_type_name(hint)}, got {brief(value)} "
+                f"({type(value).__name__})"
             )
 
 
@@ -407,6 +462,11 @@ def validate(scene: Scene) -> None:
         _param_values(scene.bounds, "bounds")
     p = scene.sizing
     _param_values(p, "params" if scene.bounds is None else "bounds")
+    if scene.platelets is None and float(scene.params.tau_act) != 0:
+        raise SceneError(
+            f"tau_act = {float(scene.params.tau_act):g} s delays platelet activation, but the "
+            f"scene has no platelets: drop tau_act or add platelets"
+        )
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
     _stable(scene)

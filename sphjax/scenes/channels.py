@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from sphjax import drive, kernels, lumen
-from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError
+from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError, typed_arguments
 from sphjax.state import Params
 
 
@@ -30,6 +30,7 @@ def _channel_length(num: Numerics) -> float:
     return math.ceil(2.0 * radius) * num.dx
 
 
+@typed_arguments
 def poiseuille(
     resolution: int = 20,
     width: float = 1e-3,
@@ -56,6 +57,7 @@ PHASES = 16  # the Womersley scene's dt divides its period into a multiple of th
 STEPS_PER_PERIOD = 50  # the fewest steps per period of the Womersley scene
 
 
+@typed_arguments
 def womersley(
     resolution: int = 20,
     alpha: float = 3.0,
@@ -100,6 +102,7 @@ def womersley(
     return scene.replace(numerics=dataclasses.replace(num, dt=period / steps))
 
 
+@typed_arguments
 def constriction(
     resolution: int = 20,
     severity: float = 0.3,
@@ -145,6 +148,7 @@ def constriction(
     )
 
 
+@typed_arguments
 def couette(
     resolution: int = 20,
     width: float = 1e-3,
@@ -165,6 +169,7 @@ def couette(
     )
 
 
+@typed_arguments
 def taylor_green(
     resolution: int = 32, side: float = 1e-3, velocity: float = 1e-3, nu: float = 1e-6, **numerics
 ) -> Scene:

@@ -22,6 +22,7 @@ from sphjax.scene import (
     Scales,
     Scene,
     SceneError,
+    typed_arguments,
 )
 from sphjax.state import Params
 
@@ -32,6 +33,7 @@ _PLATELET_MODEL = ("K_ad", "K_ag", "d_ad", "d_ag", "r0", "smoothing", "tau_act")
 _PULSE = ("pulse_amplitude", "pulse_period")
 
 
+@typed_arguments
 def vessel(
     re: float = 0.01,
     length: float = 130e-6,
@@ -46,7 +48,7 @@ def vessel(
     platelet_density: float | None = 8.8e10,
     platelet_fraction: float | None = None,
     paper_rules: bool = False,
-    seed: int = 0,
+    seed: int | None = None,
     persist: float = 3e-3,
     K_ad: float = 9.0e9,
     K_ag: float = 4.5e9,
@@ -96,6 +98,7 @@ def vessel(
     alike, 1 the lower (injured) wall alone, a plaque under the injury (``lumen``).
     """
     given = dict(locals())
+    _platelet_options(platelet_density, platelet_fraction, paper_rules, seed, tau_act)
     u = re * nu / width
     platelets = _platelets(platelet_density, platelet_fraction, dx, paper_rules, seed, persist)
     constriction = _constriction(stenosis, stenosis_centre, stenosis_length, stenosis_eccentricity)
@@ -120,6 +123,23 @@ def vessel(
     )
 
 
+def _platelet_options(density, fraction, paper_rules: bool, seed, tau_act: float) -> None:
+    """Refuse the platelet options of a vessel without platelets (they would do nothing)."""
+    if density is not None or fraction is not None:
+        return
+    given = [
+        name
+        for name, value in (("paper_rules", paper_rules), ("seed", seed), ("tau_act", tau_act))
+        if value not in (None, False, 0)
+    ]
+    if given:
+        verb = "acts" if len(given) == 1 else "act"
+        raise SceneError(
+            f"{', '.join(given)} {verb} on platelets, but the vessel has none "
+            f"(platelet_density=None, --no-platelets): drop {' and '.join(given)}"
+        )
+
+
 def _constriction(severity, centre, length, eccentricity) -> tuple | None:
     """``Geometry.constriction`` of a stenosis (``lumen.constriction``), None without one."""
     if not severity:
@@ -139,7 +159,7 @@ def _platelets(
     fraction: float | None,
     dx: float,
     paper_rules: bool,
-    seed: int,
+    seed: int | None,
     persist: float,
 ) -> Platelets | None:
     """The vessel's platelets, ``fraction`` of the particles at ``dx`` if given, else
@@ -149,7 +169,7 @@ def _platelets(
     if density is None:
         return None
     rules = PAPER_RULES if paper_rules else {}
-    return Platelets(density, seed, persist=persist, **rules)
+    return Platelets(density, 0 if seed is None else seed, persist=persist, **rules)
 
 
 def _scales(u: float, peak: float, walls, length: float, rho0: float, nu: float) -> Scales:
