@@ -287,8 +287,8 @@ def _config_scene(args):
         raise SceneError(
             f"--config gives the whole scene: drop {extra} (edit {args.config} instead)"
         )
-    scene = _with_params(config.load(args.config), _settings(args))
-    return scene, config.run_settings(args.config)
+    run = config.run_settings(args.config)  # its [run] first: a file with only a bad one
+    return _with_params(config.load(args.config), _settings(args)), run
 
 
 def cmd_run(args) -> int:

@@ -121,6 +121,9 @@ def from_dict(data: dict) -> Scene:
     unknown = sorted(set(data) - top - {"run", "resolved"})
     if unknown:
         raise SceneError(f"unknown key(s) {unknown}: a scene file has {sorted(top)}, run, resolved")
+    for key in ("name", "initial"):
+        if not isinstance(data.get(key, ""), str):
+            raise SceneError(f"the scene's {key} must be a string, got {brief(data[key])}")
     kw = {k: _part(cls, data[k], k) for k, cls in PARTS.items() if data.get(k) is not None}
     for key in ("params", "bounds"):
         if data.get(key) is not None:
@@ -128,9 +131,6 @@ def from_dict(data: dict) -> Scene:
     for key in ("name", "geometry", "numerics", "scales", "params"):
         if key not in data:
             raise SceneError(f"the scene has no {key!r}: add it (see sphjax.config)")
-    for key in ("name", "initial"):
-        if not isinstance(data.get(key, ""), str):
-            raise SceneError(f"the scene's {key} must be a string, got {brief(data[key])}")
     return Scene(name=data["name"], initial=data.get("initial", "rest"), **kw)
 
 

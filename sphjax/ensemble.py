@@ -16,14 +16,13 @@ runs give the same interval. With fewer than 2 members there is no interval (Non
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from sphjax import owned
+from sphjax import owned, reads
 
 OBSERVABLES = (
     "height",
@@ -48,9 +47,9 @@ class Member:
 
     def __init__(self, directory):
         self.dir = Path(directory)
-        self.rows = _rows(self.dir / "observables.json")
+        self.rows = reads.observables(self.dir / "observables.json", OBSERVABLES)
         stored = self.dir / "events.json"
-        self.events = _events(stored) if stored.exists() else None
+        self.events = reads.events(stored)["events"] if stored.exists() else None
         self.scene = _scene(self.dir / "scene.toml")
         self.params, self.geometry = self.scene.params._asdict(), self.scene.geometry
         self.seed = None if self.scene.platelets is None else self.scene.platelets.seed
@@ -78,55 +77,21 @@ class Member:
         return [e["count"] for e in self.events or [] if e["kind"] == "embolisation"]
 
 
-def _refused(path: Path, why: str):
-    """The refusal of a run directory's file that cannot be used."""
-    from sphjax.scene import SceneError
-
-    return SceneError(f"{path}: {why}: is {path.parent} a finished sphjax run directory?")
-
-
-def _json(path: Path):
-    """The JSON in ``path``, else a refusal naming it."""
-    try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise _refused(path, f"cannot be read ({err})") from None
-
-
-def _rows(path: Path) -> list[dict]:
-    """A run's observables: a non-empty list of rows, each with a number ``t``."""
-    rows = _json(path)
-    ok = (
-        isinstance(rows, list)
-        and rows
-        and all(isinstance(r, dict) and isinstance(r.get("t"), (int, float)) for r in rows)
-    )
-    if not ok:
-        raise _refused(path, "it is not a list of output rows with their time t")
-    return rows
-
-
-def _events(path: Path) -> list[dict]:
-    """A run's merged events (``events.json``'s ``events``): rows with kind and time."""
-    record = _json(path)
-    found = record.get("events") if isinstance(record, dict) else None
-    ok = isinstance(found, list) and all(
-        isinstance(e, dict) and isinstance(e.get("kind"), str) and "t" in e for e in found
-    )
-    if not ok:
-        raise _refused(path, 'it holds no list "events" of rows with kind and t')
-    return found
-
-
 def _scene(path: Path):
-    """The scene a run was made of (its ``scene.toml``, ``sphjax.config``)."""
+    """The scene a run of platelets was made of (its ``scene.toml``, ``sphjax.config``)."""
     from sphjax import config
     from sphjax.scene import SceneError
 
     try:
-        return config.load(path)
+        scene = config.load(path)
     except SceneError as err:
-        raise _refused(path, str(err)) from None
+        raise reads.refused(path, str(err)) from None
+    if scene.platelets is None:
+        raise SceneError(
+            f"{path.parent} is a run of {scene.name} without platelets: ensemble statistics "
+            f"are of the thrombus (runs of the vessel with platelets)"
+        )
+    return scene
 
 
 def run_directories(paths: Sequence) -> list[Path]:

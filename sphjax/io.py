@@ -97,8 +97,7 @@ def same_scene(stored: Path, scene) -> bool:
     of the scene.toml beside it) must be the scene's too: a derived value whose rule has
     changed since makes a different run, continued only by giving the old value
     (``fluid.c0``, ``numerics.dt``)."""
-    import tomllib
-
+    from sphjax import reads
     from sphjax.config import from_dict
     from sphjax.scene import GUARDS
 
@@ -109,11 +108,13 @@ def same_scene(stored: Path, scene) -> bool:
         d["fluid"]["c0"], d["numerics"]["dt"] = made["c0"], made["dt"]
         return d
 
-    data = json.loads(stored.read_text())
+    data = reads.scene_record(stored)
     toml = stored.with_name("scene.toml")
     made = data.get("resolved")
     if made is None and toml.exists():
-        made = tomllib.loads(toml.read_text()).get("resolved")
+        made = _resolved(toml)
+    if made is not None and not (isinstance(made, dict) and {"c0", "dt"} <= set(made)):
+        raise reads.refused(stored, "its resolved c0 and dt are missing")
     if made is not None:  # the values the run was made with, under whatever rule
         data["fluid"]["c0"], data["numerics"]["dt"] = made["c0"], made["dt"]
     try:
@@ -121,6 +122,18 @@ def same_scene(stored: Path, scene) -> bool:
     except SceneError:
         return False
     return physics(old) == physics(json.loads(scene_json(scene)))
+
+
+def _resolved(toml: Path):
+    """The ``[resolved]`` table of a run's scene.toml (None where it has none)."""
+    import tomllib
+
+    from sphjax import reads
+
+    try:
+        return tomllib.loads(toml.read_text()).get("resolved")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise reads.refused(toml, f"cannot be read ({err})") from None
 
 
 def _dataset(group: h5py.Group, name: str, value, **options) -> None:
@@ -175,11 +188,13 @@ def atomic_h5(path: Path):
                 self.f.close()
                 if exc_type is None:
                     _durable_replace(self.tmp, Path(path))
-            except BaseException:
+            except BaseException as err:
                 self.tmp.unlink(missing_ok=True)
+                _failed(err, self.tmp, Path(path))
                 raise
             if exc_type is not None:
                 self.tmp.unlink(missing_ok=True)
+                _failed(exc, self.tmp, Path(path))
 
     return _Atomic()
 
@@ -193,10 +208,19 @@ def replace_with(path, write) -> Path:
     try:
         write(tmp)
         _durable_replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         tmp.unlink(missing_ok=True)
+        _failed(err, tmp, path)
         raise
     return path
+
+
+def _failed(err: BaseException, tmp: Path, path: Path) -> None:
+    """Make ``err``, a failed write of ``path`` under the temporary name ``tmp``, name
+    ``path`` if it is an OSError (a full disk): the file being written, not the removed
+    ``tmp``."""
+    if isinstance(err, OSError) and err.filename in (None, str(tmp)):
+        err.filename = str(path)
 
 
 def write_text(path, text: str) -> Path:
@@ -264,7 +288,8 @@ def _inside(directory: Path, name) -> bool:
         return False
     if any(part in ("", ".", "..") for part in name.split("/")):  # also "" and "/abs"
         return False
-    return (directory / name).resolve().is_relative_to(directory.resolve())
+    target, home = (directory / name).resolve(), directory.resolve()
+    return target != home and target.is_relative_to(home)
 
 
 def _bad_manifest(path: Path, why: str) -> str:
@@ -388,10 +413,27 @@ def clear_run(directory) -> None:
     record = manifest(directory)
     if record is None:
         return
+    _followable(directory, record)
     for name in record["files"]:
         _remove(directory / name)
     _prune(directory / "snapshots")
     _save(directory, {k: v for k, v in record.items() if k != "skipped"} | {"files": []})
+
+
+def _followable(directory: Path, record: dict, depth: int = 0) -> None:
+    """Check the manifests of every member directory ``record`` lists, and theirs, before
+    anything is deleted: one that fails (``manifest``) stops the deletion before it starts.
+    A chain of member directories deeper than a sweep's is refused too."""
+    members = [directory / n for n in record["files"] if (directory / n).is_dir()]
+    if members and depth >= 2:
+        raise SceneError(
+            f"{directory / MANIFEST} lists directories {depth + 1} levels deep, deeper than "
+            f"any sphjax writes: nothing was touched: move the directory away"
+        )
+    for member in members:
+        found = manifest(member)
+        if found is not None:
+            _followable(member, found, depth + 1)
 
 
 def _remove(path: Path) -> None:

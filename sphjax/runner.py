@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, events, fluid, io, observables, work, xdmf
+from sphjax import config, events, fluid, io, observables, reads, work, xdmf
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError, typed_arguments
 from sphjax.simulation import NonFiniteError, Simulation, build
@@ -200,9 +200,9 @@ def _earlier_rows(out: Path, done: int) -> tuple[list[dict], list[dict]]:
     rows, log = [], []
     series, stored = out / "observables.json", out / "events.json"
     if series.exists():
-        rows = [r for r in json.loads(series.read_text()) if r["step"] < done]
+        rows = [r for r in reads.observables(series) if r["step"] < done]
     if stored.exists():
-        log = [r for r in json.loads(stored.read_text())["rows"] if r["step"] <= done]
+        log = [r for r in reads.events(stored)["rows"] if r["step"] <= done]
     return rows, log
 
 

@@ -251,9 +251,7 @@ def test_the_loop_takes_any_optax_optimizer_and_stays_within_the_span(tmp_path):
             loss_tol=1e-10,
         )
         assert abs(math.log(result.best["K_ad"] / 6e9)) <= tol, optimizer
-        assert (
-            fit.read_history(tmp_path / "h.json")[-1]["loss"] == result.history[-1]["loss"]
-        )
+        assert fit.read_history(tmp_path / "h.json")[-1]["loss"] == result.history[-1]["loss"]
     # a target outside the span: the fit stops at its edge, 9e9 / 2
     far = _Bowl()
     far.value_and_grad = lambda v: (
