@@ -38,6 +38,7 @@ def _writer(out: Path, fps: float):
                 duration=int(1000 / self.fps),
                 loop=0,
                 comment=owned.comment(),
+                format="GIF",  # written under a temporary name: not told by the suffix
             )
 
     suffix = out.suffix.lower()
@@ -50,7 +51,9 @@ def _writer(out: Path, fps: float):
                 "(apt install ffmpeg, brew install ffmpeg or conda install ffmpeg) or write "
                 "a .gif instead"
             )
-        return animation.FFMpegWriter(fps=fps, metadata={"comment": owned.comment()})
+        return animation.FFMpegWriter(
+            fps=fps, metadata={"comment": owned.comment()}, extra_args=["-f", "mp4"]
+        )
     raise AnimationError(f"cannot write {out.name!r}: the file name must end in .gif or .mp4")
 
 
@@ -83,8 +86,9 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
         unit="frame",
         disable=not progress or not sys.stderr.isatty(),
     )
-    try:
-        with writer.saving(fig, str(out), dpi):
+
+    def write(tmp: Path) -> None:
+        with writer.saving(fig, str(tmp), dpi):
             for k, snap in enumerate(frames):
                 ax.clear()
                 state = SimpleNamespace(
@@ -97,6 +101,10 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
                 if k == 0:
                     fig.tight_layout()
                 writer.grab_frame()
+
+    try:  # under a temporary name, renamed when whole: a full disk leaves no half file
+        out.parent.mkdir(parents=True, exist_ok=True)
+        io.replace_with(out, write)
     finally:
         plt.close(fig)
     return out

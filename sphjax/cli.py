@@ -69,6 +69,8 @@ POSITIVE_OR_INF = _number(float, lambda v: v > 0, "a number > 0 (inf: no limit)"
 COUNT = _number(int, lambda v: v > 0, "a positive whole number")
 SEED = _number(int, lambda v: 0 <= v < 2**32, "a whole number in [0, 2^32)")
 FRACTION = _number(float, lambda v: 0 <= v <= 1, "a fraction in [0, 1]")
+FPS = _number(float, lambda v: 0.01 <= v <= 100, "a rate in [0.01, 100] frames per second")
+DPI = _number(int, lambda v: 10 <= v <= 1000, "a whole number of dots per inch in [10, 1000]")
 SEVERITY = _number(float, lambda v: 0 <= v < 1, "a severity in [0, 1)")
 ECCENTRICITY = _number(float, lambda v: -1 <= v <= 1, "an eccentricity in [-1, 1]")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
@@ -358,12 +360,15 @@ def _first(*values):
 
 def cmd_validate(args) -> int:
     from sphjax import owned
-    from sphjax.validate import plot_profiles, validate
+    from sphjax.validate import plan, plot_profiles, validate
 
     json_out = None if args.json is None else Path(args.json)
     png = Path(args.png) if args.png else json_out and json_out.with_suffix(".png")
     figure = "--png" if args.png else "the figure beside --json"
     _outputs(args, *[(o, p) for o, p in (("--json", json_out), (figure, png)) if p is not None])
+    planned = plan(args.case, args.resolution, limits=_limits(args))
+    if args.check:
+        return _checked(args, planned["size"], json=args.json, png=png and str(png))
     result = validate(args.case, args.resolution, progress=not args.quiet, limits=_limits(args))
     summary = {k: v for k, v in result.items() if k != "profiles"}
     print(json.dumps(summary, indent=1))
@@ -818,6 +823,7 @@ def _validate_verb(sub, fmt) -> None:
     v.add_argument(
         "--overwrite", action="store_true", help="replace the --json and --png sphjax wrote"
     )
+    _add_check(v)
     _add_limits(v)
     v.add_argument("--quiet", action="store_true", help="no progress bar")
     v.set_defaults(func=cmd_validate)
@@ -835,8 +841,8 @@ def _animate_verb(sub, fmt) -> None:
         default=None,
         help="the animation to write, .gif or .mp4 (default: SOURCE's directory/animation.gif)",
     )
-    a.add_argument("--fps", type=POSITIVE, default=8.0, help="frames (snapshots) per second")
-    a.add_argument("--dpi", type=COUNT, default=100, help="resolution of the frames, dots per inch")
+    a.add_argument("--fps", type=FPS, default=8.0, help="frames (snapshots) per second")
+    a.add_argument("--dpi", type=DPI, default=100, help="resolution of the frames, dots per inch")
     a.add_argument("--overwrite", action="store_true", help="replace an --out sphjax wrote")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)

@@ -218,20 +218,20 @@ class Targets:
 
     @classmethod
     def from_dict(cls, d: dict) -> Targets:
+        if not isinstance(d, dict):
+            raise SceneError(f"the targets are a JSON object, not {type(d).__name__}")
         keys = {"series", "fit", "scene", "tau", "span", "observable", "seeds", "window"}
         unknown = set(d) - keys
         if unknown:
             raise SceneError(f"unknown keys in the target file: {sorted(unknown)}")
-        if not d.get("series"):
+        if not d.get("series") or not isinstance(d["series"], list):
             raise SceneError('the target file needs "series": [{"re", "times", "heights"}, ...]')
-        if not d.get("fit"):
+        if not d.get("fit") or not isinstance(d["fit"], dict):
             raise SceneError('the target file needs "fit": {"K_ad": start value, ...}')
         bad = set(d["fit"]) - set(FITTABLE)
         if bad:
             raise SceneError(f"cannot fit {sorted(bad)}: choose among {list(FITTABLE)}")
         start = {k: _number(v, f"start value of {k}", positive=True) for k, v in d["fit"].items()}
-        if not isinstance(d["series"], list):
-            raise SceneError('"series" must be a list of {"re", "times", "heights"}')
         series = [_series(s, k) for k, s in enumerate(d["series"])]
         span = _number(d.get("span", 2.0), "span", positive=True)
         if not span > 1:

@@ -40,28 +40,27 @@ def comment() -> str:
 
 
 def marked(path) -> bool:
-    """Whether the file at ``path`` carries sphjax's mark (by its suffix's format)."""
-    path = Path(path)
-    suffix = path.suffix.lower()
+    """Whether the file at ``path`` carries sphjax's mark, read by its content's format
+    (PNG, GIF, MP4 or JSON, whatever its name ends in)."""
     try:
-        if suffix == ".json":
-            data = json.loads(path.read_text())
-            return isinstance(data, dict) and isinstance(data.get(KEY), str)
-        if suffix in (".png", ".gif"):
+        with open(path, "rb") as fh:
+            head = fh.read(12)
+        if head.startswith((b"\x89PNG", b"GIF8")):
             from PIL import Image
 
             with Image.open(path) as image:
                 info = image.info
-            if suffix == ".png":
+            if head.startswith(b"\x89PNG"):
                 return KEY in info
             found = info.get("comment", b"")
             return isinstance(found, bytes) and found.startswith(f"{KEY} ".encode())
-        if suffix == ".mp4":
+        if head[4:8] == b"ftyp":  # MP4: the comment sits in its metadata atoms
             with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as m:
                 return m.find(f"{KEY} ".encode()) >= 0
-    except (OSError, ValueError, SyntaxError):  # unreadable, not of its suffix's format
+        data = json.loads(Path(path).read_text())
+        return isinstance(data, dict) and isinstance(data.get(KEY), str)
+    except (OSError, ValueError, SyntaxError):  # unreadable, of no format that is marked
         return False
-    return False
 
 
 def check(path, option: str, overwrite: bool) -> Path:
@@ -105,6 +104,7 @@ def write_json(path, record: dict) -> Path:
     """Write ``record`` with the mark as JSON to ``path`` (atomically, ``io.write_text``)."""
     from sphjax import io
 
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     return io.write_text(path, json.dumps({KEY: version(), **record}, indent=1))
 
 
@@ -114,6 +114,7 @@ def save_figure(fig, path, **options) -> Path:
     from sphjax import io
 
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     kind = path.suffix.lower().lstrip(".") or "png"
     meta = {KEY: version()} if kind == "png" else None
     return io.replace_with(

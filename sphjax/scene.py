@@ -419,12 +419,19 @@ def _numerics_options(where: str, options: dict) -> None:
     """Refuse a scene function's ``**numerics`` entry that is no field of ``Numerics`` (or
     is ``dx``, which the function sets itself)."""
     known = [f.name for f in dataclasses.fields(Numerics) if f.name != "dx"]
-    unknown = sorted(set(options) - set(known))
+    unknown = sorted(set(options) - set(known), key=str)
     if unknown:
         raise SceneError(
             f"{where}: unknown option(s) {', '.join(map(brief, unknown))}: its numerics "
             f"options are {', '.join(known)}"
         )
+    hints = typing.get_type_hints(Numerics)
+    for name, value in options.items():
+        if not _conforms(value, hints[name]):
+            raise SceneError(
+                f"{where}({name}=...): {name} must be of type {_type_name(hints[name])}, "
+                f"got {brief(value)} ({type(value).__name__})"
+            )
 
 
 def _type_name(hint) -> str:
@@ -469,7 +476,15 @@ def validate(scene: Scene) -> None:
         )
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
-    _stable(scene)
+    try:
+        _stable(scene)
+    except (OverflowError, ZeroDivisionError) as err:  # a derived scale beyond a float
+        sc = scene.scales
+        raise SceneError(
+            f"the scene's time-step limits cannot be computed ({err}): its scales (velocity "
+            f"{sc.velocity:g} m/s, length {sc.length:g} m, dx {scene.numerics.dx:g} m) are "
+            f"out of range: check re, the spacing and the scales"
+        ) from None
     covers(scene, scene.params)
 
 
@@ -637,15 +652,19 @@ def _param_values(p, where: str) -> None:
             f"got {type(p).__name__}"
         )
     for name, value in p._asdict().items():
-        try:
-            values = [float(v) for v in (value if name == "body_force" else [value])]
-        except (TypeError, ValueError):
+        parts = value if name == "body_force" else [value]
+        try:  # a number or an array of one (no text, no switch: float("0") would pass)
+            words = isinstance(parts, (str, bytes)) or any(
+                isinstance(v, (str, bytes, bool)) for v in parts
+            )
+            values = [] if words else [float(v) for v in parts]
+        except (TypeError, ValueError, OverflowError):
             values = []
         if len(values) != (2 if name == "body_force" else 1) or not all(
             math.isfinite(v) for v in values
         ):
             what = "two finite numbers (x, y)" if name == "body_force" else "a finite number"
-            raise SceneError(f"{where}.{name} must be {what}, got {value!r}")
+            raise SceneError(f"{where}.{name} must be {what}, got {brief(value)}")
         if name in NON_NEGATIVE and values[0] < 0:
             raise SceneError(f"{where}.{name} must be >= 0, got {values[0]!r}")
 

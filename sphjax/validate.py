@@ -12,7 +12,7 @@ import numpy as np
 
 from sphjax import analytic, owned, runner, scenes, work
 from sphjax.integrate import Carry
-from sphjax.scene import Scene
+from sphjax.scene import Scene, SceneError, brief
 from sphjax.scenes import channels
 from sphjax.simulation import Simulation, build
 from sphjax.state import FLUID, Params, State
@@ -77,22 +77,12 @@ def validate(
     scene options: alpha, amplitude, ...) and is run once. The run's size is checked
     against ``limits`` before it is built (``work.check``).
     """
-    if case not in CASES:
-        raise ValueError(f"unknown case {case!r}: choose one of {CASES}")
+    planned = plan(case, resolution, times, repeats, limits, **numerics)
     if case == "womersley":
-        if times is not None or repeats != 1:
-            raise ValueError(
-                "the womersley case samples one period of its own: drop times, repeats"
-            )
         return womersley(resolution or 20, progress=progress, limits=limits, **numerics)
-    resolution = resolution or (32 if case == "taylor-green" else 20)
-    scene = scenes.SCENES[case](resolution, **numerics)
+    scene, times, resolution = planned["scene"], planned["times"], planned["resolution"]
     if case == "taylor-green":
         rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
-        times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
-    else:
-        times = times or POISEUILLE_TIMES
-    work.check(scene, max(times), limits=limits)
     sim = build(scene)
     carry, params, compile_s = _first_step(sim)
     states, done, wall_s = _timed(sim, carry, params, times, repeats, progress, case)
@@ -106,6 +96,49 @@ def validate(
     else:
         result.update(_profiles(case, scene, sim, states))
     return result
+
+
+def plan(
+    case: str,
+    resolution: int | None = None,
+    times=None,
+    repeats: int = 1,
+    limits: work.Limits | None = None,
+    **numerics,
+) -> dict:
+    """A case checked before anything is built: its scene, resolution, compared times
+    (None for womersley, which samples its own after ``start`` periods) and the work's
+    ``size`` (``work.check`` against ``limits``); a case, option or size that cannot run is
+    refused (SceneError)."""
+    if case not in CASES:
+        raise SceneError(f"unknown case {brief(case)}: choose one of {', '.join(CASES)}")
+    if case == "womersley":
+        if times is not None or repeats != 1:
+            raise SceneError(
+                "the womersley case samples one period of its own: drop times, repeats"
+            )
+        scene = scenes.womersley(resolution or 20, **numerics)
+        g, p = scene.geometry, scene.params
+        force, amplitude = float(p.body_force[0]), float(p.pulse_amplitude)
+        period = float(p.pulse_period)
+        start = startup_periods(g.width, force, scene.fluid.nu, amplitude, period)
+        size = work.check(scene, (start + 1) * period, limits=limits)
+        return {
+            "scene": scene,
+            "resolution": resolution or 20,
+            "times": None,
+            "start": start,
+            "size": size,
+        }
+    resolution = resolution or (32 if case == "taylor-green" else 20)
+    scene = scenes.SCENES[case](resolution, **numerics)
+    if case == "taylor-green":
+        rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
+        times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
+    else:
+        times = times or POISEUILLE_TIMES
+    size = work.check(scene, max(times), limits=limits)
+    return {"scene": scene, "resolution": resolution, "times": times, "size": size}
 
 
 def _first_step(sim: Simulation) -> tuple[Carry, Params, float]:
@@ -215,12 +248,11 @@ def womersley(
     ``validate`` and the scene's alpha, amplitude, period, steps_per_period and
     startup_periods; ``errors`` and ``profiles`` per phase.
     """
-    scene = scenes.womersley(resolution, **scene_kw)
+    planned = plan("womersley", resolution, limits=limits, **scene_kw)
+    scene, start = planned["scene"], planned["start"]
     g, nu, p = scene.geometry, scene.fluid.nu, scene.params
     force, amplitude = float(p.body_force[0]), float(p.pulse_amplitude)
     period = float(p.pulse_period)
-    start = startup_periods(g.width, force, nu, amplitude, period)
-    work.check(scene, (start + 1) * period, limits=limits)
     sim = build(scene)
     carry, params, compile_s = _first_step(sim)
     phases = channels.PHASES
