@@ -27,6 +27,7 @@ files. ``judge`` tells what happened:
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
 import io as text_io
@@ -73,6 +74,7 @@ class Fixtures:
     def directory(cls) -> Path:
         if cls._dir is None:
             cls._dir = Path(tempfile.mkdtemp(prefix="sphjax-fuzz-fixtures-"))
+            atexit.register(shutil.rmtree, cls._dir, True)
             _make_fixtures(cls._dir)
         return cls._dir
 

@@ -4,12 +4,16 @@ silently, never end in a traceback, never delete a file sphjax did not write.
 
     python experiments/red_team.py            # every case, each in its own process
     python experiments/red_team.py --fast     # without the cases that run a simulation
+    python experiments/red_team.py --fuzz N   # N generated inputs instead (fuzz.py)
 
 Each case runs the real command line in a fresh process (or, for the Python API, a short
 script) inside a directory that holds foreign files (a user's ``thesis.tmp``,
 ``snapshots/mine.h5``, ``notes.txt``); what is there before and after is compared. Writes
 ``results/bad_inputs.json``: case, exit code, the message, whether a traceback was printed,
-files lost, and the verdict.
+files lost, and the verdict. With ``--fuzz N``, N generated inputs (``fuzz.py``) are
+judged instead and their counts written to the block ``fuzzer`` of the same file (the
+cases' rows kept): inputs, traceback, silent, user_files_changed, unbounded, and every
+input that was not ok under ``fuzzer_cases``.
 """
 
 from __future__ import annotations
@@ -296,7 +300,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fast", action="store_true", help="skip the cases that simulate")
     ap.add_argument("--out", default=str(ROOT / "results" / "bad_inputs.json"))
+    ap.add_argument("--fuzz", type=int, default=None, help="judge N generated inputs instead")
+    ap.add_argument("--seed", type=int, default=0, help="the generator's seed (--fuzz)")
     args = ap.parse_args()
+    if args.fuzz is not None:
+        return fuzzed(args.fuzz, args.seed, Path(args.out))
     rows = []
     for case in CASES:
         if args.fast and case.runs:
@@ -312,7 +320,27 @@ def main() -> None:
         "lost": sum(bool(r["lost"]) for r in rows),
     }
     print(json.dumps(summary))
-    Path(args.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    kept = json.loads(Path(args.out).read_text()) if Path(args.out).exists() else {}
+    record = {**kept, "summary": summary, "rows": rows}
+    Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
+
+
+def fuzzed(n: int, seed: int, out: Path) -> None:
+    """Judge ``n`` generated inputs (``fuzz.run``) and write their counts to ``out``'s
+    block ``fuzzer``, the other blocks kept."""
+    import time
+
+    import fuzz
+
+    start = time.perf_counter()
+    counts, bad = fuzz.run(n, seed=seed)
+    block = {"inputs": counts["inputs"], **{k: counts[k] for k in fuzz.OUTCOMES}}
+    block.update(ok=counts["ok"], seed=seed, bound_s=fuzz.BOUND)
+    block["wall_s"] = round(time.perf_counter() - start, 1)
+    print(json.dumps(block))
+    kept = json.loads(out.read_text()) if out.exists() else {}
+    record = {**kept, "fuzzer": block, "fuzzer_cases": bad}
+    out.write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

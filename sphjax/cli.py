@@ -363,7 +363,7 @@ def cmd_validate(args) -> int:
     from sphjax.validate import plan, plot_profiles, validate
 
     json_out = None if args.json is None else Path(args.json)
-    png = Path(args.png) if args.png else json_out and json_out.with_suffix(".png")
+    png = Path(args.png) if args.png else json_out and owned.beside(json_out, ".png", "--json")
     figure = "--png" if args.png else "the figure beside --json"
     _outputs(args, *[(o, p) for o, p in (("--json", json_out), (figure, png)) if p is not None])
     planned = plan(args.case, args.resolution, limits=_limits(args))
@@ -419,7 +419,7 @@ def cmd_fit(args) -> int:
         )
     _fit_options(args)
     out = Path(args.out or _stamp("fit") + ".json")
-    record = out.with_suffix(".history.json")
+    record = owned.beside(out, ".history.json", "--out")
     kept = fit.read_history(record) if args.resume else []  # read: sphjax's, marked or not
     args.overwrite = args.overwrite or args.resume
     _outputs(args, ("--out", out), *([] if args.resume else [("its history", record)]))
@@ -532,11 +532,11 @@ def cmd_sweep(args) -> int:
         )
     scene, params = re_sweep(args.re, **kw)
     t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
-    seeds = None if args.seeds is None else list(range(args.seeds))
     plan = {"overwrite": args.overwrite, "limits": limits, "members": members}
     size = runner.plan(scene, t_end, out, args.every, **plan)
     if args.check:
         return _checked(args, size, out=str(out), t_end=t_end, every=args.every)
+    seeds = None if args.seeds is None else list(range(args.seeds))
     if args.distributed or args.coordinator:
         import jax
 
@@ -603,10 +603,11 @@ def cmd_ensemble(args) -> int:
     dirs = ensemble.run_directories(args.runs)
     windows = ensemble.windows(args.window or [])
     out = Path(args.out)
-    _outputs(args, ("--out", out), ("the figure beside --out", out.with_suffix(".png")))
+    figure = owned.beside(out, ".png", "--out")
+    _outputs(args, ("--out", out), ("the figure beside --out", figure))
     stats = ensemble.summary(dirs, windows=windows, block=args.block)
     owned.write_json(out, stats)
-    ensemble.figure(stats, out.with_suffix(".png"))
+    ensemble.figure(stats, figure)
     brief = [
         {
             "key": g["key"],
@@ -1039,6 +1040,13 @@ def main(argv=None) -> int:
         return 3
     except OSError as err:  # a fault of the machine: a full disk, a file system gone
         print(f"sphjax: {one_line(_fault(args, err))}", file=sys.stderr)
+        return 3
+    except MemoryError:  # work past the machine's memory, its limits raised (--max-*)
+        print(
+            f"sphjax: out of memory: make the work smaller or keep the --max-* limits"
+            f"{_resumable(args)}",
+            file=sys.stderr,
+        )
         return 3
     except KeyboardInterrupt as stop:
         signal_name = "terminated (SIGTERM)" if isinstance(stop, Terminated) else "interrupted"

@@ -84,6 +84,15 @@ def check(path, option: str, overwrite: bool) -> Path:
     return path
 
 
+def beside(path, suffix: str, option: str) -> Path:
+    """The side file of the output ``path`` with ``suffix`` (its figure, its history); a
+    path that names no file (a folder, an empty name) is refused."""
+    path = Path(path)
+    if not path.name or path.is_dir():
+        raise SceneError(f"{option} {path} is a directory: name a file")
+    return path.with_suffix(suffix)
+
+
 def writable(path: Path, option: str, start: Path | None = None) -> None:
     """Refuse ``path`` unless its nearest existing folder (from ``start``) takes a file."""
     existing = (Path(path) if start is None else start).absolute()

@@ -407,7 +407,14 @@ def typed_arguments(fn):
                     f"{fn.__name__}({name}=...): {name} must be of type {_type_name(hint)}, "
                     f"got {brief(value)} ({type(value).__name__})"
                 )
-        return fn(*args, **kwargs)
+        try:
+            return fn(*args, **kwargs)
+        except ArithmeticError as err:  # a value of the right type, out of range
+            given = ", ".join(f"{k}={brief(v, 24)}" for k, v in bound.arguments.items())
+            raise SceneError(
+                f"{fn.__name__}({given}) gives no scene: {type(err).__name__} ({err}): check "
+                f"that sizes, speeds and the viscosity are positive and in range"
+            ) from None
 
     return checked
 
@@ -478,14 +485,14 @@ def validate(scene: Scene) -> None:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
     try:
         _stable(scene)
-    except (OverflowError, ZeroDivisionError) as err:  # a derived scale beyond a float
+        covers(scene, scene.params)
+    except ArithmeticError as err:  # a derived scale beyond a float
         sc = scene.scales
         raise SceneError(
             f"the scene's time-step limits cannot be computed ({err}): its scales (velocity "
             f"{sc.velocity:g} m/s, length {sc.length:g} m, dx {scene.numerics.dx:g} m) are "
             f"out of range: check re, the spacing and the scales"
         ) from None
-    covers(scene, scene.params)
 
 
 def _typed_parts(scene: Scene) -> None:

@@ -18,6 +18,14 @@ from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError, t
 from sphjax.state import Params
 
 
+def _positive(where: str, **values) -> None:
+    """Refuse a resolution, length or viscosity that is not a positive finite number (a
+    division by it would fail, or make no channel)."""
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise SceneError(f"{where}: {name} must be a positive finite number, got {value!r}")
+
+
 def _channel_length(num: Numerics) -> float:
     """The periodic length (m): the shortest strip whose pairs both pair finders list exactly.
 
@@ -39,6 +47,7 @@ def poiseuille(
     **numerics,
 ) -> Scene:
     """Plane Poiseuille flow driven by a body force, periodic in x, from rest."""
+    _positive("poiseuille", resolution=resolution, width=width, nu=nu)
     dx = width / resolution
     num = Numerics(dx=dx, **numerics)
     u_max = body_force * width**2 / (8 * nu)
@@ -77,6 +86,7 @@ def womersley(
     of ``PHASES`` (16) that is at least ``STEPS_PER_PERIOD`` (50) and T / (the largest
     stable dt): at least 64 steps per period, and 16 equally spaced phases on steps.
     """
+    _positive("womersley", resolution=resolution, width=width, nu=nu)
     if not (math.isfinite(alpha) and alpha > 0):
         raise SceneError(f"the Womersley number alpha must be a positive number, got {alpha!r}")
     dx = width / resolution
@@ -126,6 +136,7 @@ def constriction(
     takes 2.2 W^2 / nu, and the flow rate at t = W^2 / nu is 11 % above its steady value;
     at 10 crossings a straight channel of 16 widths went unstable by t = 0.18 W^2 / nu).
     From rest the flow is steady to 1e-4 by t = W^2 / nu (``validate``'s Poiseuille)."""
+    _positive("constriction", resolution=resolution, width=width, nu=nu, aspect=aspect)
     dx = width / resolution
     length = aspect * width
     num = Numerics(dx=dx, **numerics)
@@ -157,6 +168,7 @@ def couette(
     **numerics,
 ) -> Scene:
     """Plane Couette flow: the upper plate moves at ``velocity`` from t = 0."""
+    _positive("couette", resolution=resolution, width=width, nu=nu)
     dx = width / resolution
     num = Numerics(dx=dx, **numerics)
     return Scene(
@@ -174,6 +186,7 @@ def taylor_green(
     resolution: int = 32, side: float = 1e-3, velocity: float = 1e-3, nu: float = 1e-6, **numerics
 ) -> Scene:
     """Decaying Taylor-Green vortex in a periodic square (Re = U side / nu = 1 by default)."""
+    _positive("taylor_green", resolution=resolution, side=side, nu=nu)
     dx = side / resolution
     return Scene(
         name="taylor-green",
