@@ -80,7 +80,7 @@ class Fixtures:
 
 
 def _make_fixtures(root: Path) -> None:
-    from sphjax import config, io, runner, scenes
+    from sphjax import config, fit, io, runner, scenes
 
     scene = scenes.poiseuille(10)
     with contextlib.redirect_stdout(text_io.StringIO()):
@@ -100,15 +100,14 @@ def _make_fixtures(root: Path) -> None:
         files = ["observables.json", "events.json", "scene.toml"]
         (d / io.MANIFEST).write_text(json.dumps({**record, "files": files}))
     (root / "scene.toml").write_text(config.dumps(scenes.vessel(dx=2e-6, dt=None)))
-    (root / "targets.json").write_text(json.dumps(TARGETS))
+    targets = {"series": [{"re": 0.01, "times": [1e-3], "heights": [1e-6]}]}
+    targets.update(fit={"K_ad": 9e9}, scene={"dx": 2e-6})
+    dt = fit.Targets.from_dict(targets).scene_for(0.01).dt  # its times lie on steps
+    targets["series"][0].update(times=[100 * dt, 200 * dt], heights=[1e-6, 2e-6])
+    (root / "targets.json").write_text(json.dumps(targets))
 
 
 _OBSERVED = ("height", "robust_height", "thickness", "footprint", "thrombus", "adhered")
-TARGETS = {
-    "series": [{"re": 0.01, "times": [1e-3, 2e-3], "heights": [1e-6, 2e-6]}],
-    "fit": {"K_ad": 9e9},
-    "scene": {"dx": 2e-6},
-}
 
 
 def sandbox() -> Path:
@@ -398,17 +397,17 @@ def _toml(config, data: dict) -> str | None:
 @st.composite
 def target_files(draw) -> Input:
     """A fit target file: the fixture's, mutated (also times reversed or repeated)."""
-    base = json.loads(json.dumps(TARGETS))
+    base = json.loads((Fixtures.directory() / "targets.json").read_text())
     keys = (("series",), ("fit",), ("fit", "K_ad"), ("scene",), ("scene", "dx"), ("span",))
     data, bad = draw(mutated(base, keys + (("tau",), ("seeds",), ("window",), ("observable",))))
     series = data.get("series")
-    if isinstance(series, list) and series and isinstance(series[0], dict):
+    if isinstance(series, list) and series and series[0] == base["series"][0]:
         change = draw(st.sampled_from(("none", "reverse", "repeat", "negative", "any")))
-        one = series[0]
+        one = series[0]  # the base's series: two heights at two increasing times
         if change == "reverse":
-            one["times"], bad = [2e-3, 1e-3], True
+            one["times"], bad = one["times"][::-1], True
         elif change == "repeat":
-            one["times"], bad = [1e-3, 1e-3], True
+            one["times"], bad = one["times"][:1] * 2, True
         elif change == "negative":
             one["heights"], bad = [-1e-6, 1e-6], True
         elif change == "any":

@@ -388,7 +388,9 @@ def _conforms(value, hint) -> bool:
 def typed_arguments(fn):
     """``fn`` whose arguments are checked against its annotations as it is called: an
     argument not of its declared type (``_conforms``: no coercion, bools are no numbers)
-    raises a SceneError naming it, at the boundary rather than from deep inside."""
+    raises a SceneError naming it, at the boundary rather than from deep inside. For a
+    function that builds a Scene, a value that divides by zero or overflows is refused
+    with the arguments given."""
     signature = inspect.signature(fn)
 
     @functools.wraps(fn)
@@ -407,9 +409,11 @@ def typed_arguments(fn):
                     f"{fn.__name__}({name}=...): {name} must be of type {_type_name(hint)}, "
                     f"got {brief(value)} ({type(value).__name__})"
                 )
-        try:
+        if hints.get("return") is not Scene:
             return fn(*args, **kwargs)
-        except ArithmeticError as err:  # a value of the right type, out of range
+        try:  # a scene function: a value of the right type but out of range
+            return fn(*args, **kwargs)
+        except (ZeroDivisionError, OverflowError) as err:
             given = ", ".join(f"{k}={brief(v, 24)}" for k, v in bound.arguments.items())
             raise SceneError(
                 f"{fn.__name__}({given}) gives no scene: {type(err).__name__} ({err}): check "

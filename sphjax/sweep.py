@@ -67,7 +67,7 @@ from sphjax.runner import (
     progress_bar,
     report,
 )
-from sphjax.scene import Scene, SceneError, covers
+from sphjax.scene import Scene, SceneError, covers, typed_arguments
 from sphjax.simulation import (
     NonFiniteError,
     Simulation,
@@ -386,6 +386,7 @@ def _params_dict(p: Params) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in p._asdict().items()}
 
 
+@typed_arguments
 def sweep(
     scene: Scene,
     params_batch: Params,
