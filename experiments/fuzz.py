@@ -219,7 +219,7 @@ VERBS = {  # each verb's options and their values (a switch takes none)
         "--every": TIME,
         "--set": _value(("K_ad=9e9", "dx=2e-6"), ("inlet_velocity=1", "K_ad=nan")),
         "--out": PATH,
-        "--process-id": COUNT,
+        "--process-id": _value(("0", "1"), ("-1", "x", "1.5")),
         "--num-processes": COUNT,
         "--distributed": SWITCH,
         "--overwrite": SWITCH,

@@ -133,6 +133,13 @@ def check(
                 f"{name} = {value:g} s is below one time step (dt = {dt:g} s): give "
                 f"{name} >= {dt:g} s"
             )
+    if every is not None and every > t_end * (1 + 1e-9):
+        raise SceneError(
+            f"every = {every:g} s is beyond t_end = {t_end:g} s: no output would fall "
+            f"within the run: give every <= t_end"
+        )
+    if not math.isfinite(t_end / dt):  # more steps than a float counts: refused at any limit
+        raise SceneError(_beyond("steps", {"steps": t_end / dt, "dt": dt}, limits.steps))
     found = size(scene, t_end, every, members)
     for name in ("steps", "outputs", "particles", "memory"):
         most = limits.max_memory if name == "memory" else getattr(limits, name)

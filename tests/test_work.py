@@ -61,6 +61,8 @@ def test_an_end_time_below_one_step_is_refused_not_rounded_up():
     with pytest.raises(SceneError, match="every = .* below one time step"):
         runner.plan(SCENE, 10 * dt, every=0.4 * dt)
     assert runner.plan(SCENE, dt)["steps"] == 1
+    with pytest.raises(SceneError, match="beyond t_end"):
+        runner.plan(SCENE, 10 * dt, every=1e308)
 
 
 def test_a_seed_count_beyond_the_limit_is_refused_before_the_seeds_are_made(capsys):
