@@ -177,10 +177,14 @@ def _value(good, bad=(), odd=()):
     return st.one_of(options)
 
 
-TIME = _value(GOOD_TIME, BAD_NUMBER, HUGE)
+# each pool follows the type the command line declares for its options (``sphjax.cli``)
+TIME = _value(GOOD_TIME, BAD_NUMBER, HUGE)  # a positive time: --t-end, --every
+NON_NEGATIVE = _value(("0", *GOOD_TIME), [v for v in BAD_NUMBER if v != "0"], HUGE)
 POSITIVE = _value(GOOD_POSITIVE, BAD_NUMBER, HUGE)
 COUNT = _value(GOOD_COUNT, BAD_COUNT, HUGE)
-FRACTION = _value(("0.1", "0.5"), ("1.5", "-0.1", "nan"), ("0", "1"))
+SEED = _value(("0", "1", "3"), ("-1", "1.5", "x", "4294967296"), HUGE)
+SEVERITY = _value(("0", "0.3"), ("1", "1.5", "-0.1", "nan"))
+ECCENTRICITY = _value(("0", "1", "-1"), ("2", "-1.5", "nan"))
 PATH = _value(PATHS, BAD_PATHS[4:6], BAD_PATHS)
 SWITCH = st.just(("", False))
 
@@ -193,12 +197,12 @@ VERBS = {  # each verb's options and their values (a switch takes none)
         "--t-end": TIME,
         "--every": TIME,
         "--resolution": COUNT,
-        "--seed": COUNT,
-        "--tau-act": TIME,
-        "--stenosis": FRACTION,
-        "--eccentricity": FRACTION,
-        "--pulse-amplitude": POSITIVE,
-        "--pulse-period": TIME,
+        "--seed": SEED,
+        "--tau-act": NON_NEGATIVE,
+        "--stenosis": SEVERITY,
+        "--eccentricity": ECCENTRICITY,
+        "--pulse-amplitude": NON_NEGATIVE,
+        "--pulse-period": NON_NEGATIVE,
         "--set": _value(("K_ad=9e9", "d_ad=1e-6", "smoothing=1e-7"), ("K_ad=x", "nope=1")),
         "--config": _value(("scene.toml",), ("notes.txt", "user.json", "run_p")),
         "--out": PATH,
@@ -219,7 +223,7 @@ VERBS = {  # each verb's options and their values (a switch takes none)
         "--every": TIME,
         "--set": _value(("K_ad=9e9", "dx=2e-6"), ("inlet_velocity=1", "K_ad=nan")),
         "--out": PATH,
-        "--process-id": _value(("0", "1"), ("-1", "x", "1.5")),
+        "--process-id": SEED,
         "--num-processes": COUNT,
         "--distributed": SWITCH,
         "--overwrite": SWITCH,
@@ -263,7 +267,7 @@ VERBS = {  # each verb's options and their values (a switch takes none)
 RUNS = _value(("vessel_a", "vessel_b"), ("run_p", "notes.txt", "run_p/trajectory.h5"), PATHS)
 VERBS["sweep"]["--re"] = st.lists(POSITIVE, min_size=1, max_size=4)
 VERBS["ensemble"]["runs"] = st.lists(RUNS, min_size=1, max_size=3)
-VERBS["ensemble"]["--window"] = st.lists(TIME, min_size=1, max_size=4)
+VERBS["ensemble"]["--window"] = st.lists(NON_NEGATIVE, min_size=1, max_size=4)
 POSITIONAL = ("scene", "case", "runs", "source")
 REQUIRED = {
     "run": ("scene",),
