@@ -92,7 +92,7 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {one_line(message)} (see {self.prog} --help)\n")
 
 
-MESSAGE = 400  # the most characters of a refusal (an echoed input is cut)
+MESSAGE = 1000  # the most characters of a message (a guard's runs to ~600; an echoed input is cut)
 
 
 def one_line(text: str, most: int = MESSAGE) -> str:
