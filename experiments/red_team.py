@@ -4,12 +4,16 @@ silently, never end in a traceback, never delete a file sphjax did not write.
 
     python experiments/red_team.py            # every case, each in its own process
     python experiments/red_team.py --fast     # without the cases that run a simulation
+    python experiments/red_team.py --fuzz N   # N generated inputs instead (fuzz.py)
 
 Each case runs the real command line in a fresh process (or, for the Python API, a short
 script) inside a directory that holds foreign files (a user's ``thesis.tmp``,
 ``snapshots/mine.h5``, ``notes.txt``); what is there before and after is compared. Writes
 ``results/bad_inputs.json``: case, exit code, the message, whether a traceback was printed,
-files lost, and the verdict.
+files lost, and the verdict. With ``--fuzz N``, N generated inputs (``fuzz.py``) are
+judged instead and their counts written to the block ``fuzzer`` of the same file (the
+cases' rows kept): inputs, traceback, silent, user_files_changed, unbounded, and every
+input that was not ok under ``fuzzer_cases``.
 """
 
 from __future__ import annotations
@@ -216,6 +220,60 @@ CASES = (
     ),
     Case("api t_end zero", python="sphjax.simulate(S, 0.0)", words="t_end"),
     Case("api every negative", python="sphjax.simulate(S, 0.01, every=-1.0)", words="every"),
+    Case("t-end of 10^9 steps", ("run", "vessel", "--t-end", "1e3", *OUT), words="--max-steps"),
+    Case(
+        "resolution 10^11",
+        ("run", "poiseuille", "--resolution", "100000000000", *OUT),
+        words="--max-",
+    ),
+    Case(
+        "seeds 10^11",
+        ("sweep", "vessel", "--re", "0.01", "--seeds", "100000000000"),
+        words="--max-members",
+    ),
+    Case("dt beyond t-end", ("run", "vessel", "--t-end", "1e-7", *OUT), words="one time step"),
+    Case(
+        "tau-act without platelets",
+        ("run", "vessel", "--no-platelets", "--tau-act", "0.01", *OUT),
+        words="tau_act",
+    ),
+    Case(
+        "process-id without distributed",
+        ("sweep", "vessel", "--re", "0.01", "--process-id", "1"),
+        words="--distributed",
+    ),
+    Case("re twice", ("sweep", "vessel", "--re", "0.01", "0.01"), words="twice"),
+    Case("animate a user's file", ("animate", "{dir}/notes.txt"), words="trajectory"),
+    Case(
+        "validate json a user's file",
+        ("validate", "poiseuille", "--json", "{dir}/notes.txt", "--overwrite"),
+        words="not written by sphjax",
+    ),
+    Case(
+        "fit out a user's file",
+        ("fit", "--targets", "{targets}", "--out", "{dir}/notes.txt", "--overwrite"),
+        words="not written by sphjax",
+        targets=_targets(re=0.01, times=[1e-3], heights=[1e-6]),
+    ),
+    Case(
+        "fit lr for cma",
+        ("fit", "--targets", "{targets}", "--optimizer", "cma", "--lr", "0.1"),
+        words="--lr",
+        targets=_targets(re=0.01, times=[1e-3], heights=[1e-6]),
+    ),
+    Case(
+        "fit times unsorted",
+        ("fit", "--targets", "{targets}"),
+        words="strictly increasing",
+        targets=_targets(re=0.01, times=[2e-3, 1e-3], heights=[1e-6, 2e-6]),
+    ),
+    Case("api re a string", python="sphjax.scenes.vessel(re='0.03')", words="re must be"),
+    Case(
+        "api restart and overwrite",
+        python="sphjax.simulate(S, 0.01, out='run', restart=True, overwrite=True)",
+        words="pick one",
+    ),
+    Case("api unknown option", python="sphjax.scenes.poiseuille(10, sknn=1.0)", words="sknn"),
     Case(
         "re 1 loses the vessel",
         ("run", "vessel", "--quick", "--re", "1", *OUT),
@@ -296,7 +354,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fast", action="store_true", help="skip the cases that simulate")
     ap.add_argument("--out", default=str(ROOT / "results" / "bad_inputs.json"))
+    ap.add_argument("--fuzz", type=int, default=None, help="judge N generated inputs instead")
+    ap.add_argument("--seed", type=int, default=0, help="the generator's seed (--fuzz)")
     args = ap.parse_args()
+    if args.fuzz is not None:
+        return fuzzed(args.fuzz, args.seed, Path(args.out))
     rows = []
     for case in CASES:
         if args.fast and case.runs:
@@ -312,7 +374,27 @@ def main() -> None:
         "lost": sum(bool(r["lost"]) for r in rows),
     }
     print(json.dumps(summary))
-    Path(args.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+    kept = json.loads(Path(args.out).read_text()) if Path(args.out).exists() else {}
+    record = {**kept, "summary": summary, "rows": rows}
+    Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
+
+
+def fuzzed(n: int, seed: int, out: Path) -> None:
+    """Judge ``n`` generated inputs (``fuzz.run``) and write their counts to ``out``'s
+    block ``fuzzer``, the other blocks kept."""
+    import time
+
+    import fuzz
+
+    start = time.perf_counter()
+    counts, bad = fuzz.run(n, seed=seed)
+    block = {"inputs": counts["inputs"], **{k: counts[k] for k in fuzz.OUTCOMES}}
+    block.update(ok=counts["ok"], seed=seed, bound_s=fuzz.BOUND)
+    block["wall_s"] = round(time.perf_counter() - start, 1)
+    print(json.dumps(block))
+    kept = json.loads(out.read_text()) if out.exists() else {}
+    record = {**kept, "fuzzer": block, "fuzzer_cases": bad}
+    out.write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ outlet buffer beyond it (B = buffer_layers dx).
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
 import numbers
 import types
@@ -375,6 +377,9 @@ def _platelets(pl: Platelets, dx: float) -> None:
     _platelet_body(pl, dx)
 
 
+MAX_BODY_SIDE = 8  # particles along a platelet body's side (64 members: dx = 0.25 um)
+
+
 def _platelet_body(pl: Platelets, dx: float) -> None:
     """A platelet body of ``pl.area`` must be tiled by whole particles of spacing dx."""
     area = pl.area
@@ -383,6 +388,12 @@ def _platelet_body(pl: Platelets, dx: float) -> None:
     if not math.isfinite(area):
         raise SceneError(f"platelet area must be finite, got {area!r}")
     side, k = math.sqrt(area), pl.side(dx)
+    if k > MAX_BODY_SIDE:
+        raise SceneError(
+            f"a platelet of area {area:g} m^2 at dx = {dx:g} m would be {k} x {k} particles, "
+            f"more than {MAX_BODY_SIDE} x {MAX_BODY_SIDE}: choose dx >= "
+            f"{side / MAX_BODY_SIDE:g} m or a smaller area"
+        )
     if k > 1 and abs(side / dx - k) > 1e-6 * k:
         raise SceneError(
             f"a platelet of area {area:g} m^2 (side {side:g} m) is not a whole number of "
@@ -418,7 +429,80 @@ def _conforms(value, hint) -> bool:
             and len(value) == len(args)
             and all(_conforms(v, h) for v, h in zip(value, args, strict=True))
         )
+    if isinstance(hint, type):  # a class (Scene, Params, os.PathLike): an instance of it
+        return isinstance(value, hint)
     return True
+
+
+def typed_arguments(fn):
+    """``fn`` whose arguments are checked against its annotations as it is called: an
+    argument not of its declared type (``_conforms``: no coercion, bools are no numbers)
+    raises a SceneError naming it, at the boundary rather than from deep inside. For a
+    function that builds a Scene, a value that divides by zero or overflows is refused
+    with the arguments given."""
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def checked(*args, **kwargs):
+        hints = typing.get_type_hints(fn)
+        try:
+            bound = signature.bind(*args, **kwargs)
+        except TypeError as err:
+            raise SceneError(f"{fn.__name__}: {err}") from None
+        for name, value in bound.arguments.items():
+            hint = hints.get(name)
+            if name == "numerics" and signature.parameters[name].kind is VAR_KEYWORD:
+                _numerics_options(fn.__name__, value)
+            elif hint is not None and not _conforms(value, hint):
+                raise SceneError(
+                    f"{fn.__name__}({name}=...): {name} must be of type {_type_name(hint)}, "
+                    f"got {brief(value)} ({type(value).__name__})"
+                )
+        if hints.get("return") is not Scene:
+            return fn(*args, **kwargs)
+        try:  # a scene function: a value of the right type but out of range
+            return fn(*args, **kwargs)
+        except (ZeroDivisionError, OverflowError) as err:
+            given = ", ".join(f"{k}={brief(v, 24)}" for k, v in bound.arguments.items())
+            raise SceneError(
+                f"{fn.__name__}({given}) gives no scene: {type(err).__name__} ({err}): check "
+                f"that sizes, speeds and the viscosity are positive and in range"
+            ) from None
+
+    return checked
+
+
+VAR_KEYWORD = inspect.Parameter.VAR_KEYWORD
+
+
+def _numerics_options(where: str, options: dict) -> None:
+    """Refuse a scene function's ``**numerics`` entry that is no field of ``Numerics`` (or
+    is ``dx``, which the function sets itself)."""
+    known = [f.name for f in dataclasses.fields(Numerics) if f.name != "dx"]
+    unknown = sorted(set(options) - set(known), key=str)
+    if unknown:
+        raise SceneError(
+            f"{where}: unknown option(s) {', '.join(map(brief, unknown))}: its numerics "
+            f"options are {', '.join(known)}"
+        )
+    hints = typing.get_type_hints(Numerics)
+    for name, value in options.items():
+        if not _conforms(value, hints[name]):
+            raise SceneError(
+                f"{where}({name}=...): {name} must be of type {_type_name(hints[name])}, "
+                f"got {brief(value)} ({type(value).__name__})"
+            )
+
+
+def _type_name(hint) -> str:
+    """A type hint as the refusal says it (``float | None``)."""
+    return hint.__name__ if isinstance(hint, type) else str(hint).replace("NoneType", "None")
+
+
+def brief(value, most: int = 80) -> str:
+    """``repr(value)``, cut to ``most`` characters (an echoed input stays readable)."""
+    text = repr(value)
+    return text if len(text) <= most else text[: most - 3] + "..."
 
 
 def _typed(part, where: str) -> None:
@@ -427,11 +511,9 @@ def _typed(part, where: str) -> None:
     for f in dataclasses.fields(part):
         value, hint = getattr(part, f.name), hints[f.name]
         if not _conforms(value, hint):
-            want = (
-                hint.__name__ if isinstance(hint, type) else str(hint).replace("NoneType", "None")
-            )
             raise SceneError(
-                f"{where}.{f.name} must be of type {want}, got {value!r} ({type(value).__name__})"
+                f"{where}.{f.name} must be of type {_type_name(hint)}, got {brief(value)} "
+                f"({type(value).__name__})"
             )
 
 
@@ -447,10 +529,23 @@ def validate(scene: Scene) -> None:
         _param_values(scene.bounds, "bounds")
     p = scene.sizing
     _param_values(p, "params" if scene.bounds is None else "bounds")
+    if scene.platelets is None and float(scene.params.tau_act) != 0:
+        raise SceneError(
+            f"tau_act = {float(scene.params.tau_act):g} s delays platelet activation, but the "
+            f"scene has no platelets: drop tau_act or add platelets"
+        )
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
-    _stable(scene)
-    covers(scene, scene.params)
+    try:
+        _stable(scene)
+        covers(scene, scene.params)
+    except ArithmeticError as err:  # a derived scale beyond a float
+        sc = scene.scales
+        raise SceneError(
+            f"the scene's time-step limits cannot be computed ({err}): its scales (velocity "
+            f"{sc.velocity:g} m/s, length {sc.length:g} m, dx {scene.numerics.dx:g} m) are "
+            f"out of range: check re, the spacing and the scales"
+        ) from None
 
 
 def _typed_parts(scene: Scene) -> None:
@@ -617,15 +712,19 @@ def _param_values(p, where: str) -> None:
             f"got {type(p).__name__}"
         )
     for name, value in p._asdict().items():
-        try:
-            values = [float(v) for v in (value if name == "body_force" else [value])]
-        except (TypeError, ValueError):
+        parts = value if name == "body_force" else [value]
+        try:  # a number or an array of one (no text, no switch: float("0") would pass)
+            words = isinstance(parts, (str, bytes)) or any(
+                isinstance(v, (str, bytes, bool)) for v in parts
+            )
+            values = [] if words else [float(v) for v in parts]
+        except (TypeError, ValueError, OverflowError):
             values = []
         if len(values) != (2 if name == "body_force" else 1) or not all(
             math.isfinite(v) for v in values
         ):
             what = "two finite numbers (x, y)" if name == "body_force" else "a finite number"
-            raise SceneError(f"{where}.{name} must be {what}, got {value!r}")
+            raise SceneError(f"{where}.{name} must be {what}, got {brief(value)}")
         if name in NON_NEGATIVE and values[0] < 0:
             raise SceneError(f"{where}.{name} must be >= 0, got {values[0]!r}")
 

@@ -14,8 +14,16 @@ import math
 import numpy as np
 
 from sphjax import drive, kernels, lumen
-from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError
+from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError, typed_arguments
 from sphjax.state import Params
+
+
+def _positive(where: str, **values) -> None:
+    """Refuse a resolution, length or viscosity that is not a positive finite number (a
+    division by it would fail, or make no channel)."""
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise SceneError(f"{where}: {name} must be a positive finite number, got {value!r}")
 
 
 def _channel_length(num: Numerics) -> float:
@@ -30,6 +38,7 @@ def _channel_length(num: Numerics) -> float:
     return math.ceil(2.0 * radius) * num.dx
 
 
+@typed_arguments
 def poiseuille(
     resolution: int = 20,
     width: float = 1e-3,
@@ -38,6 +47,7 @@ def poiseuille(
     **numerics,
 ) -> Scene:
     """Plane Poiseuille flow driven by a body force, periodic in x, from rest."""
+    _positive("poiseuille", resolution=resolution, width=width, nu=nu)
     dx = width / resolution
     num = Numerics(dx=dx, **numerics)
     u_max = body_force * width**2 / (8 * nu)
@@ -56,6 +66,7 @@ PHASES = 16  # the Womersley scene's dt divides its period into a multiple of th
 STEPS_PER_PERIOD = 50  # the fewest steps per period of the Womersley scene
 
 
+@typed_arguments
 def womersley(
     resolution: int = 20,
     alpha: float = 3.0,
@@ -75,6 +86,7 @@ def womersley(
     of ``PHASES`` (16) that is at least ``STEPS_PER_PERIOD`` (50) and T / (the largest
     stable dt): at least 64 steps per period, and 16 equally spaced phases on steps.
     """
+    _positive("womersley", resolution=resolution, width=width, nu=nu)
     if not (math.isfinite(alpha) and alpha > 0):
         raise SceneError(f"the Womersley number alpha must be a positive number, got {alpha!r}")
     dx = width / resolution
@@ -100,6 +112,7 @@ def womersley(
     return scene.replace(numerics=dataclasses.replace(num, dt=period / steps))
 
 
+@typed_arguments
 def constriction(
     resolution: int = 20,
     severity: float = 0.3,
@@ -123,6 +136,7 @@ def constriction(
     takes 2.2 W^2 / nu, and the flow rate at t = W^2 / nu is 11 % above its steady value;
     at 10 crossings a straight channel of 16 widths went unstable by t = 0.18 W^2 / nu).
     From rest the flow is steady to 1e-4 by t = W^2 / nu (``validate``'s Poiseuille)."""
+    _positive("constriction", resolution=resolution, width=width, nu=nu, aspect=aspect)
     dx = width / resolution
     length = aspect * width
     num = Numerics(dx=dx, **numerics)
@@ -145,6 +159,7 @@ def constriction(
     )
 
 
+@typed_arguments
 def couette(
     resolution: int = 20,
     width: float = 1e-3,
@@ -153,6 +168,7 @@ def couette(
     **numerics,
 ) -> Scene:
     """Plane Couette flow: the upper plate moves at ``velocity`` from t = 0."""
+    _positive("couette", resolution=resolution, width=width, nu=nu)
     dx = width / resolution
     num = Numerics(dx=dx, **numerics)
     return Scene(
@@ -165,10 +181,12 @@ def couette(
     )
 
 
+@typed_arguments
 def taylor_green(
     resolution: int = 32, side: float = 1e-3, velocity: float = 1e-3, nu: float = 1e-6, **numerics
 ) -> Scene:
     """Decaying Taylor-Green vortex in a periodic square (Re = U side / nu = 1 by default)."""
+    _positive("taylor_green", resolution=resolution, side=side, nu=nu)
     dx = side / resolution
     return Scene(
         name="taylor-green",
