@@ -29,6 +29,7 @@ plugins:
 nav:
   - Home: index.md
   - Model: model.md
+  - Safety: safety.md
   - Numerics: numerics.md
   - Validation: validation.md
   - Performance: performance.md
