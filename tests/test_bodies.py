@@ -8,25 +8,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_fit import TINY as FIT_TINY
 
 import sphjax
 from sphjax import bodies, fit, observables
 from sphjax.scene import Platelets, SceneError
 from sphjax.state import FLUID
 
-# the small vessel of the gradient tests (20 um x 10 um, injury 5-15 um), springs 10x softer
-# than the paper's, platelets on the injury from t = 0 (random start), at dx = 1 um: 2 x 2
-# bodies
-TINY = {
-    "length": 20e-6,
-    "width": 10e-6,
-    "injury_start": 5e-6,
-    "injury_length": 10e-6,
-    "K_ad": 9e8,
-    "K_ag": 4.5e8,
-    "persist": 0.0,
-    "smoothing": 2.5e-7,
-}
+# the small vessel of the gradient tests (20 um x 10 um, injury 5-15 um, springs 10x softer
+# than the paper's, ``test_fit``) under the default rules with a random start, so that
+# platelets lie on the injury from t = 0; at dx = 1 um its bodies are 2 x 2
+TINY = {k: v for k, v in FIT_TINY.items() if k != "paper_rules"} | {"smoothing": 2.5e-7}
 
 
 def tiny(dx=1e-6, re=0.03, **changes):
