@@ -56,7 +56,6 @@ class Frame(NamedTuple):
     member: Array  # (N,) bool
     centre: Array  # (N, 2) each member's body centroid (its own position for plasma)
     r: Array  # (N, 2) x - centre, minimum image (zero for plasma)
-    count: Array  # (N + 1,) members per anchor slot
 
 
 class BodyFns(NamedTuple):
@@ -64,8 +63,7 @@ class BodyFns(NamedTuple):
 
     k: int
     frame: Callable  # (x, body) -> Frame
-    centres: Callable  # (x, body) -> (N, 2)
-    project: Callable  # (x, v, body) -> v
+    project: Callable  # (frame, v, body) -> v
     rigidify: Callable  # (x, body, offset) -> x
     nucleate: Callable  # (state) -> state
     dissolve: Callable  # (state) -> state
@@ -74,6 +72,11 @@ class BodyFns(NamedTuple):
 
 def _sum(values: Array, body: Array, n: int) -> Array:
     return jax.ops.segment_sum(values, body, num_segments=n + 1)
+
+
+def _at(values: Array, body: Array) -> Array:
+    """Each particle's row of a per-anchor array (zeros for plasma)."""
+    return values.at[body].get(mode="fill", fill_value=0.0)
 
 
 def _cross(a: Array, b: Array) -> Array:
@@ -85,31 +88,28 @@ def _perp(r: Array) -> Array:
     return jnp.stack([-r[..., 1], r[..., 0]], -1)
 
 
-def frame(x: Array, body: Array, period: Array, periodic) -> Frame:
-    """Centroids and offsets, each member measured from its anchor by the minimum image."""
+def frame(x: Array, body: Array, period: Array, periodic, size: int | None = None) -> Frame:
+    """Centroids and offsets, each member measured from its anchor by the minimum image.
+    ``size``: the members of every body (k^2: ``tile``, ``nucleate`` and ``dissolve`` keep
+    bodies whole), counted from ``body`` when not given."""
     n = x.shape[0]
     member = body < n
-    anchor_x = x.at[body].get(mode="fill", fill_value=0.0)
+    anchor_x = _at(x, body)
     rel = jnp.where(member[:, None], neighbors.wrap(x - anchor_x, period, periodic), 0.0)
-    count = _sum(member.astype(x.dtype), body, n)
-    mean = _sum(rel, body, n) / jnp.maximum(count, 1.0)[:, None]
-    shift = mean.at[body].get(mode="fill", fill_value=0.0)
+    if size is None:
+        size = jnp.maximum(_sum(member.astype(x.dtype), body, n), 1.0)[:, None]
+    shift = _at(_sum(rel, body, n) / size, body)
     centre = jnp.where(member[:, None], anchor_x + shift, x)
-    return Frame(member, centre, jnp.where(member[:, None], rel - shift, 0.0), count)
-
-
-def centres(x: Array, body: Array, period: Array, periodic) -> Array:
-    """(N, 2) positions of the platelets' points: a body's centroid at its members."""
-    return frame(x, body, period, periodic).centre
+    return Frame(member, centre, jnp.where(member[:, None], rel - shift, 0.0))
 
 
 def points(state: State, period=0.0, periodic=(False, False)) -> Array:
-    """(N, 2) where the platelet rules see a state's particles: ``centres`` where it has
-    bodies, else the particles' own positions (the thrombus observables; a vessel has no
-    periodic axis)."""
+    """(N, 2) where the platelet rules see a state's particles: a body's centroid at each
+    of its members where it has bodies, else the particles' own positions (the thrombus
+    observables; a vessel has no periodic axis)."""
     if state.body is None:
         return state.x
-    return centres(state.x, state.body, jnp.asarray(period, state.x.dtype), periodic)
+    return frame(state.x, state.body, jnp.asarray(period, state.x.dtype), periodic).centre
 
 
 def shown(state) -> tuple[np.ndarray, np.ndarray]:
@@ -126,29 +126,34 @@ def shown(state) -> tuple[np.ndarray, np.ndarray]:
     return plate | member, act | (member & act[anchor])
 
 
-def project(x: Array, v: Array, body: Array, period: Array, periodic) -> Array:
+def project(f: Frame, v: Array, body: Array, size: int) -> Array:
     """Members' velocities replaced by their body's rigid motion V + Omega x r_i (module
-    docstring): linear and angular momentum of each body are kept."""
-    n = x.shape[0]
-    f = frame(x, body, period, periodic)
-    vel = _sum(jnp.where(f.member[:, None], v, 0.0), body, n) / jnp.maximum(f.count, 1.0)[:, None]
-    spin = _sum(_cross(f.r, v), body, n)
-    inertia = _sum(jnp.sum(f.r**2, -1), body, n)
-    omega = spin / jnp.where(inertia > 0, inertia, 1.0)
-    rigid = vel.at[body].get(mode="fill", fill_value=0.0) + omega.at[body].get(
-        mode="fill", fill_value=0.0
-    )[:, None] * _perp(f.r)
+    docstring; ``f`` the frame of the positions, ``size`` = k^2): linear and angular
+    momentum of each body are kept."""
+    n = v.shape[0]
+    moments = jnp.concatenate(
+        [
+            jnp.where(f.member[:, None], v, 0.0),
+            _cross(f.r, v)[:, None],
+            jnp.sum(f.r**2, -1)[:, None],
+        ],
+        -1,
+    )
+    total = _sum(moments, body, n)
+    inertia = total[:, 3]
+    omega = total[:, 2] / jnp.where(inertia > 0, inertia, 1.0)
+    motion = _at(jnp.concatenate([total[:, :2] / size, omega[:, None]], -1), body)
+    rigid = motion[:, :2] + motion[:, 2:] * _perp(f.r)
     return jnp.where(f.member[:, None], rigid, v)
 
 
-def rigidify(x: Array, body: Array, offset: Array, period: Array, periodic) -> Array:
+def rigidify(x: Array, body: Array, offset: Array, period: Array, periodic, size: int) -> Array:
     """Members placed at X + R(theta) q_i, theta their best-fit rotation (module docstring);
     positions wrapped into the periodic box."""
     n = x.shape[0]
-    f = frame(x, body, period, periodic)
-    sin = _sum(_cross(offset, f.r), body, n)
-    cos = _sum(jnp.sum(offset * f.r, -1), body, n)
-    theta = jnp.arctan2(sin, cos).at[body].get(mode="fill", fill_value=0.0)
+    f = frame(x, body, period, periodic, size)
+    fit = _sum(jnp.stack([_cross(offset, f.r), jnp.sum(offset * f.r, -1)], -1), body, n)
+    theta = _at(jnp.arctan2(fit[:, 0], fit[:, 1]), body)
     c, s = jnp.cos(theta), jnp.sin(theta)
     turned = jnp.stack(
         [c * offset[:, 0] - s * offset[:, 1], s * offset[:, 0] + c * offset[:, 1]], -1
@@ -228,12 +233,12 @@ def body_fns(k: int, dx: float, period: Array, periodic) -> BodyFns | None:
     """The rigid-body operations for bodies of k x k particles, None for k = 1."""
     if k == 1:
         return None
+    size = k * k
     return BodyFns(
         k,
-        lambda x, body: frame(x, body, period, periodic),
-        lambda x, body: centres(x, body, period, periodic),
-        lambda x, v, body: project(x, v, body, period, periodic),
-        lambda x, body, offset: rigidify(x, body, offset, period, periodic),
+        lambda x, body: frame(x, body, period, periodic, size),
+        lambda f, v, body: project(f, v, body, size),
+        lambda x, body, offset: rigidify(x, body, offset, period, periodic, size),
         lambda state: nucleate(state, k, dx, period, periodic),
         dissolve,
         spread,

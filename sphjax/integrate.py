@@ -194,22 +194,30 @@ def make_step(scene: Scene, lay: Layout, pair_update: Callable | None = None) ->
     )
 
 
-def points(ctx: Context, state: State) -> Array:
+def _frame(ctx: Context, state: State) -> bodies.Frame | None:
+    """The bodies' frame at the state's positions (``bodies.frame``), None without bodies;
+    a step computes it once for each set of positions and hands it on."""
+    return None if ctx.bodies is None else ctx.bodies.frame(state.x, state.body)
+
+
+def points(ctx: Context, state: State, frame: bodies.Frame | None = None) -> Array:
     """(N, 2) the positions the platelet springs, lists and links see: a body's centroid
-    at each of its members (``bodies``), else the particles' own."""
+    at each of its members (``bodies``; ``frame`` that of the state, when already known),
+    else the particles' own."""
     if ctx.bodies is None:
         return state.x
-    return ctx.bodies.centres(state.x, state.body)
+    return (_frame(ctx, state) if frame is None else frame).centre
 
 
-def _platelet_view(ctx: Context, state: State) -> State:
+def _platelet_view(ctx: Context, state: State, frame: bodies.Frame | None) -> State:
     """The state as the platelet code sees it (``points``)."""
-    return state if ctx.bodies is None else state._replace(x=points(ctx, state))
+    return state if ctx.bodies is None else state._replace(x=points(ctx, state, frame))
 
 
-def _rigid(ctx: Context, state: State, v: Array) -> Array:
-    """Velocities with the bodies' members moving rigidly (``bodies.project``)."""
-    return v if ctx.bodies is None else ctx.bodies.project(state.x, v, state.body)
+def _rigid(ctx: Context, state: State, frame: bodies.Frame | None, v: Array) -> Array:
+    """Velocities with the bodies' members moving rigidly (``bodies.project``; ``frame``
+    that of the state's positions)."""
+    return v if ctx.bodies is None else ctx.bodies.project(frame, v, state.body)
 
 
 def _waveform(ctx: Context, params: Params, t) -> Array:
@@ -285,14 +293,18 @@ def _pass_input(ctx: Context, state: State, params: Params, force: Array) -> flu
     )
 
 
-def _evaluate(ctx: Context, state: State, pairs, platelet_pairs, params: Params, t=None) -> State:
+def _evaluate(
+    ctx: Context, state: State, pairs, platelet_pairs, params: Params, t=None, frame=None
+) -> State:
     """One pass: rates at the current state; boundary particles take their values.
-    The drive acts at time ``t`` (default the state's)."""
+    The drive acts at time ``t`` (default the state's); ``frame``: the bodies' frame of the
+    state, when already known."""
     fns = ctx.platelet_fns
     if fns is None:
         return _fluid_pass(ctx, state, pairs, params, t=t)
     with jax.named_scope("platelet_pass"):
-        a_pl, triggered = fns.forces(_platelet_view(ctx, state), platelet_pairs, params)
+        view = _platelet_view(ctx, state, frame)
+        a_pl, triggered = fns.forces(view, platelet_pairs, params)
         activation, contact = platelets.delay(state, triggered, params)
         if ctx.bodies is not None:
             a_pl = ctx.bodies.spread(a_pl, state.body)
@@ -401,26 +413,29 @@ def _roles(ctx: Context, state: State) -> Array | None:
     ).astype(jnp.int32)
 
 
-def _update_pairs(ctx: Context, state: State, pairs, platelet_pairs):
-    """Both pair lists at the state's positions (``Context.update``)."""
+def _update_pairs(ctx: Context, state: State, pairs, platelet_pairs, frame=None):
+    """Both pair lists at the state's positions (``Context.update``; ``frame`` as in
+    ``points``)."""
     pairs = ctx.update(ctx.pair_fns, state.x, pairs, _roles(ctx, state))
     if ctx.platelet_fns is not None:
         with jax.named_scope("platelet_pairs"):
-            x = points(ctx, state)
+            x = points(ctx, state, frame)
             platelet_pairs = ctx.update(ctx.platelet_fns, x, platelet_pairs, state.platelet)
     return pairs, platelet_pairs
 
 
 def _finish(
-    ctx: Context, carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params
+    ctx: Context, carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params, frames
 ) -> Carry:
-    """The links of the new state and the step's events."""
+    """The links of the new state and the step's events (``frames``: the bodies' frames of
+    the step's first and new state)."""
     log = carry.events
     if ctx.platelet_fns is not None:
-        view = ctx.platelet_fns.link(_platelet_view(ctx, s), platelet_pairs, params)
+        view = ctx.platelet_fns.link(_platelet_view(ctx, s, frames[1]), platelet_pairs, params)
         s = s._replace(hops=view.hops, linked_since=view.linked_since)
         if log is not None:
-            log = events.record(log, _platelet_view(ctx, carry.state), view, ctx.persist)
+            before = _platelet_view(ctx, carry.state, frames[0])
+            log = events.record(log, before, view, ctx.persist)
     return Carry(s, pairs, platelet_pairs, starved, log)
 
 
@@ -430,32 +445,36 @@ def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
     s, dt = carry.state, ctx.dt
     t = s.t + dt
     is_fluid = s.kind == FLUID
-    v_half = _rigid(ctx, s, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
+    first = _frame(ctx, s)
+    v_half = _rigid(ctx, s, first, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
     x, v_half = _drift(ctx, s, v_half, is_fluid)
     rho = s.rho + 0.5 * dt * s.drho
     s = s._replace(x=x, v=v_half, rho=rho)
     s, starved = _transitions(ctx, s, params, carry.starved, t)
-    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
-    s = _evaluate(ctx, s, pairs, platelet_pairs, params, t)
+    new = _frame(ctx, s)
+    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, new)
+    s = _evaluate(ctx, s, pairs, platelet_pairs, params, t, new)
     s = s._replace(
-        v=_rigid(ctx, s, s.v + 0.5 * dt * s.acc),
+        v=_rigid(ctx, s, new, s.v + 0.5 * dt * s.acc),
         rho=s.rho + 0.5 * dt * s.drho,
         t=t,
         step=s.step + 1,
     )
-    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params)
+    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params, (first, new))
 
 
 def _step_euler(ctx: Context, carry: Carry, params: Params) -> Carry:
     """The paper's explicit step (Eqs. 3-5): the pass at t^n, then the kick and the drift."""
     s, dt = carry.state, ctx.dt
-    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs)
-    s = _evaluate(ctx, s, pairs, platelet_pairs, params)
-    v = _rigid(ctx, s, s.v + dt * s.acc)
+    first = _frame(ctx, s)
+    pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, first)
+    s = _evaluate(ctx, s, pairs, platelet_pairs, params, frame=first)
+    v = _rigid(ctx, s, first, s.v + dt * s.acc)
     x, v = _drift(ctx, s, v, s.kind == FLUID)
     s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
     s, starved = _transitions(ctx, s, params, carry.starved, s.t)
-    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params)
+    frames = (first, _frame(ctx, s))
+    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params, frames)
 
 
 def _prime(ctx: Context, state: State, pairs, platelet_pairs, params: Params) -> State:

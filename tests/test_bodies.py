@@ -42,8 +42,9 @@ def _bodies(n=40, k=2, seed=0):
 def test_the_projection_keeps_each_bodys_momentum_and_angular_momentum():
     x, v, body = _bodies()
     period, periodic = jnp.zeros(2), (False, False)
-    w = bodies.project(x, v, body, period, periodic)
     f = bodies.frame(x, body, period, periodic)
+    assert np.array_equal(bodies.frame(x, body, period, periodic, 4).r, f.r)  # k^2 given
+    w = bodies.project(f, v, body, 4)
     for b in (0, 4, 8):
         m = np.asarray(body) == b
         p0, p1 = np.sum(np.asarray(v)[m], 0), np.sum(np.asarray(w)[m], 0)
