@@ -85,13 +85,21 @@ def _pairs(groups: list[dict], values) -> list[dict]:
 
 def _at(g: dict, name: str, t: float) -> list[float]:
     j = int(np.argmin(np.abs(np.asarray(g["t"]) - t)))
-    return [m[j] for m in g["observables"][name]["members"]]
+    return [m[j] for m in _members(g, name)]
 
 
 def _window(g: dict, name: str, t0: float, t1: float) -> list[float]:
+    """Each member's mean of ``name`` over t0..t1 (over its outputs with a value: NaN for
+    none; no members where the ensemble does not record ``name``)."""
     t = np.asarray(g["t"])
     inside = (t >= t0 - 1e-9) & (t <= t1 + 1e-9)
-    return [float(np.mean(np.asarray(m)[inside])) for m in g["observables"][name]["members"]]
+    values = [np.asarray(m, float)[inside] for m in _members(g, name)]
+    return [float(np.nanmean(v)) if np.isfinite(v).any() else np.nan for v in values]
+
+
+def _members(g: dict, name: str) -> list:
+    """The members' series of ``name`` (none where the ensemble does not record it)."""
+    return g["observables"].get(name, {"members": []})["members"]
 
 
 def claims(stats: dict, reached: float) -> dict:
@@ -254,7 +262,7 @@ def cmd_report(args) -> None:
     print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
 
 
-RESOLVED = ("thickness", "thrombus", "robust_height")
+RESOLVED = ("thickness", "thrombus", "robust_height", "packing")
 
 
 def _separated_by(g: dict, t: float) -> list[float]:

@@ -7,11 +7,10 @@ Reads every snapshot of each member (``io.snapshot_files``) in the window and me
 per member (mean over its snapshots), then per side (mean and 95 % interval over members,
 ``ensemble.interval``), and fine minus coarse (``ensemble.difference``):
 
-- ``packing``: around each thrombus platelet (``events.in_thrombus``, activated), the share
-  of the fluid particles within 3 um (one r0 and a half, the same physical radius at both
-  spacings) that are thrombus platelets: 1 for a solid block of platelets, the platelets'
-  area share for a web holding plasma between them;
-- ``neighbour_um``: each thrombus platelet's distance to its nearest thrombus platelet;
+- ``packing``: ``sphjax.observables.packing`` around each thrombus platelet
+  (``events.in_thrombus``, activated; a body's members count with it);
+- ``neighbour_um``: each thrombus platelet's distance to its nearest thrombus platelet
+  (their centres);
 - ``supply``: resting platelets per um^2 within 6 um of the lower wall (d_ad + d_ag) over
   5-35 um from the inlet, upstream of the injury: the platelets the flow brings within
   reach; ``bulk``: the same across the whole width.
@@ -27,13 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, ensemble, io
+from sphjax import bodies, config, ensemble, io, observables
 from sphjax.events import in_thrombus
 from sphjax.platelets import ACTIVE
 from sphjax.state import FLUID
 
 ROOT = Path(__file__).resolve().parents[1]
-RADIUS = 3e-6  # m, the neighbourhood of the packing
 REACH = 6e-6  # m, d_ad + d_ag above the wall
 UPSTREAM = (5e-6, 35e-6)  # m from the inlet, before the injury
 MEASURES = ("packing", "neighbour_um", "supply", "bulk")
@@ -54,10 +52,9 @@ def _snapshot(state, persist: float, x_in: float, y_lo: float, width: float) -> 
         "bulk": float(np.sum(rest & before) / (area * width * 1e6)),
     }
     if held.sum() >= 2:
-        d = np.linalg.norm(x[held][:, None] - x[fluid][None], axis=-1)
-        near = d < RADIUS
-        out["packing"] = float(np.mean((near & held[fluid][None]).sum(1) / near.sum(1)))
-        mutual = np.linalg.norm(x[held][:, None] - x[held][None], axis=-1)
+        centres = np.asarray(bodies.points(state))
+        out["packing"] = observables.packing(state, held, centres)
+        mutual = np.linalg.norm(centres[held][:, None] - centres[held][None], axis=-1)
         np.fill_diagonal(mutual, np.inf)
         out["neighbour_um"] = float(np.mean(mutual.min(1)) * 1e6)
     return out

@@ -17,6 +17,7 @@ runs give the same interval. With fewer than 2 members there is no interval (Non
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -36,6 +37,7 @@ OBSERVABLES = (
     "embolised",
     "largest_embolus",
     "instant_height",
+    "packing",
 )
 LEVEL = 0.95
 MIN_MEMBERS = 5  # members per ensemble before a difference is called (``difference``)
@@ -178,10 +180,14 @@ def window_interval(
 ) -> dict:
     """Mean over members and times of ``series`` (members x outputs of one window), with a
     moving-block bootstrap interval: members resampled, and in each a series of the same
-    length made of random blocks of ``block`` consecutive outputs."""
+    length made of random blocks of ``block`` consecutive outputs. Outputs without a value
+    (NaN: a measure of a thrombus not there yet) are left out of the means, and members
+    without any."""
     s = np.asarray(series, float)
+    s = s[~np.all(np.isnan(s), 1)]
     m, n = s.shape
-    out = {"n": m, "outputs": n, "mean": float(s.mean()), "lo": None, "hi": None}
+    mean = float(np.nanmean(s)) if m else None
+    out = {"n": m, "outputs": n, "mean": mean, "lo": None, "hi": None}
     block = max(1, min(block, n))
     if m * n < 2:
         return out
@@ -191,8 +197,10 @@ def window_interval(
     picks = rng.integers(0, m, (resamples, m))
     firsts = rng.choice(starts, (resamples, m, k))
     idx = (firsts[..., None] + np.arange(block)).reshape(resamples, m, -1)[..., :n]
-    means = s[picks[..., None], idx].mean((1, 2))
-    out["lo"], out["hi"] = (float(q) for q in np.quantile(means, _tails(level)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a draw of outputs without values
+        means = np.nanmean(s[picks[..., None], idx], (1, 2))
+    out["lo"], out["hi"] = (float(q) for q in np.nanquantile(means, _tails(level)))
     return out
 
 

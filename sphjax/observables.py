@@ -20,7 +20,11 @@ not either. The measures of it (``thrombus``):
   covering r0 of it around its centre (the union of those intervals, within the injury);
 - ``count`` (``thrombus``), ``adhered`` (activated, within d_ad of the injured surface),
   ``activated``, ``linked`` (linked now, however briefly), ``embolised`` (activated, not
-  linked) and ``largest_embolus`` (the largest group of those linked by steps <= d_ag).
+  linked) and ``largest_embolus`` (the largest group of those linked by steps <= d_ag);
+- ``packing``: around each thrombus platelet's centre, the share of the fluid particles
+  within ``PACKING_RADIUS`` that belong to thrombus platelets (a body's members with it),
+  averaged over the thrombus: 1 for a solid block of platelets, the platelets' area share
+  for a web that holds plasma between them (None without a thrombus).
 
 ``instant_height`` is the earlier measure: the largest height of an activated platelet
 linked at that instant to an adhered one by steps <= d_ag, whatever the bonds' history.
@@ -46,6 +50,8 @@ from sphjax import bodies, gradients
 from sphjax.events import in_thrombus
 from sphjax.platelets import ACTIVE, LINK_CAP
 from sphjax.state import FLUID, WALL
+
+PACKING_RADIUS = 3e-6  # m: one bond length r0 and a half, the same neighbourhood at every dx
 
 
 def _components(points: np.ndarray, seeds: np.ndarray, d: float) -> np.ndarray:
@@ -108,7 +114,25 @@ def thrombus(state, lay, params, persist: float = 3e-3) -> dict:
         "embolised": int(len(loose)),
         "largest_embolus": _largest_group(loose, d_ag),
         "instant_height": float(instant.max()) if len(instant) else 0.0,
+        "packing": packing(state, held, x),
     }
+
+
+def packing(state, held: np.ndarray, centres: np.ndarray) -> float | None:
+    """``packing`` of the module docstring: ``held`` marks the thrombus platelets (a body's
+    anchor), ``centres`` the platelets' points (``bodies.points``)."""
+    if not held.any():
+        return None
+    filled = held.copy()
+    body = getattr(state, "body", None)
+    if body is not None:
+        body = np.asarray(body)
+        member = body < len(body)
+        filled |= member & held[np.where(member, body, 0)]
+    fluid = np.asarray(state.kind) == FLUID
+    x = np.asarray(state.x)[fluid]
+    near = np.sum((centres[held][:, None] - x[None]) ** 2, -1) < PACKING_RADIUS**2
+    return float(np.mean((near & filled[fluid][None]).sum(1) / np.maximum(near.sum(1), 1)))
 
 
 def adhesion(sim, heights) -> tuple[float, float]:

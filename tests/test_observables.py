@@ -1,5 +1,7 @@
 """Observables on hand-built configurations whose answers are known."""
 
+from types import SimpleNamespace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -98,3 +100,30 @@ def test_velocity_profile_and_flux_on_a_lattice():
     np.testing.assert_allclose(u, 6 * U * sc * (1 - sc), rtol=1e-12)
     _, q = observables.volume_flux(state, lay, dx, 3)
     np.testing.assert_allclose(q, U * n * dx * (1 + 1 / (2 * n**2)), rtol=1e-12)
+
+
+def test_packing_counts_a_bodys_members_and_is_one_for_a_solid_block():
+    g = np.arange(-5, 6) * UM  # a 11 x 11 lattice of fluid particles, 1 um apart
+    x = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    n, r2 = len(x), observables.PACKING_RADIUS**2
+    kind = np.full(n, FLUID)
+    one = SimpleNamespace(x=x, kind=kind, body=None)
+    origin = int(np.argmin(np.sum(x**2, 1)))
+    held = np.zeros(n, bool)
+    held[origin] = True
+    # one held platelet among plasma: 1 of the particles within the radius
+    assert observables.packing(one, held, x) == 1 / np.sum(np.sum(x**2, 1) < r2)
+    # a 2 x 2 body anchored there: its 4 members count, around its centroid
+    members = np.flatnonzero(np.all((x >= -1e-12) & (x <= UM + 1e-12), 1))
+    body = np.full(n, n)
+    body[members] = origin
+    centres = x.copy()
+    centres[members] = x[members].mean(0)
+    near = np.sum(np.sum((x - centres[origin]) ** 2, 1) < r2)
+    assert len(members) == 4
+    assert (
+        observables.packing(SimpleNamespace(x=x, kind=kind, body=body), held, centres) == 4 / near
+    )
+    # a solid block of thrombus platelets: 1; no thrombus: no packing
+    assert observables.packing(one, np.ones(n, bool), x) == 1.0
+    assert observables.packing(one, np.zeros(n, bool), x) is None
