@@ -39,6 +39,8 @@ from sphjax import ensemble
 from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
+RESOLVED = ("thickness", "thrombus", "robust_height", "packing")  # compared between spacings
+SNAPSHOT_RE = 0.03  # the Re of the resolution figure's snapshots
 TIMES = (0.2, 0.6)
 TOL = 1e-6  # s: the last output falls on a whole step, within a step (<= 1e-6 s) of t_end
 WINDOWS = ((0.1, 0.2), (0.5, 0.6))
@@ -165,22 +167,29 @@ def _worst(a: dict, b: dict) -> dict:
     return out
 
 
+def _median_member(g: dict) -> tuple[Path, int, int]:
+    """The member of a group whose thrombus count at the last common output is the
+    group's median (of those whose run directory is here, the nearest to it): its
+    directory, its index and its rank by count."""
+    final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
+    order = [int(k) for k in np.argsort(final)]
+    here = [r for r, k in enumerate(order) if Path(g["members"][k]["dir"]).exists()]
+    rank = min(here, key=lambda r: abs(r - len(final) // 2))
+    return Path(g["members"][order[rank]]["dir"]), order[rank], rank
+
+
 def representative(stats: dict, path: Path) -> list[str]:
     """The analogue of the paper's Figs. 1-2: per Re, the member whose thrombus count at
-    the last common output is the median of its group (of those whose run directory is
-    here, the nearest to it), at that output (named)."""
+    the last common output is the median of its group (``_median_member``), at that output
+    (named)."""
     from sphjax import config, io, plot
     from sphjax.lattice import layout
 
     groups, chosen = stats["groups"], []
     fig, axes = plot.plt.subplots(len(groups), 1, figsize=(10, 2.6 * len(groups)))
     for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
+        d, k, rank = _median_member(g)
         final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
-        order = [int(k) for k in np.argsort(final)]
-        here = [r for r, k in enumerate(order) if Path(g["members"][k]["dir"]).exists()]
-        rank = min(here, key=lambda r: abs(r - len(final) // 2))
-        k = order[rank]
-        d = Path(g["members"][k]["dir"])
         state = io.last_state(d)
         scene = config.load(d / "scene.toml")
         title = (
@@ -193,6 +202,73 @@ def representative(stats: dict, path: Path) -> list[str]:
     fig.savefig(path, dpi=110)
     plot.plt.close(fig)
     return chosen
+
+
+def resolution_figure(sides: dict, path: Path, names=RESOLVED) -> Path:
+    """The spacings side by side (``sides``: label -> statistics): per Re they share, a row
+    of ``names``, each side's mean and 95 % band against time up to the time they share;
+    and per side its median member at Re ``SNAPSHOT_RE`` (``_median_member``, where its run
+    directory is here), at its snapshot nearest that time."""
+    from sphjax import config, io, owned, plot
+    from sphjax.lattice import layout
+
+    res = sorted(set.intersection(*({g["key"] for g in st["groups"]} for st in sides.values())))
+    shown = [
+        n
+        for n in names
+        if any(n in g["observables"] for st in sides.values() for g in st["groups"])
+    ]
+    fig = plot.plt.figure(figsize=(3.6 * len(shown), 2.8 * len(res) + 2.6 * len(sides)))
+    grid = fig.add_gridspec(len(res) + len(sides), len(shown))
+    scale = {"robust_height": 1e6, "thickness": 1e6}
+    t_common = min(st["groups"][0]["t"][-1] for st in sides.values())
+    for row, re in enumerate(res):
+        for col, name in enumerate(shown):
+            ax = fig.add_subplot(grid[row, col])
+            for label, st in sides.items():
+                g = next((g for g in st["groups"] if g["key"] == re), None)
+                if g is None or name not in g["observables"]:
+                    continue
+                obs, f = g["observables"][name], scale.get(name, 1.0)
+                t = np.asarray(g["t"])
+                band = [
+                    np.asarray([np.nan if v is None else v for v in obs[k]], float) * f
+                    for k in ("lo", "hi")
+                ]
+                (line,) = ax.plot(
+                    t,
+                    np.asarray(obs["mean"], float) * f,
+                    label=f"{label} (n = {len(g['members'])})",
+                )
+                ax.fill_between(t, *band, color=line.get_color(), alpha=0.25, lw=0)
+            unit = " (µm)" if name in scale else ""
+            ax.set(xlabel="t (s)", title=f"Re {re:g}: {name}{unit}", xlim=(0.0, t_common))
+            if row == col == 0:
+                ax.legend(fontsize=7)
+    for row, (label, st) in enumerate(sides.items(), start=len(res)):
+        ax = fig.add_subplot(grid[row, :])
+        g = next((g for g in st["groups"] if g["key"] == SNAPSHOT_RE), st["groups"][-1])
+        try:
+            d, _, _ = _median_member(g)
+        except ValueError:  # no member's run directory is here
+            ax.set_axis_off()
+            ax.set_title(f"{label}: no member's run directory is here")
+            continue
+        state = io.read_state(_snapshot_at(d, t_common))
+        title = f"{label}, Re {g['key']:g}: {d.name} at t = {float(state.t):.3g} s (the median member by count)"
+        plot.snapshot(state, layout(config.load(d / "scene.toml")), ax=ax, title=title)
+    fig.tight_layout()
+    owned.save_figure(fig, path, dpi=100)
+    plot.plt.close(fig)
+    return Path(path)
+
+
+def _snapshot_at(d: Path, t: float) -> Path:
+    """A member's snapshot nearest to time ``t`` (its newest where only that is kept)."""
+    from sphjax import io
+
+    files = io.snapshot_files(d)
+    return min(files, key=lambda f: abs(float(io.read_state(f).t) - t))
 
 
 KEPT = ("height", "robust_height", "thickness", "thrombus", "embolised", "largest_embolus")
@@ -260,9 +336,6 @@ def cmd_report(args) -> None:
     block["representative"] = representative(stats, RESULTS / f"ensemble_{tag}_members.png")
     path.write_text(json.dumps(blocks, indent=1) + "\n")
     print(json.dumps({k: v["verdict"] for k, v in block["claims"].items()}, indent=1))
-
-
-RESOLVED = ("thickness", "thrombus", "robust_height", "packing")
 
 
 def _separated_by(g: dict, t: float) -> list[float]:
@@ -361,6 +434,9 @@ def cmd_resolution(args) -> None:
         "rows": rows,
     }
     Path(args.out).write_text(json.dumps(_rounded(out), indent=1) + "\n")
+    if args.figure:
+        labels = dict(zip(("coarse", "fine"), args.labels, strict=True))
+        resolution_figure({labels[k]: v["stats"] for k, v in sides.items()}, Path(args.figure))
     g = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
     for r in rows:
         print(
@@ -453,6 +529,8 @@ def main() -> None:
     v.add_argument(
         "--out", default=str(RESULTS / "ensemble_resolution.json"), help="the JSON written"
     )
+    v.add_argument("--figure", help="also draw the sides' means and snapshots (PNG)")
+    v.add_argument("--labels", nargs=2, default=["dx = 2 µm", "dx = 1 µm"], help="the sides' names")
     v.set_defaults(func=cmd_resolution)
     k = sub.add_parser("keep", help="copy the members' records and newest snapshots")
     k.add_argument("--root", required=True)
