@@ -10,8 +10,8 @@ bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 
 
 - ``shear``: one free body at mid-channel in a shear rate of 500 /s. Its speed against the
   flow's at its centre, and its mean rotation rate (the slope of its angle over the second
-  half of 12 ms, six viscous times W^2 / nu) against -gamma / 2, the rate of a free
-  circular body (Jeffery 1922).
+  half of 12 ms, six viscous times W^2 / nu; and over 0.25-2 ms, once it has spun up)
+  against -gamma / 2, the rate of a free circular body (Jeffery 1922).
 - ``hold``: one body resting on the lower wall (its centre 1 um above it), held still in a
   wall shear of 0.5 Pa (gamma = 500 /s): the force the fluid exerts on it (N per m of
   depth), averaged over the second half of 2 ms, and the drag coefficient F / (tau_w a).
@@ -129,9 +129,14 @@ def advance(sim, run, carry, params, n, x0):
 
 
 def _kinematics(state, m):
+    """A body's centroid, its members' offsets from it and its mean velocity, the members
+    taken by the minimum image across the channel's periodic length (a body that
+    straddles the end is whole)."""
     x, v = np.asarray(state.x)[m], np.asarray(state.v)[m]
-    centre = x.mean(0)
-    return centre, x - centre, v.mean(0)
+    rel = x - x[0]
+    rel[:, 0] -= LENGTH * np.round(rel[:, 0] / LENGTH)
+    r = rel - rel.mean(0)
+    return x[0] + rel.mean(0), r, v.mean(0)
 
 
 def shear(dx: float, rate: float = 500.0, t_end: float = 12e-3) -> dict:
@@ -156,8 +161,16 @@ def shear(dx: float, rate: float = 500.0, t_end: float = 12e-3) -> dict:
         "wall_s": round(time.perf_counter() - wall, 1),
     }
     if len(m) > 1:
-        slope = np.polyfit(t[late], np.unwrap(angle)[late], 1)[0]
-        out |= {"rotation_rate": float(slope), "rotation_ratio": float(slope / (-0.5 * rate))}
+        turned = np.unwrap(angle)
+        early = (t >= 0.25e-3) & (t <= 2e-3)
+        slope, first = (np.polyfit(t[w], turned[w], 1)[0] for w in (late, early))
+        out |= {
+            "rotation_rate": float(slope),
+            "rotation_ratio": float(slope / (-0.5 * rate)),
+            "rotation_ratio_early": float(first / (-0.5 * rate)),
+            "turned_at_2ms_rad": float(turned[np.argmin(np.abs(t - 2e-3))]),
+            "turned_at_end_rad": float(turned[-1]),
+        }
     return out
 
 

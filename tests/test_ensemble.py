@@ -88,6 +88,16 @@ def test_block_bootstrap_widens_for_correlated_outputs():
     assert (wide["hi"] - wide["lo"]) > (narrow["hi"] - narrow["lo"])
 
 
+def test_window_means_leave_out_outputs_and_members_without_a_value():
+    # a measure of a thrombus not there yet (packing) is NaN: the window mean is that of
+    # the values there are, a member with none is not a member of it
+    s = np.array([[1.0, 3.0, 5.0, 7.0], [np.nan, 2.0, 2.0, 2.0], [np.nan] * 4])
+    w = ensemble.window_interval(s, block=2)
+    assert w["n"] == 2 and w["mean"] == pytest.approx(22.0 / 7.0, rel=1e-15)
+    assert w["lo"] < w["mean"] < w["hi"]
+    assert ensemble.window_interval(np.full((3, 4), np.nan), block=2)["mean"] is None
+
+
 def test_difference_resolves_a_clear_order_and_not_noise():
     rng = np.random.default_rng(3)
     low, high = rng.normal(10.0, 1.0, 12), rng.normal(7.0, 1.0, 12)
