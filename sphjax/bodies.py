@@ -22,9 +22,8 @@ The members' pairs with one another stay in the fluid pass. Their forces sum to 
 not their torques: the viscous term (Morris, Fox & Zhu 1997) acts along v_ab, across x_ab
 for a rigid rotation, so it brakes any rigidly turning cluster of particles, a body's
 members as much as the fluid's own. Kept, a body turns as a blob of that fluid held
-rigid, near the free circular body's gamma / 2 once it has 4 x 4 particles; taken out (as
-floating bodies in DualSPHysics take out their particles' pairs) it turns faster than
-that (``experiments/platelet_body.py``, ``docs/decisions.md``).
+rigid: a free body of 4 x 4 particles in simple shear at the free disc's gamma / 2
+(``experiments/platelet_body.py``, ``docs/decisions.md``).
 
 Each member's ``State.body`` is the index of its body's anchor (its first member), which
 carries the platelet's state (``platelet``, activation, hops, persistence), so that every
