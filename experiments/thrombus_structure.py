@@ -2,6 +2,8 @@
 
     python experiments/thrombus_structure.py --coarse runs/ensembles/dx2_tension \
         --fine runs/ensembles/dx1_tension --re 0.03 --window 0.1 0.2
+    python experiments/thrombus_structure.py --coarse results/thrombus_structure.json \
+        --fine runs/ensembles/dx1_body --out results/thrombus_structure_bodies.json
 
 Reads every snapshot of each member (``io.snapshot_files``) in the window and measures,
 per member (mean over its snapshots), then per side (mean and 95 % interval over members,
@@ -15,7 +17,8 @@ per member (mean over its snapshots), then per side (mean and 95 % interval over
   5-35 um from the inlet, upstream of the injury: the platelets the flow brings within
   reach; ``bulk``: the same across the whole width.
 
-Writes results/thrombus_structure.json.
+Either side may be the JSON an earlier run wrote (its members' measures). Writes
+results/thrombus_structure.json (``--out``).
 """
 
 from __future__ import annotations
@@ -76,18 +79,34 @@ def member(directory: Path, window: tuple[float, float]) -> dict:
     }
 
 
+def _side(root: Path, side: str, re: float, window: tuple[float, float]) -> list[dict]:
+    """The members' measures of one side: from the run directories under ``root``, or
+    those an earlier run of this script saved (``root`` its JSON, of the same Re and
+    window), whose run directories need not be here any more."""
+    if root.suffix != ".json":
+        dirs = sorted(root.glob(f"re{re:g}_seed*"))
+        return [member(d, window) | {"dir": str(d)} for d in dirs]
+    saved = json.loads(root.read_text())
+    if saved["re"] != re or list(saved["window_s"]) != list(window):
+        raise SystemExit(
+            f"{root} holds Re {saved['re']:g} over {saved['window_s']} s: give --re and --window "
+            "of that file, or run directories"
+        )
+    return saved["members"][side]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coarse", required=True)
     ap.add_argument("--fine", required=True)
     ap.add_argument("--re", type=float, default=0.03)
     ap.add_argument("--window", type=float, nargs=2, default=(0.1, 0.2))
+    ap.add_argument("--out", default=str(ROOT / "results" / "thrombus_structure.json"))
     args = ap.parse_args()
     window = tuple(args.window)
     sides = {}
     for side in ("coarse", "fine"):
-        dirs = sorted(Path(getattr(args, side)).glob(f"re{args.re:g}_seed*"))
-        sides[side] = [member(d, window) | {"dir": str(d)} for d in dirs]
+        sides[side] = _side(Path(getattr(args, side)), side, args.re, window)
     out = {"re": args.re, "window_s": list(window), "members": sides, "measures": {}}
     for name in MEASURES:
         a, b = ([m[name] for m in sides[s]] for s in ("coarse", "fine"))
@@ -102,8 +121,7 @@ def main() -> None:
             f"difference {row['fine_minus_coarse']['diff']:.3g} "
             f"({row['fine_minus_coarse']['lo']:.3g}, {row['fine_minus_coarse']['hi']:.3g})"
         )
-    path = ROOT / "results" / "thrombus_structure.json"
-    path.write_text(json.dumps(out, indent=1) + "\n")
+    Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":
