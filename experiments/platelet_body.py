@@ -3,6 +3,7 @@
     python experiments/platelet_body.py shear --dx 2e-6 1e-6 5e-7
     python experiments/platelet_body.py hold --dx 2e-6 1e-6 5e-7
     python experiments/platelet_body.py doublet --dx 2e-6 1e-6 5e-7
+    python experiments/platelet_body.py stokes --dx 4e-7 2e-7 1e-7
 
 A plane Couette flow 20 um wide and 20 um long (periodic), nu = 1e-6 m^2/s, holds platelet
 bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 2 at 1 um,
@@ -18,7 +19,10 @@ bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 
 - ``doublet``: two activated bodies side by side on the wall, 2 um apart (the bond's rest
   length r0), bonded by the aggregation spring (K_ag = 4.5e9 /s^2, d_ag = 3 um); the upstream
   one held (adhered), the wall shear raised linearly from 0 to 10 Pa over 4 ms: the wall
-  shear at which the bond breaks (the centres d_ag apart).
+  shear at which the bond breaks (the centres d_ag apart);
+- ``stokes``: the resolved reference of ``hold``, the drag coefficient of the same square
+  in the same channel from a Stokes solve on a grid of spacing ``--dx``
+  (``experiments/stokes_reference.py``).
 
 The pass is what ``Simulation.advance`` runs; a held body has its members put back at
 rest after each step. Each block is written to results/platelet_body.json under its name
@@ -36,6 +40,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import stokes_reference
 
 from sphjax import bodies, simulation
 from sphjax.scene import Platelets
@@ -227,12 +232,20 @@ def doublet(dx: float, tau_max: float = 10.0, ramp: float = 4e-3) -> dict:
     }
 
 
+def stokes(h: float) -> dict:
+    wall = time.perf_counter()
+    value = stokes_reference.drag(h, LENGTH, WIDTH, 2e-6, 500.0, RHO0 * NU)
+    return {"grid": h, "drag_coefficient": value, "wall_s": round(time.perf_counter() - wall, 1)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("check", choices=("shear", "hold", "doublet"))
-    ap.add_argument("--dx", type=float, nargs="+", default=[2e-6, 1e-6, 5e-7])
+    ap.add_argument("check", choices=("shear", "hold", "doublet", "stokes"))
+    ap.add_argument(
+        "--dx", type=float, nargs="+", default=[2e-6, 1e-6, 5e-7], help="spacings (stokes: grid)"
+    )
     args = ap.parse_args()
-    check = {"shear": shear, "hold": hold, "doublet": doublet}[args.check]
+    check = {"shear": shear, "hold": hold, "doublet": doublet, "stokes": stokes}[args.check]
     for dx in args.dx:
         save(args.check, dx, check(dx))
 
