@@ -132,6 +132,12 @@ def test_the_thrombus_counts_bodies(run_1um):
     hard = observables.thrombus(state, sim.layout, sim.params(), persist=0.0)
     n_bodies = len(_groups(state))
     assert 0 < hard["thrombus"] <= n_bodies
+    # the differentiable measures are the reported ones on bodies too: the same members,
+    # the same centres (round-off of the same arithmetic)
+    smooth = observables.differentiable(state, sim.layout, sim.params(), persist=0.0)
+    assert float(smooth["count"]) == hard["thrombus"]
+    for name in ("robust_height", "thickness"):
+        assert float(smooth[name]) == pytest.approx(hard[name], rel=1e-12), name
 
 
 @pytest.mark.slow  # ~45 s: two compiles of 600 steps at dx = 1 um and seven forward runs
