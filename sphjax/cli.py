@@ -500,31 +500,7 @@ def cmd_sweep(args) -> int:
     members = len(args.re) * (args.seeds or 1)
     work.members_limit(members, limits)  # before a seed list of that length is made
     out = _directory(Path(args.out or _stamp("sweep")))
-    kw = {}
-    if args.quick:
-        kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
-    for name in ("dx", "dt", "length", "width"):
-        if getattr(args, name) is not None:
-            kw[name] = getattr(args, name)
-    if args.injury is not None:
-        kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
-    if args.platelet_fraction is not None:
-        kw["platelet_fraction"] = args.platelet_fraction
-    if args.paper_rules:
-        kw["paper_rules"] = True
-    if args.tau_act is not None:
-        kw["tau_act"] = args.tau_act
-    kw.update(_stenosis(args))
-    if args.inlet_profile is not None:
-        kw["inlet_profile"] = args.inlet_profile
-    if args.force:
-        kw["force"] = True
-    rest = _vessel_settings(kw, _settings(args))
-    if rest:
-        raise SceneError(
-            f"sweep: --set {' '.join(rest)} is not a keyword of sphjax.scenes.vessel, which "
-            f"builds every member (inlet_velocity comes from --re): drop it"
-        )
+    kw = _vessel_keywords(args, "sweep")
     if len(set(args.re)) < len(args.re):
         raise SceneError(
             f"--re {' '.join(f'{r:g}' for r in args.re)} names a Reynolds number twice: give "
@@ -576,6 +552,39 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _vessel_keywords(args, verb: str) -> dict:
+    """The keywords of ``scenes.vessel`` that ``sweep`` and ``ensemble run`` take from the
+    command line (every member is built with them; its Re comes from --re)."""
+    from sphjax.scene import SceneError
+
+    kw = {}
+    if args.quick:
+        kw.update(dx=QUICK["dx"], dt=QUICK["dt"])
+    for name in ("dx", "dt", "length", "width"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    if args.injury is not None:
+        kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
+    if args.platelet_fraction is not None:
+        kw["platelet_fraction"] = args.platelet_fraction
+    if args.paper_rules:
+        kw["paper_rules"] = True
+    if args.tau_act is not None:
+        kw["tau_act"] = args.tau_act
+    kw.update(_stenosis(args))
+    if args.inlet_profile is not None:
+        kw["inlet_profile"] = args.inlet_profile
+    if args.force:
+        kw["force"] = True
+    rest = _vessel_settings(kw, _settings(args))
+    if rest:
+        raise SceneError(
+            f"{verb}: --set {' '.join(rest)} is not a keyword of sphjax.scenes.vessel, which "
+            f"builds every member (inlet_velocity comes from --re): drop it"
+        )
+    return kw
+
+
 def _processes(args) -> None:
     """Refuse the options of several processes without ``--distributed`` (or
     ``--coordinator``, which implies it), and a process id beyond their number."""
@@ -619,6 +628,57 @@ def cmd_ensemble(args) -> int:
     ]
     print(json.dumps({"out": str(out), "groups": brief}))
     return 0
+
+
+def cmd_ensemble_run(args) -> int:
+    """Every (Re, seed) member of the vessel as one Dask task (``sphjax.ensemble.run``)."""
+    import functools
+
+    from sphjax import ensemble, io, owned, scenes, study, work
+    from sphjax.scene import SceneError
+
+    if args.workers is not None and args.scheduler is not None:
+        raise SceneError(
+            "--workers starts a cluster of processes on this machine, --scheduler uses "
+            "yours: give one of them"
+        )
+    limits = _limits(args)
+    work.members_limit(len(args.re) * args.seeds, limits)  # before the members are built
+    scene = functools.partial(scenes.vessel, **_vessel_keywords(args, "ensemble run"))
+    t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
+    root = _directory(Path(args.root), "--root")
+    found = study.members(scene, args.re, args.seeds)
+    sizes = study.plan(found, t_end, root, args.every, limits)
+    if args.check:
+        largest = {k: max(s[k] for s in sizes) for k in ("steps", "outputs", "particles")}
+        largest["memory_per_member"] = max(s["memory"] for s in sizes)
+        return _checked(args, largest | {"members": len(found)}, root=str(root), t_end=t_end)
+    cluster = {"client": args.scheduler, "workers": args.workers}
+    args.out = str(root)  # what an interruption says is kept
+    done = ensemble.run(
+        scene,
+        re=args.re,
+        seeds=args.seeds,
+        t_end=t_end,
+        root=root,
+        every=args.every,
+        limits=limits,
+        progress=not args.quiet,
+        **cluster,
+    )
+    failed = [m for m in done.members if m["state"] != "done"]
+    brief = {"root": str(root), "done": len(done.members) - len(failed), "failed": len(failed)}
+    if done.statistics is not None:
+        owned.write_json(io.own(root, root / "statistics.json"), done.statistics)
+        ensemble.figure(done.statistics, io.own(root, root / "ensemble.png"))
+        brief["groups"] = [
+            {"key": g["key"], "members": len(g["members"]), "t": g["t"][-1]}
+            for g in done.statistics["groups"]
+        ]
+    print(json.dumps(brief))
+    for m in failed:
+        print(f"sphjax: {m['name']} failed: {one_line(m.get('why', ''))}", file=sys.stderr)
+    return 3 if failed else 0
 
 
 def parser() -> argparse.ArgumentParser:
@@ -993,7 +1053,9 @@ def _ensemble_verb(sub, fmt) -> None:
         help="mean and 95 %% interval of the thrombus observables over run directories",
         formatter_class=fmt,
         description="Pools any run directories (sweep members, runs of other days), groups "
-        "them by Re and writes the statistics of sphjax.ensemble as JSON and a figure.",
+        "them by Re and writes the statistics of sphjax.ensemble as JSON and a figure. "
+        "`sphjax ensemble run vessel ...` runs a study instead, each member a task on Dask "
+        "(see sphjax ensemble run --help; a run directory named run: write ./run).",
     )
     e.add_argument("runs", nargs="+", help="run directories (each with observables.json)")
     e.add_argument("--out", default="ensemble.json", help="statistics JSON (+ .png beside it)")
@@ -1015,6 +1077,73 @@ def _ensemble_verb(sub, fmt) -> None:
     e.set_defaults(func=cmd_ensemble)
 
 
+def ensemble_run_parser() -> argparse.ArgumentParser:
+    """``sphjax ensemble run``: a study of the vessel, each member a task on Dask."""
+    e = Parser(
+        prog="sphjax ensemble run",
+        formatter_class=HelpFormatter,
+        description="Runs the vessel at every --re with platelet seeds 0..N-1, each member "
+        "one task on Dask (pip install 'sphjax[cluster]'): on this machine's cores, or on "
+        "your cluster with --scheduler. Writes ROOT/re<Re>_seed<K>/ (a run directory per "
+        "member, as `run` writes), ROOT/ensemble.json (every member's state: running, "
+        "done, failed and why, stopped), ROOT/statistics.json and ROOT/ensemble.png (the "
+        "statistics of sphjax.ensemble). The same command again does only the missing "
+        "work: a member stopped part way resumes from its newest snapshot.",
+    )
+    e.add_argument("scene", choices=["vessel"], help="the scene (ensembles: the vessel)")
+    e.add_argument(
+        "--re",
+        type=POSITIVE,
+        nargs="+",
+        required=True,
+        help="Reynolds numbers (required, no default)",
+    )
+    e.add_argument(
+        "--seeds",
+        type=COUNT,
+        required=True,
+        help="members per Re: seeds 0..N-1 (required, no default)",
+    )
+    e.add_argument(
+        "--t-end",
+        type=POSITIVE,
+        default=None,
+        help="simulated time, s (default 0.2; --quick: 0.03)",
+    )
+    e.add_argument(
+        "--root",
+        required=True,
+        help="the study's directory, new or an earlier study's (required, no default)",
+    )
+    _add_every(e)
+    e.add_argument(
+        "--workers",
+        type=COUNT,
+        default=None,
+        help="worker processes on this machine, one thread each (default: one per core)",
+    )
+    e.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="your Dask scheduler's address, e.g. tcp://host:8786 (default: none, a cluster "
+        "of --workers processes here)",
+    )
+    _add_sweep_vessel(e)
+    e.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)
+    e.add_argument("--tau-act", type=TIME, default=None, help=TAU_ACT_HELP)
+    _add_stenosis(e)
+    e.add_argument(
+        "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
+    )
+    _add_scene_overrides(e)
+    _add_check(e)
+    _add_limits(e)
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_ensemble_run, verb="ensemble run")
+    return e
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (a scheduler's stop, ``kill``), raised where the program is, as Ctrl-C is."""
 
@@ -1024,7 +1153,10 @@ def _terminate(signum, frame):
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)  # before JAX is imported: --help answers at once
+    argv = sys.argv[1:] if argv is None else list(argv)
+    study = argv[:2] == ["ensemble", "run"]  # a run directory named run: write ./run
+    # parsed before JAX is imported: --help answers at once
+    args = ensemble_run_parser().parse_args(argv[2:]) if study else parser().parse_args(argv)
     from sphjax.fit import PairOverflowError
     from sphjax.scene import SceneError
     from sphjax.simulation import StarvedError
@@ -1071,7 +1203,10 @@ def _resumable(args) -> str:
     """What a stopped command kept, and how a run goes on."""
     where = getattr(args, "out", None)
     kept = f"; what was written in {where} is kept" if where else ""
-    again = " (sphjax run: continue it with --restart)" if args.verb == "run" else ""
+    again = {
+        "run": " (sphjax run: continue it with --restart)",
+        "ensemble run": " (the same command continues it)",
+    }.get(args.verb, "")
     return kept + again
 
 

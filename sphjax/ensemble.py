@@ -9,6 +9,10 @@ time window with an interval from a block bootstrap (members resampled, and with
 member blocks of consecutive outputs, which keeps their correlation); and from the event
 logs the first separation time of every member and every embolus size.
 
+``run(scene, re=..., seeds=..., t_end=..., root=...)`` makes such an ensemble: every
+member one task on Dask (``sphjax.study``, ``sphjax.cluster``), on the cores of this
+machine or on a cluster, pooled by ``summary``.
+
 Bootstrap (Efron & Tibshirani 1993): the percentile interval of the statistic over
 ``resamples`` resamplings with replacement, from a fixed generator seed so that the same
 runs give the same interval. With fewer than 2 members there is no interval (None).
@@ -19,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,9 +62,8 @@ class Member:
 
     @property
     def re(self) -> float:
-        """U W / nu of the mean inlet velocity, to 6 significant digits."""
-        u = float(self.params["inlet_velocity"]) * self.geometry.width / self.nu
-        return float(f"{u:.6g}")
+        """U W / nu of the mean inlet velocity, to 6 significant digits (``reynolds``)."""
+        return reynolds(self.scene)
 
     @property
     def t(self) -> np.ndarray:
@@ -75,6 +79,12 @@ class Member:
 
     def emboli(self) -> list[int]:
         return [e["count"] for e in self.events or [] if e["kind"] == "embolisation"]
+
+
+def reynolds(scene) -> float:
+    """U W / nu of a scene's mean inlet velocity U and width W, to 6 significant digits."""
+    u = float(scene.params.inlet_velocity) * scene.geometry.width / scene.fluid.nu
+    return float(f"{u:.6g}")
 
 
 def _scene(path: Path):
@@ -340,3 +350,94 @@ def figure(stats: dict, path, names=("robust_height", "thickness", "thrombus")) 
     owned.save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+class Study(NamedTuple):
+    """What ``run`` did: the root, every member's line of its record, the statistics."""
+
+    root: Path
+    members: list[dict]
+    statistics: dict | None  # ``summary`` of the members done (None: none is)
+
+
+def run(
+    scene,
+    re=None,
+    seeds=1,
+    t_end: float = 0.2,
+    root="runs/ensemble",
+    every: float | None = None,
+    client=None,
+    workers: int | None = None,
+    limits=None,
+    progress: bool = True,
+) -> Study:
+    """Run every member of a study (``sphjax.study``: one per Re of ``re`` and seed of
+    ``seeds``, each ``scene(re=Re)`` with that platelet seed, or a Scene with each seed) to
+    ``t_end`` (s), outputs every ``every`` s, as one Dask task each, and pool those done
+    with ``summary``.
+
+    Where: ``client`` (a ``dask.distributed.Client``, a scheduler's address or a cluster
+    object such as ``dask_jobqueue.SLURMCluster``), else a ``LocalCluster`` of ``workers``
+    single-threaded processes, one per core by default (``sphjax.cluster``: how XLA's
+    threads are set). Member ``re<Re>_seed<seed>`` is a run directory of ``root``, claimed
+    as an ensemble; ``root/ensemble.json`` records each member's state. Everything is
+    checked before anything is written (``study.plan``). A member that reached ``t_end``
+    is not run again and one stopped part way resumes from its newest snapshot, so the same
+    call made twice does only the missing work; one a guard stopped is recorded as failed
+    and not run again. Ctrl-C cancels the tasks (every member stays resumable), records
+    them as stopped and raises KeyboardInterrupt. Needs ``sphjax[cluster]`` (Dask).
+    """
+    from sphjax import cluster, study
+
+    found = study.members(scene, re, seeds)
+    study.plan(found, t_end, root, every, limits)
+    cluster.distributed()  # before anything is written: what to install
+    if client is not None and workers is not None:
+        from sphjax.scene import SceneError
+
+        raise SceneError("give a client (your cluster) or workers (one here), not both")
+    root = study.claim(root, found)
+    entries = study.read(root)
+    todo = study.pending(found, root, t_end, every)
+    waiting = {m.name for m in todo}
+    for m in found:
+        if m.name not in waiting and entries.get(m.name, {}).get("state") != "failed":
+            entries[m.name] = study.entry(m, "done", t=study.reached(root / m.name))
+    study.write(root, entries, t_end)
+    if todo:
+        with cluster.connect(workers, client) as connected:
+            task = study.task(t_end, every, limits)
+            _submit(connected, task, todo, root, entries, t_end, progress)
+    lines = [entries[m.name] for m in found]
+    done = [root / m.name for m in found if entries[m.name]["state"] == "done"]
+    return Study(root, lines, summary(done) if done else None)
+
+
+def _submit(client, task, todo: list, root: Path, entries: dict, t_end, progress: bool) -> None:
+    """Run ``task`` for each member of ``todo`` on ``client``, recording each in ``entries``
+    and ``ensemble.json`` as it ends, with a bar over them (and the dashboard's address)."""
+    import sys
+
+    from sphjax import cluster, runner, study
+
+    link = cluster.dashboard(client)
+    if link and progress:
+        print(f"sphjax: the dashboard is at {link}", file=sys.stderr)
+    for m in todo:
+        entries[m.name] = study.entry(m, "running")
+    study.write(root, entries, t_end)
+    bar = runner.progress_bar(len(todo), 0, progress, "members", unit="member")
+    try:
+        for m, outcome in cluster.submit(client, task, root, todo):
+            entries[m.name] = study.entry(m, **outcome)
+            study.write(root, entries, t_end)
+            bar.update(1)
+    except KeyboardInterrupt:
+        for m in todo:
+            if entries[m.name]["state"] == "running":
+                entries[m.name] = study.entry(m, "stopped")
+        study.write(root, entries, t_end)
+        raise
+    finally:
+        bar.close()

@@ -15,7 +15,7 @@ written before these attributes read the same. Everything is readable with plain
 
 Run directories are owned, never clobbered. sphjax writes only into a directory that is
 missing, empty, or holds its manifest ``sphjax-run.json`` (see ``claim``): the sphjax
-version, the kind ("run", or "sweep" for a directory of member runs), a hash of the scene
+version, the kind ("run"; "sweep" or "ensemble" for a directory of member runs), a hash of the scene
 and every path sphjax wrote there, recorded by ``own`` before the file is written. A
 non-empty directory without a manifest is refused, and so is an earlier run unless it is
 continued (restart) or replaced (overwrite). Replacing a run, clearing it or cleaning up
@@ -268,6 +268,9 @@ def manifest(directory) -> dict | None:
 
 
 MANIFEST_FIELDS = {"sphjax": str, "kind": str, "scene": str, "files": list}
+# a run; a sweep's directory of member runs; an ensemble's (``sphjax.study``), continued
+KINDS_CLAIMED = ("run", "sweep", "ensemble")
+CONTINUED = ("run", "ensemble")  # the kinds ``restart`` continues
 
 
 def _checked(directory: Path, record) -> str | None:
@@ -279,8 +282,8 @@ def _checked(directory: Path, record) -> str | None:
     for name, kind in MANIFEST_FIELDS.items():
         if not isinstance(record.get(name), kind):
             return f"its {name!r} is not a {kind.__name__}"
-    if record["kind"] not in ("run", "sweep"):
-        return f"its kind {record['kind']!r} is neither 'run' nor 'sweep'"
+    if record["kind"] not in KINDS_CLAIMED:
+        return f"its kind {record['kind']!r} is none of {', '.join(KINDS_CLAIMED)}"
     skipped = record.get("skipped", [])
     if not isinstance(skipped, list):
         return "its 'skipped' is not a list"
@@ -326,13 +329,13 @@ def _holds_files(directory: Path) -> bool:
 def claim(
     directory, scene, kind: str = "run", restart: bool = False, overwrite: bool = False
 ) -> Path:
-    """Make ``directory`` sphjax's, for a ``kind`` ("run" or "sweep") of ``scene``; return it.
+    """Make ``directory`` sphjax's, for a ``kind`` (``KINDS_CLAIMED``) of ``scene``; return it.
 
     A missing or empty directory is created and gets a fresh manifest. A non-empty one
     without a manifest is refused (``SceneError``), nothing in it touched. An earlier
-    output there is refused too, unless it is a run and ``restart`` (it continues; the
-    manifest stays as it is) or ``overwrite`` (what it wrote is deleted first, see
-    ``clear_run``).
+    output there is refused too, unless it is a run or an ensemble and ``restart`` (it
+    continues; the manifest stays as it is) or ``overwrite`` (what it wrote is deleted
+    first, see ``clear_run``).
     """
     directory = Path(directory)
     if claimable(directory, kind, restart, overwrite) == "continue":
@@ -363,7 +366,7 @@ def claimable(directory, kind: str = "run", restart: bool = False, overwrite: bo
             f"(a new or empty directory)"
         )
     if record is not None and not overwrite:
-        if restart and record["kind"] == kind == "run":
+        if restart and record["kind"] == kind and kind in CONTINUED:
             return "continue"
         raise SceneError(_taken(directory, record["kind"], kind))
     return "claim"

@@ -98,6 +98,8 @@ def simulate(
         run = {"t_end": t_end, "every": n_every * scene.dt}
         rows, log = _open_run(out, scene, sim, carry, params, run, resumed=state is not None)
     rows.append(observe(sim, carry.state, params))
+    if out is not None and state is not None:  # a kill after the snapshot, before its row
+        _write_records(out, carry, rows, log)
     bar = progress_bar(n_total, int(carry.state.step), progress, scene.name, compiling=True)
     start = time.perf_counter()
     written = True  # whether the run directory can take its trajectory at the end
@@ -214,9 +216,13 @@ def _write_snapshot(out: Path, scene: Scene, sim: Simulation, carry: Carry) -> N
 def _write_output(
     out: Path, scene: Scene, sim: Simulation, carry: Carry, rows: list[dict], log: list[dict]
 ) -> None:
-    """An output to ``out``: the snapshot, the observables so far and, with platelets, the
-    event log so far."""
+    """An output to ``out``: the snapshot and the records so far (``_write_records``)."""
     _write_snapshot(out, scene, sim, carry)
+    _write_records(out, carry, rows, log)
+
+
+def _write_records(out: Path, carry: Carry, rows: list[dict], log: list[dict]) -> None:
+    """The observables so far and, with platelets, the event log so far, to ``out``."""
     io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
     if carry.events is not None:
         record = {"events": events.merged(log), "rows": log}
@@ -277,8 +283,10 @@ def _restart_state(out: Path, scene: Scene):
     return state, io.read_capacities(path) if path.exists() else None
 
 
-def progress_bar(total: int, initial: int, enabled: bool, name: str, compiling: bool = False):
-    """A ``tqdm.auto`` bar in steps, named ``name``: a widget in a Jupyter notebook (with
+def progress_bar(
+    total: int, initial: int, enabled: bool, name: str, compiling: bool = False, unit="step"
+):
+    """A ``tqdm.auto`` bar in steps (or another ``unit``), named ``name``: a widget in a Jupyter notebook (with
     ipywidgets; else tqdm's text bar there), a text bar on a terminal's stderr. Hidden
     unless ``enabled``, and where stderr is no terminal outside Jupyter (a pipe, a CI log:
     no bar lines in it). With ``compiling``, the description says so until the first
@@ -288,7 +296,7 @@ def progress_bar(total: int, initial: int, enabled: bool, name: str, compiling: 
     return tqdm(
         total=total,
         initial=initial,
-        unit="step",
+        unit=unit,
         desc=f"{name} (compiling)" if compiling else name,
         disable=not enabled or not (sys.stderr.isatty() or _jupyter()),
         smoothing=0.1,

@@ -10,11 +10,12 @@ import pytest
 from sphjax import cli
 
 VERBS = cli.parser()._subparsers._group_actions[0].choices
+PARSERS = {**VERBS, "ensemble run": cli.ensemble_run_parser()}
 
 
-@pytest.mark.parametrize("verb", sorted(VERBS))
+@pytest.mark.parametrize("verb", sorted(PARSERS))
 def test_every_option_says_its_default(verb):
-    sub = VERBS[verb]
+    sub = PARSERS[verb]
     formatter = sub._get_formatter()
     for action in sub._actions:
         if isinstance(action, argparse._HelpAction):

@@ -258,3 +258,18 @@ def test_snapshots_and_trajectories_carry_units_and_kind_names(tmp_path):
             del f[name].attrs["units"]
     assert_same_state(state, io.read_state(snapshot))
     assert io.write_trajectory(tmp_path).exists()
+
+
+def test_a_run_killed_after_its_last_snapshot_gets_its_last_row_on_restart(tmp_path):
+    """Killed between the last snapshot and the observables written after it, a restart
+    has no step left to run and still writes the missing row."""
+    import json
+
+    scene = poiseuille()
+    kw = {"out": tmp_path, "every": 2 * scene.dt, "progress": False}
+    runner.simulate(scene, 4 * scene.dt, **kw)
+    series = tmp_path / "observables.json"
+    rows = json.loads(series.read_text())
+    series.write_text(json.dumps(rows[:-1]))  # as the kill left it
+    runner.simulate(scene, 4 * scene.dt, restart=True, **kw)
+    assert json.loads(series.read_text()) == rows

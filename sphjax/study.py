@@ -1,0 +1,241 @@
+"""A study: the members of an ensemble, one per Reynolds number and platelet seed, each a
+task that owns its run directory under a root, and the record of where each one stands.
+
+Member ``re<Re>_seed<seed>`` of ``root`` is run by ``runner.simulate`` with ``restart``: a
+new directory is claimed and run from the start, an earlier run of the same scene is
+continued from its newest snapshot (bit for bit the run that never stopped,
+``sphjax.simulation``), and a run that already reaches ``t_end`` is not run at all
+(``finished``). A task may therefore run twice (its worker lost, the study submitted again)
+and only the missing work is done.
+
+The root is claimed as an ``ensemble`` (``io.claim``): a directory of member runs that a
+later submission continues. Its ``ensemble.json`` (``RECORD``) lists every member with its
+state: ``running`` (submitted and not finished: on a worker or waiting for one), ``done``,
+``failed`` with ``why`` (``guard``: stopped by a guard, ``NonFiniteError`` or
+``StarvedError``; a rerun of the same scene stops the same way, so a later submission does
+not run it again; any other failure, such as a full disk or a lost worker, is tried again)
+or ``stopped`` (the submission was interrupted; the next one continues it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+from sphjax import ensemble, io, reads, runner, work
+from sphjax.scene import Scene, SceneError
+from sphjax.simulation import NonFiniteError, StarvedError
+from sphjax.work import Limits
+
+KIND = "ensemble"  # the root's manifest kind
+RECORD = "ensemble.json"
+
+
+class Member(NamedTuple):
+    """One member of a study: its run directory's name in the root, its Re, seed and scene."""
+
+    name: str
+    re: float
+    seed: int
+    scene: Scene
+
+
+def members(scene: Scene | Callable[..., Scene], re=None, seeds=1) -> list[Member]:
+    """The members of a study: for every Reynolds number of ``re`` and seed of ``seeds``,
+    ``scene(re=Re)`` (a function such as ``sphjax.scenes.vessel`` or a
+    ``functools.partial`` of it: each Re gets its own dt and sound speed) with that platelet
+    seed; or, with a Scene and no ``re``, that scene with each seed. ``seeds``: a count N
+    (seeds 0..N-1) or distinct seeds."""
+    seeds = _seeds(seeds)
+    if isinstance(scene, Scene):
+        if re is not None:
+            raise SceneError(
+                "re builds a scene per Reynolds number: give a function of re (e.g. "
+                "functools.partial(sphjax.scenes.vessel, dx=2e-6)) instead of a Scene"
+            )
+        built = [(ensemble.reynolds(scene), scene)]
+    elif callable(scene):
+        if re is None:
+            raise SceneError("give re=[Re, ...]: the Reynolds numbers to build the scene at")
+        built = [(r, scene(re=r)) for r in _reynolds(re)]
+    else:
+        raise SceneError(f"scene must be a sphjax Scene or a function re -> Scene, got {scene!r}")
+    out = []
+    for r, one in built:
+        if not isinstance(one, Scene):
+            raise SceneError(f"scene(re={r:g}) must return a sphjax Scene, got {one!r}")
+        if one.platelets is None:
+            raise SceneError(
+                "the seeds of a study key the platelet draws: a scene without platelets has "
+                "one outcome, run it once (sphjax run)"
+            )
+        for seed in seeds:
+            out.append(Member(f"re{r:g}_seed{seed}", r, seed, seeded(one, seed)))
+    names = [m.name for m in out]
+    if len(set(names)) < len(names):
+        raise SceneError(f"Reynolds numbers equal to 6 digits name one member twice: {names}")
+    return out
+
+
+def seeded(scene: Scene, seed: int) -> Scene:
+    """``scene`` with the platelet seed ``seed`` (what its run directory records)."""
+    if scene.platelets.seed == seed:
+        return scene
+    return scene.replace(platelets=dataclasses.replace(scene.platelets, seed=seed))
+
+
+def _seeds(seeds) -> list[int]:
+    """A count N as seeds 0..N-1, or the given seeds, distinct whole numbers in [0, 2^32)."""
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise SceneError(f"seeds must be at least 1 (members per Re), got {seeds}")
+        return list(range(int(seeds)))
+    try:
+        given = list(seeds)
+    except TypeError:
+        given = None
+    whole = given is not None and all(
+        isinstance(s, numbers.Integral) and not isinstance(s, bool) for s in given
+    )
+    if not given or not whole or any(not 0 <= s < 2**32 for s in given):
+        raise SceneError(
+            f"seeds must be a count N >= 1 or distinct whole numbers in [0, 2^32), got {seeds!r}"
+        )
+    if len(set(given)) < len(given):
+        raise SceneError(f"seeds {given} name a seed twice: give each once")
+    return [int(s) for s in given]
+
+
+def _reynolds(re) -> list[float]:
+    """``re`` (one number or several) as distinct positive finite Reynolds numbers."""
+    values = [re] if isinstance(re, numbers.Real) else list(re)
+    if not values or any(
+        not isinstance(r, numbers.Real) or isinstance(r, bool) or not math.isfinite(r) or r <= 0
+        for r in values
+    ):
+        raise SceneError(f"Reynolds numbers must be positive finite numbers, got {re!r}")
+    if len(set(values)) < len(values):
+        raise SceneError(f"re {values} names a Reynolds number twice: give each once")
+    return [float(r) for r in values]
+
+
+def plan(
+    found: list[Member],
+    t_end: float,
+    root,
+    every: float | None = None,
+    limits: Limits | None = None,
+) -> list[dict]:
+    """Check a study before anything is built or written: the members' count against
+    ``limits``, every member's run (``runner.plan`` with restart: times, work, its
+    directory) and the root (a new or empty directory, or an earlier ensemble to continue);
+    the size of each member's run."""
+    limits = Limits() if limits is None else limits
+    work.members_limit(len(found), limits)
+    root = Path(root)
+    io.claimable(root, KIND, restart=True)
+    return [
+        runner.plan(m.scene, t_end, root / m.name, every, restart=True, limits=limits)
+        for m in found
+    ]
+
+
+def claim(root, found: list[Member]) -> Path:
+    """Claim ``root`` as an ensemble (or continue the earlier one) and list in its manifest
+    every member's directory (each claimed as a run by the task that runs it)."""
+    root = io.claim(root, found[0].scene, KIND, restart=True)
+    for m in found:
+        io.own(root, root / m.name)
+    return root
+
+
+def finished(out: Path, scene: Scene, t_end: float, every: float | None) -> bool:
+    """Whether the run directory ``out`` holds a run that reached ``t_end``: observables up
+    to its last step and the trajectory assembled."""
+    series = out / "observables.json"
+    if not (series.is_file() and (out / "trajectory.h5").is_file()):
+        return False
+    n_total, _ = work.steps(t_end, every, scene.dt)
+    return reads.observables(series)[-1]["step"] >= n_total
+
+
+def newest_step(out: Path) -> int:
+    """The step of the newest snapshot in ``out`` (0: none), where a resumed run starts."""
+    found = io.snapshot_files(out)
+    return int(found[-1].stem) if found else 0
+
+
+def task(
+    t_end: float, every: float | None = None, limits: Limits | None = None
+) -> Callable[[Path, Member], dict]:
+    """The function that runs one member in ``root`` to ``t_end`` and says how it ended:
+    {"state": "done" or "failed", "from_step" (where it began: 0, or the newest
+    snapshot it resumed from), "t" (reached), and for a failure "why" and "guard"}. A
+    finished member is not run again; a guard's error is an outcome, returned; any other
+    error is raised (to be tried again)."""
+
+    def run(root: Path, member: Member) -> dict:
+        out = Path(root) / member.name
+        start = newest_step(out)
+        if finished(out, member.scene, t_end, every):
+            return {"state": "done", "from_step": start, "t": reached(out)}
+        try:
+            result = runner.simulate(
+                member.scene, t_end, out, every, progress=False, restart=True, limits=limits
+            )
+        except (NonFiniteError, StarvedError) as err:
+            why = {"why": str(err), "guard": True}
+            return {"state": "failed", "from_step": start, "t": reached(out), **why}
+        return {"state": "done", "from_step": start, "t": result.observables[-1]["t"]}
+
+    return run
+
+
+def reached(out: Path) -> float | None:
+    """The time of the last output in ``out`` (None: none yet)."""
+    series = out / "observables.json"
+    return reads.observables(series)[-1]["t"] if series.is_file() else None
+
+
+def read(root) -> dict[str, dict]:
+    """The members ``ensemble.json`` in ``root`` records, by name (none: an empty dict)."""
+    path = Path(root) / RECORD
+    if not path.is_file():
+        return {}
+    data = reads.json_file(path)
+    entries = data.get("members") if isinstance(data, dict) else None
+    if not isinstance(entries, list) or not all(
+        isinstance(e, dict) and isinstance(e.get("name"), str) for e in entries
+    ):
+        raise reads.refused(path, "it is not a record of an ensemble's members")
+    return {e["name"]: e for e in entries}
+
+
+def write(root, entries: dict[str, dict], t_end: float) -> Path:
+    """``ensemble.json`` in ``root`` (owned, replaced atomically): every member's entry,
+    those of earlier submissions kept, sorted by name."""
+    root = Path(root)
+    record = {"t_end": t_end, "members": [entries[k] for k in sorted(entries)]}
+    return io.write_text(io.own(root, root / RECORD), json.dumps(record, indent=1))
+
+
+def entry(member: Member, state: str, **more) -> dict:
+    """A member's line of the record: name, Re, seed, state and what more is known."""
+    return {"name": member.name, "re": member.re, "seed": member.seed, "state": state, **more}
+
+
+def pending(found: list[Member], root, t_end: float, every: float | None) -> list[Member]:
+    """The members of ``found`` a submission runs: not finished, and not stopped by a guard
+    (as the record says)."""
+    earlier = read(root)
+    return [
+        m
+        for m in found
+        if not finished(Path(root) / m.name, m.scene, t_end, every)
+        and not earlier.get(m.name, {}).get("guard", False)
+    ]

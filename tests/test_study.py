@@ -1,0 +1,189 @@
+"""A study's members as tasks: who they are, what is refused before any work, how a
+member ends (done, stopped by a guard) and, on a LocalCluster, a worker killed in the
+middle of a member: the member resumes from its snapshot and ends bit for bit as the run
+that was never stopped; the same study submitted again runs nothing."""
+
+import functools
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from sphjax import cli, cluster, ensemble, io, runner, scenes, study
+from sphjax.scene import SceneError
+from sphjax.simulation import NonFiniteError
+
+# 20 um x 10 um vessel at dx = 1 um, platelets of one particle each: compiled in seconds
+TINY = {
+    "length": 20e-6,
+    "width": 10e-6,
+    "injury_start": 5e-6,
+    "injury_length": 10e-6,
+    "dx": 1e-6,
+    "platelet_area": 0.0,
+}
+tiny = functools.partial(scenes.vessel, **TINY)
+
+
+def test_members_are_one_per_re_and_seed_each_built_at_its_re():
+    found = study.members(tiny, re=[0.01, 0.03], seeds=2)
+    assert [m.name for m in found] == [
+        "re0.01_seed0",
+        "re0.01_seed1",
+        "re0.03_seed0",
+        "re0.03_seed1",
+    ]
+    assert [m.scene.platelets.seed for m in found] == [0, 1, 0, 1]
+    assert [ensemble.reynolds(m.scene) for m in found] == [0.01, 0.01, 0.03, 0.03]
+    one = study.members(tiny(re=0.02), seeds=[7, 3])
+    assert [m.name for m in one] == ["re0.02_seed7", "re0.02_seed3"]
+
+
+@pytest.mark.parametrize(
+    "scene, re, seeds, says",
+    [
+        (tiny, [0.01], 0, "at least 1"),
+        (tiny, [0.01], [2, 2], "twice"),
+        (tiny, [0.01], [-1], "distinct whole numbers"),
+        (tiny, [0.01], 1.5, "distinct whole numbers"),
+        (tiny, [0.01, 0.01], 1, "twice"),
+        (tiny, [0.0], 1, "positive"),
+        (tiny, None, 1, "give re="),
+        ("vessel", [0.01], 1, "a function re -> Scene"),
+        (functools.partial(scenes.vessel, platelet_density=None), [0.01], 1, "without platelets"),
+        (tiny(re=0.01), [0.01], 1, "instead of a Scene"),
+    ],
+)
+def test_bad_studies_are_refused_saying_what_to_change(scene, re, seeds, says):
+    with pytest.raises(SceneError, match=says):
+        study.members(scene, re, seeds)
+
+
+def test_a_root_sphjax_did_not_write_is_refused_and_left_alone(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    found = study.members(tiny, [0.01], 1)
+    with pytest.raises(SceneError, match="not written by sphjax"):
+        study.plan(found, 1e-4, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+@pytest.mark.parametrize(
+    "extra, says",
+    [
+        (["--workers", "0"], "--workers: '0' is not a positive whole number"),
+        (["--workers", "2", "--scheduler", "tcp://h:8786"], "give one of them"),
+        (["--seeds", "0"], "--seeds: '0' is not a positive whole number"),
+    ],
+)
+def test_cli_refuses_bad_options_before_any_work(tmp_path, capsys, extra, says):
+    argv = ["ensemble", "run", "vessel", "--re", "0.03", "--seeds", "2", "--quick"]
+    argv += ["--root", str(tmp_path / "study"), *extra]
+    try:
+        code = cli.main(argv)
+    except SystemExit as stop:  # argparse's refusal
+        code = stop.code
+    assert code == 2
+    assert says in capsys.readouterr().err
+    assert not (tmp_path / "study").exists()
+
+
+def test_without_dask_the_error_says_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as if absent
+    with pytest.raises(SceneError, match=r'pip install "sphjax\[cluster\]"'):
+        ensemble.run(tiny, re=[0.03], seeds=1, t_end=1e-4, root=tmp_path / "study")
+    assert not (tmp_path / "study").exists()
+
+
+def test_a_member_a_guard_stops_is_recorded_and_not_run_again(tmp_path, monkeypatch):
+    def blows_up(scene, t_end, out, *args, **kw):
+        raise NonFiniteError(12, 3.6e-6, 5, "fluid", "v")
+
+    monkeypatch.setattr(runner, "simulate", blows_up)
+    found = study.members(tiny, [0.03], 2)
+    root = study.claim(tmp_path / "study", found)
+    outcome = study.task(1e-4)(root, found[0])
+    assert outcome["state"] == "failed" and outcome["guard"] is True
+    assert "step 12" in outcome["why"]
+    study.write(root, {found[0].name: study.entry(found[0], **outcome)}, 1e-4)
+    assert [m.name for m in study.pending(found, root, 1e-4, None)] == [found[1].name]
+    assert study.read(root)[found[0].name]["state"] == "failed"
+    assert io.manifest(root)["kind"] == "ensemble"
+
+
+def _same_run(a, b) -> None:
+    """Two run directories hold the same snapshots, bit for bit, and the same records."""
+    snaps = [p.name for p in io.snapshot_files(a)]
+    assert snaps == [p.name for p in io.snapshot_files(b)]
+    for name in snaps:
+        x, y = io.read_state(a / "snapshots" / name), io.read_state(b / "snapshots" / name)
+        for field in x._fields:
+            u, v = getattr(x, field), getattr(y, field)
+            if u is not None:
+                assert np.array_equal(np.asarray(u), np.asarray(v)), (name, field)
+    for record in ("observables.json", "events.json"):
+        assert json.loads((a / record).read_text()) == json.loads((b / record).read_text())
+
+
+def test_a_worker_killed_mid_member_resumes_to_the_same_end(tmp_path):
+    pytest.importorskip("dask.distributed")
+    scene = tiny(re=0.03)
+    t_end, every = 1600 * scene.dt, 200 * scene.dt
+    run = functools.partial(
+        ensemble.run, tiny, re=[0.03], seeds=[0], t_end=t_end, every=every, progress=False
+    )
+    with cluster.connect(workers=1) as client:
+        flags = client.run(lambda: os.environ.get("XLA_FLAGS", ""))
+        assert all(cluster.EIGEN in f for f in flags.values())
+        whole = run(root=tmp_path / "whole", client=client)
+        assert [m["state"] for m in whole.members] == ["done"]
+        member = tmp_path / "killed" / "re0.03_seed0"
+        killed = []
+
+        def kill_in_the_middle():
+            while len(io.snapshot_files(member)) < 3 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            for pid in client.run(os.getpid).values():
+                os.kill(pid, signal.SIGKILL)
+                killed.append(io.snapshot_files(member)[-1].name)
+
+        deadline = time.monotonic() + 120
+        killer = threading.Thread(target=kill_in_the_middle)
+        killer.start()
+        resumed = run(root=tmp_path / "killed", client=client)
+        killer.join()
+    assert killed and killed[0] != "000001600.h5"  # killed before the end
+    (line,) = resumed.members
+    assert line["state"] == "done" and line["from_step"] > 0  # resumed, not started again
+    _same_run(tmp_path / "whole" / "re0.03_seed0", member)
+    record = json.loads((tmp_path / "killed" / "ensemble.json").read_text())
+    assert [m["state"] for m in record["members"]] == ["done"]
+    before = {p: p.stat().st_mtime_ns for p in member.rglob("*")}
+    again = run(root=tmp_path / "killed", workers=1)  # submitted again: nothing to do
+    assert [m["state"] for m in again.members] == ["done"]
+    assert {p: p.stat().st_mtime_ns for p in member.rglob("*")} == before
+    assert again.statistics["groups"][0]["members"][0]["seed"] == 0
+
+
+def test_the_slurm_recipe_starts_single_threaded_workers():
+    """The recipe of docs/sweeps.md: one-core jobs, each worker one thread, XLA's
+    threads set as on a local worker (its job script, written without SLURM)."""
+    jobqueue = pytest.importorskip("dask_jobqueue")
+    slurm = jobqueue.SLURMCluster(
+        cores=1,
+        processes=1,
+        memory="4GB",
+        walltime="04:00:00",
+        job_script_prologue=cluster.prologue(),
+    )
+    try:
+        script = slurm.job_script()
+    finally:
+        slurm.close()
+    assert "--cpus-per-task=1" in script and "--nthreads 1" in script
+    assert f"export XLA_FLAGS={cluster.EIGEN}" in script.replace("'", "")
+    assert "export OMP_NUM_THREADS=1" in script
