@@ -4,11 +4,12 @@
 cluster at ``scheduler`` (an address such as ``tcp://host:8786``, or a cluster object,
 e.g. ``dask_jobqueue.SLURMCluster``), else of a ``LocalCluster`` of ``workers``
 single-threaded worker processes, one per core by default. A member runs alone in its
-process: every worker is started with ``WORKER_ENV``, which keeps XLA's CPU code on one
+process: every worker is started with ``worker_env()``, which keeps XLA's CPU code on one
 thread (``XLA_FLAGS=--xla_cpu_multi_thread_eigen=false``, added to the flags already set)
 and OpenMP, MKL and OpenBLAS to one thread each, so that N members on N cores do not
-contend (``prologue``: the same for the jobs of a batch cluster). (XLA's intra-op pool, which the compiled pair pass shares, is not resized by
-any flag; the pass uses a second thread only above 16,384 pairs, ``sphjax.native``.)
+contend; ``prologue()`` sets the same in the jobs of a batch cluster. XLA's intra-op
+pool, which the compiled pair pass shares, is not resized by any flag; the pass uses a
+second thread only above 16,384 pairs (``sphjax.native``).
 
 ``submit(client, run, root, members)`` runs each member as one task (``study.task``) and
 yields (member, outcome) as they end. A worker that dies in a member (killed, out of

@@ -133,16 +133,25 @@ def plan(
 ) -> list[dict]:
     """Check a study before anything is built or written: the members' count against
     ``limits``, every member's run (``runner.plan`` with restart: times, work, its
-    directory) and the root (a new or empty directory, or an earlier ensemble to continue);
-    the size of each member's run."""
+    directory), the root (a new or empty directory, or an earlier ensemble to continue)
+    and that a member directory there holds a run of that member's scene; the size of
+    each member's run."""
     limits = Limits() if limits is None else limits
     work.members_limit(len(found), limits)
     root = Path(root)
     io.claimable(root, KIND, restart=True)
-    return [
+    sizes = [
         runner.plan(m.scene, t_end, root / m.name, every, restart=True, limits=limits)
         for m in found
     ]
+    for m in found:
+        stored = root / m.name / "scene.json"
+        if stored.is_file() and not io.same_scene(stored, m.scene):
+            raise SceneError(
+                f"{root / m.name} holds a run of another scene than this study's member: "
+                f"give the options the study was made with, or another root"
+            )
+    return sizes
 
 
 def claim(root, found: list[Member]) -> Path:

@@ -3,6 +3,7 @@ member ends (done, stopped by a guard) and, on a LocalCluster, a worker killed i
 middle of a member: the member resumes from its snapshot and ends bit for bit as the run
 that was never stopped; the same study submitted again runs nothing."""
 
+import contextlib
 import functools
 import json
 import os
@@ -70,6 +71,17 @@ def test_a_root_sphjax_did_not_write_is_refused_and_left_alone(tmp_path):
     with pytest.raises(SceneError, match="not written by sphjax"):
         study.plan(found, 1e-4, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_a_member_of_another_scene_is_refused_before_any_work(tmp_path):
+    found = study.members(tiny, [0.01], 1)
+    root = study.claim(tmp_path / "study", found)
+    member = io.claim(root / found[0].name, found[0].scene)
+    io.write_text(io.own(member, member / "scene.json"), io.scene_json(found[0].scene))
+    assert study.plan(found, 1e-4, root)  # the same scene: continued
+    other = study.members(functools.partial(tiny, K_ad=1e9), [0.01], 1)
+    with pytest.raises(SceneError, match="another scene"):
+        study.plan(other, 1e-4, root)
 
 
 @pytest.mark.parametrize(
@@ -187,3 +199,23 @@ def test_the_slurm_recipe_starts_single_threaded_workers():
     assert "--cpus-per-task=1" in script and "--nthreads 1" in script
     assert f"export XLA_FLAGS={cluster.EIGEN}" in script.replace("'", "")
     assert "export OMP_NUM_THREADS=1" in script
+
+
+def test_ctrl_c_records_the_unfinished_members_as_stopped(tmp_path, monkeypatch):
+    """Interrupted after one member ended, the record says which is done and which
+    stopped (the next submission continues it), and the interruption goes on up."""
+    pytest.importorskip("dask.distributed")
+
+    def one_then_interrupted(client, task, root, members):
+        yield members[0], {"state": "done", "from_step": 0, "t": 1e-4}
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cluster, "connect", lambda *a: contextlib.nullcontext())
+    monkeypatch.setattr(cluster, "submit", one_then_interrupted)
+    root = tmp_path / "study"
+    with pytest.raises(KeyboardInterrupt):
+        ensemble.run(tiny, re=[0.03], seeds=2, t_end=1e-4, root=root, progress=False)
+    states = {
+        m["name"]: m["state"] for m in json.loads((root / "ensemble.json").read_text())["members"]
+    }
+    assert states == {"re0.03_seed0": "done", "re0.03_seed1": "stopped"}
