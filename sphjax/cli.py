@@ -567,6 +567,8 @@ def _vessel_keywords(args, verb: str) -> dict:
         kw.update(injury_start=args.injury[0], injury_length=args.injury[1])
     if args.platelet_fraction is not None:
         kw["platelet_fraction"] = args.platelet_fraction
+    if args.platelet_area is not None:
+        kw["platelet_area"] = args.platelet_area
     if args.paper_rules:
         kw["paper_rules"] = True
     if args.tau_act is not None:
@@ -1001,7 +1003,8 @@ def _sweep_verb(sub, fmt) -> None:
 
 
 def _add_sweep_vessel(w: argparse.ArgumentParser) -> None:
-    """``sweep``'s spacing, time step, vessel size, injury and platelet share."""
+    """The spacing, time step, vessel size, injury and platelets of ``sweep`` and ``ensemble
+    run``."""
     w.add_argument("--dx", type=POSITIVE, default=None, help="particle spacing, m (default 1e-6)")
     w.add_argument(
         "--dt", type=POSITIVE, default=None, help="time step, s (default: the largest stable one)"
@@ -1023,6 +1026,12 @@ def _add_sweep_vessel(w: argparse.ArgumentParser) -> None:
         type=FRACTION,
         default=None,
         help="platelets as a share of the particles at this dx (default: 0.088 per um^2)",
+    )
+    w.add_argument(
+        "--platelet-area",
+        type=AMPLITUDE,
+        default=None,
+        help="area of a platelet's rigid body, m^2; 0: one particle each (default 4e-12)",
     )
 
 

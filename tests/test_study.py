@@ -29,6 +29,9 @@ TINY = {
     "platelet_area": 0.0,
 }
 tiny = functools.partial(scenes.vessel, **TINY)
+CLI_TINY = ["ensemble", "run", "vessel", "--re", "0.03", "--seeds", "1", "--quiet"]
+CLI_TINY += ["--length", "20e-6", "--width", "10e-6", "--injury", "5e-6", "10e-6"]
+CLI_TINY += ["--dx", "1e-6", "--platelet-area", "0"]
 
 
 def test_members_are_one_per_re_and_seed_each_built_at_its_re():
@@ -104,6 +107,18 @@ def test_cli_refuses_bad_options_before_any_work(tmp_path, capsys, extra, says):
     assert not (tmp_path / "study").exists()
 
 
+def test_cli_check_reports_the_study_and_writes_nothing(tmp_path, capsys):
+    root = tmp_path / "study"
+    assert (
+        cli.main([*CLI_TINY, "--seeds", "3", "--t-end", "1e-4", "--root", str(root), "--check"])
+        == 0
+    )
+    report = json.loads(capsys.readouterr().out)
+    assert report["check"] == "ok" and report["members"] == 3
+    assert report["steps"] == round(1e-4 / tiny(re=0.03).dt)
+    assert not root.exists()
+
+
 def test_without_dask_the_error_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as if absent
     with pytest.raises(SceneError, match=r'pip install "sphjax\[cluster\]"'):
@@ -141,7 +156,7 @@ def _same_run(a, b) -> None:
         assert json.loads((a / record).read_text()) == json.loads((b / record).read_text())
 
 
-def test_a_worker_killed_mid_member_resumes_to_the_same_end(tmp_path):
+def test_a_worker_killed_mid_member_resumes_to_the_same_end(tmp_path, capsys):
     pytest.importorskip("dask.distributed")
     scene = tiny(re=0.03)
     t_end, every = 1600 * scene.dt, 200 * scene.dt
@@ -175,10 +190,14 @@ def test_a_worker_killed_mid_member_resumes_to_the_same_end(tmp_path):
     record = json.loads((tmp_path / "killed" / "ensemble.json").read_text())
     assert [m["state"] for m in record["members"]] == ["done"]
     before = {p: p.stat().st_mtime_ns for p in member.rglob("*")}
-    again = run(root=tmp_path / "killed", workers=1)  # submitted again: nothing to do
-    assert [m["state"] for m in again.members] == ["done"]
+    capsys.readouterr()
+    again = [*CLI_TINY, "--t-end", repr(t_end), "--every", repr(every)]
+    assert cli.main([*again, "--root", str(tmp_path / "killed"), "--workers", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["done"] == 1  # submitted again: nothing run
     assert {p: p.stat().st_mtime_ns for p in member.rglob("*")} == before
-    assert again.statistics["groups"][0]["members"][0]["seed"] == 0
+    stats = json.loads((tmp_path / "killed" / "statistics.json").read_text())
+    assert stats["groups"][0]["members"][0]["seed"] == 0
+    assert (tmp_path / "killed" / "ensemble.png").is_file()
 
 
 def test_the_slurm_recipe_starts_single_threaded_workers():
