@@ -6,7 +6,9 @@ new directory is claimed and run from the start, an earlier run of the same scen
 continued from its newest snapshot (bit for bit the run that never stopped,
 ``sphjax.simulation``), and a run that already reaches ``t_end`` is not run at all
 (``finished``). A task may therefore run twice (its worker lost, the study submitted again)
-and only the missing work is done.
+and only the missing work is done; one process at a time runs a member (the lock file
+``<name>.lock`` in the root, ``exclusive``), so a task an interrupted submission left
+running on a worker and the same member of the next submission do not write together.
 
 The root is claimed as an ``ensemble`` (``io.claim``): a directory of member runs that a
 later submission continues. Its ``ensemble.json`` (``RECORD``) lists every member with its
@@ -19,7 +21,9 @@ or ``stopped`` (the submission was interrupted; the next one continues it).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import math
 import numbers
@@ -84,7 +88,7 @@ def members(scene: Scene | Callable[..., Scene], re=None, seeds=1) -> list[Membe
 
 def seeded(scene: Scene, seed: int) -> Scene:
     """``scene`` with the platelet seed ``seed`` (what its run directory records)."""
-    if scene.platelets.seed == seed:
+    if scene.platelets is None or scene.platelets.seed == seed:
         return scene
     return scene.replace(platelets=dataclasses.replace(scene.platelets, seed=seed))
 
@@ -156,11 +160,29 @@ def plan(
 
 def claim(root, found: list[Member]) -> Path:
     """Claim ``root`` as an ensemble (or continue the earlier one) and list in its manifest
-    every member's directory (each claimed as a run by the task that runs it)."""
+    every member's directory (each claimed as a run by the task that runs it) and lock
+    file (``exclusive``), before any task runs: the tasks never write the root's manifest."""
     root = io.claim(root, found[0].scene, KIND, restart=True)
     for m in found:
         io.own(root, root / m.name)
+        io.own(root, lock(root, m))
     return root
+
+
+def lock(root, member: Member) -> Path:
+    """The lock file of a member: ``<name>.lock`` in the root."""
+    return Path(root) / f"{member.name}.lock"
+
+
+@contextlib.contextmanager
+def exclusive(path: Path):
+    """Hold an exclusive lock on the file ``path`` (``fcntl.flock``, waiting for another
+    holder), so that one process at a time runs a member: a task still running on a
+    worker after its submission was interrupted, and the same member of a submission
+    made since. The kernel releases the lock when its process dies."""
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        yield
 
 
 def finished(out: Path, scene: Scene, t_end: float, every: float | None) -> bool:
@@ -186,10 +208,14 @@ def task(
     {"state": "done" or "failed", "from_step" (where it began: 0, or the newest
     snapshot it resumed from), "t" (reached), and for a failure "why" and "guard"}. A
     finished member is not run again; a guard's error is an outcome, returned; any other
-    error is raised (to be tried again)."""
+    error is raised (to be tried again). The member's lock (``exclusive``) is held
+    throughout."""
 
     def run(root: Path, member: Member) -> dict:
-        out = Path(root) / member.name
+        with exclusive(lock(root, member)):
+            return alone(Path(root) / member.name, member)
+
+    def alone(out: Path, member: Member) -> dict:
         start = newest_step(out)
         if finished(out, member.scene, t_end, every):
             return {"state": "done", "from_step": start, "t": reached(out)}

@@ -39,7 +39,6 @@ with ``multihost_utils.process_allgather``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -77,6 +76,7 @@ from sphjax.simulation import (
     healthy,
 )
 from sphjax.state import Params, State
+from sphjax.study import seeded
 from sphjax.work import Limits
 
 AXIS = "batch"
@@ -495,7 +495,7 @@ class _Outputs:
         with each member's scene files written; none without ``out``."""
         b = size(params_batch)
         plain = [member_params(params_batch, k) for k in range(b)]
-        scenes = [_seeded(scene, s) for s in seeds]
+        scenes = [seeded(scene, s) for s in seeds]
         dirs = _claim_members(out, scene, scenes, overwrite) if out is not None else []
         for d, p, one in zip(dirs, plain, scenes, strict=False):
             io.write_text(io.own(d, d / "scene.json"), io.scene_json(one))
@@ -547,13 +547,6 @@ def _ensemble(scene: Scene, params_b: Params, seeds) -> tuple[Params, list[int]]
         raise SceneError("seeds key the platelet draws: a scene without platelets has none")
     n = len(seeds)
     return jax.tree.map(lambda a: jnp.repeat(a, n, axis=0), params_b), seeds * size(params_b)
-
-
-def _seeded(scene: Scene, seed: int) -> Scene:
-    """The scene with the platelet seed of one member (what its run directory records)."""
-    if scene.platelets is None or scene.platelets.seed == seed:
-        return scene
-    return scene.replace(platelets=dataclasses.replace(scene.platelets, seed=seed))
 
 
 def _claim_members(out: Path, scene: Scene, scenes: list[Scene], overwrite: bool) -> list[Path]:

@@ -11,6 +11,7 @@ import signal
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -140,6 +141,28 @@ def test_a_member_a_guard_stops_is_recorded_and_not_run_again(tmp_path, monkeypa
     assert [m.name for m in study.pending(found, root, 1e-4, None)] == [found[1].name]
     assert study.read(root)[found[0].name]["state"] == "failed"
     assert io.manifest(root)["kind"] == "ensemble"
+
+
+def test_one_process_at_a_time_runs_a_member(tmp_path, monkeypatch):
+    """A task waits while another holds the member's lock (a task of an interrupted
+    submission still running on its worker), then goes on."""
+    ran = []
+
+    def simulate(*args, **kw):
+        ran.append(time.monotonic())
+        return types.SimpleNamespace(observables=[{"t": 1e-4}])
+
+    monkeypatch.setattr(runner, "simulate", simulate)
+    found = study.members(tiny, [0.03], 1)
+    root = study.claim(tmp_path / "study", found)
+    task = threading.Thread(target=lambda: ran.append(study.task(1e-4)(root, found[0])))
+    with study.exclusive(study.lock(root, found[0])):
+        task.start()
+        time.sleep(0.5)
+        assert ran == [] and task.is_alive()  # waiting for the lock
+        released = time.monotonic()
+    task.join(10)
+    assert ran[0] >= released and ran[1]["state"] == "done"
 
 
 def _same_run(a, b) -> None:
