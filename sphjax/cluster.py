@@ -63,18 +63,31 @@ def prologue() -> list[str]:
     return [f"export {k}={shlex.quote(v)}" for k, v in worker_env().items()]
 
 
-@contextlib.contextmanager
-def connect(workers: int | None = None, scheduler=None) -> Iterator:
-    """``scheduler`` if it is a Client; a Client of ``scheduler`` (an address or a cluster
-    object), closed on leaving; else one of a new
-    LocalCluster of ``workers`` single-threaded processes (default: ``os.cpu_count()``),
-    closed on leaving. Both given, or fewer than 1 worker, is refused."""
+def where(workers: int | None = None, scheduler=None) -> tuple:
+    """``dask.distributed`` and the number of local workers (``os.cpu_count()`` by
+    default; None with a scheduler), else a SceneError: Dask missing, fewer than 1
+    worker, or workers and a scheduler both given."""
     dd = distributed()
     if workers is not None and scheduler is not None:
         raise SceneError(
             "give the workers (a cluster on this machine) or a scheduler (your cluster's), "
             "not both: drop --workers or --scheduler"
         )
+    if scheduler is not None:
+        return dd, None
+    count = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise SceneError(f"workers must be a whole number >= 1 (processes), got {workers!r}")
+    return dd, count
+
+
+@contextlib.contextmanager
+def connect(workers: int | None = None, scheduler=None) -> Iterator:
+    """``scheduler`` if it is a Client; a Client of ``scheduler`` (an address or a cluster
+    object); else a Client of a new LocalCluster of ``workers`` single-threaded processes
+    (default: ``os.cpu_count()``). Those made here are closed on leaving; what ``where``
+    refuses is refused."""
+    dd, count = where(workers, scheduler)
     if isinstance(scheduler, dd.Client):  # the caller's, left open
         yield scheduler
         return
@@ -82,9 +95,6 @@ def connect(workers: int | None = None, scheduler=None) -> Iterator:
         with dd.Client(scheduler) as client:
             yield client
         return
-    count = (os.cpu_count() or 1) if workers is None else workers
-    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise SceneError(f"workers must be a whole number >= 1 (processes), got {workers!r}")
     local = dd.LocalCluster(
         n_workers=count,
         threads_per_worker=1,

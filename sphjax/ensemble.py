@@ -364,8 +364,9 @@ def run(
     scene,
     re=None,
     seeds=1,
-    t_end: float = 0.2,
-    root="runs/ensemble",
+    *,
+    t_end: float,
+    root,
     every: float | None = None,
     client=None,
     workers: int | None = None,
@@ -392,17 +393,12 @@ def run(
 
     found = study.members(scene, re, seeds)
     study.plan(found, t_end, root, every, limits)
-    cluster.distributed()  # before anything is written: what to install
-    if client is not None and workers is not None:
-        from sphjax.scene import SceneError
-
-        raise SceneError("give a client (your cluster) or workers (one here), not both")
+    cluster.where(workers, client)  # before anything is written: Dask, the workers
     root = study.claim(root, found)
     entries = study.read(root)
     todo = study.pending(found, root, t_end, every)
-    waiting = {m.name for m in todo}
     for m in found:
-        if m.name not in waiting and entries.get(m.name, {}).get("state") != "failed":
+        if study.finished(root / m.name, m.scene, t_end, every):
             entries[m.name] = study.entry(m, "done", t=study.reached(root / m.name))
     study.write(root, entries, t_end)
     if todo:

@@ -127,6 +127,20 @@ def test_without_dask_the_error_says_what_to_install(tmp_path, monkeypatch):
     assert not (tmp_path / "study").exists()
 
 
+@pytest.mark.parametrize(
+    "where, says",
+    [
+        ({"workers": 0}, "at least 1|>= 1"),
+        ({"workers": 2, "client": "tcp://h:8786"}, "not both"),
+    ],
+)
+def test_bad_workers_are_refused_before_the_root_is_written(tmp_path, where, says):
+    pytest.importorskip("dask.distributed")
+    with pytest.raises(SceneError, match=says):
+        ensemble.run(tiny, re=[0.03], seeds=1, t_end=1e-4, root=tmp_path / "study", **where)
+    assert not (tmp_path / "study").exists()
+
+
 def test_a_member_a_guard_stops_is_recorded_and_not_run_again(tmp_path, monkeypatch):
     def blows_up(scene, t_end, out, *args, **kw):
         raise NonFiniteError(12, 3.6e-6, 5, "fluid", "v")
