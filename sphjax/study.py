@@ -6,9 +6,10 @@ new directory is claimed and run from the start, an earlier run of the same scen
 continued from its newest snapshot (bit for bit the run that never stopped,
 ``sphjax.simulation``), and a run that already reaches ``t_end`` is not run at all
 (``finished``). A task may therefore run twice (its worker lost, the study submitted again)
-and only the missing work is done; one process at a time runs a member (the lock file
-``<name>.lock`` in the root, ``exclusive``), so a task an interrupted submission left
-running on a worker and the same member of the next submission do not write together.
+and only the missing work is done; one process at a time runs a member (the lock
+file ``locks/<name>.lock`` in the root, ``exclusive``), so a task an interrupted
+submission left running on a worker and the same member of the next submission do not
+write together.
 
 The root is claimed as an ``ensemble`` (``io.claim``): a directory of member runs that a
 later submission continues. Its ``ensemble.json`` (``RECORD``) lists every member with its
@@ -163,6 +164,7 @@ def claim(root, found: list[Member]) -> Path:
     every member's directory (each claimed as a run by the task that runs it) and lock
     file (``exclusive``), before any task runs: the tasks never write the root's manifest."""
     root = io.claim(root, found[0].scene, KIND, restart=True)
+    (root / "locks").mkdir(exist_ok=True)
     for m in found:
         io.own(root, root / m.name)
         io.own(root, lock(root, m))
@@ -170,8 +172,9 @@ def claim(root, found: list[Member]) -> Path:
 
 
 def lock(root, member: Member) -> Path:
-    """The lock file of a member: ``<name>.lock`` in the root."""
-    return Path(root) / f"{member.name}.lock"
+    """The lock file of a member: ``locks/<name>.lock`` in the root (apart, so that
+    ``ROOT/re*`` names the member directories alone)."""
+    return Path(root) / "locks" / f"{member.name}.lock"
 
 
 @contextlib.contextmanager
