@@ -54,6 +54,21 @@ def taylor_green_decay_rate(side, nu):
     return 16 * np.pi**2 * nu / side**2
 
 
+def gaussian(x, t, sigma0, diffusivity, side, images: int = 2):
+    """A Gaussian of peak 1 and width sigma0 at t = 0, centred in a periodic square of
+    ``side``, diffusing at D: c = (sigma0 / sigma)^2 sum over the images exp(-r^2 / (2
+    sigma^2)), sigma^2 = sigma0^2 + 2 D t (the images within ``images`` periods)."""
+    x = np.asarray(x, float)
+    var = sigma0**2 + 2.0 * diffusivity * t
+    shifts = np.arange(-images, images + 1) * side
+    total = np.zeros(len(x))
+    for sx in shifts:
+        for sy in shifts:
+            r2 = (x[:, 0] - 0.5 * side - sx) ** 2 + (x[:, 1] - 0.5 * side - sy) ** 2
+            total += np.exp(-r2 / (2.0 * var))
+    return sigma0**2 / var * total
+
+
 def l2_rel(u_sim, u_exact) -> float:
     """Relative L2 error sqrt(sum (u - u_ex)^2 / sum u_ex^2)."""
     u_sim, u_exact = np.asarray(u_sim), np.asarray(u_exact)

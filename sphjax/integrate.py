@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from sphjax import (
+    agonist,
     backend,
     bodies,
     draws,
@@ -100,6 +101,7 @@ class Context(NamedTuple):
     share: float | None  # platelet share of the particles entering (open supply), or None
     persist: float  # s, a thrombus link's persistence (``events``)
     bodies: bodies.BodyFns | None  # platelet bodies of several particles, or None
+    agonist: agonist.AgonistFns | None  # the agonist the plasma carries, or None
 
 
 def _own_update(fns, x, pairs, *role):
@@ -171,6 +173,7 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
         bodies=None
         if pl is None
         else bodies.body_fns(pl.side(dx), dx, jnp.where(periodic, extent, 0.0), g.periodic),
+        agonist=agonist.agonist_fns(scene, lay),
     )
 
 
@@ -305,7 +308,12 @@ def _evaluate(
     with jax.named_scope("platelet_pass"):
         view = _platelet_view(ctx, state, frame)
         a_pl, triggered = fns.forces(view, platelet_pairs, params)
-        activation, contact = platelets.delay(state, triggered, params)
+        rule = None if ctx.agonist is None else ctx.agonist.trigger
+        if rule is None:
+            activation, contact = platelets.delay(state, triggered, params)
+        else:  # the agonist rule: the injury's contact or the agonist, held for tau_act
+            triggered = jnp.maximum(triggered, rule(state, params))
+            activation, contact = agonist.hold(state, triggered, params)
         if ctx.bodies is not None:
             a_pl = ctx.bodies.spread(a_pl, state.body)
     s = _fluid_pass(ctx, state, pairs, params, a_pl, activation, t)
@@ -427,8 +435,11 @@ def _update_pairs(ctx: Context, state: State, pairs, platelet_pairs, frame=None)
 def _finish(
     ctx: Context, carry: Carry, s: State, pairs, platelet_pairs, starved, params: Params, frames
 ) -> Carry:
-    """The links of the new state and the step's events (``frames``: the bodies' frames of
-    the step's first and new state)."""
+    """The agonist and the links of the new state and the step's events (``frames``: the
+    bodies' frames of the step's first and new state)."""
+    if ctx.agonist is not None:
+        with jax.named_scope("agonist"):
+            s = ctx.agonist.advance(carry.state, s, pairs, params)
     log = carry.events
     if ctx.platelet_fns is not None:
         view = ctx.platelet_fns.link(_platelet_view(ctx, s, frames[1]), platelet_pairs, params)

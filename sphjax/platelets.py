@@ -18,7 +18,9 @@ The rules:
 
 - a platelet within d_ad of the injury is pulled towards it and becomes activated; an
   activated platelet pulls the platelets within d_ag, which become activated;
-- activation is permanent while the platelet is in the vessel; a spring exists while its
+- activation is permanent while the platelet is in the vessel (with
+  ``Platelets.activation = "agonist"`` an activated platelet no longer activates its
+  partners: the injury and the agonist do, ``agonist``); a spring exists while its
   two ends are within the cutoff, so a bond stretched past d breaks and a piece of
   thrombus can separate and be carried downstream (an embolus; it stays activated);
 - only platelets that are fluid particles interact (not those in the inlet/outlet buffers).
@@ -164,6 +166,7 @@ class Subset(NamedTuple):
     period: Array  # (2,) the period along periodic axes, 1e30 along the others
     radius: float  # the list radius, cutoff + skin
     half_skin: float
+    spreads: bool  # an activated platelet activates its partners (``"contact"`` activation)
 
 
 def _subset(scene, lay: Layout) -> Subset:
@@ -182,6 +185,7 @@ def _subset(scene, lay: Layout) -> Subset:
         period=jnp.asarray(np.where(periodic, lay.extent, 1e30)),
         radius=list_cutoff(scene.sizing) + skin,
         half_skin=0.5 * skin,
+        spreads=scene.platelets.activation == "contact",
     )
 
 
@@ -257,6 +261,8 @@ def _forces(sub: Subset, run: Callable, state: State, pairs: PlateletPairs, para
     acc, act = run(
         state.x, state.activation, spring_params, state.kind, particle_of, wall, pairs.i, pairs.j
     )
+    if not sub.spreads:  # the agonist rule: the bonds stay, the partners' activation goes
+        act = state.activation
     if sub.surface and sub.span is not None:
         a_ad, s_ad = _surface_springs(sub, state, params)
         held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed

@@ -130,11 +130,13 @@ class Geometry:
 
 
 SUPPLIES, STARTS, ADHESIONS = ("open", "closed"), ("quiet", "random"), ("surface", "particles")
-PAPER_RULES = {  # the paper's: one particle per platelet at every dx
+ACTIVATIONS = ("contact", "agonist")
+PAPER_RULES = {  # the paper's: one particle per platelet at every dx, activation by contact
     "supply": "closed",
     "start": "random",
     "adhesion": "particles",
     "area": 0.0,
+    "activation": "contact",
 }
 
 
@@ -167,6 +169,17 @@ class Platelets:
       K (r - r0) rho0 area are the same at every resolution. A spacing at or above
       sqrt(area) gives one-particle platelets; below it, sqrt(area) must be a whole
       number of spacings. 0: one particle per platelet at every dx (the paper's).
+    - ``agonist``: the plasma carries a soluble agonist that activated platelets release
+      (``sphjax.agonist``; its constants are ``Params``' ``diffusivity``, ``release_rate``,
+      ``release_dose``, ``decay`` and ``c_act``); False (the default) compiles none of it.
+    - ``activation``: what activates a resting platelet. ``"contact"`` (the paper's): the
+      injury within d_ad or an activated platelet within d_ag. ``"agonist"``: the injury
+      within d_ad, or the agonist at the platelet at or above c_act held for tau_act
+      (``agonist.hold``); an activated platelet still bonds a resting one within d_ag but
+      no longer activates it. Needs ``agonist`` and ``"surface"`` adhesion.
+    - ``depth`` (m): the depth of the slab that the 2D section stands for, over which a
+      released amount spreads: a particle holds the agonist of dx^2 depth. The default is
+      the vessel's width, a lumen as deep as it is wide.
     """
 
     density: float = 8.8e10
@@ -176,6 +189,9 @@ class Platelets:
     adhesion: str = "surface"
     persist: float = 3e-3
     area: float = 4e-12
+    agonist: bool = False
+    activation: str = "contact"
+    depth: float = 20e-6
 
     def fraction(self, dx: float) -> float:
         """The probability that a particle of spacing dx is a platelet (a body's anchor)."""
@@ -319,7 +335,8 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     """The explicit time-step limits of weakly compressible SPH, in seconds, at the
     scene's sound speed and the springs of ``params`` (default: the scene's ``sizing``).
 
-    acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max);
+    acoustic 0.25 h / c; viscous 0.125 h^2 / nu; force 0.25 sqrt(h / f_max); with an
+    agonist, diffusion 0.125 h^2 / D (the explicit step of its Laplacian, as the viscous);
     spring 0.16 / sqrt(K_max) (``SPRING_OMEGA_DT``): measured, not the single-oscillator
     omega dt < 2. The vessel at the paper's resolution, with many bonds per platelet and
     springs that vanish abruptly at d, ran 1,000 steps stably up to omega dt = 0.35 and went
@@ -331,6 +348,8 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
     p = scene.sizing if params is None else params
     f_max = scene.scales.acceleration
+    if scene.platelets is not None and scene.platelets.agonist and float(p.diffusivity) > 0:
+        out["diffusion"] = 0.125 * h**2 / float(p.diffusivity)
     if scene.platelets is not None:
         k = max(float(p.K_ad), float(p.K_ag))
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
@@ -361,6 +380,7 @@ def _platelets(pl: Platelets, dx: float) -> None:
         ("supply", pl.supply, SUPPLIES),
         ("start", pl.start, STARTS),
         ("adhesion", pl.adhesion, ADHESIONS),
+        ("activation", pl.activation, ACTIVATIONS),
     ):
         if value not in choices:
             raise SceneError(f"platelet {name} {value!r} is unknown: choose one of {choices}")
@@ -375,6 +395,25 @@ def _platelets(pl: Platelets, dx: float) -> None:
     if not isinstance(pl.seed, int) or not 0 <= pl.seed < 2**32:
         raise SceneError(f"platelet seed must be a whole number in [0, 2^32), got {pl.seed!r}")
     _platelet_body(pl, dx)
+    _agonist_rule(pl)
+
+
+def _agonist_rule(pl: Platelets) -> None:
+    """The agonist's slab depth, and what the agonist rule needs."""
+    if not (math.isfinite(pl.depth) and pl.depth > 0):
+        raise SceneError(
+            f"platelet depth must be a positive length (m), the slab the 2D section stands "
+            f"for, got {pl.depth!r}"
+        )
+    if pl.activation == "agonist" and not pl.agonist:
+        raise SceneError(
+            "activation='agonist' needs the agonist carried: give Platelets(agonist=True)"
+        )
+    if pl.activation == "agonist" and pl.adhesion != "surface":
+        raise SceneError(
+            "activation='agonist' takes the injury's contact from the surface adhesion: "
+            "give adhesion='surface' (or activation='contact' for the paper's rules)"
+        )
 
 
 MAX_BODY_SIDE = 8  # particles along a platelet body's side (64 members: dx = 0.25 um)
@@ -739,7 +778,23 @@ NON_NEGATIVE = (
     "tau_act",
     "pulse_amplitude",
     "pulse_period",
+    "diffusivity",
+    "release_rate",
+    "release_dose",
+    "decay",
+    "c_act",
+    "c_width",
 )
+
+
+def _threshold(scene: Scene, p: Params, where: str) -> None:
+    """Under the agonist rule, a threshold c_act > 0 (0 would activate every platelet)."""
+    pl = scene.platelets
+    if pl is not None and pl.activation == "agonist" and not float(p.c_act) > 0:
+        raise SceneError(
+            f"{where}.c_act = {float(p.c_act)!r} mol/m^3: the agonist rule needs a threshold "
+            f"c_act > 0 (at 0 every platelet would be activated at once), e.g. 2e-3 (2 uM)"
+        )
 
 
 def covers(scene: Scene, p: Params, where: str = "params") -> None:
@@ -784,6 +839,7 @@ def covers(scene: Scene, p: Params, where: str = "params") -> None:
         )
     if scene.platelets is None:
         return
+    _threshold(scene, p, where)
     if list_cutoff(p) > list_cutoff(size) * (1 + 1e-12):
         raise SceneError(
             f"{where}: d_ad, d_ag and smoothing need a platelet pair list of radius "

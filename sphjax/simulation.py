@@ -562,7 +562,16 @@ def initial_state(scene: Scene, lay: Layout, params: Params, dtype) -> State:
         step=jnp.asarray(0, jnp.int32),
         seed=jnp.asarray(0 if scene.platelets is None else scene.platelets.seed, jnp.uint32),
         **placed_fields(Placed(lay.platelet, lay.body, lay.offset), dtype),
+        **_agonist_fields(scene, n, dtype),
     )
+
+
+def _agonist_fields(scene: Scene, n: int, dtype) -> dict:
+    """The agonist's State fields at t = 0 (none carried: None; ``agonist``)."""
+    if scene.platelets is None or not scene.platelets.agonist:
+        return {}
+    zeros = jnp.zeros(n, dtype)
+    return {"agonist": zeros, "budget": jnp.zeros(3, dtype), "dosed": zeros}
 
 
 def placed_fields(placed: Placed, dtype) -> dict:

@@ -32,6 +32,9 @@ class Params(NamedTuple):
     ``pulse_amplitude`` a and ``pulse_period`` T (s) make the drive pulsatile: the body
     force and the inlet's mean velocity are multiplied by g(t) = 1 + a sin(2 pi t / T)
     (``drive.pulse``); T = 0 is steady.
+    ``diffusivity``, ``release_rate``, ``release_dose``, ``decay``, ``c_act`` and ``c_width``
+    are the agonist's (``agonist``), read only by a scene that carries one
+    (``Platelets.agonist``).
     """
 
     body_force: tuple | Array = (0.0, 0.0)  # m/s^2, acts on fluid particles
@@ -46,6 +49,12 @@ class Params(NamedTuple):
     tau_act: float | Array = 0.0  # s, activation delay after a platelet's first contact
     pulse_amplitude: float | Array = 0.0  # relative amplitude a of the drive's waveform
     pulse_period: float | Array = 0.0  # s, period T of the drive's waveform; 0 = steady
+    diffusivity: float | Array = 2.57e-10  # m^2/s, the agonist's D (ADP in plasma)
+    release_rate: float | Array = 0.0  # mol/s released by an activated platelet
+    release_dose: float | Array = 2.4e-17  # mol released by a platelet as it is activated
+    decay: float | Array = 0.0  # 1/s, the agonist's first-order decay rate
+    c_act: float | Array = 2.0e-3  # mol/m^3, the agonist that activates a platelet
+    c_width: float | Array = 0.0  # mol/m^3, the agonist rule's taper above c_act; 0 = hard
 
     def asarrays(self, dtype=None) -> Params:
         """The same parameters as JAX arrays (what the step consumes)."""
@@ -85,3 +94,7 @@ class State(NamedTuple):
     # platelet bodies of several particles (``bodies``; None where a platelet is one):
     body: Array | None = None  # (N,) int32 the anchor of the particle's body, N for plasma
     offset: Array | None = None  # (N, 2) a member's offset in its body's frame, m
+    # the agonist (``agonist``; None where the scene carries none):
+    agonist: Array | None = None  # (N,) concentration c, mol/m^3
+    budget: Array | None = None  # (3,) [released, decayed, out] since t = 0, mol
+    dosed: Array | None = None  # (N,) the activation a platelet's dose was released for

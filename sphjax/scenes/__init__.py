@@ -1,6 +1,13 @@
 """Ready-made scenes: the paper's vessel and the analytic validation cases."""
 
-from sphjax.scenes.channels import constriction, couette, poiseuille, taylor_green, womersley
+from sphjax.scenes.channels import (
+    constriction,
+    couette,
+    diffusion_box,
+    poiseuille,
+    taylor_green,
+    womersley,
+)
 from sphjax.scenes.vessel import vessel
 
 SCENES = {
@@ -12,4 +19,13 @@ SCENES = {
     "constriction": constriction,
 }
 
-__all__ = ["SCENES", "constriction", "couette", "poiseuille", "taylor_green", "vessel", "womersley"]
+__all__ = [
+    "SCENES",
+    "constriction",
+    "couette",
+    "diffusion_box",
+    "poiseuille",
+    "taylor_green",
+    "vessel",
+    "womersley",
+]

@@ -14,7 +14,16 @@ import math
 import numpy as np
 
 from sphjax import drive, kernels, lumen
-from sphjax.scene import Fluid, Geometry, Numerics, Scales, Scene, SceneError, typed_arguments
+from sphjax.scene import (
+    Fluid,
+    Geometry,
+    Numerics,
+    Platelets,
+    Scales,
+    Scene,
+    SceneError,
+    typed_arguments,
+)
 from sphjax.state import Params
 
 
@@ -195,4 +204,23 @@ def taylor_green(
         scales=Scales(velocity=velocity, length=side, pressure=0.5 * 1000.0 * velocity**2),
         fluid=Fluid(nu=nu),
         initial="taylor_green",
+    )
+
+
+@typed_arguments
+def diffusion_box(
+    resolution: int = 40, side: float = 40e-6, diffusivity: float = 1e-6, **numerics
+) -> Scene:
+    """Plasma at rest in a periodic square that carries an agonist of diffusivity D and no
+    platelets, nor springs (``sphjax.agonist``; ``analytic.gaussian``). The default D = nu makes the
+    diffusion's time-step limit 0.125 h^2 / D the viscous one: a Gaussian of width side / 10
+    doubles its variance in about 40 steps at 40 particles across."""
+    _positive("diffusion_box", resolution=resolution, side=side, diffusivity=diffusivity)
+    return Scene(
+        name="diffusion-box",
+        geometry=Geometry(length=side, width=side, wall_layers=0),
+        numerics=Numerics(dx=side / resolution, **numerics),
+        scales=Scales(velocity=1e-4, length=side),
+        params=Params(K_ad=0.0, K_ag=0.0, diffusivity=diffusivity),
+        platelets=Platelets(density=0.0, agonist=True),
     )

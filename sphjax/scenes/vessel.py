@@ -12,6 +12,8 @@ to 6 %).
 
 from __future__ import annotations
 
+import dataclasses
+
 from sphjax import drive, lumen
 from sphjax.scene import (
     PAPER_RULES,
@@ -49,6 +51,8 @@ def vessel(
     platelet_fraction: float | None = None,
     platelet_area: float = 4e-12,
     paper_rules: bool = False,
+    agonist: bool = False,
+    activation: str = "contact",
     seed: int | None = None,
     persist: float = 3e-3,
     K_ad: float = 9.0e9,
@@ -79,6 +83,9 @@ def vessel(
     ``persist`` (s): how long a platelet stays linked before it counts as thrombus
     (``Platelets``). ``platelet_area`` (m^2): a platelet is a rigid body of this area,
     k x k particles (``Platelets.area``; 0: one particle). ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
+    ``agonist``: the plasma carries the agonist that activated platelets release
+    (``Platelets.agonist``, ``sphjax.agonist``); ``activation``: ``"contact"`` (the
+    paper's; always under ``paper_rules``) or ``"agonist"`` (``Platelets.activation``).
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
@@ -105,6 +112,9 @@ def vessel(
     platelets = _platelets(
         platelet_density, platelet_fraction, platelet_area, dx, paper_rules, seed, persist
     )
+    if platelets is not None:
+        rule = {} if paper_rules else {"activation": activation}
+        platelets = dataclasses.replace(platelets, agonist=agonist, **rule)
     constriction = _constriction(stenosis, stenosis_centre, stenosis_length, stenosis_eccentricity)
     walls = lumen.Lumen(0.0, width, *(constriction or (0.0, 0.0, 1.0)))
     scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), walls, length, rho0, nu)
