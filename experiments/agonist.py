@@ -98,7 +98,7 @@ def balance(args) -> None:
     scene = vessel()
     scene = scene.replace(params=scene.params._replace(release_rate=1e-15, decay=10.0))
     sim = sphjax.build(scene)
-    volume = scene.numerics.dx**2 * scene.platelets.depth
+    volume = agonist.volume(scene)
     state = sim.initial_state()
     state = state._replace(agonist=jnp.where(state.kind == FLUID, 1e-3, 0.0))
     held0 = float(agonist.held(state, volume))

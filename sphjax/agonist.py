@@ -70,10 +70,8 @@ Array = jnp.ndarray
 class AgonistFns(NamedTuple):
     """The agonist's operations for a scene (``agonist_fns``)."""
 
-    rates: Callable[..., Array]  # (c, x, rho, carrier, i, j, D) -> dc/dt by diffusion
     advance: Callable[[State, State, neighbors.Pairs, Params], State]  # (before, after, ...)
     trigger: Callable[[State, Params], Array] | None  # the agonist rule's trigger, or None
-    volume: float  # m^3, the vessel's volume a particle stands for
 
 
 def _get(values: Array, index: Array, fill) -> Array:
@@ -174,6 +172,11 @@ def advance(
     return s._replace(agonist=c, budget=budget, dosed=dosed)
 
 
+def volume(scene) -> float:
+    """V = dx^2 z (m^3): the vessel's volume a particle stands for, z the slab's depth."""
+    return scene.numerics.dx**2 * scene.platelets.depth
+
+
 def held(state: State, volume: float) -> Array:
     """The amount of agonist in the fluid (mol): sum of c V."""
     return volume * jnp.sum(jnp.where(state.kind == FLUID, state.agonist, 0.0))
@@ -191,10 +194,10 @@ def agonist_fns(scene, lay: Layout) -> AgonistFns | None:
     norm = lattice_norm(kernel, num.h, num.dx, scene.dim)
     rates = diffusion(kernel, num.h, scene.particle_mass, norm, period, periodic)
     size = pl.side(num.dx) ** 2
-    volume = num.dx**2 * pl.depth
+    v = volume(scene)
 
     def step(before, s, pairs, params):
-        return advance(rates, scene.dt, volume, size, before, s, pairs, params)
+        return advance(rates, scene.dt, v, size, before, s, pairs, params)
 
     rule = None
     if pl.activation == "agonist":
@@ -202,4 +205,4 @@ def agonist_fns(scene, lay: Layout) -> AgonistFns | None:
         def rule(state, params):
             return trigger(state, params, size)
 
-    return AgonistFns(rates, step, rule, volume)
+    return AgonistFns(step, rule)
