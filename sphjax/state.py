@@ -28,7 +28,9 @@ class Params(NamedTuple):
     (``platelets.taper``); 0 gives the paper's hard rules. ``tau_act`` (s) delays
     activation: a platelet triggered by contact (the injury within d_ad, an activated
     platelet within d_ag) becomes activated, and adhesive, only ``tau_act`` after its first
-    contact (``platelets``); 0 gives the paper's instantaneous activation.
+    contact (``platelets``); 0 gives the paper's instantaneous activation. Under the
+    agonist rule (``Platelets.activation``) the trigger is the injury or the agonist, and
+    it must be held for ``tau_act`` (``agonist.hold``).
     ``pulse_amplitude`` a and ``pulse_period`` T (s) make the drive pulsatile: the body
     force and the inlet's mean velocity are multiplied by g(t) = 1 + a sin(2 pi t / T)
     (``drive.pulse``); T = 0 is steady.

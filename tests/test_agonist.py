@@ -3,6 +3,7 @@ Gaussian, its budget in the vessel, a passive field that changes no trajectory, 
 agonist rule of activation, and the refusals."""
 
 import dataclasses
+import types
 
 import jax
 import jax.numpy as jnp
@@ -124,6 +125,19 @@ def test_the_agonist_activates_a_platelet_once_held_for_tau_act():
     assert np.mean(activated(after)[live]) > 0.95
 
 
+def test_a_body_shares_its_release_and_sees_its_members_mean():
+    # 10 particles: a body of 4 anchored at 2, a pending anchor at 7, plasma elsewhere
+    n, body = 10, np.full(10, 10, np.int32)
+    body[[2, 3, 5, 6]] = 2
+    amount = jnp.zeros(n).at[2].set(8.0).at[7].set(3.0)
+    shared = np.asarray(agonist._deposit(amount, jnp.asarray(body), 4))
+    assert np.array_equal(shared[[2, 3, 5, 6]], [2.0] * 4) and shared[7] == 3.0
+    assert shared.sum() == 11.0 and np.count_nonzero(shared) == 5
+    s = types.SimpleNamespace(agonist=jnp.arange(n, dtype=float), body=jnp.asarray(body))
+    seen = np.asarray(agonist._seen(s, 4))
+    assert seen[2] == (2 + 3 + 5 + 6) / 4 and seen[7] == 7.0
+
+
 def test_the_hold_resets_when_the_trigger_lapses():
     s = sphjax.build(vessel("agonist")).initial_state()
     p = sphjax.Params(tau_act=1.0)
@@ -212,7 +226,12 @@ def test_the_gradient_through_the_agonist_matches_finite_differences():
 
     (value, out), g = jax.jit(jax.value_and_grad(loss, has_aux=True))(p)
     assert not bool(out.overflow) and bool(out.finite)
-    assert out.final.state.body is not None and float(out.final.state.budget[0]) > 0
+    final = out.final.state
+    assert final.body is not None and float(final.budget[0]) > 0
+    # the bodies' release (shared by their members) is counted whole: the budget holds
+    released, decayed, gone = (float(v) for v in final.budget)
+    held = float(agonist.held(final, volume))
+    assert abs(released - decayed - gone - held) <= 1e-12 * released
     forward = jax.jit(lambda q: loss(q)[0])
     assert np.isclose(float(forward(p)), float(value), rtol=1e-12)
     # relative step: the loss has kinks (an activation is the max of its past and its
