@@ -156,7 +156,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
     sub.add_parser("diffusion")
-    for name, steps in (("balance", 2000), ("cost", 2000)):
+    for name, steps in (("balance", 5000), ("cost", 2000)):
         p = sub.add_parser(name)
         p.add_argument("--steps", type=int, default=steps)
     args = parser.parse_args()
