@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.metadata
 import json
 import math
@@ -1161,6 +1162,42 @@ def _terminate(signum, frame):
     raise Terminated
 
 
+@contextlib.contextmanager
+def _terminable():
+    """SIGTERM raises ``Terminated`` while the block runs (in the main thread only, where
+    Python delivers signals; elsewhere nothing is changed).
+
+    Python ignores an exception raised inside a finaliser or a weakref callback (it only
+    prints "Exception ignored"), so a stop that lands in one would be lost and the run would
+    go on: such a ``Terminated`` or Ctrl-C's ``KeyboardInterrupt`` is signalled again a
+    moment later, from a timer thread so that it is not handled inside the hook itself.
+    """
+    import os
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hook = sys.unraisablehook
+
+    def redeliver(unraisable):
+        stop = unraisable.exc_value
+        if isinstance(stop, KeyboardInterrupt):  # Ctrl-C is lost there the same way
+            again = signal.SIGTERM if isinstance(stop, Terminated) else signal.SIGINT
+            threading.Timer(0.05, os.kill, (os.getpid(), again)).start()
+        else:
+            hook(unraisable)
+
+    handler = signal.signal(signal.SIGTERM, _terminate)
+    sys.unraisablehook = redeliver
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, handler)
+        sys.unraisablehook = hook
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     study = argv[:2] == ["ensemble", "run"]  # a run directory named run: write ./run
@@ -1170,9 +1207,9 @@ def main(argv=None) -> int:
     from sphjax.scene import SceneError
     from sphjax.simulation import StarvedError
 
-    handler = _on_sigterm(_terminate)
     try:
-        return args.func(args)
+        with _terminable():
+            return args.func(args)
     except SceneError as err:
         print(f"sphjax: {one_line(err)}", file=sys.stderr)
         return 2
@@ -1193,19 +1230,6 @@ def main(argv=None) -> int:
         signal_name = "terminated (SIGTERM)" if isinstance(stop, Terminated) else "interrupted"
         print(f"sphjax: {signal_name}{_resumable(args)}", file=sys.stderr)
         return 143 if isinstance(stop, Terminated) else 130
-    finally:
-        _on_sigterm(handler)
-
-
-def _on_sigterm(handler):
-    """Install ``handler`` for SIGTERM and return the one it replaces (in the main thread
-    only, where Python delivers signals; None elsewhere, and then nothing is changed)."""
-    import signal
-    import threading
-
-    if handler is None or threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, handler)
 
 
 def _resumable(args) -> str:

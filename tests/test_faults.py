@@ -81,3 +81,26 @@ def test_sigterm_says_what_was_kept_exits_143_and_the_run_goes_on(tmp_path):
     rerun = [*argv[:-4], "--t-end", str(t_end), "--every", "0.005", "--out", str(out)]
     assert cli.main([*rerun, "--quiet", "--restart"]) == 0
     assert int(io.last_state(out).step) > int(state.step)
+
+
+def test_a_sigterm_that_lands_in_a_finaliser_is_not_lost():
+    """Python ignores an exception raised in a finaliser: a SIGTERM handled there must still
+    stop the command (it once went on running, its stop printed as "Exception ignored")."""
+
+    class Finaliser:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(100):  # bytecodes, where Python runs the handler: inside __del__
+                pass
+
+    stopped = False
+    try:
+        with cli._terminable():
+            Finaliser()  # dropped at once: __del__ runs here
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:  # the work of the command
+                time.sleep(0.01)
+    except cli.Terminated:
+        stopped = True
+    assert stopped
+    assert signal.getsignal(signal.SIGTERM) is not cli._terminate
