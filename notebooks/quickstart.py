@@ -12,9 +12,11 @@
 # # Quickstart: a thrombus in the paper's vessel
 #
 # Build the vessel of Al-Saad et al. (2020), run it, look at the particles and at the
-# height of the thrombus that grows on the injured wall. The settings below are small so
-# that the notebook runs in about a minute on a laptop CPU: a coarse spacing (2 µm instead
-# of the paper's 1 µm) and a few milliseconds of flow. For the figures in docs/ use
+# height of the thrombus that grows on the injured wall. The settings are those of
+# `sphjax run vessel --quick`, so that the notebook runs in about a minute on a laptop CPU:
+# a coarse spacing (2 µm instead of the paper's 1 µm), the paper's fastest flow (Re 0.03,
+# where a thrombus forms soonest) and 20 ms of flow, by which a thrombus of a few tens of
+# platelets stands on the injury. For the figures in docs/ use
 # `sphjax run vessel --out runs/vessel` (the paper's resolution; see docs/reproducing.md).
 
 # %%
@@ -25,7 +27,7 @@ from IPython.display import Image
 
 import sphjax
 
-T_END = 0.002  # s of simulated flow; 0.2 s for a well-grown thrombus
+T_END = 0.02  # s of simulated flow; 0.2 s for a well-grown thrombus
 RUN = Path("runs/quickstart")
 
 # %% [markdown]
@@ -37,7 +39,7 @@ RUN = Path("runs/quickstart")
 # largest time step the stability limits allow.
 
 # %%
-scene = sphjax.scenes.vessel(re=0.01, dx=2e-6, dt=None)
+scene = sphjax.scenes.vessel(re=0.03, dx=2e-6, dt=None)
 print(f"dt = {scene.dt:.3g} s, sound speed {scene.c0:.3g} m/s, {round(T_END / scene.dt)} steps")
 print(scene.params)
 
@@ -50,7 +52,7 @@ print(scene.params)
 # wrote there (and only those); without it an earlier run is never replaced.
 
 # %%
-result = sphjax.simulate(scene, t_end=T_END, out=RUN, every=T_END / 6, overwrite=True)
+result = sphjax.simulate(scene, t_end=T_END, out=RUN, every=T_END / 8, overwrite=True)
 print(f"{result.sim.n_particles} particles, {result.wall_s:.1f} s wall time")
 result.observables[-1]
 
@@ -73,15 +75,21 @@ fig.tight_layout()
 #
 # The height is that of the highest activated platelet linked to the injured wall by a
 # chain of springs; `result.observables` has one row per output (also in
-# `observables.json`). In these few milliseconds the plasma moves about one platelet
-# spacing, so only the platelets that start beside the injury adhere; the thrombus grows
-# over tenths of a second (the figures of docs/reproducing.md).
+# `observables.json`). The first platelets adhere after about 10 ms; activated platelets
+# carried past then aggregate onto them, and the thrombus goes on growing and shedding
+# emboli over tenths of a second (the figures of docs/reproducing.md).
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.5))
 sphjax.plot.series(result.observables, "height", None, "thrombus height (µm)", scale=1e6, ax=ax)
 for row in result.observables:
-    print(f"t = {row['t']:.4f} s  height {row['height'] * 1e6:5.2f} µm  adhered {row['adhered']}")
+    print(
+        f"t = {row['t']:.4f} s  height {row['height'] * 1e6:5.2f} µm  "
+        f"thrombus {row['thrombus']} platelets ({row['adhered']} adhered)"
+    )
+thrombus = result.observables[-1]["thrombus"]
+# the quick run holds 44 at 20 ms; before the first aggregation (~17 ms) it holds at most 4
+assert thrombus >= 10, f"no thrombus formed by {T_END} s ({thrombus} platelets)"
 
 # %% [markdown]
 # ## Everything needed to re-make a figure is in the run directory

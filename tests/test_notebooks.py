@@ -1,7 +1,8 @@
 """Every notebook runs top to bottom (converted from its jupytext script, run with nbclient).
 
 The notebooks are ``notebooks/*.py`` in jupytext's percent format; each runs at a small
-setting (a minute or two on a laptop CPU; the quickstart about 40 s of CPU time).
+setting (a minute or two on a laptop CPU; the quickstart about 45 s of CPU time, and it checks
+that a thrombus formed).
 """
 
 from pathlib import Path
