@@ -46,12 +46,10 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax._src import core as jax_core
-from jax._src.custom_derivatives import linear_call_p
-from jax._src.interpreters import batching
 from jax.ad_checkpoint import checkpoint_name
 from jax.custom_derivatives import SymbolicZero
 
+from sphjax.jax_private import batch_linear_call, jaxpr_as_fun
 from sphjax.kernels import NORMS
 
 CSRC = Path(__file__).parent / "csrc"
@@ -203,17 +201,17 @@ def _batched_linear_call(
     )
 
     def forward(r, x):
-        return jax.vmap(lambda c, r, x: jax_core.jaxpr_as_fun(callee)(*c, *r, *x))(*r, x)
+        return jax.vmap(lambda c, r, x: jaxpr_as_fun(callee)(*c, *r, *x))(*r, x)
 
     def transpose(r, ct):
         jaxpr, t_consts = transpose_thunk()
-        return jax.vmap(lambda r, ct: jax_core.jaxpr_as_fun(jaxpr)(*t_consts, *r, *ct))(r[1], ct)
+        return jax.vmap(lambda r, ct: jaxpr_as_fun(jaxpr)(*t_consts, *r, *ct))(r[1], ct)
 
     out = jax.custom_derivatives.linear_call(forward, transpose, (consts, res), lin)
     return out, [0] * len(out)
 
 
-batching.fancy_primitive_batchers[linear_call_p] = _batched_linear_call
+batch_linear_call(_batched_linear_call)
 
 
 def pair_rates(
