@@ -5,6 +5,7 @@
     python experiments/ensembles.py report --root runs/ensembles/dx2 --pool results/ensemble_dx2.json
     python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
     python experiments/ensembles.py keep --root runs/ensembles/dx1 --to results/ensembles/dx1
+    python experiments/ensembles.py reobserve --root runs/ensembles/dx1 --seeds 4
 
 ``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
 (the runs of one Re share one compiled program: the seed is data), so an interrupted run
@@ -23,6 +24,8 @@ two spacings (``resolution``) and writes results/ensemble_resolution.json; eithe
 be the statistics file a ``report`` wrote, so that an ensemble whose run directories are
 gone still serves (``--coarse results/ensemble_dx2_tension.json``). ``keep`` copies the
 members' records and newest snapshots (``run`` continues from a copy, ``report`` pools it).
+``reobserve`` measures the members' snapshots again (``sphjax.runner.reobserve``), so that
+members run before a measure was added (``packing``) gain it where their snapshots are.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from reproduce_paper import RES, RESULTS, Run, round_robin
 
-from sphjax import ensemble
+from sphjax import ensemble, runner
 from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
@@ -485,6 +488,14 @@ def cmd_keep(args) -> None:
         print(f"{kept}: records and {newest.name}")
 
 
+def cmd_reobserve(args) -> None:
+    for d in members(Path(args.root), args.seeds):
+        rows = runner.reobserve(d)
+        print(
+            f"{d}: {sum(r.get('packing') is not None for r in rows)} of {len(rows)} rows measured"
+        )
+
+
 def cmd_table(args) -> None:
     block = json.loads((RESULTS / "reproduce_paper.json").read_text())["ensemble"][args.tag]
     print(f"{block['members']} members, to t = {block['t_reached_s']:.3g} s\n")
@@ -536,6 +547,10 @@ def main() -> None:
     k.add_argument("--root", required=True)
     k.add_argument("--to", required=True, help="e.g. results/ensembles/<tag>")
     k.set_defaults(func=cmd_keep)
+    o = sub.add_parser("reobserve", help="measure the members' snapshots again")
+    o.add_argument("--root", required=True)
+    o.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 only (finished ones)")
+    o.set_defaults(func=cmd_reobserve)
     t = sub.add_parser("table", help="the verdicts of a reported block as markdown")
     t.add_argument("--tag", default="dx2")
     t.set_defaults(func=cmd_table)

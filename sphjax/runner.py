@@ -54,6 +54,38 @@ def observe(sim: Simulation, state, params) -> dict:
     return row
 
 
+def reobserve(out) -> list[dict]:
+    """Measure every snapshot of the run directory ``out`` again (``observe``) and write its
+    ``observables.json`` with the measures it lacked: a run made before a measure was added
+    gains it without being re-run (a row whose snapshot is gone stays as it was). A measure
+    the file holds must come out the same from the snapshot (to 1e-12 relative), else the
+    snapshot is not what the run measured and nothing is written (ValueError naming the
+    step). Returns the rows written."""
+    out = Path(out)
+    scene = config.load(out / "scene.toml")
+    sim = build(scene)
+    held = {r["step"]: r for r in reads.observables(out / "observables.json")}
+    rows = dict(held)
+    for path in io.snapshot_files(out):
+        state = io.read_state(path)
+        new = observe(sim, state, scene.params)
+        old = held.get(new["step"], {})
+        for k, v in old.items():
+            fresh = new.get(k)
+            same = v == fresh or (
+                isinstance(v, float) and fresh is not None and math.isclose(v, fresh, rel_tol=1e-12)
+            )
+            if not same:
+                raise ValueError(
+                    f"{path}: {k} = {v} in observables.json but {fresh} from the snapshot at "
+                    f"step {new['step']}: the snapshots are not the states this run measured"
+                )
+        rows[new["step"]] = new | old
+    rows = [rows[k] for k in sorted(rows)]
+    io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
+    return rows
+
+
 @typed_arguments
 def simulate(
     scene: Scene,

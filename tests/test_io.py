@@ -6,6 +6,7 @@ difference at all means state was lost or rounded on the way through the file.
 """
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -206,6 +207,26 @@ def test_vessel_restart_with_a_thrombus_is_bit_exact(tmp_path):
             assert_same_state(state, io.read_state(out / "snapshots" / name))
         assert resumed.observables == observed
         assert resumed.events == full.events
+
+
+def test_reobserve_gives_a_run_the_measures_it_lacked_and_refuses_foreign_snapshots(tmp_path):
+    """A run's rows with one measure taken away get it back from the snapshots, the same as
+    the run measured it; a row that disagrees with its snapshot stops it, writing nothing."""
+    scene = clotting_vessel()  # counted at once (persist 0), so that 1,000 steps hold a thrombus
+    scene = scene.replace(platelets=dataclasses.replace(scene.platelets, persist=0.0))
+    out = tmp_path / "run"
+    full = runner.simulate(scene, 1000 * scene.dt, out=out, every=250 * scene.dt, progress=False)
+    assert full.observables[-1]["thrombus"] > 0 and full.observables[-1]["packing"] is not None
+    series = out / "observables.json"
+    lacking = [{k: v for k, v in r.items() if k != "packing"} for r in full.observables]
+    series.write_text(json.dumps(lacking))
+    assert runner.reobserve(out) == full.observables
+    assert json.loads(series.read_text()) == full.observables
+    lacking[2]["thrombus"] += 1
+    series.write_text(json.dumps(lacking))
+    with pytest.raises(ValueError, match="thrombus = .* step 500"):
+        runner.reobserve(out)
+    assert json.loads(series.read_text()) == lacking
 
 
 def test_grown_lists_survive_the_snapshot(tmp_path):
