@@ -13,10 +13,12 @@ at dx = 2 um (the model's rules) runs at mean velocities U from 100 to 3,000 um/
 0.04 s at U = 1,000 um/s, 0.4 s at 100, 0.013 s at 3,000, so the delay decides at which
 flows a triggered platelet is still over the injury when it becomes adhesive).
 
-``run`` advances every member in turns of ``--every`` (members of one U and delay share
-one compiled program; resumable: the same command continues from the newest snapshots).
-``--first-seed`` and ``--delay-only`` add members to a point (seeds K to --seeds - 1, with
-the delay alone) in another process. ``report`` fits each member's growth rate, the
+``run`` runs every member as one task of a study per delay (``sphjax.ensemble.run``, the
+root ``tau<delay>/``: a member per core here, ``--workers N`` for fewer, or on a Dask
+cluster with ``--scheduler ADDRESS``); the same command continues an interrupted study
+from each member's newest snapshot and runs nothing already done, and a root made before
+run directories had manifests is adopted. ``--first-seed`` and ``--delay-only`` run a part
+(seeds K to --seeds - 1, with the delay alone). ``report`` fits each member's growth rate, the
 least-squares slope of its thrombus count against time over [--t0, --t1] (default 0.05 s
 to the time every member has reached), and writes ``results/begent_born.json`` and
 ``results/begent_born.png``: per U and delay the member rates, their mean and 95 %
@@ -30,14 +32,15 @@ maximum, then a fall).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
 import numpy as np
 from ensembles import TOL
-from reproduce_paper import RESULTS, Run, round_robin
+from reproduce_paper import RESULTS
 
-from sphjax import ensemble
+from sphjax import cluster, ensemble, scenes
 
 VELOCITIES = (100e-6, 250e-6, 500e-6, 1000e-6, 1500e-6, 3000e-6)  # m/s, mean inlet velocity
 WIDTH, NU = 20e-6, 1e-6
@@ -53,18 +56,31 @@ def members(args):
 
 
 def cmd_run(args) -> None:
-    runs, sims = [], {}
-    for u, tau, seed, root in members(args):
-        setup = [args.dx, None, args.reserve_columns, 0.0, tau, args.c0]
-        run = Run(u * WIDTH / NU, setup, root, seed=seed, sim=sims.get((u, tau)))
-        sims[(u, tau)] = run.sim
-        runs.append(run)
-    stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
-
-    def show(run):
-        return {"run": str(run.out), "t": run.rows[-1]["t"], "thrombus": run.rows[-1]["thrombus"]}
-
-    round_robin(runs, stops, show)
+    """Per delay, every (U, seed) member a task of one study (``sphjax.ensemble.run``) on
+    one cluster; each member's line of its ``ensemble.json`` printed at the end."""
+    taus = (args.tau_act,) if args.delay_only else (0.0, args.tau_act)
+    res = [u * WIDTH / NU for u in args.velocities]
+    with cluster.connect(args.workers, args.scheduler) as client:
+        for tau in taus:
+            scene = functools.partial(
+                scenes.vessel,
+                dx=args.dx,
+                reserve_columns=args.reserve_columns,
+                tau_act=tau,
+                c0=args.c0,
+            )
+            done = ensemble.run(
+                scene,
+                re=res,
+                seeds=range(args.first_seed, args.seeds),
+                t_end=args.t_end,
+                root=Path(args.root) / f"tau{tau:g}",
+                every=args.every,
+                client=client,
+                adopt=True,  # the roots this script made before manifests
+            )
+            for line in done.members:
+                print(json.dumps({"tau_act": tau, **line}), flush=True)
 
 
 def growth_rate(rows: list[dict], t0: float, t1: float) -> float | None:
@@ -184,6 +200,10 @@ def main() -> None:
             p.add_argument("--every", type=float, default=0.005)
             p.add_argument("--reserve-columns", type=int, default=3)
             p.add_argument("--c0", type=float, default=None, help="sound speed, m/s")
+            p.add_argument(
+                "--workers", type=int, default=None, help="processes (default: a core each)"
+            )
+            p.add_argument("--scheduler", default=None, help="a Dask scheduler's address instead")
         else:
             p.add_argument("--t0", type=float, default=0.05, help="start of the rate fit, s")
             p.add_argument(

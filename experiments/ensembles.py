@@ -6,10 +6,13 @@
     python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
     python experiments/ensembles.py keep --root runs/ensembles/dx1 --to results/ensembles/dx1
 
-``run`` advances every (Re, seed) of Re 0.01, 0.02, 0.03 in turns of one output interval
-(the runs of one Re share one compiled program: the seed is data), so an interrupted run
-leaves every member at about the same time and the same command continues it from the
-newest snapshots. ``report`` pools the member directories with ``sphjax.ensemble`` (and,
+``run`` runs every (Re, seed) of Re 0.01, 0.02, 0.03 as one task of a study
+(``sphjax.ensemble.run``: a member per core of this machine, ``--workers N`` for fewer, or
+on a Dask cluster with ``--scheduler ADDRESS``); the same command continues an interrupted
+study from each member's newest snapshot and runs nothing already done, and more
+``--seeds`` or a later ``--t-end`` extend it. A root of member runs made before run
+directories had manifests, or a copy ``keep`` made, is adopted (``study.adopt``).
+``report`` pools the member directories with ``sphjax.ensemble`` (and,
 with ``--pool``, the members of statistics an earlier report saved, ``ensemble.merge``) and
 writes the block ``ensemble.<tag>`` (default the root's name) of
 ``results/reproduce_paper.json`` (the verdicts, the density, the members drawn), the
@@ -28,14 +31,15 @@ members' records and newest snapshots (``run`` continues from a copy, ``report``
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shutil
 from pathlib import Path
 
 import numpy as np
-from reproduce_paper import RES, RESULTS, Run, round_robin
+from reproduce_paper import RES, RESULTS
 
-from sphjax import ensemble
+from sphjax import ensemble, scenes
 from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
@@ -47,25 +51,24 @@ WINDOWS = ((0.1, 0.2), (0.5, 0.6))
 
 
 def cmd_run(args) -> None:
-    root = Path(args.root)
-    setup = [args.dx, None, args.reserve_columns, 0.0, 0.0, args.c0]
-    runs = []
-    for re in args.re:
-        sim = None
-        for seed in range(args.first_seed, args.seeds):
-            run = Run(re, setup, root, seed=seed, sim=sim)
-            sim = run.sim
-            runs.append(run)
-    stops = np.arange(args.every, args.t_end + 0.5 * args.every, args.every)
-
-    def show(run):
-        last = run.rows[-1]
-        keys = ("thrombus", "robust_height", "thickness")
-        return {"run": run.out.name, "wall_s": round(run.wall, 1), "t": last["t"]} | {
-            k: last[k] for k in keys
-        }
-
-    round_robin(runs, stops, show)
+    """Every member a task of one study (``sphjax.ensemble.run``), each member's line of
+    ``ROOT/ensemble.json`` printed at the end."""
+    scene = functools.partial(
+        scenes.vessel, dx=args.dx, reserve_columns=args.reserve_columns, c0=args.c0
+    )
+    done = ensemble.run(
+        scene,
+        re=args.re,
+        seeds=range(args.first_seed, args.seeds),
+        t_end=args.t_end,
+        root=args.root,
+        every=args.every,
+        workers=args.workers,
+        client=args.scheduler,
+        adopt=True,  # this script's roots of before manifests, and the copies ``keep`` makes
+    )
+    for line in done.members:
+        print(json.dumps(line), flush=True)
 
 
 def verdict(rows: list[dict], sign: int = -1) -> str:
@@ -499,13 +502,17 @@ def main() -> None:
     r.add_argument("--dx", type=float, default=2e-6)
     r.add_argument("--seeds", type=int, default=8)
     r.add_argument(
-        "--first-seed", type=int, default=0, help="run seeds K..seeds-1 only (one process each)"
+        "--first-seed", type=int, default=0, help="run seeds K..seeds-1 only (of the study)"
     )
     r.add_argument("--re", type=float, nargs="+", default=list(RES))
     r.add_argument("--t-end", type=float, default=0.2)
     r.add_argument("--every", type=float, default=0.005)
     r.add_argument("--reserve-columns", type=int, default=3)
     r.add_argument("--c0", type=float, default=None, help="sound speed, m/s (reproduce_paper)")
+    r.add_argument(
+        "--workers", type=int, default=None, help="processes here (default: a core each)"
+    )
+    r.add_argument("--scheduler", default=None, help="a Dask scheduler's address instead")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("report")
     s.add_argument("--root", required=True)

@@ -23,8 +23,9 @@ flux.
 
 ``thrombus``: the vessel at dx = 2 um, Re 0.02, the model's rules, the injury on the
 throat, for each case of ``--cases`` (``CASES``: severity 0 / 0.3 / 0.5 narrowing both
-walls, and 0.5 on the injured wall alone), ``--seeds`` members each in one compiled program
-(``sphjax.sweep``). ``report``: per case the thrombus count, thickness and robust height at
+walls, and 0.5 on the injured wall alone), ``--seeds`` members each, every member one task
+of the case's study (``sphjax.ensemble.run``, ``--out``/s<case>/re0.02_seed<K>/; a member
+per core, or ``--workers N``; the same command continues an interrupted study). ``report``: per case the thrombus count, thickness and robust height at
 the last output and over its second half, with 95 % intervals, each case against the
 straight vessel (``ensemble.difference``; its runs must be among the cases), and the first
 separation times; the cases not given keep their saved rows. Writes results/stenosis.json
@@ -189,15 +190,34 @@ def cmd_flow(args) -> None:
 
 
 def cmd_thrombus(args) -> None:
-    from sphjax import scenes, sweep
-    from sphjax.sweep import stack
+    """Per case a study of ``--seeds`` members at Re ``RE``, all on one cluster."""
+    import functools
 
-    for case in args.cases:
-        severity, eccentricity = CASES[case]
-        scene = scenes.vessel(re=RE, dx=2e-6, stenosis=severity, stenosis_eccentricity=eccentricity)
-        out = Path(args.out) / f"s{case}"
-        seeds = range(args.seeds)
-        sweep(scene, stack([scene.params]), args.t_end, args.every, out, seeds=seeds)
+    from sphjax import cluster, ensemble, scenes
+
+    with cluster.connect(args.workers) as client:
+        for case in args.cases:
+            severity, eccentricity = CASES[case]
+            scene = functools.partial(
+                scenes.vessel, dx=2e-6, stenosis=severity, stenosis_eccentricity=eccentricity
+            )
+            out = Path(args.out) / f"s{case}"
+            done = ensemble.run(
+                scene,
+                re=[RE],
+                seeds=args.seeds,
+                t_end=args.t_end,
+                root=out,
+                every=args.every,
+                client=client,
+            )
+            print(case, [m["state"] for m in done.members], flush=True)
+
+
+def member_dirs(root: Path) -> list[Path]:
+    """The members of a case: a study's ``re*_seed*/``, or the ``member_*/`` of a sweep
+    (how the cases were run before)."""
+    return sorted(root.glob("re*_seed*")) or sorted(root.glob("member_*"))
 
 
 def cmd_report(args) -> None:
@@ -207,7 +227,7 @@ def cmd_report(args) -> None:
         raise SystemExit("report compares each case with the straight vessel: add 0 to --cases")
     rows, series = {}, {}
     for case in args.cases:
-        dirs = sorted((Path(args.out) / f"s{case}").glob("member_*"))
+        dirs = member_dirs(Path(args.out) / f"s{case}")
         stats = ensemble.summary(dirs, windows=((0.5 * args.t_end, args.t_end),))
         (group,) = stats["groups"]
         rows[case] = group
@@ -280,6 +300,10 @@ def main() -> None:
         r.add_argument("--out", default=str(OUT))
         if verb == "report":
             r.add_argument("--figure", default=str(ROOT / "results" / "stenosis.png"))
+        else:
+            r.add_argument(
+                "--workers", type=int, default=None, help="processes (default: a core each)"
+            )
         r.set_defaults(func=func)
     args = ap.parse_args()
     args.func(args)

@@ -491,7 +491,8 @@ def _fit_options(args) -> None:
 
 
 def cmd_sweep(args) -> int:
-    """Members that differ in Re, run as one batched program (sphjax.sweep)."""
+    """Members that differ in Re, run as one batched program, or in turn on a CPU
+    (sphjax.sweep)."""
     from sphjax import ensemble, io, owned, plot, runner, work
     from sphjax.scene import SceneError
     from sphjax.sweep import re_sweep, sweep
@@ -529,6 +530,7 @@ def cmd_sweep(args) -> int:
         overwrite=args.overwrite,
         seeds=seeds,
         limits=limits,
+        batch=True if args.batched else None,
     )
     res = [re for re in args.re for _ in range(args.seeds or 1)]  # member-major, as the sweep
     summary = json.loads((out / "observables.json").read_text())
@@ -549,7 +551,8 @@ def cmd_sweep(args) -> int:
         {"re": re, "seed": seed, **rows[-1]}
         for rows, re, seed in zip(result.observables, res, result.seeds, strict=True)
     ]
-    print(json.dumps({"out": str(out), "wall_s": round(result.wall_s, 2), "members": last}))
+    brief = {"out": str(out), "wall_s": round(result.wall_s, 2), "path": result.path}
+    print(json.dumps(brief | {"members": last}))
     return 0
 
 
@@ -651,7 +654,7 @@ def cmd_ensemble_run(args) -> int:
     t_end = _first(args.t_end, QUICK["t_end"] if args.quick else 0.2)
     root = _directory(Path(args.root), "--root")
     found = study.members(scene, args.re, args.seeds)
-    sizes = study.plan(found, t_end, root, args.every, limits)
+    sizes = study.plan(found, t_end, root, args.every, limits, args.adopt)
     if args.check:
         largest = {k: max(s[k] for s in sizes) for k in ("steps", "outputs", "particles")}
         largest["memory_per_member"] = max(s["memory"] for s in sizes)
@@ -667,6 +670,7 @@ def cmd_ensemble_run(args) -> int:
         every=args.every,
         limits=limits,
         progress=not args.quiet,
+        adopt=args.adopt,
         **cluster,
     )
     failed = [m for m in done.members if m["state"] != "done"]
@@ -966,7 +970,8 @@ def _sweep_verb(sub, fmt) -> None:
         help="run several Re at once as one batched program",
         formatter_class=fmt,
         description="One compiled program advances every member (jax.vmap), the batch laid "
-        "over all devices. Writes DIR/member_KKK/ (one run directory and trajectory.h5 per "
+        "over all devices; on a CPU, where that is slower, the members run in turn on one "
+        "compiled program (--batched: batch them there too). Writes DIR/member_KKK/ (one run directory and trajectory.h5 per "
         "member, as `run` writes), DIR/observables.json (every member side by side) and "
         "DIR/thrombus_height.png.",
     )
@@ -996,6 +1001,12 @@ def _sweep_verb(sub, fmt) -> None:
         default=None,
         help="run every Re with seeds 0..N-1 (an ensemble: observables.json gets the mean "
         "and 95 %% interval per Re, ensemble.png the bands; default: the scene's seed only)",
+    )
+    w.add_argument(
+        "--batched",
+        action="store_true",
+        help="one vmapped program for all members on a CPU too (default: batched on a GPU "
+        "or TPU, in turn on a CPU, where it is faster)",
     )
     _add_check(w)
     _add_limits(w)
@@ -1138,6 +1149,13 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="your Dask scheduler's address, e.g. tcp://host:8786 (default: none, a cluster "
         "of --workers processes here)",
+    )
+    e.add_argument(
+        "--adopt",
+        action="store_true",
+        help="claim and continue the member runs in ROOT written without a sphjax manifest "
+        "(e.g. re0.01_seed3/ of an earlier sphjax, or copied), each of this study's scene "
+        "(default: such a root is refused)",
     )
     _add_sweep_vessel(e)
     e.add_argument("--paper-rules", action="store_true", help=PAPER_RULES_HELP)

@@ -246,8 +246,9 @@ def _group(label, members: list[Member], windows, block: int) -> dict:
     from sphjax.scene import SceneError
 
     n = min(len(m.rows) for m in members)
+    slack = same_times(members, n)
     for m in members[1:]:
-        if not np.allclose(m.t[:n], members[0].t[:n], rtol=1e-6, atol=1e-12):
+        if np.any(np.abs(m.t[:n] - members[0].t[:n]) > slack):
             raise SceneError(
                 f"{m.dir} was output at other times than {members[0].dir}: pool runs made "
                 f"with the same output interval (every)"
@@ -259,6 +260,16 @@ def _group(label, members: list[Member], windows, block: int) -> dict:
         out |= _separations([m.first_separation() for m in members])
         out["emboli"] = [size for m in members for size in m.emboli()]
     return out
+
+
+def same_times(members: list[Member], n: int) -> np.ndarray:
+    """How far apart the k-th outputs of ``members`` may lie and still be one output time:
+    (k / 2 + 1) dt. The same interval ``every`` is output at the nearest step to each
+    k every (runs made before ``runner.simulate`` scheduled them) or at every
+    round(every / dt) steps; the two differ by less than half a step per output (and a
+    step of rounding), while another interval drifts by whole steps within a few outputs."""
+    dt = max(m.scene.dt for m in members)
+    return (0.5 * np.arange(n) + 1.0) * dt + 1e-12
 
 
 def _statistics(label, info: list[dict], t: np.ndarray, series: dict, windows, block) -> dict:
@@ -380,6 +391,7 @@ def run(
     workers: int | None = None,
     limits=None,
     progress: bool = True,
+    adopt: bool = False,
 ) -> Study:
     """Run every member of a study (``sphjax.study``: one per Re of ``re`` and seed of
     ``seeds``, each ``scene(re=Re)`` with that platelet seed, or a Scene with each seed) to
@@ -395,13 +407,17 @@ def run(
     is not run again and one stopped part way resumes from its newest snapshot, so the same
     call made twice does only the missing work; one a guard stopped is recorded as failed
     and not run again. Ctrl-C cancels the tasks (every member stays resumable), records
-    them as stopped and raises KeyboardInterrupt. Needs ``sphjax[cluster]`` (Dask).
+    them as stopped and raises KeyboardInterrupt. With ``adopt``, member runs in ``root``
+    written without a manifest (before manifests existed, or copied) are claimed and
+    continued (``study.adopt``), else refused. Needs ``sphjax[cluster]`` (Dask).
     """
     from sphjax import cluster, study
 
     found = study.members(scene, re, seeds)
-    study.plan(found, t_end, root, every, limits)
+    study.plan(found, t_end, root, every, limits, adopt)
     cluster.where(workers, client)  # before anything is written: Dask, the workers
+    if adopt:
+        study.adopt(root, found)
     root = study.claim(root, found)
     entries = study.read(root)
     todo = study.pending(found, root, t_end, every)

@@ -347,6 +347,23 @@ def claim(
     return directory
 
 
+def adopt(directory, scene, kind: str, files) -> Path:
+    """Make sphjax's a ``directory`` it wrote before manifests existed (``claim`` refuses
+    it): a fresh manifest of ``kind`` and ``scene`` listing ``files``, existing paths
+    inside it. Nothing else in it is listed, so nothing else is ever deleted; a directory
+    that already has a manifest is refused (SceneError), its manifest left as it is."""
+    directory = Path(directory)
+    if manifest(directory) is not None:
+        raise SceneError(f"{directory} is already sphjax's (it has its manifest): nothing to adopt")
+    names = sorted(_name(directory, p) for p in files)
+    record = {"sphjax": version(), "kind": kind, "scene": scene_hash(scene), "files": names}
+    why = _checked(directory, record)
+    if why:
+        raise SceneError(f"cannot adopt {directory}: {why}")
+    _save(directory, record)
+    return directory
+
+
 def claimable(directory, kind: str = "run", restart: bool = False, overwrite: bool = False):
     """What ``claim`` would do with ``directory``, touching nothing: "continue" (a run
     restarted) or "claim" (made fresh); SceneError for what it refuses (see ``claim``).

@@ -18,6 +18,13 @@ state: ``running`` (submitted and not finished: on a worker or waiting for one),
 ``StarvedError``; a rerun of the same scene stops the same way, so a later submission does
 not run it again; any other failure, such as a full disk or a lost worker, is tried again)
 or ``stopped`` (the submission was interrupted; the next one continues it).
+
+A root of member runs written before manifests existed (or copied without them) is refused
+as any directory sphjax did not write, unless adopted (``adopt``): every member directory
+of the study that holds a run (its ``scene.json``) of that member's scene gets a manifest
+listing the files a run writes there, and the root one listing those members; then the
+study continues them as its own. Nothing else in the root or in a member is listed, so
+nothing else is ever deleted.
 """
 
 from __future__ import annotations
@@ -135,18 +142,33 @@ def plan(
     root,
     every: float | None = None,
     limits: Limits | None = None,
+    adopt: bool = False,
 ) -> list[dict]:
     """Check a study before anything is built or written: the members' count against
     ``limits``, every member's run (``runner.plan`` with restart: times, work, its
-    directory), the root (a new or empty directory, or an earlier ensemble to continue)
-    and that a member directory there holds a run of that member's scene; the size of
-    each member's run."""
+    directory), the root (a new or empty directory, or an earlier ensemble to continue;
+    with ``adopt``, also one holding member runs written without a manifest, ``runs``) and that
+    a member directory there holds a run of that member's scene; the size of each
+    member's run."""
     limits = Limits() if limits is None else limits
     work.members_limit(len(found), limits)
     root = Path(root)
-    io.claimable(root, KIND, restart=True)
-    sizes = [
-        runner.plan(m.scene, t_end, root / m.name, every, restart=True, limits=limits)
+    held = runs(root, found)
+    legacy = [m for m in held if io.manifest(root / m.name) is None]
+    bare = {m.name for m in legacy}
+    if not (adopt and held and io.manifest(root) is None):
+        if legacy and not adopt:
+            names = ", ".join(m.name for m in legacy[:3]) + (", ..." if len(legacy) > 3 else "")
+            raise SceneError(
+                f"{root} holds runs of this study's members written without a manifest "
+                f"({names}): pass --adopt (adopt=True) to claim them and continue them, or "
+                f"choose another --root"
+            )
+        io.claimable(root, KIND, restart=True)
+    sizes = [  # a run to adopt has no manifest yet: its directory is checked by ``runs``
+        runner.plan(m.scene, t_end, None, every, limits=limits)
+        if m.name in bare
+        else runner.plan(m.scene, t_end, root / m.name, every, restart=True, limits=limits)
         for m in found
     ]
     for m in found:
@@ -157,6 +179,55 @@ def plan(
                 f"give the options the study was made with, or another root"
             )
     return sizes
+
+
+# what a run writes in its directory besides its snapshots (``runner.simulate``)
+RUN_FILES = (
+    "scene.json",
+    "scene.toml",
+    "observables.json",
+    "events.json",
+    "error.json",
+    "trajectory.h5",
+    "trajectory.xdmf",
+)
+
+
+def runs(root, found: list[Member]) -> list[Member]:
+    """The members of ``found`` whose directory in ``root`` holds a run (its
+    ``scene.json``), with a manifest or without one (written before manifests existed,
+    or copied without it: ``ensembles.py keep``); SceneError for a member directory that
+    holds files but neither, which is no run to continue."""
+    out = []
+    for m in found:
+        d = Path(root) / m.name
+        if (d / "scene.json").is_file():
+            out.append(m)
+        elif d.is_dir() and any(d.iterdir()) and io.manifest(d) is None:
+            raise SceneError(
+                f"{d} holds files but no run (no scene.json, no sphjax manifest): move it "
+                f"away or choose another root"
+            )
+    return out
+
+
+def adopt(root, found: list[Member]) -> list[Member]:
+    """Claim the runs of ``found`` in ``root`` written without a manifest (``runs``), and
+    the root, where it has no manifest, as an ensemble of them; return those adopted.
+    Each member's manifest lists the files of ``RUN_FILES`` and the snapshots it holds,
+    no other file (a record of its own stays its own); the members are claimed before the
+    root, so that a kill between leaves what the same call finishes. Check with
+    ``plan(..., adopt=True)`` first: its scene must be each member's."""
+    root = Path(root)
+    held = runs(root, found)
+    legacy = [m for m in held if io.manifest(root / m.name) is None]
+    for m in legacy:
+        d = root / m.name
+        files = [d / n for n in RUN_FILES if (d / n).is_file()] + io.snapshot_files(d)
+        io.adopt(d, m.scene, "run", files)
+    if held and io.manifest(root) is None:
+        io.adopt(root, found[0].scene, KIND, [root / m.name for m in held])
+    return legacy
 
 
 def claim(root, found: list[Member]) -> Path:

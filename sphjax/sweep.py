@@ -26,6 +26,14 @@ every member once per seed, each from its own initial state
 rebuild, so members with different platelets need no common superset: one capacity, that
 of the member with the most pairs, serves all.
 
+In turn on a CPU. Batched, the members of a CPU sweep took 1.54 ms per member-step
+against 0.99 ms for the same members run one after another (0.65x at 8 members,
+``experiments/sweep_bench.py``, ``results/sweep_bench_seeds.json``): a CPU core has no lanes
+for a batch to fill, and the compiled pair pass takes a batch's members in turn anyway.
+So ``sweep`` batches on an accelerator (GPU, TPU: ``jax.default_backend()``) and on a CPU
+runs its members in turn, each on the same compiled program (Params and seed are data)
+with the same outputs, as its run alone; ``batch`` chooses either path.
+
 Devices. The batch axis is laid over a 1-D ``jax.sharding.Mesh`` of the devices
 (``NamedSharding(mesh, PartitionSpec("batch"))``); XLA runs each device's members and turns
 the ``any`` into an all-reduce. A batch that does not divide the device count is padded
@@ -41,6 +49,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -376,6 +385,7 @@ class SweepResult:
     wall_s: float = 0.0
     out: Path | None = None
     seeds: list = field(default_factory=list)  # seeds[k]: member k's platelet seed
+    path: str = "batched"  # or "in turn" (``batching``); in turn, ``carry`` holds the states
 
     @property
     def size(self) -> int:
@@ -390,6 +400,22 @@ def _params_dict(p: Params) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in p._asdict().items()}
 
 
+def batching(batch: bool | None = None) -> bool:
+    """Whether a sweep batches its members (one vmapped program) or runs them in turn:
+    ``batch`` where given, else batched on an accelerator and in turn on a CPU, where that
+    is faster (the module's docstring)."""
+    if batch is not None:
+        return bool(batch)
+    return jax.default_backend() != "cpu"
+
+
+CPU_NOTE = (
+    "sphjax: on a CPU the sweep runs its members in turn, on one compiled program: faster "
+    "here than batched (0.65x at 8 members, experiments/sweep_bench.py); batch=True "
+    "(sphjax sweep --batched) batches them"
+)
+
+
 @typed_arguments
 def sweep(
     scene: Scene,
@@ -402,6 +428,7 @@ def sweep(
     overwrite: bool = False,
     seeds: Sequence[int] | None = None,
     limits: Limits | None = None,
+    batch: bool | None = None,
 ) -> SweepResult:
     """Run B members of ``scene`` (``params_batch``: stacked Params) to ``t_end`` (s) at once;
     with ``seeds``, every member once per seed (B x S members, member-major: member k with
@@ -417,6 +444,11 @@ def sweep(
     snapshot of another run mixes into a member's trajectory. The times, the work's size
     (steps, particles and memory of all members) against ``limits`` and the output
     directory are checked before anything is built (``runner.plan``).
+
+    ``batch``: one vmapped program for all members (True), or the members in turn on one
+    compiled program, each as its run alone (False); default (None) batched on a GPU or
+    TPU and in turn on a CPU, where it is faster (``batching``; with ``progress``, a line
+    on stderr says so). ``SweepResult.path`` says which ran.
     """
     members = size(params_batch) * (1 if seeds is None else len(seeds))
     plan(scene, t_end, out, every, overwrite=overwrite, limits=limits, members=members)
@@ -430,10 +462,24 @@ def sweep(
     out = Path(out) if out is not None else None
     run = {"t_end": t_end, "every": n_every * scene.dt}
     outputs = _Outputs.open(bat.sim, scene, params_batch, seeds, out, overwrite, run)
+    together = batching(batch)
+    if batch is None and not together and progress:
+        print(CPU_NOTE, file=sys.stderr)
+    name = f"{scene.name} x{b}"
+    if not together:
+        bar = progress_bar(n_total * b, 0, progress, name, compiling=True)
+        start = time.perf_counter()
+        try:
+            final = _in_turn(bat.sim, outputs, params_batch, seeds, n_total, n_every, bar)
+        finally:
+            bar.close()
+            for d in outputs.dirs:
+                assemble(d)
+        wall = time.perf_counter() - start
+        return SweepResult(bat, final, params_batch, outputs.rows, wall, out, seeds, "in turn")
     params_b = bat.place(_padded(params_batch, padded))
     carry = bat.init(params_b, seeds + seeds[-1:] * (padded - b))
     outputs.record(carry)
-    name = f"{scene.name} x{b}"
     bar = progress_bar(n_total, 0, progress, name, compiling=True)
     start = time.perf_counter()
     try:
@@ -451,6 +497,37 @@ def sweep(
     wall = time.perf_counter() - start
     final = jax.tree.map(lambda a: host(a)[:b], carry)
     return SweepResult(bat, final, params_batch, outputs.rows, wall, out, seeds)
+
+
+def _in_turn(
+    sim: Simulation,
+    outputs: _Outputs,
+    params_batch: Params,
+    seeds: list[int],
+    n_total: int,
+    n_every: int,
+    bar,
+) -> Carry:
+    """Every member alone, one after another, on ``sim`` (compiled once: Params and seed
+    are data), with the outputs of the batched path: each member as ``runner.simulate``
+    runs its scene. The members' final states (and starved flags) stacked, as a Carry
+    without pair lists or event log (each member's lists were its own)."""
+    states, starved = [], []
+    for k, seed in enumerate(seeds):
+        params = jax.tree.map(jnp.asarray, member(params_batch, k))
+        carry = sim.init(params, sim.initial_state(params, seed))
+        outputs.observe(k, carry.state, carry.events is not None)
+        name = f"{sim.scene.name} member {k + 1}/{len(seeds)}"
+        for n in chunks(0, n_total, n_every):
+            carry, new = sim.drain(in_pieces(sim.advance, carry, params, n, bar, name))
+            carry = sim.refresh(carry)
+            outputs.logs[k] += new
+            outputs.observe(k, carry.state, carry.events is not None)
+            report(bar, name, outputs.rows[k][-1:])
+        states.append(jax.tree.map(np.asarray, carry.state))
+        starved.append(np.asarray(carry.starved))
+    stacked = jax.tree.map(lambda *a: np.stack(a), *states)
+    return Carry(stacked, None, None, np.stack(starved), None)
 
 
 def _padded(params_batch: Params, padded: int) -> Params:
@@ -503,13 +580,22 @@ class _Outputs:
         return cls(sim, scene, scenes, plain, seeds, out, dirs)
 
     def record(self, carry: Carry) -> None:
-        """Observe every member at ``carry``; with ``out``, write its output and the summary."""
+        """Observe every member at the batched ``carry`` (``observe``)."""
         states = jax.tree.map(host, carry.state)
-        for k, params in enumerate(self.plain):
-            s = member(states, k)
-            self.rows[k].append(observe(self.sim, s, params))
-            if self.out is not None:
-                self._write_member(k, s, carry.events is not None)
+        for k in range(len(self.plain)):
+            self.observe(k, member(states, k), carry.events is not None, summary=False)
+        self._write_summary()
+
+    def observe(self, k: int, s: State, with_events: bool, summary: bool = True) -> None:
+        """Observe member k at state ``s``; with ``out``, write its output and the summary."""
+        self.rows[k].append(observe(self.sim, s, self.plain[k]))
+        if self.out is not None:
+            self._write_member(k, s, with_events)
+        if summary:
+            self._write_summary()
+
+    def _write_summary(self) -> None:
+        """With ``out``, every member's observables so far side by side (``_summary``)."""
         if self.out is not None:
             summary = self._summary()
             io.write_text(

@@ -65,6 +65,31 @@ def test_merged_statistics_are_those_of_all_the_runs(tmp_path):
         ensemble.merge(saved, late)
 
 
+def test_two_schedules_of_one_output_interval_pool_and_another_interval_does_not(tmp_path):
+    """Runs made before ``runner.simulate`` output at the nearest step to each k every, it
+    outputs every round(every / dt) steps: the same output times within half a step per
+    output, pooled; a run output 2 % more often is refused."""
+    from sphjax.scene import SceneError
+
+    dt = scenes.vessel(re=0.01, dx=2e-6, dt=None).dt
+    every = 1000.4 * dt  # a fraction of a step over a whole number: the schedules drift
+    nearest = [round(k * every / dt) for k in range(40)]
+    whole = [k * round(every / dt) for k in range(40)]
+    assert max(abs(a - b) for a, b in zip(nearest, whole, strict=True)) >= 15  # steps apart
+
+    def run(name, seed, steps):
+        d = _member(tmp_path, name, 0.01, seed, [0.0] * len(steps))
+        rows = [{"t": n * dt, "step": n, "height": 0.0, "thrombus": 0} for n in steps]
+        (d / "observables.json").write_text(json.dumps(rows))
+        return d
+
+    pooled = ensemble.summary([run("old", 0, nearest), run("new", 1, whole)])
+    assert len(pooled["groups"][0]["members"]) == 2
+    other = [round(k * 1.02 * every / dt) for k in range(40)]
+    with pytest.raises(SceneError, match="other times"):
+        ensemble.summary([run("a", 2, nearest), run("b", 3, other)])
+
+
 def test_interval_covers_the_mean_at_the_stated_rate():
     # the percentile bootstrap of the mean of 20 normal samples: its 95 % interval holds
     # the true mean in ~93-95 % of repetitions (the bootstrap is slightly narrow at n = 20;

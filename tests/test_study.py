@@ -275,3 +275,86 @@ def test_ctrl_c_records_the_unfinished_members_as_stopped(tmp_path, monkeypatch)
         m["name"]: m["state"] for m in json.loads((root / "ensemble.json").read_text())["members"]
     }
     assert states == {"re0.03_seed0": "done", "re0.03_seed1": "stopped"}
+
+
+def _legacy(member_dir, keep_only_newest=False):
+    """A member run as sphjax wrote one before manifests: the run's files and no
+    ``sphjax-run.json`` or trajectory; with ``keep_only_newest``, as ``ensembles.py keep``
+    copies one (the records and the newest snapshot)."""
+    (member_dir / io.MANIFEST).unlink()
+    for name in ("trajectory.h5", "trajectory.xdmf"):
+        (member_dir / name).unlink()
+    if keep_only_newest:
+        for snap in io.snapshot_files(member_dir)[:-1]:
+            snap.unlink()
+    (member_dir / "wall.json").write_text("12.5")  # a record of the script that ran it
+
+
+@pytest.mark.slow  # a LocalCluster and three runs to compile: ~90 s on a loaded CPU
+def test_a_root_of_runs_made_before_manifests_is_adopted_and_continued(tmp_path, capsys):
+    """Member directories named and made as a study's, without manifests (the roots of
+    before, and the copies kept of them): refused with what to pass, then adopted: claimed,
+    the short one continued from its newest snapshot to the end of the same run made in
+    one go, the finished one not run again, no file of their own listed or touched."""
+    pytest.importorskip("dask.distributed")
+    scene = tiny(re=0.03)
+    t_half, t_end, every = 300 * scene.dt, 600 * scene.dt, 150 * scene.dt
+    old = tmp_path / "old"
+    found = study.members(tiny, [0.03], 2)
+    for m, t in zip(found, (t_half, t_end), strict=True):
+        runner.simulate(m.scene, t, old / m.name, every, progress=False)
+        _legacy(old / m.name, keep_only_newest=m.seed == 1)
+    argv = [*CLI_TINY, "--seeds", "2", "--t-end", repr(t_end), "--every", repr(every)]
+    argv += ["--root", str(old)]
+    assert cli.main(argv) == 2
+    assert "pass --adopt" in capsys.readouterr().err
+    assert cli.main([*argv, "--adopt", "--check"]) == 0  # checked, nothing written
+    assert io.manifest(old) is None and io.manifest(old / found[0].name) is None
+    done = ensemble.run(
+        tiny, re=[0.03], seeds=2, t_end=t_end, every=every, root=old, workers=1, adopt=True
+    )
+    line = {m["name"]: m for m in done.members}
+    assert line["re0.03_seed0"]["state"] == "done"
+    assert line["re0.03_seed0"]["from_step"] == 300  # continued, not started again
+    assert line["re0.03_seed1"]["from_step"] == 600  # already at the end: assembled
+    assert io.manifest(old)["kind"] == "ensemble"
+    for m in found:
+        d = old / m.name
+        assert io.manifest(d)["kind"] == "run" and (d / "trajectory.h5").is_file()
+        assert "wall.json" not in io.manifest(d)["files"]  # its own record stays its own
+        assert (d / "wall.json").read_text() == "12.5"
+    whole = runner.simulate(found[0].scene, t_end, tmp_path / "whole", every, progress=False)
+    _same_run(whole.out, old / found[0].name)
+
+
+def test_adoption_lists_a_members_run_files_and_nothing_else(tmp_path):
+    """What adoption claims, on a hand-made member of before manifests (no run needed):
+    the files a run writes and its snapshots; the script's record and a user's file stay
+    unlisted; the root lists the member; afterwards the root is a study's like any."""
+    found = study.members(tiny, [0.03], 2)
+    d = tmp_path / found[0].name
+    (d / "snapshots").mkdir(parents=True)
+    io.write_text(d / "scene.json", io.scene_json(found[0].scene))
+    (d / "observables.json").write_text("[]")
+    (d / "snapshots" / "000000150.h5").write_bytes(b"")
+    (d / "snapshots" / "mine.h5").write_bytes(b"")
+    (d / "setup.json").write_text("[]")
+    with pytest.raises(SceneError, match="pass --adopt"):
+        study.plan(found, 1e-4, tmp_path)
+    study.plan(found, 1e-4, tmp_path, adopt=True)
+    assert io.manifest(tmp_path) is None  # checked, nothing written
+    assert [m.name for m in study.adopt(tmp_path, found)] == [found[0].name]
+    listed = ["observables.json", "scene.json", "snapshots/000000150.h5"]
+    assert io.manifest(d)["files"] == listed
+    assert io.manifest(tmp_path)["files"] == [found[0].name]
+    assert study.adopt(tmp_path, found) == []  # adopted once: nothing more to adopt
+    study.plan(found, 1e-4, tmp_path)  # continued as a study's own
+
+
+def test_adoption_refuses_a_member_directory_that_holds_no_run(tmp_path):
+    found = study.members(tiny, [0.03], 1)
+    (tmp_path / found[0].name).mkdir()
+    (tmp_path / found[0].name / "notes.txt").write_text("mine")
+    with pytest.raises(SceneError, match="holds files but no run"):
+        study.plan(found, 1e-4, tmp_path, adopt=True)
+    assert io.manifest(tmp_path) is None

@@ -29,7 +29,17 @@ from sphjax import cli, io
 from sphjax.observables import differentiable
 from sphjax.runner import observe
 from sphjax.scene import SceneError
-from sphjax.sweep import batched, check, member, member_params, re_sweep, rollout, sweep
+from sphjax.study import seeded as sweep_seeded
+from sphjax.sweep import (
+    batched,
+    batching,
+    check,
+    member,
+    member_params,
+    re_sweep,
+    rollout,
+    sweep,
+)
 
 RE = (0.01, 0.02, 0.03)
 TINY = dict(
@@ -58,7 +68,7 @@ def cli_args(out, steps=STEPS):
     argv += ["--every", repr(t_end / 2), "--out", str(out), "--quiet"]
     argv += ["--length", "20e-6", "--width", "10e-6", "--injury", "5e-6", "10e-6"]
     argv += ["--dx", "2e-6", "--platelet-fraction", "0.3", "--paper-rules"]
-    return argv
+    return [*argv, "--batched"]  # the batched program, on a CPU too (in turn: below)
 
 
 @pytest.fixture(scope="module")
@@ -155,8 +165,8 @@ SHARDED = textwrap.dedent(
     assert len(jax.devices()) == 2, jax.devices()
     scene, params = re_sweep((0.01, 0.02, 0.03), **json.loads(sys.argv[1]))
     t_end = int(sys.argv[2]) * scene.dt
-    one = sweep(scene, params, t_end, progress=False, devices=jax.devices()[:1])
-    two = sweep(scene, params, t_end, progress=False)
+    one = sweep(scene, params, t_end, progress=False, devices=jax.devices()[:1], batch=True)
+    two = sweep(scene, params, t_end, progress=False, batch=True)
     assert two.batched.mesh.size == 2 and one.batched.mesh is None
     diff = {f: float(np.max(np.abs(getattr(one.carry.state, f) - getattr(two.carry.state, f))))
             for f in ("x", "v", "rho", "activation")}
@@ -223,8 +233,9 @@ def test_seeds_are_a_batch_axis(tmp_path):
     kw = {k: v for k, v in TINY.items() if k != "paper_rules"}
     scene, params_b = re_sweep((0.03,), **kw)
     seeds = [0, 7]
-    result = sweep(scene, params_b, STEPS * scene.dt, out=tmp_path, seeds=seeds, progress=False)
-    assert result.seeds == seeds and result.size == 2
+    t_end = STEPS * scene.dt
+    result = sweep(scene, params_b, t_end, out=tmp_path, seeds=seeds, progress=False, batch=True)
+    assert result.seeds == seeds and result.size == 2 and result.path == "batched"
     sim = sphjax.build(scene)
     params = jax.tree.map(jnp.asarray, member(params_b, 0))
     tol = tolerances(scene, STEPS)
@@ -269,3 +280,31 @@ def test_cli_ensemble_of_seeds(tmp_path):
     assert cli.main(["ensemble", *members, "--out", str(tmp_path / "e.json")]) == 0
     pooled = json.loads((tmp_path / "e.json").read_text())
     assert pooled["groups"][1]["observables"] == groups[1]["observables"]
+
+
+def test_on_a_cpu_the_members_run_in_turn_each_as_its_run_alone(tmp_path, capsys, monkeypatch):
+    """On a CPU, where a batch is slower than its members in turn, a sweep says so and
+    runs them in turn on one compiled program: each member's directory holds, bit for
+    bit, what ``sphjax.simulate`` writes for that member's scene alone."""
+    assert jax.default_backend() == "cpu"
+    kw = {k: v for k, v in TINY.items() if k != "paper_rules"}
+    scene, params_b = re_sweep((0.01, 0.03), **kw)
+    t_end, every = 80 * scene.dt, 40 * scene.dt
+    result = sweep(scene, params_b, t_end, every, out=tmp_path / "s", seeds=[7])
+    assert result.path == "in turn" and "members in turn" in capsys.readouterr().err
+    assert result.seeds == [7, 7]  # the members differ in Re, and their seed is not the scene's
+    for k, seed in enumerate(result.seeds):
+        params = member_params(params_b, k)
+        alone = sphjax.simulate(
+            sweep_seeded(scene, seed), t_end, tmp_path / f"alone{k}", every, params, progress=False
+        )
+        mine = tmp_path / "s" / f"member_{k:03d}"
+        assert json.loads((mine / "observables.json").read_text()) == alone.observables
+        for snap in io.snapshot_files(alone.out):
+            a, b = io.read_state(snap), io.read_state(mine / "snapshots" / snap.name)
+            for name in a._fields:
+                if getattr(a, name) is not None:
+                    assert np.array_equal(getattr(a, name), getattr(b, name)), (k, name)
+        assert np.array_equal(result.state(k).x, alone.state.x)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert batching() and not batching(False)  # batched where vmap batches for real
