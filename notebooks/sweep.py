@@ -16,7 +16,9 @@
 # compilation, one program for the whole batch, sharded over the devices there are. The
 # scene fixes what the batch shares (the particle layout, dt, the sound speed), so it is
 # built for the most demanding member: `re_sweep` builds the vessel at the largest Re and
-# stacks the inlet velocities of all of them.
+# stacks the inlet velocities of all of them. On a CPU, where the batch is slower than its
+# members in turn, `sweep` runs them in turn unless asked (`batch=True`, as here, to show
+# the batch: on a GPU it batches anyway).
 #
 # Small settings (2 µm spacing, 1 ms of flow) so that it runs in a minute or two on a CPU;
 # the height-against-time figure of docs/reproducing.md for the three Re is the same sweep at the paper's
@@ -37,8 +39,10 @@ print(f"dt = {scene.dt:.3g} s (set by Re = {max(RE)}), {round(T_END / scene.dt)}
 print("inlet velocities (m/s):", np.asarray(params_batch.inlet_velocity))
 
 # %%
-result = sphjax.sweep(scene, params_batch, T_END, every=T_END / 2, out="runs/sweep", overwrite=True)
-print(f"{result.size} members in {result.wall_s:.1f} s")
+result = sphjax.sweep(
+    scene, params_batch, T_END, every=T_END / 2, out="runs/sweep", overwrite=True, batch=True
+)
+print(f"{result.size} members, {result.path}, in {result.wall_s:.1f} s")
 
 # %% [markdown]
 # Every member has its own observables (and its own run directory under `runs/sweep/`,
