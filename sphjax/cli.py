@@ -131,13 +131,12 @@ CHANNEL_OPTIONS = ("resolution",)
 
 def _uses_only(args, scene: str) -> None:
     """Refuse options the scene does not use, naming the ones it does."""
-    from sphjax.scene import SceneError
 
     vessel = scene == "vessel"
     unused = _flags(args, CHANNEL_OPTIONS if vessel else VESSEL_OPTIONS)
     if unused:
         own = VESSEL_OPTIONS if vessel else CHANNEL_OPTIONS
-        raise SceneError(
+        raise UsageError(
             f"{scene} does not use {' '.join(unused)}: its scene options are "
             f"{' '.join(f'--{k.replace(chr(95), chr(45))}' for k in own)}, --dt and --force"
         )
@@ -146,10 +145,9 @@ def _uses_only(args, scene: str) -> None:
 def _directory(path: Path, option: str = "--out") -> Path:
     """A directory that can be created or written, else SceneError (before any work)."""
     from sphjax import owned
-    from sphjax.scene import SceneError
 
     if path.exists() and not path.is_dir():
-        raise SceneError(f"{option} {path} is a file: name a directory")
+        raise UsageError(f"{option} {path} is a file: name a directory")
     owned.writable(path, option)
     return path
 
@@ -185,7 +183,6 @@ def _settings(args) -> dict[str, float]:
 
 def _setting(item: str, names: list[str]) -> tuple[str, float]:
     """(NAME, VALUE) of one ``--set NAME=VALUE``, NAME one of ``names``, else SceneError."""
-    from sphjax.scene import SceneError
 
     name, _, text = item.partition("=")
     try:
@@ -195,7 +192,7 @@ def _setting(item: str, names: list[str]) -> tuple[str, float]:
     if name in names and math.isfinite(value):
         return name, value
     why = f"{text!r} is not a finite number" if name in names else f"no Params field {name!r}"
-    raise SceneError(
+    raise UsageError(
         f"--set {item}: {why}; give NAME=VALUE, VALUE in SI units, NAME one of {' '.join(names)}"
     )
 
@@ -207,7 +204,6 @@ def _vessel_settings(kw: dict, settings: dict) -> dict:
     import inspect
 
     from sphjax import scenes
-    from sphjax.scene import SceneError
 
     own = inspect.signature(scenes.vessel).parameters
     rest = {}
@@ -216,7 +212,7 @@ def _vessel_settings(kw: dict, settings: dict) -> dict:
             rest[name] = value
         elif name in kw:
             option = f"--{name.replace('_', '-')}"
-            raise SceneError(f"{name} is given by {option} and by --set {name}: keep one")
+            raise UsageError(f"{name} is given by {option} and by --set {name}: keep one")
         else:
             kw[name] = value
     return rest
@@ -231,7 +227,6 @@ def _with_params(scene, settings: dict):
 
 def _vessel_scene(args):
     from sphjax import scenes
-    from sphjax.scene import SceneError
 
     _uses_only(args, "vessel")
     kw = {"re": (QUICK["re"] if args.quick else 0.01) if args.re is None else args.re}
@@ -251,7 +246,7 @@ def _vessel_scene(args):
         kw["tau_act"] = args.tau_act
     kw.update(_stenosis(args))
     if (args.pulse_amplitude is None) != (args.pulse_period is None):
-        raise SceneError("a pulsatile inflow needs both --pulse-amplitude and --pulse-period")
+        raise UsageError("a pulsatile inflow needs both --pulse-amplitude and --pulse-period")
     if args.pulse_period is not None:
         kw.update(pulse_amplitude=args.pulse_amplitude, pulse_period=args.pulse_period)
     if args.inlet_profile is not None:
@@ -282,12 +277,11 @@ SHAPING = VESSEL_OPTIONS + CHANNEL_OPTIONS + ("dt", "force")  # every scene opti
 def _config_scene(args):
     """The scene and [run] settings of ``--config FILE``; scene options would be ambiguous."""
     from sphjax import config
-    from sphjax.scene import SceneError
 
     given = [f"--{k.replace('_', '-')}" for k in SHAPING if getattr(args, k) not in (None, False)]
     if args.scene is not None or given:
         extra = " ".join(([args.scene] if args.scene else []) + given)
-        raise SceneError(
+        raise UsageError(
             f"--config gives the whole scene: drop {extra} (edit {args.config} instead)"
         )
     run = config.run_settings(args.config)  # its [run] first: a file with only a bad one
@@ -296,13 +290,12 @@ def _config_scene(args):
 
 def cmd_run(args) -> int:
     from sphjax import io, plot, runner
-    from sphjax.scene import SceneError
 
     run = {}
     if args.config:
         scene, run = _config_scene(args)
     elif args.scene is None:
-        raise SceneError(
+        raise UsageError(
             "name a scene (vessel, poiseuille, couette, taylor-green, womersley) or --config FILE"
         )
     else:
@@ -414,7 +407,7 @@ def cmd_fit(args) -> int:
     except SceneError as err:  # it names the file
         raise SceneError(f"--targets {err}") from None
     if args.resume and (args.optimizer != "cma" or args.out is None):
-        raise SceneError(
+        raise UsageError(
             "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
             "of the search it continues"
         )
@@ -476,7 +469,6 @@ FIT_OPTIONS = {  # the options of each optimizer that the others ignore (with th
 def _fit_options(args) -> None:
     """Refuse an option of one optimizer given to another (it would do nothing): CMA-ES
     takes --evaluations, Adam and L-BFGS --iterations, --lr (Adam), --patience."""
-    from sphjax.scene import SceneError
 
     other = "gradient" if args.optimizer == "cma" else "cma"
     unused = {**FIT_OPTIONS[other]}
@@ -484,7 +476,7 @@ def _fit_options(args) -> None:
         unused["lr"] = FIT_OPTIONS["gradient"]["lr"]
     given = [f"--{k}" for k, default in unused.items() if getattr(args, k) != default]
     if given:
-        raise SceneError(
+        raise UsageError(
             f"--optimizer {args.optimizer} does not use {' '.join(given)}: drop it, or choose "
             f"the optimizer that does (see sphjax fit --help)"
         )
@@ -494,7 +486,6 @@ def cmd_sweep(args) -> int:
     """Members that differ in Re, run as one batched program, or in turn on a CPU
     (sphjax.sweep)."""
     from sphjax import ensemble, io, owned, plot, runner, work
-    from sphjax.scene import SceneError
     from sphjax.sweep import re_sweep, sweep
 
     _processes(args)
@@ -504,7 +495,7 @@ def cmd_sweep(args) -> int:
     out = _directory(Path(args.out or _stamp("sweep")))
     kw = _vessel_keywords(args, "sweep")
     if len(set(args.re)) < len(args.re):
-        raise SceneError(
+        raise UsageError(
             f"--re {' '.join(f'{r:g}' for r in args.re)} names a Reynolds number twice: give "
             f"each once (--seeds N runs several seeds of each)"
         )
@@ -559,7 +550,6 @@ def cmd_sweep(args) -> int:
 def _vessel_keywords(args, verb: str) -> dict:
     """The keywords of ``scenes.vessel`` that ``sweep`` and ``ensemble run`` take from the
     command line (every member is built with them; its Re comes from --re)."""
-    from sphjax.scene import SceneError
 
     kw = {}
     if args.quick:
@@ -584,7 +574,7 @@ def _vessel_keywords(args, verb: str) -> dict:
         kw["force"] = True
     rest = _vessel_settings(kw, _settings(args))
     if rest:
-        raise SceneError(
+        raise UsageError(
             f"{verb}: --set {' '.join(rest)} is not a keyword of sphjax.scenes.vessel, which "
             f"builds every member (inlet_velocity comes from --re): drop it"
         )
@@ -594,18 +584,17 @@ def _vessel_keywords(args, verb: str) -> dict:
 def _processes(args) -> None:
     """Refuse the options of several processes without ``--distributed`` (or
     ``--coordinator``, which implies it), and a process id beyond their number."""
-    from sphjax.scene import SceneError
 
     given = _flags(args, ("num_processes", "process_id"))
     if given and not (args.distributed or args.coordinator):
         verb = "describes" if len(given) == 1 else "describe"
-        raise SceneError(
+        raise UsageError(
             f"{' '.join(given)} {verb} a run over several processes: add --distributed "
             f"(or drop {' and '.join(given)})"
         )
     if args.num_processes is not None and args.process_id is not None:
         if args.process_id >= args.num_processes:
-            raise SceneError(
+            raise UsageError(
                 f"--process-id {args.process_id} is not below --num-processes "
                 f"{args.num_processes}: ids run from 0 to {args.num_processes - 1}"
             )
@@ -641,10 +630,9 @@ def cmd_ensemble_run(args) -> int:
     import functools
 
     from sphjax import ensemble, io, owned, scenes, study, work
-    from sphjax.scene import SceneError
 
     if args.workers is not None and args.scheduler is not None:
-        raise SceneError(
+        raise UsageError(
             "--workers starts a cluster of processes on this machine, --scheduler uses "
             "yours: give one of them"
         )
@@ -840,10 +828,9 @@ def _add_stenosis(p: argparse.ArgumentParser) -> None:
 
 def _stenosis(args) -> dict:
     """``vessel``'s keyword arguments of ``--stenosis`` and ``--eccentricity``."""
-    from sphjax.scene import SceneError
 
     if args.eccentricity is not None and not args.stenosis:
-        raise SceneError(
+        raise UsageError(
             "--eccentricity shares a stenosis between the walls: give --stenosis S > 0"
         )
     kw = {} if args.stenosis is None else {"stenosis": args.stenosis}
@@ -1172,6 +1159,12 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
     return e
 
 
+class UsageError(ValueError):
+    """Options of a command line that do not go together (a flag without its partner, two
+    that exclude each other, one the verb or scene does not use): exit 2, as argparse's own
+    errors. A scene's values that are refused are ``SceneError``, raised by the library."""
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (a scheduler's stop, ``kill``), raised where the program is, as Ctrl-C is."""
 
@@ -1228,7 +1221,7 @@ def main(argv=None) -> int:
     try:
         with _terminable():
             return args.func(args)
-    except SceneError as err:
+    except (UsageError, SceneError) as err:
         print(f"sphjax: {one_line(err)}", file=sys.stderr)
         return 2
     except (FloatingPointError, StarvedError, PairOverflowError) as err:

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from sphjax import cli
+from sphjax.scene import SceneError
 
 SPEC = importlib.util.spec_from_file_location(
     "red_team", Path(__file__).parent.parent / "experiments" / "red_team.py"
@@ -64,3 +65,23 @@ def test_the_scene_options_reach_the_scene():
         ["run", "vessel", "--quick", "--stenosis", "0.5", "--eccentricity", "1"]
     )
     assert cli._vessel_scene(args).geometry.constriction == (0.5, 55e-6, 30e-6, 1.0)
+
+
+@pytest.mark.parametrize(
+    "argv, why",
+    [
+        (["run", "vessel", "--pulse-period", "0.1"], "needs both --pulse-amplitude and"),
+        (["run", "vessel", "--eccentricity", "0.5"], "give --stenosis S > 0"),
+        (["run", "poiseuille", "--re", "0.02"], "poiseuille does not use --re"),
+    ],
+)
+def test_options_that_do_not_go_together_are_a_usage_error_not_a_scene_error(argv, why, capsys):
+    """The command line's own faults are ``cli.UsageError`` (exit 2, one line), told apart
+    from a scene's refused values (``SceneError``) for whoever calls the verbs' functions."""
+    args = cli.parser().parse_args(argv)
+    with pytest.raises(cli.UsageError, match=why) as caught:
+        args.func(args)
+    assert not isinstance(caught.value, SceneError)
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and why in err[0]
