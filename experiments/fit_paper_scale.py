@@ -6,21 +6,33 @@ Scene: the paper's vessel (130 x 20 um, 30 um injury) at dx = 2 um, 1,344 partic
 paper's rules (platelets on the injury from t = 0, so a thrombus forms within the horizon),
 the thrombus from a platelet's first link, springs smoothed over 0.2 um (which d_ad needs
 for a gradient; the truth and the fit share it), Re 0.01, 0.02 and 0.03.
-Targets: the mean robust height of 4 seeds (0-3; ``--seeds``) per Re at 2,500, 5,000,
-7,500 and 10,000 steps of the fit's dt, made by the true parameters, the paper's K_ad = 9e9, K_ag = 4.5e9
-1/s^2, d_ad = 3 um. Start: 40 %, 40 % and 30 % below them; each parameter within a factor
-1.75 of its start (``Targets.span``), which holds the truth and sets dt = 4.1e-7 s.
+Targets: the mean robust height of 4 seeds (``--seeds``) per Re at 1.04, 2.07, 3.11 and
+4.15 ms (the 2,500-10,000 steps of the first searches' dt, here whole steps of the box's
+dt), made by the true parameters, the paper's K_ad = 9e9, K_ag = 4.5e9 1/s^2, d_ad =
+3 um, on seeds 1000, 1001, ... (``TARGET_SEEDS``) that the fit never runs: the truth does
+not fit its own noise away (L(truth) > 0).
+Box: centred on the prior, not on the truth or a start: K_ad 6e9 and K_ag 3e9 1/s^2 within
+a factor 3 (the truth 37 % of the way to the upper edge, in log), d_ad 3.3 um within a
+factor 1.4 (2.36-4.62 um: the truth 28 % of the way to the lower edge, which stays above
+r0 + smoothing = 2.2 um, below which no bond holds and ``fit`` refuses to go). The search
+starts at the box's centre. The box's upper ends set dt = 2.14e-7 s (the springs' stiffest),
+so the 4.15 ms take 19,400 steps.
 
-The fit is derivative-free (``fit.search``, CMA-ES on the same seeds 0-3): over 10^4
+The fit is derivative-free (``fit.search``, CMA-ES on seeds 0 .. seeds - 1): over 10^4
 steps a trajectory's gradient does not predict the ensemble's (``grad_ensemble.py``); a
 gradient costs about 5 forward runs at this size (``grad_bench.py --vessel``). The loss is
 ``fit``'s, L = sum over Re of the mean over times of ((h - H) / dx)^2.
 
-What the targets can tell apart: the truth run on four other seeds (4-7) against the
-targets gives the loss a fresh ensemble of the same model makes, L_noise. Every evaluated
-point whose loss lies below L_noise fits the targets as well as the truth does on other
-seeds; the range of each parameter over those points is its interval. A parameter whose
-interval is narrower than 10 % either way is determined by these targets.
+What the targets can tell apart: the truth run on ``NOISE_DRAWS`` further sets of seeds
+(2000, ...) against the targets gives the loss a fresh ensemble of the same model makes,
+L_noise, here the mean of those draws (each draw is kept: one alone is uncertain by about a
+factor 2); the truth on the fit's own seeds is one more such draw. Every evaluated point
+whose loss lies below L_noise fits the targets as well as the truth does on other seeds;
+the range of each parameter over those points is its interval. A parameter whose interval
+is narrower than 10 % either way is determined by these targets. (The searches of
+docs/fitting.md were made by the earlier harness: targets and fit on the same seeds, one
+noise draw, a box around a start 40 / 40 / 30 % below the truth; their blocks keep what
+they were.)
 
 Cost, measured: a forward evaluation is 12 runs of 10^4 steps, about a minute of one
 core with the members in turn (``gradients.observed_run``); batched by ``jax.vmap``, as
@@ -63,12 +75,33 @@ from sphjax import fit
 
 ROOT = Path(__file__).resolve().parents[1]
 TRUE = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
-START = {"K_ad": 0.6 * 9e9, "K_ag": 0.6 * 4.5e9, "d_ad": 0.7 * 3e-6}
-SPAN = 1.75
+START = {"K_ad": 6e9, "K_ag": 3e9, "d_ad": 3.3e-6}  # the prior's centre: the box's centre
+SPAN = {"K_ad": 3.0, "K_ag": 3.0, "d_ad": 1.4}
 RES = (0.01, 0.02, 0.03)
-STEPS = (2500, 5000, 7500, 10000)
+TIMES_S = tuple(n * 4.146e-7 for n in (2500, 5000, 7500, 10000))  # rounded to whole steps
+TARGET_SEEDS = 1000  # the targets' seeds: TARGET_SEEDS, TARGET_SEEDS + 1, ...
+NOISE_SEEDS, NOISE_DRAWS = 2000, 3  # draws j = 0, 1, 2 from NOISE_SEEDS + j * seeds
 SCENE = {"dx": 2e-6, "paper_rules": True, "persist": 0.0, "smoothing": 2e-7}
 DETERMINED = 0.1
+# the truth within the middle half of the box in log, so that no interval ends on its edge
+assert all(abs(math.log(TRUE[n] / START[n])) <= 0.5 * math.log(SPAN[n]) for n in TRUE)
+
+
+def steps_of(dt: float) -> list[int]:
+    """The target times as whole numbers of steps of ``dt``."""
+    return [round(t / dt) for t in TIMES_S]
+
+
+def seed_sets(seeds: int) -> dict:
+    """The seeds of the fit, of the targets and of each noise draw: no two sets share one."""
+    return {
+        "fit": list(range(seeds)),
+        "targets": list(range(TARGET_SEEDS, TARGET_SEEDS + seeds)),
+        "noise": [
+            list(range(NOISE_SEEDS + j * seeds, NOISE_SEEDS + (j + 1) * seeds))
+            for j in range(NOISE_DRAWS)
+        ],
+    }
 
 
 def targets_for(seeds, times, heights=None) -> fit.Targets:
@@ -150,28 +183,43 @@ def files(seeds: int) -> Files:
 
 
 def run(evaluations: int, seeds: int, resume: bool = False) -> str:
-    """Targets (seeds 0 .. seeds - 1), the noise level (the next ``seeds``) and the search;
-    the setup and every evaluation are kept in runs/ as they are made, so ``report`` can
-    summarise a search stopped early, and ``resume`` go on with it (from the kept setup,
-    replaying the kept evaluations) up to ``evaluations`` in all."""
-    where = files(seeds)
-    dt = targets_for(range(seeds), [0.0]).scene_for(RES[0]).dt
-    times = [n * dt for n in STEPS]
-    fitted = fit.Objective(targets_for(range(seeds), times))
+    """Targets (``seed_sets``' ``targets``), the noise draws and the search on the fit's
+    seeds; the setup and every evaluation are kept in runs/ as they are made, so
+    ``report`` can summarise a search stopped early, and ``resume`` go on with it (from
+    the kept setup, replaying the kept evaluations) up to ``evaluations`` in all."""
+    where, sets = files(seeds), seed_sets(seeds)
+    dt = targets_for(sets["fit"], [0.0]).scene_for(RES[0]).dt
+    times = [n * dt for n in steps_of(dt)]
+    fitted = fit.Objective(targets_for(sets["fit"], times))
     dx = SCENE["dx"]
     kept = []
     if resume:
         setup = json.loads(where.setup.read_text())
+        if setup.get("seeds") != sets or setup.get("span") != SPAN:
+            raise SystemExit(
+                f"{where.setup} was made by the earlier harness (targets on the fit's seeds, "
+                "a box around a start): move it aside and start a new search"
+            )
         if not np.isclose(setup["dt"], dt, rtol=1e-12):
             raise SystemExit(f"{where.setup} was made with dt {setup['dt']:.6g} s, not {dt:.6g}")
         kept = fit.read_history(where.history) if where.history.exists() else []
         targets, noise = setup["targets"], setup["noise"]
     else:
-        _, targets = fitted.value(TRUE)
-        _, fresh = fit.Objective(targets_for(range(seeds, 2 * seeds), times)).value(TRUE)
-        noise = loss(fresh, targets, dx)
+        _, targets = fit.Objective(targets_for(sets["targets"], times)).value(TRUE)
+        draws = [fit.Objective(targets_for(k, times)).value(TRUE)[1] for k in sets["noise"]]
+        _, own = fitted.value(TRUE)
+        noise = float(np.mean([loss(h, targets, dx) for h in draws]))
         where.setup.parent.mkdir(exist_ok=True)
-        setup = {"dt": dt, "targets": targets, "fresh": fresh, "noise": noise}
+        setup = {
+            "dt": dt,
+            "span": SPAN,
+            "seeds": sets,
+            "targets": targets,
+            "fresh": draws,
+            "noise_draws": [loss(h, targets, dx) for h in draws],
+            "noise": noise,
+            "truth_on_fit_seeds": loss(own, targets, dx),
+        }
         where.setup.write_text(json.dumps(setup, indent=1))
     print(f"dt {dt:.4g} s; targets {targets}; L_noise {noise:.4g} dx^2", flush=True)
     objective = Against(fitted, targets, dx)
@@ -190,17 +238,20 @@ def report(stopped: str, seeds: int) -> None:
         else None
         for n in TRUE
     }
+    steps = steps_of(setup["dt"])
     out = {
         "scale": f"the paper's vessel 130 x 20 um, dx 2 um, 1344 particles, the paper's rules, "
-        f"persist 0, smoothing 0.2 um, dt {setup['dt']:.4g} s, {STEPS[-1]} steps",
+        f"persist 0, smoothing 0.2 um, dt {setup['dt']:.4g} s, {steps[-1]} steps",
         "re": list(RES),
-        "steps": list(STEPS),
-        "seeds": {"targets_and_fit": list(range(seeds)), "noise": list(range(seeds, 2 * seeds))},
+        "steps": steps,
+        "seeds": setup["seeds"],
         "true": TRUE,
         "start": START,
         "span": SPAN,
         "targets_m": setup["targets"],
         "truth_on_other_seeds_m": setup["fresh"],
+        "loss_noise_draws_dx2": setup["noise_draws"],
+        "loss_truth_on_fit_seeds_dx2": setup["truth_on_fit_seeds"],
         "loss_noise_dx2": noise,
         "setup_note": setup.get("note"),
         "evaluations": len(history),
@@ -245,8 +296,8 @@ def gauss_newton(seeds: int, step: float, points: dict | None = None) -> None:
     setup = json.loads(where.setup.read_text())
     dx, names, noise = SCENE["dx"], list(TRUE), setup["noise"]
     if points is None:
-        times = [n * setup["dt"] for n in STEPS]
-        objective = fit.Objective(targets_for(range(seeds), times))
+        times = [n * setup["dt"] for n in steps_of(setup["dt"])]
+        objective = fit.Objective(targets_for(seed_sets(seeds)["fit"], times))
         points = {}
         for name in names:
             ends = {}
@@ -260,7 +311,7 @@ def gauss_newton(seeds: int, step: float, points: dict | None = None) -> None:
         for n in names
     ]
     J = np.stack([c.ravel() for c in columns], axis=1)  # (Re x times, parameters): dx / log
-    M = J.T @ (J / len(STEPS))
+    M = J.T @ (J / len(TIMES_S))
     eig, vec = np.linalg.eigh(M)
     joint = fit.standard_errors(M / noise)  # sqrt(L_noise (M^-1)_pp); inf if undetermined
     alone = np.sqrt(noise / np.diag(M))
@@ -295,13 +346,13 @@ GRADIENT = ROOT / "runs" / "fit_paper_scale.gradient.json"
 FORWARD_COST = ROOT / "runs" / "fit_paper_scale.forward_s.json"
 
 
-def paper_objective() -> tuple[fit.Objective, dict]:
+def paper_objective(seeds: int = 4) -> tuple[fit.Objective, dict]:
     """The search's objective with its targets' heights in it (so that it has a gradient),
-    and the search's block of results/fit_parameters.json."""
-    block = json.loads((ROOT / "results" / "fit_parameters.json").read_text())["paper_scale"]
-    dt = targets_for(range(4), [0.0]).scene_for(RES[0]).dt
-    targets = targets_for(range(4), [n * dt for n in STEPS], block["targets_m"])
-    return fit.Objective(targets), block
+    and the search's setup (runs/, ``run``)."""
+    setup = json.loads(files(seeds).setup.read_text())
+    times = [n * setup["dt"] for n in steps_of(setup["dt"])]
+    targets = targets_for(seed_sets(seeds)["fit"], times, setup["targets"])
+    return fit.Objective(targets), setup
 
 
 def gradient_fit(iterations: int, lr: float) -> None:

@@ -5,9 +5,10 @@
 Scale (chosen to finish in minutes on a laptop CPU): a 20 um x 10 um vessel, dx = 2 um
 (249 particles, 30 % platelets), injury 5-15 um, Re = 0.05, dt = 5e-7 s, 2,000 steps (1 ms)
 with heights observed every 0.25 ms, smoothing 0.2 um, true K_ad = 9e8, K_ag = 4.5e8 1/s^2
-(10x softer than the paper's, see tests/test_fit.py), d_ad = 3 um. Start 40 % / 40 % / 30 %
-off. Then the Gauss-Newton Hessian J^T J of the loss at the truth (J = d residuals /
-d log theta, by forward mode) says which parameter combinations the heights determine.
+(10x softer than the paper's, see tests/test_fit.py), d_ad = 3 um. Start 40 % / 40 % / 10 %
+off (d_ad within 2.25-3.24 um, above r0 + smoothing). Then the Gauss-Newton Hessian J^T J
+of the loss at the truth (J = d residuals / d log theta, by forward mode) says which
+parameter combinations the heights determine.
 Writes results/fit_parameters.json and results/fit_parameters.png.
 """
 
@@ -41,7 +42,11 @@ SCENE = {
 }
 RE = 0.05
 TRUE = {"K_ad": 9e8, "K_ag": 4.5e8, "d_ad": 3e-6}
-START = {"K_ad": 9e8 * 1.4, "K_ag": 4.5e8 * 0.6, "d_ad": 3e-6 * 0.7}
+# d_ad 10 % below the truth within a factor 1.2 (2.25-3.24 um): the box keeps d_ad above
+# r0 + smoothing = 2.2 um, below which no bond holds (``fit.check_cutoffs``); the runs of
+# docs/fitting.md started at 0.7 x with a factor 2, which the fit now refuses
+START = {"K_ad": 9e8 * 1.4, "K_ag": 4.5e8 * 0.6, "d_ad": 3e-6 * 0.9}
+SPAN = {"K_ad": 2.0, "K_ag": 2.0, "d_ad": 1.2}
 TIMES = [2.5e-4, 5e-4, 7.5e-4, 1e-3]
 
 
@@ -106,7 +111,12 @@ def main():
     args = ap.parse_args()
     t0 = time.perf_counter()
     draft = fit.Targets.from_dict(
-        {"scene": SCENE, "series": [{"re": RE, "times": TIMES, "heights": TIMES}], "fit": START}
+        {
+            "scene": SCENE,
+            "series": [{"re": RE, "times": TIMES, "heights": TIMES}],
+            "fit": START,
+            "span": SPAN,
+        }
     )
     sim, p, extra, heights, hard = twin_heights(draft)
     print("target heights (um):", np.round(heights * 1e6, 4).tolist(), "hard:", hard)

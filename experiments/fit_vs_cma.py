@@ -3,7 +3,7 @@
     pip install -e ".[cma]"
     python experiments/fit_vs_cma.py [--iterations 30 --evaluations 240]
 
-The twin experiment of ``fit_parameters.py`` (its vessel, parameters, start 40 / 40 / 30 %
+The twin experiment of ``fit_parameters.py`` (its vessel, parameters, start 40 / 40 / 10 %
 off and targets made by the true model): the loss is ``fit.Objective``'s, the robust
 height a run reports, in squared spacings. The gradient fit is ``fit.fit`` (Adam in
 u = log(theta / theta_start), one forward and backward run per iteration); CMA-ES (Hansen's
@@ -14,6 +14,11 @@ the best loss, the parameters there, and the wall time and runs to reach the los
 reach (the larger of their best losses); a gradient run is also counted in forward-run
 units by the ratio of its cost to a forward run's, measured here. Writes
 results/fit_vs_cma.json.
+
+    python experiments/fit_vs_cma.py --cost 3
+
+Only the cost: a forward run and a gradient of the same objective, in turn, the least of
+3 each (block ``cost`` of results/fit_vs_cma.json, the file's other blocks kept).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import json
 import time
 from pathlib import Path
 
-from fit_parameters import RE, SCENE, START, TIMES, TRUE, twin_heights
+from fit_parameters import RE, SCENE, SPAN, START, TIMES, TRUE, twin_heights
 
 from sphjax import fit
 
@@ -38,6 +43,33 @@ def reached(rows: list, level: float) -> dict | None:
     return None
 
 
+def cost(objective: fit.Objective, repeat: int) -> None:
+    """The least of ``repeat`` forward runs and gradients of ``objective`` at its start,
+    timed in turn after both are compiled: block ``cost`` of results/fit_vs_cma.json."""
+    start = dict(objective.targets.start)
+    for f in (objective.value, objective.value_and_grad):  # compiled before timing
+        f(start)
+    times = {"forward_s": [], "gradient_s": []}
+    for _ in range(repeat):
+        for key, f in (("forward_s", objective.value), ("gradient_s", objective.value_and_grad)):
+            t0 = time.perf_counter()
+            f(start)
+            times[key].append(time.perf_counter() - t0)
+    out = {
+        "scale": "the twin of fit_parameters.py: vessel 20 x 10 um, dx 2 um, Re 0.05, 1 ms",
+        "start": start,
+        "span": objective.targets.span,
+        **{k: min(v) for k, v in times.items()},
+        "all_s": times,
+        "gradient_over_forward": min(times["gradient_s"]) / min(times["forward_s"]),
+    }
+    path = ROOT / "results" / "fit_vs_cma.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data["cost"] = out
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    print(json.dumps({k: out[k] for k in ("forward_s", "gradient_s", "gradient_over_forward")}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=30)
@@ -45,15 +77,26 @@ def main() -> None:
     ap.add_argument("--evaluations", type=int, default=240)
     ap.add_argument("--sigma", type=float, default=0.3, help="CMA-ES step in u")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument(
+        "--cost", type=int, metavar="REPEAT", default=None, help="only time the two, REPEAT x"
+    )
     args = ap.parse_args()
     draft = fit.Targets.from_dict(
-        {"scene": SCENE, "series": [{"re": RE, "times": TIMES, "heights": TIMES}], "fit": START}
+        {
+            "scene": SCENE,
+            "series": [{"re": RE, "times": TIMES, "heights": TIMES}],
+            "fit": START,
+            "span": SPAN,
+        }
     )
     _, _, _, heights, _ = twin_heights(draft)
     targets = fit.Targets.from_dict(
         {**draft.to_dict(), "series": [{"re": RE, "times": TIMES, "heights": heights.tolist()}]}
     )
     objective = fit.Objective(targets)
+    if args.cost:
+        cost(objective, args.cost)
+        return
     start = dict(targets.start)
     for f in (objective.value, objective.value_and_grad):  # compile both before timing
         f(start)

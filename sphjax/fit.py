@@ -164,6 +164,22 @@ def _series(s, k: int) -> Series:
     return Series(re, times, heights)
 
 
+def _span(value, start: dict) -> float | dict:
+    """The target file's ``span``: one factor > 1 for every fitted parameter, or a table
+    of one for each of them."""
+    if isinstance(value, dict):
+        if set(value) != set(start):
+            raise SceneError(
+                f'"span" as a table needs one factor for each fitted parameter '
+                f"({sorted(start)}), got {sorted(value)}"
+            )
+        return {n: _span(v, start) for n, v in value.items()}
+    span = _number(value, "span", positive=True)
+    if not span > 1:
+        raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
+    return span
+
+
 def _scene_keywords(scene, start: dict) -> None:
     """The target file's ``scene``: keywords of ``sphjax.scenes.vessel`` other than ``re``
     (each series gives it) and the fitted parameters (``fit`` gives their start)."""
@@ -203,15 +219,17 @@ class Targets:
     ``start``: the fitted parameters and their starting values; the others keep the
     scene's values. ``observable``: the measure the heights are of (``make_loss``, default
     the robust height). ``tau``: temperature of the soft maximum (m, default dx / 4).
-    ``seeds``: with them, each target is the mean of one run per seed (``make_loss``).
-    ``window``: truncate the gradient to segments of this length (s, ``make_loss``).
+    ``span``: each fitted parameter stays within this factor of its start (one number, or
+    a table of one per parameter). ``seeds``: with them, each target is the mean of one
+    run per seed (``make_loss``). ``window``: truncate the gradient to segments of this
+    length (s, ``make_loss``).
     """
 
     series: tuple[Series, ...]
     start: dict
     scene: dict = field(default_factory=dict)
     tau: float | None = None
-    span: float = 2.0
+    span: float | dict = 2.0
     observable: str = "robust_height"
     seeds: tuple[int, ...] | None = None
     window: float | None = None
@@ -233,9 +251,7 @@ class Targets:
             raise SceneError(f"cannot fit {sorted(bad)}: choose among {list(FITTABLE)}")
         start = {k: _number(v, f"start value of {k}", positive=True) for k, v in d["fit"].items()}
         series = [_series(s, k) for k, s in enumerate(d["series"])]
-        span = _number(d.get("span", 2.0), "span", positive=True)
-        if not span > 1:
-            raise SceneError(f"span must be > 1 (a factor around the start), got {span}")
+        span = _span(d.get("span", 2.0), start)
         tau, window = d.get("tau"), d.get("window")
         observable = d.get("observable", "robust_height")
         if observable not in observables.SMOOTH:
@@ -294,11 +310,22 @@ class Targets:
             "window": self.window,
         }
 
+    def spans(self) -> dict:
+        """Each fitted parameter's factor around its start (``span``)."""
+        return {n: self.span[n] if isinstance(self.span, dict) else self.span for n in self.start}
+
+    def bounds(self) -> np.ndarray:
+        """log(span) of each fitted parameter, in ``start``'s order: u = log(theta /
+        theta_start) stays within +-bounds."""
+        return np.log([self.spans()[n] for n in self.start])
+
     def scene_for(self, re: float) -> Scene:
         """The vessel of one series, its pair lists and time step sized for the largest
-        parameters the fit may reach (start x span)."""
+        parameters the fit may reach (start x span). Refused where a fitted cutoff may
+        reach r0 + smoothing (``check_cutoffs``)."""
         kw = dict(self.scene)
-        kw.update({k: v * self.span for k, v in self.start.items()})
+        spans = self.spans()
+        kw.update({k: v * spans[k] for k, v in self.start.items()})
         # before the scene is built: its dt check would otherwise speak first (the springs
         # at the upper end set c0, ``scene.spring_scale``)
         smoothing = kw.get("smoothing", 0.0)
@@ -308,12 +335,34 @@ class Targets:
                 "d_ad / d_ag have no gradient with hard cutoffs: set scene.smoothing > 0 "
                 "(e.g. 0.1 dx)"
             )
-        return scenes.vessel(re=re, **kw)
+        scene = scenes.vessel(re=re, **kw)
+        if {"d_ad", "d_ag", "r0"} & set(self.start):
+            lowest = {n: self.start[n] / spans[n] for n in ("d_ad", "d_ag") if n in self.start}
+            check_cutoffs(scene.params._replace(**lowest), "start / span")
+        return scene
 
     def base_params(self, scene: Scene) -> Params:
         """The scene's parameters with the fitted ones at their start values (the scene
         holds the upper ends; the others are as given)."""
         return scene.params._replace(**self.start)
+
+
+def check_cutoffs(params: Params, where: str = "") -> None:
+    """Refuse a bond cutoff d_ad or d_ag at or below r0 + smoothing: the tapered spring
+    K (r - r0) phi(r) (``platelets.taper``, phi = 1 up to d - w) then never holds a
+    platelet beyond its rest length, no platelet adheres (or aggregates), and the loss is
+    the flat one of no thrombus (SceneError saying what to change)."""
+    r0, w = float(params.r0), float(params.smoothing)
+    for name in ("d_ad", "d_ag"):
+        d = float(getattr(params, name))
+        if not d > r0 + w:
+            at = f" ({where})" if where else ""
+            raise SceneError(
+                f"{name} = {d * 1e6:.4g} um{at} is at or below r0 + smoothing = "
+                f"{r0 * 1e6:.4g} + {w * 1e6:.4g} um: no bond holds there (no thrombus, a "
+                f"flat loss). Keep {name} above {(r0 + w) * 1e6:.4g} um: raise its start, "
+                f"or narrow its span to below start / (r0 + smoothing)"
+            )
 
 
 class Objective:
@@ -355,7 +404,10 @@ class Objective:
         self._compile()
 
     def params(self, k: int, values: dict) -> Params:
+        """Series k's parameters with the fitted ``values``; a cutoff at or below r0 +
+        smoothing is refused (``check_cutoffs``)."""
         p = self.params0[k]
+        check_cutoffs(p._replace(**values))
         return p._replace(**{n: jnp.asarray(v, p.K_ad.dtype) for n, v in values.items()})
 
     def _series(self, k: int, values: dict, gradient: bool, retries: int):
@@ -489,7 +541,7 @@ def fit(
     """
     start = dict(objective.targets.start)
     names = list(start)
-    bound = math.log(objective.targets.span)
+    bound = jnp.asarray(objective.targets.bounds())
     schedule = optax.cosine_decay_schedule(lr, iterations, alpha=decay)
     opt = optax.adam(schedule) if optimizer is None else optimizer
     u = jnp.zeros(len(names))
@@ -587,7 +639,9 @@ def search(
         ) from None
     start = dict(objective.targets.start)
     names = list(start)
-    bound = math.log(objective.targets.span)
+    bound = objective.targets.bounds()
+    if not isinstance(objective.targets.span, dict):  # one bound for all, as cma takes it
+        bound = float(bound[0])
     options = {"bounds": [-bound, bound], "seed": seed, "verbose": -9, "maxfevals": evaluations}
     es = cma.CMAEvolutionStrategy(np.zeros(len(names)), sigma, options)
     history, stopped = [], "evaluations"

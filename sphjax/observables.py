@@ -31,8 +31,11 @@ linked at that instant to an adhered one by steps <= d_ag, whatever the bonds' h
 
 Differentiable counterparts (``differentiable``, and ``observable_fn`` for a run): the same
 thrombus (membership is the bonds' history, a discrete fact of the state, so it carries
-no gradient) weighted by each member's activation (1 under the hard rules, continuous in
-the smooth model), with the gradient through the members' positions, activations and r0.
+no gradient). ``count`` and ``thickness`` sum the members' activations (1 under the hard
+rules, continuous in the smooth model) and ``height`` weights each member by its
+activation, their gradient through the members' positions, activations and r0;
+``robust_height`` is the unweighted percentile of the members' heights, its gradient
+through their positions alone.
 ``robust_height`` and ``thickness`` equal the hard ones exactly under the hard rules (the
 percentile interpolates between sorted heights, as numpy's does: piecewise linear in the
 positions); ``height`` is a soft maximum of temperature tau, within tau ln N above the

@@ -215,6 +215,33 @@ def test_target_file_errors(tmp_path):
         hard.scene_for(0.01)
 
 
+def test_a_fit_whose_cutoff_may_reach_the_rest_length_is_refused():
+    # below d = r0 + w (the taper's full strength ends at d - w) no bond holds a platelet
+    # beyond its rest length: the loss is the flat one of no thrombus, so a box that
+    # reaches there is refused before any run, saying what to change
+    scene = {**TINY, "smoothing": 2e-7, "r0": 2e-6}
+    del scene["K_ad"]
+    series = [{"re": 0.01, "times": [5e-4], "heights": [3e-6]}]
+    wide = fit.Targets.from_dict({"scene": scene, "series": series, "fit": {"d_ad": 3e-6}})
+    with pytest.raises(SceneError, match=r"d_ad = 1\.5 um \(start / span\).*raise its start"):
+        wide.scene_for(0.01)  # span 2: down to 1.5 um
+    # a span per parameter keeps d_ad above 2.2 um while the stiffness ranges widely
+    spans = {"K_ad": 3.0, "d_ad": 1.3}
+    narrow = fit.Targets.from_dict(
+        {"scene": scene, "series": series, "fit": {"K_ad": 9e9, "d_ad": 3e-6}, "span": spans}
+    )
+    built = narrow.scene_for(0.01)
+    assert float(built.params.K_ad) == pytest.approx(2.7e10) and narrow.spans() == spans
+    np.testing.assert_allclose(narrow.bounds(), np.log([3.0, 1.3]))
+    with pytest.raises(SceneError, match="one factor for each"):
+        fit.Targets.from_dict({**narrow.to_dict(), "span": {"d_ad": 1.3}})
+    # the same rule for any point a fit asks for (``Objective.params``)
+    p = built.params
+    fit.check_cutoffs(p._replace(d_ad=2.21e-6))
+    with pytest.raises(SceneError, match="d_ag = 2.1 um is at or below r0 \\+ smoothing"):
+        fit.check_cutoffs(p._replace(d_ag=2.1e-6))
+
+
 def test_a_non_finite_parameter_gives_a_nan_loss(small):
     # a NaN stiffness used to yield a finite, plausible loss (with NaN gradients) that a
     # fit carried on from: the loss now says what happened
