@@ -17,8 +17,9 @@
 # the one a run reports: the robust height (90th percentile) of the thrombus.
 #
 # This is a twin experiment: targets are made with known parameters, then we ask what
-# they can determine (`fit.sensitivity`: the Jacobian and Fisher information of the
-# targets in log parameters) before fitting from 40 % off.
+# they can determine (`design.design`: the per-seed covariance of the targets measured
+# over fresh seeds, the Jacobian of their mean, and the standard errors they imply)
+# before fitting from 10 % off.
 #
 # Tiny settings so that it runs in minutes on a CPU: a 20 µm x 10 µm vessel at 1 µm
 # spacing (about 500 particles, 30 % platelets), springs 10x softer than the paper's,
@@ -29,7 +30,9 @@
 import matplotlib.pyplot as plt
 
 from sphjax import fit
+from sphjax.design import design
 from sphjax.fit import Objective, Targets
+from sphjax.simulator import Simulator
 
 SCENE = {
     "length": 20e-6,
@@ -49,7 +52,9 @@ RE = 0.01
 STEPS = 600
 times = [STEPS // 2 * SCENE["dt"], STEPS * SCENE["dt"]]
 TRUE = {"d_ad": 3e-6}
-START = {name: 0.6 * value for name, value in TRUE.items()}
+START = {name: 0.9 * value for name, value in TRUE.items()}
+# d_ad within 2.35-3.1 um: above r0 + smoothing = 2.25 um, below which no bond holds
+SPAN = 1.15
 
 # %% [markdown]
 # ## Targets from the true parameters
@@ -59,7 +64,12 @@ START = {name: 0.6 * value for name, value in TRUE.items()}
 
 # %%
 probe = Targets.from_dict(
-    {"scene": SCENE, "series": [{"re": RE, "times": times, "heights": [0.0, 0.0]}], "fit": TRUE}
+    {
+        "scene": SCENE,
+        "series": [{"re": RE, "times": times, "heights": [0.0, 0.0]}],
+        "fit": TRUE,
+        "span": SPAN,
+    }
 )
 objective = Objective(probe)
 _, _, heights = objective.value_and_grad(TRUE)
@@ -69,18 +79,19 @@ print("target robust heights (µm):", [round(h * 1e6, 3) for h in heights])
 # %% [markdown]
 # ## What these targets can determine
 #
-# The Jacobian of the heights in log d_ad, divided by an error of dx / 10 per height,
-# and the Cramér-Rao standard error of log d_ad it implies (about a relative error).
+# Each placement seed gives other heights. Over 8 fresh seeds: the per-seed spread of the
+# heights, the slope of their mean in log d_ad (central differences at +-0.1 on the same
+# seeds) and the Cramér-Rao standard error of log d_ad for a target that is one run (about
+# a relative error). The target above is one run (the scene's own seed).
 
 # %%
-sim = objective.sims[0]
-s = fit.sensitivity(sim, times, objective.params(0, TRUE), list(TRUE), extra=objective.extra[0])
-error = fit.standard_errors(s.fisher)
-print("d (height / (dx/10)) / d log d_ad:", s.jacobian.ravel().round(4).tolist())
-print(f"standard error of log d_ad: {float(error[0]):.3g}")
+d = design(Simulator(probe), TRUE, range(100, 108))
+print("per-seed spread of the heights (µm):", (d.covariance.diagonal() ** 0.5 * 1e6).round(2))
+print("d mean height / d log d_ad (µm):", (d.jacobian.ravel() * 1e6).round(3).tolist())
+print(f"standard error of log d_ad from one run: {float(d.standard_errors(1)[0]):.3g}")
 
 # %% [markdown]
-# ## Fit from 40 % off
+# ## Fit from 10 % off
 #
 # The loss in d is a staircase smoothed over `smoothing`: a platelet joining or leaving the
 # thrombus is a step that no gradient sees, and between steps the heights move only as
@@ -89,7 +100,12 @@ print(f"standard error of log d_ad: {float(error[0]):.3g}")
 
 # %%
 targets = Targets.from_dict(
-    {"scene": SCENE, "series": [{"re": RE, "times": times, "heights": heights}], "fit": START}
+    {
+        "scene": SCENE,
+        "series": [{"re": RE, "times": times, "heights": heights}],
+        "fit": START,
+        "span": SPAN,
+    }
 )
 result = fit.fit(Objective(targets), iterations=8, lr=0.15, progress=True)
 for name in TRUE:

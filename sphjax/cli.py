@@ -413,10 +413,12 @@ def cmd_fit(args) -> int:
         targets = fit.Targets.load(args.targets)
     except SceneError as err:  # it names the file
         raise SceneError(f"--targets {err}") from None
+    if args.posterior:
+        return _fit_posterior(args, targets)
     if args.resume and (args.optimizer != "cma" or args.out is None):
         raise SceneError(
-            "--resume goes on with a CMA-ES search: give --optimizer cma and the --out "
-            "of the search it continues"
+            "--resume goes on with a CMA-ES search (or a --posterior chain): give "
+            "--optimizer cma and the --out of the search it continues"
         )
     _fit_options(args)
     out = Path(args.out or _stamp("fit") + ".json")
@@ -471,6 +473,55 @@ FIT_OPTIONS = {  # the options of each optimizer that the others ignore (with th
     "cma": {"evaluations": 200},
     "gradient": {"iterations": 100, "lr": 0.05, "patience": 15},
 }
+
+
+def _fit_posterior(args, targets) -> int:
+    """``sphjax fit --posterior``: MCMC on a synthetic likelihood (``sphjax.posterior``);
+    the samples and 90 % intervals to --out, the chain beside it (.chain.h5, which
+    --resume continues), the corner figure (.corner.png)."""
+    from sphjax import owned, posterior
+    from sphjax.scene import SceneError
+    from sphjax.simulator import Simulator
+
+    if args.resume and args.out is None:
+        raise SceneError("--resume --posterior goes on with the chain of --out: give --out")
+    out = Path(args.out or _stamp("posterior") + ".json")
+    chain = owned.beside(out, ".chain.h5", "--out")
+    figure = owned.beside(out, ".corner.png", "--out")
+    if args.resume and not chain.exists():
+        raise SceneError(f"--resume: no chain {chain} to go on with")
+    args.overwrite = args.overwrite or args.resume
+    _outputs(
+        args,
+        ("--out", out),
+        ("its corner figure", figure),
+        *([] if args.resume else [("its chain", chain)]),
+    )
+    sizes = targets.plan(_limits(args))
+    if args.check:
+        return _checked(args, {"series": sizes}, out=str(out))
+    simulator = Simulator(targets, levels=args.levels, limits=_limits(args))
+    seeds = targets.seeds or (simulator.sims[0].scene.platelets.seed,)
+    observed = [h for s in targets.series for h in s.heights]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.resume:
+        chain.unlink(missing_ok=True)  # a new chain, not the old one continued
+    post = posterior.posterior(
+        simulator,
+        observed,
+        seeds,
+        chain,
+        walkers=args.walkers,
+        steps=args.steps,
+        seeds_per_evaluation=args.seeds_per_evaluation,
+        progress=not args.quiet,
+    )
+    posterior.corner(post, figure)
+    summary = {"targets": targets.to_dict(), "target_seeds": list(seeds), **post.report()}
+    owned.write_json(out, summary)
+    shown = ("intervals_90", "acceptance", "evaluations", "runs")
+    print(json.dumps({k: summary[k] for k in shown}, indent=1))
+    return 0
 
 
 def _fit_options(args) -> None:
@@ -952,6 +1003,18 @@ def _fit_verb(sub, fmt) -> None:
         action="store_true",
         help="go on with the CMA-ES search of --out from its .history.json, to --evaluations "
         "in all (its generations replayed, not run)",
+    )
+    f.add_argument(
+        "--posterior",
+        action="store_true",
+        help="instead of a fit, sample the posterior by MCMC on a synthetic likelihood "
+        '(fresh seeds at every evaluation; pip install -e ".[posterior]"): samples and 90 %% '
+        "intervals to --out, the chain (.chain.h5, --resume continues it), a corner figure",
+    )
+    f.add_argument("--walkers", type=COUNT, default=8, help="--posterior: ensemble walkers")
+    f.add_argument("--steps", type=COUNT, default=50, help="--posterior: steps in all")
+    f.add_argument(
+        "--seeds-per-evaluation", type=COUNT, default=8, help="--posterior: seeds a likelihood runs"
     )
     _add_check(f)
     _add_limits(f)

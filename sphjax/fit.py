@@ -455,41 +455,6 @@ class Objective:
         return sum(r[0] for r in runs), [np.asarray(r[1].values).tolist() for r in runs]
 
 
-class Sensitivity(NamedTuple):
-    """What a target series can determine of the fitted parameters (``sensitivity``)."""
-
-    names: tuple[str, ...]
-    jacobian: np.ndarray  # (K, P) d (value_k / sigma) / d log theta_p
-    fisher: np.ndarray  # (P, P) J^T J: the Fisher information of the log parameters
-
-
-def sensitivity(
-    sim: Simulation,
-    times: Sequence[float],
-    params: Params,
-    names: Sequence[str],
-    observable: str = "robust_height",
-    sigma: float | None = None,
-    tau: float | None = None,
-    extra: int = 0,
-) -> Sensitivity:
-    """The Jacobian of a target series in log parameters (forward mode, one pass per
-    parameter) and its Fisher information J^T J for independent Gaussian errors of
-    ``sigma`` on each value (default: dx / 10 for a length, one platelet for ``count``).
-    Fisher matrices of independent series add (``standard_errors``)."""
-    if sigma is None:
-        sigma = 1.0 if observable == "count" else 0.1 * sim.scene.numerics.dx
-    run = gradients.observed_run(sim, observables.measure(sim, observable, tau), times, extra=extra)
-
-    def values(u):
-        q = params._replace(**{n: getattr(params, n) * jnp.exp(u[i]) for i, n in enumerate(names)})
-        out = run(q)
-        return jnp.where(out.finite & ~out.overflow, out.values, jnp.nan) / sigma
-
-    jac = np.asarray(jax.jit(jax.jacfwd(values))(jnp.zeros(len(names), sim.dtype)))
-    return Sensitivity(tuple(names), jac, jac.T @ jac)
-
-
 def standard_errors(fisher: np.ndarray) -> np.ndarray:
     """Standard errors of the log parameters, sqrt(diag(F^-1)) (the Cramer-Rao bound; a
     relative error for small values); inf along a direction the data do not determine
