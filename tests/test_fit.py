@@ -83,6 +83,7 @@ def test_gradient_matches_finite_differences(small):
         assert abs(ad - fd) <= 1e-4 * abs(fd), (name, ad, fd)
 
 
+@pytest.mark.slow  # ~20 s; test_gradient_matches_finite_differences is the default check
 def test_at_the_paper_stiffness_the_gradient_matches_finite_differences_over_1000_steps():
     # the twin vessel (20 x 10 um, dx = 2 um, 30 % platelets, Re 0.05) at the paper's
     # K_ad = 9e9, K_ag = 4.5e9 1/s^2, springs tapered over 0.5 um; L = (h / dx)^2 of the

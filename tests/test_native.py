@@ -175,7 +175,7 @@ def test_native_backend_refuses_float32(scene):
         build(scene(8, dtype="float32", pair_backend="native"))
 
 
-@pytest.mark.parametrize("smoothing", [0.0, 2e-7])
+@pytest.mark.parametrize("smoothing", [0.0, pytest.param(2e-7, marks=pytest.mark.slow)])
 def test_native_springs_match_xla(smoothing):
     """The platelet springs agree to round-off (sums of a few terms in another order: 1e-12
     of the largest spring acceleration), the activations exactly with hard cutoffs (a max
@@ -201,7 +201,7 @@ def test_native_springs_match_xla(smoothing):
         np.testing.assert_array_equal(act_n, act_x)
 
 
-@pytest.mark.parametrize("smoothing", [0.0, 2e-7])
+@pytest.mark.parametrize("smoothing", [0.0, pytest.param(2e-7, marks=pytest.mark.slow)])
 def test_native_springs_adjoint_is_the_xla_vjp(smoothing):
     """Reverse mode through the compiled springs runs their compiled adjoint, and the
     cotangents of the positions, the activations and all six spring parameters are XLA's:
@@ -248,6 +248,7 @@ def native_spring_params(smoothing):
     return ("K_ad", "K_ag", "r0", *tapered)
 
 
+@pytest.mark.slow  # ~25 s; the batching rule itself is checked in test_jax_private
 def test_gradient_of_a_batch_through_native_steps_is_each_members():
     """Under vmap the compiled adjoints run member by member (the linear call that holds
     them has a batching rule of its own): the gradients of a batch, taken either way round,
@@ -320,8 +321,12 @@ def perturbed_pass_input(sim, carry, params):
     return inp._replace(m=jitter(inp.m), source=jitter(inp.source), fluid=jitter(inp.fluid))
 
 
+SLOW_ADJOINTS = SLOW_SCENES | {"vessel, paper rules"}  # its pass is the vessel's, rules aside
+
+
 @pytest.mark.parametrize(
-    "name", [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_SCENES else []) for n in SCENES]
+    "name",
+    [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_ADJOINTS else []) for n in SCENES],
 )
 def test_native_pass_adjoint_is_the_xla_vjp(name):
     """Reverse mode through the compiled pass runs its compiled adjoint, and the cotangents

@@ -36,7 +36,7 @@ def _rest_and_pull_off(dx, paper=False):
     return observables.adhesion(build(scenes.vessel(dx=dx, dt=None, paper_rules=paper)), heights)
 
 
-@pytest.mark.parametrize("dx", [0.5e-6, 1e-6, 2e-6])
+@pytest.mark.parametrize("dx", [pytest.param(0.5e-6, marks=pytest.mark.slow), 1e-6, 2e-6])
 def test_rest_height_and_pull_off_do_not_depend_on_dx(dx):
     # one spring to the surface: rest at r0 = 2 um, pulled off by K_ad (d_ad - r0) = 9e3 m/s^2
     # at every dx, to 1 % (the heights are sampled every 0.01 um; the 5 % of the model's
@@ -191,6 +191,7 @@ def test_open_supply_carries_the_scene_density(spacing):
 SHORT = scenes.vessel(re=0.03, dx=2e-6, dt=None, length=60e-6, injury_start=20e-6)
 
 
+@pytest.mark.slow  # ~35 s
 def test_quiet_start_over_ten_seeds():
     # no platelet farther than d_ad from the injury is activated in the first 1 ms (10 seeds)
     sim = build(SHORT)

@@ -149,7 +149,9 @@ def test_a_constriction_that_cannot_be_simulated_is_refused():
         scenes.vessel(dx=2 * UM, stenosis_eccentricity=1.0)
 
 
-@pytest.mark.parametrize("eccentricity, aspect", [(0.0, 8.0), (1.0, 16.0)])
+@pytest.mark.parametrize(
+    "eccentricity, aspect", [(0.0, 8.0), pytest.param(1.0, 16.0, marks=pytest.mark.slow)]
+)
 def test_flow_rate_through_a_gentle_constriction_meets_lubrication_theory(eccentricity, aspect):
     # severity 0.3 over 8 widths, both walls alike, or over 16 on the lower wall alone (its
     # slope is twice as steep), 20 across, t = 1 viscous time W^2 / nu (steady to 1e-4).
