@@ -21,7 +21,7 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: sphinx
+            docstring_style: google
             show_source: false
             members_order: source
             show_root_heading: true

@@ -21,14 +21,19 @@ runs give the same interval. With fewer than 2 members there is no interval (Non
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from sphjax import owned, reads
+
+if TYPE_CHECKING:  # annotations only: importing the ensemble does not import JAX
+    from sphjax.scene import Scene
+    from sphjax.work import Limits
 
 OBSERVABLES = (
     "height",
@@ -380,16 +385,16 @@ class Study(NamedTuple):
 
 
 def run(
-    scene,
-    re=None,
-    seeds=1,
+    scene: Scene | Callable[..., Scene],
+    re: float | Sequence[float] | None = None,
+    seeds: int | Sequence[int] = 1,
     *,
     t_end: float,
-    root,
+    root: str | os.PathLike,
     every: float | None = None,
-    client=None,
+    client: object = None,
     workers: int | None = None,
-    limits=None,
+    limits: Limits | None = None,
     progress: bool = True,
     adopt: bool = False,
 ) -> Study:
@@ -410,6 +415,28 @@ def run(
     them as stopped and raises KeyboardInterrupt. With ``adopt``, member runs in ``root``
     written without a manifest (before manifests existed, or copied) are claimed and
     continued (``study.adopt``), else refused. Needs ``sphjax[cluster]`` (Dask).
+
+    Args:
+        scene: a function of ``re`` returning a Scene (``sphjax.scenes.vessel``), or a Scene.
+        re: the Reynolds numbers, one group each (None with a Scene).
+        seeds: the platelet seeds of each group, or their number (0..N-1).
+        t_end: simulated time of every member, s.
+        root: the study's directory, one run directory per member.
+        every: output interval, s; default ``t_end``.
+        client: where the tasks run: a Dask client, a scheduler's address or a cluster.
+        workers: without ``client``, the local cluster's worker processes.
+        limits: bounds on each member's work (``work.Limits``).
+        progress: a bar over the members.
+        adopt: claim member runs in ``root`` written without a manifest.
+
+    Returns:
+        ``Study``: the root, each member's line of ``ensemble.json`` (its state: done,
+        failed with why, stopped) and the ``summary`` of those done (None if none is).
+
+    Raises:
+        SceneError: a bad argument, a root that is not this study's, or work past
+            ``limits``; nothing is written.
+        KeyboardInterrupt: Ctrl-C, after every member was recorded as stopped.
     """
     from sphjax import cluster, study
 

@@ -59,8 +59,18 @@ def reobserve(out) -> list[dict]:
     ``observables.json`` with the measures it lacked: a run made before a measure was added
     gains it without being re-run (a row whose snapshot is gone stays as it was). A measure
     the file holds must come out the same from the snapshot (to 1e-12 relative), else the
-    snapshot is not what the run measured and nothing is written (ValueError naming the
-    step). Returns the rows written."""
+    snapshot is not what the run measured and nothing is written.
+
+    Args:
+        out: a run directory (``simulate``'s ``out``) with its snapshots.
+
+    Returns:
+        The rows written, one per output, in step order.
+
+    Raises:
+        ValueError: a measure in the file differs from its snapshot's (naming the step).
+        SceneError: ``out`` holds no scene or observables this package can read.
+    """
     out = Path(out)
     scene = config.load(out / "scene.toml")
     sim = build(scene)
@@ -115,6 +125,29 @@ def simulate(
     no temporary file, and the run continues with ``restart`` once the fault is mended.
     With ``progress``, a bar (``progress_bar``) shows the steps done, their rate and the
     time left, the simulated time and, with platelets, the thrombus's robust height.
+
+    Args:
+        scene: what is simulated (``sphjax.scenes``, or ``sphjax.config.load``).
+        t_end: simulated time to reach, s; a whole number of steps of ``scene.dt``.
+        out: the run directory, or None to write nothing.
+        every: output interval, s (a whole number of steps); default ``t_end``.
+        params: the differentiable inputs; default ``scene.params``.
+        progress: show the bar.
+        restart: continue from the newest snapshot in ``out``.
+        overwrite: replace the earlier run in ``out``.
+        limits: bounds on the work's steps, particles and memory (``work.Limits``).
+
+    Returns:
+        ``Result``: the simulation, the final carry and state, the params, one observables
+        row per output (``observe``), the event log, the wall time and ``out``.
+
+    Raises:
+        SceneError: a bad argument, work past ``limits``, or an ``out`` that is not this
+            run's to write.
+        NonFiniteError: the state left the guard (``UnphysicalError``: its density or
+            occupancy), with the step, the time and the particle where it did.
+        StarvedError: the inflow park ran dry.
+        OSError: a write failed; what was written before stays readable.
     """
     plan(scene, t_end, out, every, restart, overwrite, limits)
     sim = build(scene)

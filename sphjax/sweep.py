@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -422,7 +423,7 @@ def sweep(
     params_batch: Params,
     t_end: float,
     every: float | None = None,
-    out=None,
+    out: str | os.PathLike | None = None,
     devices: Sequence | None = None,
     progress: bool = True,
     overwrite: bool = False,
@@ -449,6 +450,27 @@ def sweep(
     compiled program, each as its run alone (False); default (None) batched on a GPU or
     TPU and in turn on a CPU, where it is faster (``batching``; with ``progress``, a line
     on stderr says so). ``SweepResult.path`` says which ran.
+
+    Args:
+        scene: the scene every member runs.
+        params_batch: Params whose fields have a leading axis of B members (``stack``).
+        t_end: simulated time, s.
+        every: output interval, s.
+        out: the sweep's directory, or None to write nothing.
+        devices: the devices the batch is laid over (default all of the backend's).
+        progress: show the bar.
+        overwrite: replace an earlier sweep in ``out``.
+        seeds: platelet seeds, each member run once per seed.
+        limits: bounds on the work of all members (``work.Limits``).
+        batch: batched (True), in turn (False), or by backend (None).
+
+    Returns:
+        ``SweepResult``: the members' final carry, their params, one observables list per
+        member, the wall time, ``out``, the seeds and the path that ran.
+
+    Raises:
+        SceneError: a bad argument, work past ``limits`` or an ``out`` not this sweep's.
+        NonFiniteError: a member left the guard (naming the member, step and particle).
     """
     members = size(params_batch) * (1 if seeds is None else len(seeds))
     plan(scene, t_end, out, every, overwrite=overwrite, limits=limits, members=members)

@@ -74,37 +74,74 @@ def vessel(
     stenosis_centre: float = 55e-6,
     stenosis_length: float = 30e-6,
     stenosis_eccentricity: float = 0.0,
-    **numerics,
+    **numerics: object,
 ) -> Scene:
-    """The thrombus scene; ``platelet_density=None`` gives plain plasma.
+    """The paper's vessel with its injured lower wall: the thrombus scene.
 
     The paper's dt = 5e-7 s at dx = 1 um meets the viscous limit 0.125 h^2 / nu only for
     h >= 2 dx, hence Wendland C2 with h = 2 dx (support 4 dx = the paper's 4 wall layers).
-    ``persist`` (s): how long a platelet stays linked before it counts as thrombus
-    (``Platelets``). ``platelet_area`` (m^2): a platelet is a rigid body of this area,
-    k x k particles (``Platelets.area``; 0: one particle). ``c0`` (m/s) fixes the sound speed; None takes it from the flow and the springs.
-    ``agonist``: the plasma carries the agonist that activated platelets release
-    (``Platelets.agonist``, ``sphjax.agonist``); ``activation``: ``"contact"`` (the
-    paper's; always under ``paper_rules``) or ``"agonist"`` (``Platelets.activation``).
-    ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
-    vessel that holds more particles than at the start (a growing thrombus packs them).
-    ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
-    ``"uniform"``, which disorders the particles near the walls (``Geometry``).
-    ``density_diffusion``: delta of the delta-SPH density diffusion (``fluid.pair_pass``),
-    off by default: the vessel needs none (its wall reflection keeps a plasma particle on
-    the surface from losing density, ``walls``), and the term lets the density drift from
-    the packing (summation over continuity density up to 1.029 within 0.02 s with
-    platelets at delta = 0.01, 1.040 at 0.1, against 1.001 without; tests/test_walls.py
-    allows 1.021), and the flux falls slightly behind the inlet's: 0.9986 of it at
-    delta = 0.01, 0.992 at 0.1, against 1.003 without (dx = 2 um, the plasma check of
-    tests/test_inflow.py).
-    ``pulse_amplitude`` a and ``pulse_period`` T (s) pulse the inflow, U (1 + a sin(2 pi t / T))
-    (``drive.pulse``); the scales cover its peak (1 + a) U.
-    ``stenosis`` s > 0 narrows the vessel to (1 - s) of its width at ``stenosis_centre``
-    (from the inlet) over ``stenosis_length`` (``lumen``; by default the throat lies at the
-    middle of the injury); the scales cover the throat's speed and pressure drop.
-    ``stenosis_eccentricity`` e in [-1, 1] shares the narrowing between the walls: 0 both
-    alike, 1 the lower (injured) wall alone, a plaque under the injury (``lumen``).
+    Lengths are in m, times in s, the spring constants per unit mass (s^-2).
+
+    Args:
+        re: Reynolds number on the mean inlet velocity U and the width.
+        length: the vessel's length, inlet to outlet.
+        width: the vessel's width.
+        injury_start: where the injury starts, from the inlet.
+        injury_length: the injury's length along the lower wall.
+        dx: particle spacing.
+        dt: time step; None takes the largest the stability limits allow.
+        nu: kinematic viscosity, m^2/s.
+        rho0: reference density, kg/m^3.
+        c0: sound speed, m/s; None takes it from the flow and the springs.
+        platelet_density: platelets per m^2 of plasma; None gives plain plasma.
+        platelet_fraction: the share of fluid particles that are platelets (instead of a
+            density).
+        platelet_area: a platelet is a rigid body of this area, m^2, k x k particles
+            (``Platelets.area``; 0: one particle).
+        paper_rules: the paper's model as published (one particle per platelet, contact
+            activation, ``Platelets``).
+        agonist: the plasma carries the agonist that activated platelets release
+            (``Platelets.agonist``, ``sphjax.agonist``).
+        activation: ``"contact"`` (the paper's; always under ``paper_rules``) or
+            ``"agonist"`` (``Platelets.activation``).
+        seed: the platelets' draw (None: ``Platelets``' default).
+        persist: how long a platelet stays linked before it counts as thrombus.
+        K_ad: adhesion spring constant (the paper's Eq. 6).
+        K_ag: aggregation spring constant (Eq. 7).
+        d_ad: adhesion cutoff.
+        d_ag: aggregation cutoff.
+        r0: the springs' rest length.
+        smoothing: width of the smooth cutoffs (0: the paper's hard ones).
+        tau_act: activation delay.
+        pulse_amplitude: a of a pulsed inflow U (1 + a sin(2 pi t / T)) (``drive.pulse``);
+            the scales cover its peak (1 + a) U.
+        pulse_period: its T.
+        wall_layers: dummy-particle layers of each wall (and of the inlet's buffer).
+        kernel: the smoothing kernel's name (``kernels``).
+        h_ratio: smoothing length over dx.
+        reserve_columns: columns of parked particles beyond the outlet, the slack for a
+            vessel that holds more particles than at the start (a growing thrombus packs
+            them).
+        inlet_profile: the developed profile of mean U (``"poiseuille"``) or the paper's
+            plug (``"uniform"``, which disorders the particles near the walls).
+        density_diffusion: delta of the delta-SPH density diffusion (``fluid.pair_pass``),
+            off by default: the vessel needs none, and it lets the density drift from the
+            packing (docs/numerics.md).
+        stenosis: s > 0 narrows the vessel to (1 - s) of its width (``lumen``); the scales
+            cover the throat's speed and pressure drop.
+        stenosis_centre: the throat's place, from the inlet (by default mid-injury).
+        stenosis_length: the narrowing's length.
+        stenosis_eccentricity: e in [-1, 1] shares the narrowing between the walls: 0 both
+            alike, 1 the lower (injured) wall alone, a plaque under the injury.
+        **numerics: further ``Numerics`` fields (``integrator``, ``pair_backend``, ...).
+
+    Returns:
+        The frozen, validated Scene.
+
+    Raises:
+        SceneError: a value outside what the model allows (a spacing that does not fit
+            the geometry, a fraction outside [0, 1], a dt past the stability limits),
+            saying what to change.
     """
     given = dict(locals())
     _platelet_options(platelet_density, platelet_fraction, paper_rules, seed, tau_act)
