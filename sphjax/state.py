@@ -20,6 +20,9 @@ KIND_NAMES = {FLUID: "fluid", WALL: "wall", INLET: "inlet", OUTLET: "outlet", RE
 class Params(NamedTuple):
     """Physical parameters that a user may fit, sweep or differentiate.
 
+    Every field is a scalar (``body_force`` a 2-vector), in the units of its comment, or
+    under ``sweep`` an array of those with a leading axis of B members (``sweep.stack``).
+
     K_ad and K_ag are spring stiffnesses per unit particle mass (1/s^2): the spring
     acceleration is K (|r| - r0) n (paper Eqs. 6-7). This is the only reading of the
     paper's 9.0e9 and 4.5e9 under which its dt = 5e-7 s is stable (omega = sqrt(K)).
@@ -64,39 +67,66 @@ class Params(NamedTuple):
 
 
 class State(NamedTuple):
-    """Everything that evolves. Shapes: N particles, dimension 2.
+    """Everything that evolves, for N particles in 2 dimensions (SI units).
 
     ``bsum``, ``moment`` and ``grad_rho`` are pair sums taken in the previous step's pass and
     used in this one (boundary extrapolation, the Bonet-Kulasegaram matrix, density
     diffusion): positions move by ~1e-4 of a spacing per step, so the lag is far below the
     discretisation error and saves a second pass over all pairs.
+
+    Attributes:
+        x: (N, 2) positions, m.
+        v: (N, 2) velocities, m/s.
+        rho: (N,) densities, kg/m^3.
+        acc: (N, 2) accelerations of the last pass, m/s^2.
+        drho: (N,) density rates of the last pass, kg/m^3/s.
+        bsum: (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over the fluid
+            neighbours, for the boundary particles (a fluid particle's pairs with fluid
+            skip it: partial sums there).
+        moment: (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix.
+        grad_rho: (N, 2) sum_b V_b (rho_b - rho_a) grad_a W_ab (delta-SPH; else zero).
+        kind: (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE.
+        platelet: (N,) bool.
+        activation: (N,) in [0, 1]; 1 = an activated platelet.
+        hops: (N,) int32, bonds between this platelet and the injury along the shortest
+            chain of bonds (0 = adhered), LINK_CAP where none; relaxed once per step
+            (``platelets.link``).
+        linked_since: (N,) the time since when hops < LINK_CAP without a break, s; inf if
+            not linked.
+        contact: (N,) the time of the platelet's first trigger, s; inf if none
+            (``tau_act``).
+        t: () simulated time, s.
+        step: () int, steps taken.
+        seed: () uint32, the run's key for its platelet draws (``draws``).
+        body: (N,) int32, the anchor of the particle's platelet body, N for plasma
+            (``bodies``; None where a platelet is one particle).
+        offset: (N, 2) a member's offset in its body's frame, m (None as ``body``).
+        agonist: (N,) the agonist's concentration c, mol/m^3 (``agonist``; None where the
+            scene carries none).
+        budget: (3,) [released, decayed, out] since t = 0, mol (None as ``agonist``).
+        dosed: (N,) the activation a platelet's dose was released for (None as
+            ``agonist``).
     """
 
-    x: Array  # (N, 2) positions, m
-    v: Array  # (N, 2) velocities, m/s
-    rho: Array  # (N,) density, kg/m^3
-    acc: Array  # (N, 2) acceleration of the last pass, m/s^2
-    drho: Array  # (N,) density rate of the last pass, kg/m^3/s
-    # (N, 6) [sum W, sum W p, sum W rho x_ab (2), sum W v (2)] over fluid neighbours, for the
-    # boundary particles (a fluid particle's pairs with fluid skip it: partial sums there)
+    x: Array
+    v: Array
+    rho: Array
+    acc: Array
+    drho: Array
     bsum: Array
-    moment: Array  # (N, 3) [Mxx, Mxy, Myy] of the Bonet-Kulasegaram matrix
-    grad_rho: Array  # (N, 2) sum_b V_b (rho_b - rho_a) grad_a W_ab (delta-SPH; else zero)
-    kind: Array  # (N,) int32, one of FLUID, WALL, INLET, OUTLET, RESERVE
-    platelet: Array  # (N,) bool
-    activation: Array  # (N,) in [0, 1]; 1 = activated platelet
-    # (N,) int32: bonds between this platelet and the injury along the shortest chain of
-    # bonds (0 = adhered), LINK_CAP where none; relaxed once per step (``platelets.link``)
+    moment: Array
+    grad_rho: Array
+    kind: Array
+    platelet: Array
+    activation: Array
     hops: Array
-    linked_since: Array  # (N,) time since when hops < LINK_CAP without a break, s; inf if not
-    contact: Array  # (N,) time of the platelet's first trigger, s; inf if none (``tau_act``)
-    t: Array  # () simulated time, s
-    step: Array  # () int, steps taken
-    seed: Array  # () uint32: the run's key for its platelet draws (``draws``)
-    # platelet bodies of several particles (``bodies``; None where a platelet is one):
-    body: Array | None = None  # (N,) int32 the anchor of the particle's body, N for plasma
-    offset: Array | None = None  # (N, 2) a member's offset in its body's frame, m
-    # the agonist (``agonist``; None where the scene carries none):
-    agonist: Array | None = None  # (N,) concentration c, mol/m^3
-    budget: Array | None = None  # (3,) [released, decayed, out] since t = 0, mol
-    dosed: Array | None = None  # (N,) the activation a platelet's dose was released for
+    linked_since: Array
+    contact: Array
+    t: Array
+    step: Array
+    seed: Array
+    body: Array | None = None
+    offset: Array | None = None
+    agonist: Array | None = None
+    budget: Array | None = None
+    dosed: Array | None = None
