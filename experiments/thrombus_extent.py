@@ -6,7 +6,7 @@ Activation is permanent and spreads to a resting platelet within d_ag of an acti
 so by late times a thrombus can trail a chain of linked platelets along the wall beyond
 the injury, all of it counted (``observables.thrombus``). This reads every snapshot of each
 member (``io.snapshot_files``) in ``--window`` and splits the thrombus platelets
-(``events.in_thrombus``, activated) by abscissa: over the injured stretch, downstream of its
+(``diagnostics.thrombus_members``) by abscissa: over the injured stretch, downstream of its
 end, upstream of its start. Per member (mean over its snapshots in the window), then per Re
 (mean and 95 % interval over members, ``ensemble.interval``), and between adjacent Re
 (``ensemble.difference``, as the paper's claims are judged):
@@ -28,10 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import config, ensemble, io
-from sphjax.events import in_thrombus
-from sphjax.platelets import ACTIVE
-from sphjax.state import FLUID
+from sphjax import diagnostics, ensemble
 
 ROOT = Path(__file__).resolve().parents[1]
 MEASURES = (
@@ -46,17 +43,12 @@ MEASURES = (
 
 
 def _snapshot(state, scene) -> dict:
-    dx, g = scene.numerics.dx, scene.geometry
-    x_in, y_lo = g.buffer_layers * dx, g.wall_layers * dx
-    start, length = g.injury
+    frame, start, length = diagnostics.frame(scene), *scene.geometry.injury
     x = np.asarray(state.x)
-    held = (np.asarray(state.kind) == FLUID) & np.asarray(state.platelet)
-    held &= (np.asarray(state.activation) >= ACTIVE) & np.asarray(
-        in_thrombus(state, scene.platelets.persist)
-    )
-    along = x[held, 0] - x_in
+    held = diagnostics.thrombus_members(state, scene.platelets.persist)
+    along = x[held, 0] - frame.x_in
     over = (along >= start) & (along <= start + length)
-    heights = x[held, 1][over] - y_lo
+    heights = x[held, 1][over] - frame.y_lo
     r0 = float(scene.params.r0)
     count = int(held.sum())
     return {
@@ -72,13 +64,8 @@ def _snapshot(state, scene) -> dict:
 
 def member(directory: Path, window: tuple[float, float]) -> dict:
     """The measures of one run directory, averaged over its snapshots in ``window``."""
-    scene = config.load(directory / "scene.toml")
-    scene = scene[0] if isinstance(scene, tuple) else scene
-    rows = []
-    for path in io.snapshot_files(directory):
-        state = io.read_state(path)
-        if window[0] - 1e-9 <= float(state.t) <= window[1] + 1e-9:
-            rows.append(_snapshot(state, scene))
+    scene, states = diagnostics.window_states(directory, window)
+    rows = [_snapshot(state, scene) for state in states]
     means = {k: float(np.mean([r[k] for r in rows])) if rows else None for k in MEASURES}
     return means | {"snapshots": len(rows), "dir": str(directory)}
 

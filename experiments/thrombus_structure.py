@@ -10,7 +10,7 @@ per member (mean over its snapshots), then per side (mean and 95 % interval over
 ``ensemble.interval``), and fine minus coarse (``ensemble.difference``):
 
 - ``packing``: ``sphjax.observables.packing`` around each thrombus platelet
-  (``events.in_thrombus``, activated; a body's members count with it);
+  (``diagnostics.thrombus_members``; a body's members count with it);
 - ``neighbour_um``: each thrombus platelet's distance to its nearest thrombus platelet
   (their centres);
 - ``supply``: resting platelets per um^2 within 6 um of the lower wall (d_ad + d_ag) over
@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import bodies, config, ensemble, io, observables
-from sphjax.events import in_thrombus
+from sphjax import bodies, diagnostics, ensemble, observables
 from sphjax.platelets import ACTIVE
 from sphjax.state import FLUID
 
@@ -40,14 +39,13 @@ UPSTREAM = (5e-6, 35e-6)  # m from the inlet, before the injury
 MEASURES = ("packing", "neighbour_um", "supply", "bulk")
 
 
-def _snapshot(state, persist: float, x_in: float, y_lo: float, width: float) -> dict:
+def _snapshot(state, scene) -> dict:
+    frame, width = diagnostics.frame(scene), scene.geometry.width
     x = np.asarray(state.x)
-    fluid = np.asarray(state.kind) == FLUID
-    platelet = fluid & np.asarray(state.platelet)
-    activated = np.asarray(state.activation) >= ACTIVE
-    held = platelet & activated & np.asarray(in_thrombus(state, persist))
-    rest = platelet & ~activated
-    along, up = x[:, 0] - x_in, x[:, 1] - y_lo
+    platelet = (np.asarray(state.kind) == FLUID) & np.asarray(state.platelet)
+    held = diagnostics.thrombus_members(state, scene.platelets.persist)
+    rest = platelet & ~(np.asarray(state.activation) >= ACTIVE)
+    along, up = x[:, 0] - frame.x_in, x[:, 1] - frame.y_lo
     before = (along > UPSTREAM[0]) & (along < UPSTREAM[1])
     area = (UPSTREAM[1] - UPSTREAM[0]) * 1e6
     out = {
@@ -65,15 +63,8 @@ def _snapshot(state, persist: float, x_in: float, y_lo: float, width: float) -> 
 
 def member(directory: Path, window: tuple[float, float]) -> dict:
     """The measures of one run directory, averaged over its snapshots in ``window``."""
-    scene = config.load(directory / "scene.toml")
-    scene = scene[0] if isinstance(scene, tuple) else scene
-    dx, g = scene.numerics.dx, scene.geometry
-    x_in, y_lo = g.buffer_layers * dx, g.wall_layers * dx
-    rows = []
-    for path in io.snapshot_files(directory):
-        state = io.read_state(path)
-        if window[0] - 1e-9 <= float(state.t) <= window[1] + 1e-9:
-            rows.append(_snapshot(state, scene.platelets.persist, x_in, y_lo, g.width))
+    scene, states = diagnostics.window_states(directory, window)
+    rows = [_snapshot(state, scene) for state in states]
     return {k: float(np.nanmean([r.get(k, np.nan) for r in rows])) for k in MEASURES} | {
         "snapshots": len(rows)
     }
