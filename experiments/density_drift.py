@@ -39,7 +39,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from sphjax import kernels, scenes  # noqa: E402
+from sphjax import diagnostics, kernels, scenes  # noqa: E402
 from sphjax.simulation import build  # noqa: E402
 from sphjax.state import FLUID, RESERVE  # noqa: E402
 
@@ -63,7 +63,7 @@ def measure(scene, state) -> dict:
     packing = rho_sum / rho[fl]
     width = scene.geometry.width
     y = x[fl, 1] - wl * dx
-    gap = np.minimum(y, width - y) / dx
+    gap = diagnostics.wall_gap(scene, state)[1]
     ny = round(width / dx)
     rows = np.bincount(np.clip((y // dx).astype(int), 0, ny - 1), minlength=ny)
     return {

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import io, observables, scenes
+from sphjax import config, diagnostics, io, observables, scenes
 from sphjax.lumen import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
@@ -144,22 +144,19 @@ def vessel(t_end: float) -> None:
     for re in (0.01, 0.02, 0.03):
         scene = scenes.vessel(re=re, dx=2e-6, dt=None)
         sim = build(scene)
-        params, lay = sim.params(), sim.layout
+        params = sim.params()
         carry = sim.init(params)
         every = max(round(1e-3 / scene.dt), 1)
         worst, gap = 0.0, np.inf
         while float(carry.state.t) < t_end - 0.5 * scene.dt:
             carry = sim.refresh(sim.drain(sim.advance(carry, params, every))[0])
             s = carry.state
-            fluid = np.asarray(s.kind) == FLUID
-            rho = np.asarray(s.rho)[fluid] / scene.fluid.rho0
-            y = np.asarray(s.x)[fluid, 1]
-            worst = max(worst, float(np.abs(rho - 1).max()))
-            gap = min(gap, float(np.minimum(y - lay.y_lo, lay.y_hi - y).min()))
+            worst = max(worst, float(np.abs(diagnostics.density_error(scene, s)[1]).max()))
+            gap = min(gap, float(diagnostics.wall_gap(scene, s)[1].min()))
         out[f"re{re}"] = {
             "t_end": float(carry.state.t),
             "max_density_deviation": worst,
-            "min_wall_gap_dx": gap / scene.numerics.dx,
+            "min_wall_gap_dx": gap,
             "c0": scene.c0,
             "dt": scene.dt,
         }
@@ -200,26 +197,22 @@ def snapshots(root: Path, until: float = np.inf) -> None:
     time ``until``, and where that void was."""
     out = {}
     for run in sorted(root.glob("re*")):
-        scene = json.loads((run / "scene.json").read_text())
-        dx, rho0 = scene["numerics"]["dx"], scene["fluid"]["rho0"]
-        y_lo = scene["geometry"]["wall_layers"] * dx
-        y_hi = y_lo + scene["geometry"]["width"]
+        scene = config.from_dict(json.loads((run / "scene.json").read_text()))
+        dx, (_, y_lo, y_hi) = scene.numerics.dx, diagnostics.frame(scene)
         worst, gap, t, largest = {"plasma": 0.0, "platelets": 0.0}, np.inf, 0.0, None
         away, near_thrombus = 0.0, []
         for f in io.snapshot_files(run):
             s = io.read_state(f)
             if float(s.t) > until * (1 + 1e-9):
                 break
-            fluid = np.asarray(s.kind) == FLUID
-            deviation = np.abs(np.asarray(s.rho) / rho0 - 1)
-            plate = np.asarray(s.platelet)
-            for name, which in (("plasma", fluid & ~plate), ("platelets", fluid & plate)):
+            fluid, deviation = diagnostics.density_error(scene, s)
+            plate = np.asarray(s.platelet)[fluid]
+            for name, which in (("plasma", ~plate), ("platelets", plate)):
                 if which.any():
-                    worst[name] = max(worst[name], float(deviation[which].max()))
-            y = np.asarray(s.x)[fluid, 1]
-            gap = min(gap, float(np.minimum(y - y_lo, y_hi - y).min()) / dx)
+                    worst[name] = max(worst[name], float(np.abs(deviation[which]).max()))
+            gap = min(gap, float(diagnostics.wall_gap(scene, s)[1].min()))
             t = float(s.t)
-            v = void(s, dx, y_lo, y_hi, scene["geometry"]["length"])
+            v = void(s, dx, y_lo, y_hi, scene.geometry.length)
             away = max(away, v["away_radius_dx"])
             near_thrombus.append(v["from_thrombus_um"] < 6.0)
             if largest is None or v["radius_dx"] > largest["radius_dx"]:

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import sphjax  # noqa: F401  (float64)
-from sphjax import analytic, scenes
+from sphjax import analytic, diagnostics, scenes
 from sphjax.scene import SPRING_OMEGA_DT, Fluid, limits
 from sphjax.simulation import NonFiniteError, build
 from sphjax.state import FLUID, RESERVE, WALL
@@ -43,17 +43,16 @@ def save(part: str, data: dict) -> None:
 
 def fluid_stats(state, scene) -> dict:
     """Density variation, kinetic energy and mass of the fluid particles."""
-    fl = np.asarray(state.kind) == FLUID
-    rho = np.asarray(state.rho, float)[fl] / scene.fluid.rho0
+    fl, drho = diagnostics.density_error(scene, state)
     v = np.asarray(state.v, float)[fl]
     m = scene.particle_mass
     return {
         "t": float(state.t),
         "step": int(state.step),
-        "drho_max": float(np.max(np.abs(rho - 1.0))),
-        "drho_mean": float(np.mean(rho - 1.0)),
+        "drho_max": float(np.max(np.abs(drho))),
+        "drho_mean": float(np.mean(drho)),
         "ke": float(0.5 * m * np.sum(v**2)),
-        "mass": float(m * np.count_nonzero(fl)),
+        "mass": float(m * len(fl)),
         "n_active": int(np.count_nonzero(np.asarray(state.kind) != RESERVE) - n_wall(state)),
         "v_max": float(np.max(np.abs(v))) if len(v) else 0.0,
     }
@@ -74,6 +73,16 @@ def channel_error(state, sim) -> float:
     s = (x[mid, 1] - lay.y_lo) / g.width
     exact = 6.0 * float(sim.scene.params.inlet_velocity) * s * (1 - s)
     return analytic.l2_rel(np.asarray(state.v, float)[mid, 0], exact)
+
+
+def poiseuille_error(state, scene, y_lo: float) -> float:
+    """Relative L2 error of u(y) against the body-force driven plane Poiseuille flow started
+    from rest (``analytic.poiseuille``) at the state's time, over the fluid particles."""
+    fl = np.asarray(state.kind) == FLUID
+    y = np.asarray(state.x[:, 1])[fl] - y_lo
+    force = float(scene.params.body_force[0])
+    exact = analytic.poiseuille(y, float(state.t), scene.geometry.width, force, scene.fluid.nu)
+    return analytic.l2_rel(np.asarray(state.v[:, 0])[fl], exact)
 
 
 def long_run(budget_s: float = 330.0, every: int = 500) -> None:
@@ -301,8 +310,7 @@ def disorder(levels=(0.0, 0.05, 0.1, 0.2), seed: int = 0) -> None:
     scene = scenes.poiseuille(20)
     sim = build(scene)
     params = sim.params()
-    g, lay, dx = scene.geometry, sim.layout, scene.numerics.dx
-    force = float(scene.params.body_force[0])
+    lay, dx = sim.layout, scene.numerics.dx
     times = np.concatenate([np.linspace(0.0125, 0.1, 8), np.linspace(0.15, 1.0, 18)])
     out = {"times": times.tolist(), "levels": {}}
     for a in levels:
@@ -318,11 +326,7 @@ def disorder(levels=(0.0, 0.05, 0.1, 0.2), seed: int = 0) -> None:
         for t in times:
             n = round(t / scene.dt) - int(carry.state.step)
             carry = sim.advance(carry, params, n)
-            s = carry.state
-            fl = np.asarray(s.kind) == FLUID
-            y = np.asarray(s.x[:, 1])[fl] - lay.y_lo
-            exact = analytic.poiseuille(y, float(s.t), g.width, force, scene.fluid.nu)
-            errors.append(analytic.l2_rel(np.asarray(s.v[:, 0])[fl], exact))
+            errors.append(poiseuille_error(carry.state, scene, lay.y_lo))
         out["levels"][str(a)] = {"l2": errors, **fluid_stats(carry.state, scene)}
         print(a, [round(e, 4) for e in errors], flush=True)
     save("disorder", out)
@@ -333,7 +337,6 @@ def sound_speed(factors=(0.25, 0.5, 1.0, 2.0, 4.0)) -> None:
     out = {"factors": list(factors)}
     # Poiseuille: body-force driven, no pressure gradient; Morris c from F L / delta
     base = scenes.poiseuille(20)
-    g, force = base.geometry, float(base.params.body_force[0])
     rows = []
     for f in factors:
         scene = base.replace(fluid=Fluid(nu=base.fluid.nu, c0=f * base.c0))
@@ -341,15 +344,12 @@ def sound_speed(factors=(0.25, 0.5, 1.0, 2.0, 4.0)) -> None:
         params = sim.params()
         carry = sim.advance(sim.init(params), params, round(1.0 / scene.dt))
         s = carry.state
-        fl = np.asarray(s.kind) == FLUID
-        y = np.asarray(s.x[:, 1])[fl] - sim.layout.y_lo
-        exact = analytic.poiseuille(y, float(s.t), g.width, force, scene.fluid.nu)
         rows.append(
             {
                 "factor": f,
                 "c0": scene.c0,
                 "dt": scene.dt,
-                "l2": analytic.l2_rel(np.asarray(s.v[:, 0])[fl], exact),
+                "l2": poiseuille_error(s, scene, sim.layout.y_lo),
                 **fluid_stats(s, scene),
             }
         )

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import scenes
+from sphjax import diagnostics, scenes
 from sphjax.simulation import build
 from sphjax.state import FLUID
 
@@ -60,18 +60,15 @@ def revision() -> str:
 def wall_distance(sim, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(distance of each fluid particle to the nearer wall surface in dx, platelet flags,
     x from the inlet in um)."""
-    lay, dx = sim.layout, sim.scene.numerics.dx
-    fl = np.asarray(state.kind) == FLUID
+    fl, d = diagnostics.wall_gap(sim.scene, state)
     x = np.asarray(state.x)[fl]
-    d = np.minimum(x[:, 1] - lay.y_lo, lay.y_hi - x[:, 1]) / dx
-    return d, np.asarray(state.platelet)[fl], (x[:, 0] - lay.x_in) * 1e6
+    return d, np.asarray(state.platelet)[fl], (x[:, 0] - sim.layout.x_in) * 1e6
 
 
 def density_error(sim, state) -> dict:
     """max |rho / rho0 - 1| over the fluid particles, and where it is (um from the inlet
     and the lower wall surface; platelet or not)."""
-    fl = np.flatnonzero(np.asarray(state.kind) == FLUID)
-    err = np.asarray(state.rho)[fl] / sim.scene.fluid.rho0 - 1.0
+    fl, err = diagnostics.density_error(sim.scene, state)
     k = int(np.argmax(np.abs(err)))
     x, lay = np.asarray(state.x)[fl[k]], sim.layout
     return {
