@@ -30,24 +30,22 @@ import json
 import math
 import os
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from common import RESULTS, keep
 
 import sphjax
 from sphjax import agonist, analytic
 from sphjax.state import FLUID
 
-OUT = Path(__file__).resolve().parents[1] / "results" / "agonist.json"
+OUT = RESULTS / "agonist.json"
 D = 1e-6
 RESOLUTIONS = (20, 40, 80)
 
 
 def save(block: str, value: dict) -> None:
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    data[block] = value
-    OUT.write_text(json.dumps(data, indent=1) + "\n")
+    keep(OUT, {block: value})
     print(json.dumps({block: value}, indent=1))
 
 

@@ -37,8 +37,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from ensembles import TOL
-from reproduce_paper import RESULTS
+from common import RESULTS, TOL
 
 from sphjax import cluster, ensemble, scenes
 

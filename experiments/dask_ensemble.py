@@ -29,10 +29,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS
 
 from sphjax import cluster, ensemble, io, scenes
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 QUICK = {"dx": 2e-6, "dt": None}
 RE = 0.03
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import matplotlib
 import numpy as np
+from common import RESULTS
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -43,7 +44,6 @@ from sphjax import diagnostics, kernels, scenes  # noqa: E402
 from sphjax.simulation import build  # noqa: E402
 from sphjax.state import FLUID, RESERVE  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 CASES = {
     "plug": (dict(platelet_density=None, inlet_profile="uniform"), 0.03),
     "plasma": (dict(platelet_density=None), 0.03),

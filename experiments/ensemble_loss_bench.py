@@ -17,14 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from common import ROOT
 
 from sphjax import build, gradients, observables, scenes
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def timed(fn, *args) -> tuple[float, list]:

@@ -40,7 +40,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from reproduce_paper import RES, RESULTS
+from common import PAPER_RE, RESULTS, TOL
 
 from sphjax import ensemble, runner, scenes
 from sphjax.state import FLUID
@@ -49,7 +49,6 @@ MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height m
 RESOLVED = ("thickness", "thrombus", "robust_height", "packing")  # compared between spacings
 SNAPSHOT_RE = 0.03  # the Re of the resolution figure's snapshots
 TIMES = (0.2, 0.6)
-TOL = 1e-6  # s: the last output falls on a whole step, within a step (<= 1e-6 s) of t_end
 WINDOWS = ((0.1, 0.2), (0.5, 0.6))
 
 
@@ -515,7 +514,7 @@ def main() -> None:
     r.add_argument(
         "--first-seed", type=int, default=0, help="run seeds K..seeds-1 only (of the study)"
     )
-    r.add_argument("--re", type=float, nargs="+", default=list(RES))
+    r.add_argument("--re", type=float, nargs="+", default=list(PAPER_RE))
     r.add_argument("--t-end", type=float, default=0.2)
     r.add_argument("--every", type=float, default=0.005)
     r.add_argument("--reserve-columns", type=int, default=3)

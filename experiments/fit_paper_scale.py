@@ -69,15 +69,13 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from fit_vs_cma import reached
+from common import PAPER_RE, ROOT, reached
 
 from sphjax import fit
 
-ROOT = Path(__file__).resolve().parents[1]
 TRUE = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
 START = {"K_ad": 6e9, "K_ag": 3e9, "d_ad": 3.3e-6}  # the prior's centre: the box's centre
 SPAN = {"K_ad": 3.0, "K_ag": 3.0, "d_ad": 1.4}
-RES = (0.01, 0.02, 0.03)
 TIMES_S = tuple(n * 4.146e-7 for n in (2500, 5000, 7500, 10000))  # rounded to whole steps
 TARGET_SEEDS = 1000  # the targets' seeds: TARGET_SEEDS, TARGET_SEEDS + 1, ...
 NOISE_SEEDS, NOISE_DRAWS = 2000, 3  # draws j = 0, 1, 2 from NOISE_SEEDS + j * seeds
@@ -107,9 +105,9 @@ def seed_sets(seeds: int) -> dict:
 def targets_for(seeds, times, heights=None) -> fit.Targets:
     """Every Re's series at ``times`` (``heights``, m, one list per Re, or zeros to be
     filled), the ensemble of ``seeds``."""
-    heights = heights or [(0.0,) * len(times)] * len(RES)
+    heights = heights or [(0.0,) * len(times)] * len(PAPER_RE)
     series = tuple(
-        fit.Series(re, tuple(times), tuple(h)) for re, h in zip(RES, heights, strict=True)
+        fit.Series(re, tuple(times), tuple(h)) for re, h in zip(PAPER_RE, heights, strict=True)
     )
     return fit.Targets(series, dict(START), dict(SCENE), None, SPAN, seeds=tuple(seeds))
 
@@ -188,7 +186,7 @@ def run(evaluations: int, seeds: int, resume: bool = False) -> str:
     ``report`` can summarise a search stopped early, and ``resume`` go on with it (from
     the kept setup, replaying the kept evaluations) up to ``evaluations`` in all."""
     where, sets = files(seeds), seed_sets(seeds)
-    dt = targets_for(sets["fit"], [0.0]).scene_for(RES[0]).dt
+    dt = targets_for(sets["fit"], [0.0]).scene_for(PAPER_RE[0]).dt
     times = [n * dt for n in steps_of(dt)]
     fitted = fit.Objective(targets_for(sets["fit"], times))
     dx = SCENE["dx"]
@@ -242,7 +240,7 @@ def report(stopped: str, seeds: int) -> None:
     out = {
         "scale": f"the paper's vessel 130 x 20 um, dx 2 um, 1344 particles, the paper's rules, "
         f"persist 0, smoothing 0.2 um, dt {setup['dt']:.4g} s, {steps[-1]} steps",
-        "re": list(RES),
+        "re": list(PAPER_RE),
         "steps": steps,
         "seeds": setup["seeds"],
         "true": TRUE,

@@ -26,21 +26,11 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
-from fit_parameters import RE, SCENE, SPAN, START, TIMES, TRUE, twin_heights
+from common import ROOT, keep, reached
+from twin import RE, SCENE, SPAN, START, TIMES, TRUE, twin_heights
 
 from sphjax import fit
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def reached(rows: list, level: float) -> dict | None:
-    """The first row whose loss is at or below ``level``: its index (1-based) and time."""
-    for k, r in enumerate(rows):
-        if r["loss"] <= level:
-            return {"runs": k + 1, "wall_s": r["wall_s"]}
-    return None
 
 
 def cost(objective: fit.Objective, repeat: int) -> None:
@@ -63,10 +53,7 @@ def cost(objective: fit.Objective, repeat: int) -> None:
         "all_s": times,
         "gradient_over_forward": min(times["gradient_s"]) / min(times["forward_s"]),
     }
-    path = ROOT / "results" / "fit_vs_cma.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    data["cost"] = out
-    path.write_text(json.dumps(data, indent=1) + "\n")
+    keep(ROOT / "results" / "fit_vs_cma.json", {"cost": out})
     print(json.dumps({k: out[k] for k in ("forward_s", "gradient_s", "gradient_over_forward")}))
 
 

@@ -48,14 +48,14 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+from common import ROOT
+from twin import NAMES
 
 import sphjax
 from sphjax import fit, gradients, native
 from sphjax.neighbors import pair_arrays
 
-NAMES = ("K_ad", "K_ag", "d_ad")
 MODES = ("forward", "gradient")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def scene(smoothing=2e-7, vessel=False):

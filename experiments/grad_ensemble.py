@@ -9,7 +9,7 @@ gradient of one seed's run. Where a platelet joins or leaves the thrombus the re
 measure jumps, so each seed's h(T) is piecewise smooth in theta and its gradient misses the
 jumps, which the ensemble mean averages into a slope.
 
-Scene: the twin experiment's vessel (``experiments/fit_parameters.py``: 20 x 10 um,
+Scene: the twin experiment's vessel (``experiments/twin.py``: 20 x 10 um,
 dx = 2 um, 30 % platelets, Re = 0.05, dt = 5e-7 s) at the paper's K_ad = 9e9, K_ag = 4.5e9
 1/s^2, d_ad = 3 um. Observable: the robust height h at the horizon T, the one a run
 reports (``observables.measure``). For each horizon and each of ``--seeds`` seeds, on one
@@ -31,22 +31,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
+from common import ROOT, scaled
+from twin import NAMES, PAPER, RE, SCENE
 
-from experiments.fit_parameters import RE, SCENE
 from sphjax import build, ensemble, fit, gradients, observables, scenes
-
-ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("K_ad", "K_ag", "d_ad")
-PAPER = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
-
-
-def scaled(p, name: str, factor: float):
-    return p._replace(**{name: jnp.asarray(float(getattr(p, name)) * factor)})
 
 
 def height_fn(sim, n: int, window: int | None = None):

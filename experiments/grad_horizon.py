@@ -4,7 +4,7 @@ paper's stiffness.
     PYTHONPATH=. python experiments/grad_horizon.py [--horizons 1000 3000 10000]
         [--seeds 0 1 2 3] [--widths 2.5e-7 5e-7] [--steps taper logistic]
 
-Scene: the twin experiment's vessel (``experiments/fit_parameters.py``: 20 x 10 um,
+Scene: the twin experiment's vessel (``experiments/twin.py``: 20 x 10 um,
 dx = 2 um, 30 % platelets, Re = 0.05, dt = 5e-7 s, platelets on the injury from t = 0, the
 thrombus counted from a platelet's first link) at the paper's K_ad = 9e9, K_ag = 4.5e9
 1/s^2, d_ad = 3 um, one scene per placement seed. Loss: L = (h(T) / dx)^2, h the robust
@@ -34,16 +34,14 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from common import ROOT, scaled
+from twin import NAMES, PAPER, RE, SCENE
 
-from experiments.fit_parameters import RE, SCENE
 from sphjax import backend, fit, native, platelets, scenes
 from sphjax.integrate import make_step
 from sphjax.lattice import layout
 from sphjax.simulation import Simulation
 
-ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("K_ad", "K_ag", "d_ad")
-PAPER = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
 STEPS_FD = (1e-3, 1e-4)
 
 
@@ -85,10 +83,6 @@ def programs(seed: int, n: int, widest: float, extra: int = 0):
     forward = jax.jit(loss).lower(p).compile()
     value_and_grad = jax.jit(jax.value_and_grad(loss, has_aux=True)).lower(p).compile()
     return sim, forward, value_and_grad, time.perf_counter() - t0
-
-
-def scaled(p, name: str, factor: float):
-    return p._replace(**{name: jnp.asarray(float(getattr(p, name)) * factor)})
 
 
 def measure(sim, forward, value_and_grad, w: float) -> dict:

@@ -27,9 +27,10 @@ import json
 import time
 
 import numpy as np
+from common import ROOT
+from grad_ensemble import height_fn, pathwise
+from twin import NAMES, PAPER, RE, SCENE
 
-from experiments.fit_parameters import RE, SCENE
-from experiments.grad_ensemble import NAMES, PAPER, ROOT, height_fn, pathwise
 from sphjax import build, ensemble, fit, gradients, scenes
 
 

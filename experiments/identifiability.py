@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python experiments/identifiability.py [--res 0.02 0.05 0.1] [--seeds 24]
 
-Scene: the twin experiment's vessel (``experiments/fit_parameters.py``: 20 x 10 um,
+Scene: the twin experiment's vessel (``experiments/twin.py``: 20 x 10 um,
 dx = 2 um, 30 % platelets, dt = 5e-7 s, platelets on the injury from t = 0, the thrombus
 counted from a platelet's first link), at its true parameters (K_ad = 9e8, K_ag = 4.5e8
 1/s^2, d_ad = 3 um), observed at 0.25, 0.5, 0.75 and 1 ms. For each measure of the
@@ -22,16 +22,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
-from fit_parameters import SCENE, TIMES, TRUE
+from common import ROOT
+from twin import SCENE, TIMES, TRUE
 
 from sphjax import fit
 from sphjax.design import design
 from sphjax.simulator import Simulator
 
-ROOT = Path(__file__).resolve().parents[1]
 MEASURES = ("robust_height", "thickness", "count")
 DETERMINED = 0.1  # a standard error of a log parameter below 10 %
 SPAN = 1.2  # the box of the differences: d_ad 2.5-3.6 um, above r0 + smoothing

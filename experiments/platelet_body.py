@@ -35,27 +35,25 @@ import argparse
 import dataclasses
 import json
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import stokes_reference
+from common import RESULTS, keep, stored
 
 from sphjax import bodies, simulation
 from sphjax.scene import Platelets
 from sphjax.scenes import channels
 
-OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_body.json"
+OUT = RESULTS / "platelet_body.json"
 WIDTH = LENGTH = 20e-6
 NU, RHO0 = 1e-6, 1000.0
 K_AG, D_AG, R0 = 4.5e9, 3e-6, 2e-6
 
 
 def save(block: str, dx: float, value: dict) -> None:
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    data.setdefault(block, {})[f"{dx:g}"] = value
-    OUT.write_text(json.dumps(data, indent=1))
+    keep(OUT, {block: stored(OUT).get(block, {}) | {f"{dx:g}": value}})
     print(json.dumps({block: {f"{dx:g}": value}}, indent=1))
 
 

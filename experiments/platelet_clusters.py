@@ -15,15 +15,13 @@ platelet belongs to), and writes results/platelet_clusters.json. The scene is th
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
+from common import RESULTS
 
 from sphjax import scenes
 from sphjax.lattice import layout
 from sphjax.state import FLUID
-
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def cluster_sizes(close: np.ndarray) -> np.ndarray:

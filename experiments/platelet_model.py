@@ -32,20 +32,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, keep, stored
 
 from sphjax import config, diagnostics, io, observables, scenes
 from sphjax.lumen import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
 
-OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_model.json"
+OUT = RESULTS / "platelet_model.json"
 UM = 1e-6
 
 
 def save(key: str, value) -> None:
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    data[key] = value
-    OUT.write_text(json.dumps(data, indent=1))
+    keep(OUT, {key: value})
     print(json.dumps({key: value}, indent=1))
 
 
@@ -93,8 +92,7 @@ def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
 def flux(t_end: float, dxs, supplies=("open", "closed")) -> None:
     """The inlet's platelet share for the open supply at each dx of ``dxs`` and the paper's
     closed one at dx = 2 um (if among them), as ``supplies`` says."""
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    out = data.get("inlet_flux", {})
+    out = stored(OUT).get("inlet_flux", {})
     cases = [(dx, False) for dx in dxs] * ("open" in supplies)
     cases += [(2e-6, True)] * (2e-6 in dxs and "closed" in supplies)
     for dx, paper in cases:

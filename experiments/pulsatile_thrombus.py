@@ -20,10 +20,10 @@ separation times. Writes block ``a<amplitude>`` of results/pulsatile_thrombus.js
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from common import ROOT, keep
+
 OUT = ROOT / "runs" / "pulsatile_thrombus"
 RE, PERIOD = 0.02, 0.01
 MEASURES = ("thrombus", "thickness", "robust_height")
@@ -70,10 +70,7 @@ def cmd_report(args) -> None:
         "at_t": rows,
         "first_separation_s": {"steady": firsts[0.0], "pulsed": firsts[amp]},
     }
-    path = ROOT / "results" / "pulsatile_thrombus.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    data[f"a{amp:g}"] = out
-    path.write_text(json.dumps(data, indent=1) + "\n")
+    keep(ROOT / "results" / "pulsatile_thrombus.json", {f"a{amp:g}": out})
     for name, r in rows.items():
         d = r["pulsed_minus_steady"]
         print(

@@ -26,16 +26,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import PAPER_RE, RESULTS, keep
 
 from sphjax import config, events, io, plot, runner, scenes
 from sphjax.lattice import layout
 from sphjax.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
 
-RES = (0.01, 0.02, 0.03)
 TIMES = (0.2, 0.6)
 WINDOW = 0.1  # s: heights are also averaged over windows this long (one output is noisy)
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 
 def scene_for(
@@ -363,7 +362,7 @@ def claims(entries: list[dict]) -> dict:
 def cmd_report(args) -> None:
     root = Path(args.root)
     tag = args.tag or root.name
-    entries = [e for e in (summarise(root, re) for re in RES) if e is not None]
+    entries = [e for e in (summarise(root, re) for re in PAPER_RE) if e is not None]
     common = min(e["t_reached_s"] for e in entries)  # the latest output all runs reached
     for e in entries:
         rows = json.loads((run_dir(root, e["re"]) / "observables.json").read_text())
@@ -375,10 +374,7 @@ def cmd_report(args) -> None:
         "claims": claims(entries),
         "figures": figures(root, tag, entries),
     }
-    path = RESULTS / "reproduce_paper.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    data[tag] = block
-    path.write_text(json.dumps(data, indent=1))
+    keep(RESULTS / "reproduce_paper.json", {tag: block})
     print(json.dumps(block, indent=1))
 
 
@@ -410,7 +406,7 @@ def main() -> None:
         help="delta of the density diffusion term (scenes.vessel); default 0",
     )
     r.add_argument("--every", type=float, default=0.005, help="output interval, s")
-    r.add_argument("--re", type=float, nargs="+", default=list(RES))
+    r.add_argument("--re", type=float, nargs="+", default=list(PAPER_RE))
     r.add_argument(
         "--reserve-columns",
         type=int,

@@ -19,11 +19,11 @@ import dataclasses
 import json
 import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from common import RESULTS
 
 import sphjax  # noqa: F401  (float64)
 from sphjax import analytic, diagnostics, scenes
@@ -31,7 +31,6 @@ from sphjax.scene import SPRING_OMEGA_DT, Fluid, limits
 from sphjax.simulation import NonFiniteError, build
 from sphjax.state import FLUID, RESERVE, WALL
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 PAPER_DT = 5e-7
 
 

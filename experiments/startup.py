@@ -17,9 +17,9 @@ import shutil
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from common import ROOT
+
 COMMANDS = {
     "import sphjax": [sys.executable, "-c", "import sphjax"],
     "sphjax --help": [shutil.which("sphjax") or "sphjax", "--help"],

@@ -41,8 +41,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import ROOT, keep
 
-ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "results" / "stenosis.json"
 OUT = ROOT / "runs" / "stenosis"
 # label: (severity, eccentricity); "0.5e1" is the 50 % stenosis on the lower wall alone
@@ -281,9 +281,7 @@ def _figure(series: dict, path: Path) -> None:
 
 
 def _write(key: str, part: dict) -> None:
-    data = json.loads(RESULT.read_text()) if RESULT.exists() else {}
-    data[key] = part
-    RESULT.write_text(json.dumps(data, indent=1) + "\n")
+    keep(RESULT, {key: part})
 
 
 def main() -> None:

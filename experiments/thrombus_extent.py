@@ -23,14 +23,13 @@ Writes the block of the root's name (``--tag``) in results/thrombus_extent.json.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, keep
 
 from sphjax import diagnostics, ensemble
 
-ROOT = Path(__file__).resolve().parents[1]
 MEASURES = (
     "count",
     "over",
@@ -101,10 +100,7 @@ def main() -> None:
             for s in row["steps"]
         )
         print(f"{name:19s} {means} | {steps}")
-    path = ROOT / "results" / "thrombus_extent.json"
-    blocks = json.loads(path.read_text()) if path.exists() else {}
-    blocks[args.tag or Path(args.root).name] = out
-    path.write_text(json.dumps(blocks, indent=1) + "\n")
+    keep(RESULTS / "thrombus_extent.json", {args.tag or Path(args.root).name: out})
 
 
 if __name__ == "__main__":

@@ -28,12 +28,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+from common import ROOT
 
 from sphjax import bodies, diagnostics, ensemble, observables
 from sphjax.platelets import ACTIVE
 from sphjax.state import FLUID
 
-ROOT = Path(__file__).resolve().parents[1]
 REACH = 6e-6  # m, d_ad + d_ag above the wall
 UPSTREAM = (5e-6, 35e-6)  # m from the inlet, before the injury
 MEASURES = ("packing", "neighbour_um", "supply", "bulk")

@@ -41,12 +41,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, keep
 
 from sphjax import diagnostics, scenes
 from sphjax.simulation import build
 from sphjax.state import FLUID
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 OUT = RESULTS / "vessel_symptoms.json"
 
 
@@ -179,11 +179,9 @@ def save(key: str, block: dict, rev: str) -> None:
     """Add one block to the results file (locked: several runs may finish together)."""
     with open(Path(tempfile.gettempdir()) / "vessel_symptoms.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        data = json.loads(OUT.read_text()) if OUT.exists() else {}
         if "series" in block:
             block = {**block, "series": thinned(block["series"])}
-        data[key] = {"revision": rev, **block}
-        OUT.write_text(json.dumps(data, indent=1))
+        keep(OUT, {key: {"revision": rev, **block}})
 
 
 def report() -> None:
