@@ -50,7 +50,7 @@ def bench(bat, b: int, steps: int, repeat: int, axis: str = "re") -> dict:
     width, nu = scene.geometry.width, scene.fluid.nu
     params_b = stack([scene.params._replace(inlet_velocity=r * nu / width) for r in re])
     carry_b = bat.init(params_b, seeds)
-    advance_b = bat._advance()
+    advance_b = bat.loop()
     jax.block_until_ready(bat.advance(carry_b, params_b, 1))  # compile
     t_batch = timed(lambda: bat.advance(carry_b, params_b, steps), repeat)
     after = bat.advance(carry_b, params_b, steps)

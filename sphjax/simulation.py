@@ -267,7 +267,10 @@ class Simulation:
         rows = events.rows(carry.events)
         return carry._replace(events=carry.events._replace(n=jnp.zeros((), jnp.int32))), rows
 
-    def _advance(self):
+    def loop(self):
+        """The compiled loop of ``advance``: ``loop()(carry, params, n) -> carry``, n steps
+        with no check of the pair lists' overflow and no regrowth (an unhealthy state is not
+        stepped further); for inspecting the program (``.lower(...)``) and for tests."""
         if "advance" not in self._jit:
             step, limits = self.parts.step, self.guard
 
@@ -318,7 +321,7 @@ class Simulation:
         ran dry; an unhealthy result is returned as it is. A list that overflowed is grown
         alone, so that a growing thrombus does not widen the fluid list; an event buffer
         that overflowed is doubled."""
-        run, extra = self._advance(), [0, 0]  # fluid, platelet
+        run, extra = self.loop(), [0, 0]  # fluid, platelet
         while True:
             new = run(carry, params, n)
             ok, *over, starved = health(new, self.guard)

@@ -286,7 +286,11 @@ class Batched:
         emptied = carry.events._replace(n=self.place(jnp.zeros(log.n.shape, jnp.int32)))
         return carry._replace(events=emptied), rows
 
-    def _advance(self):
+    def loop(self):
+        """The compiled loop of ``advance`` over the batch: ``loop()(carry_b, params_b, n)
+        -> carry_b``, n steps with no overflow or health check; for inspecting the program
+        (``.lower(...)``, its memory) and for tests."""
+
         def make():
             step = self.step
 
@@ -304,7 +308,7 @@ class Batched:
         density and occupancy guards: ``simulation.healthy``, the check of a run alone) is
         replayed alone from the chunk start to name the step, the particle and the fix.
         """
-        advance, extra, limits = self._advance(), 0, self.sim.guard
+        advance, extra, limits = self.loop(), 0, self.sim.guard
         checked = self._jitted("healthy", lambda: jax.vmap(lambda s: healthy(s, limits)))
         while True:
             new = advance(carry, params_b, n)

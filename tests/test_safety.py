@@ -71,7 +71,7 @@ def test_a_long_chunk_stops_at_its_first_failed_step():
         sim.advance(carry, params, 400)
     err = info.value
     assert 4 < err.step < 400 and int(err.last_state.step) == err.step - 1
-    ended = sim._advance()(carry, params, 400).state
+    ended = sim.loop()(carry, params, 400).state
     assert int(ended.step) == err.step
     assert np.max(np.linalg.norm(np.asarray(err.last_state.v), axis=1)) < scene.c0
 
