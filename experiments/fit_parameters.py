@@ -21,8 +21,9 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+import twin
 from common import ROOT
-from twin import RE, SCENE, SPAN, START, TIMES, TRUE, twin_heights
+from twin import START, TIMES, TRUE
 
 from sphjax import fit
 
@@ -75,19 +76,8 @@ def main():
     ap.add_argument("--lr", type=float, default=0.08)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    draft = fit.Targets.from_dict(
-        {
-            "scene": SCENE,
-            "series": [{"re": RE, "times": TIMES, "heights": TIMES}],
-            "fit": START,
-            "span": SPAN,
-        }
-    )
-    sim, p, extra, heights, hard = twin_heights(draft)
+    targets, (sim, p, extra, heights, hard) = twin.targets()
     print("target heights (um):", np.round(heights * 1e6, 4).tolist(), "hard:", hard)
-    targets = fit.Targets.from_dict(
-        {**draft.to_dict(), "series": [{"re": RE, "times": TIMES, "heights": heights.tolist()}]}
-    )
     (ROOT / "results").mkdir(exist_ok=True)
     (ROOT / "results" / "fit_parameters_targets.json").write_text(
         json.dumps(targets.to_dict(), indent=1)

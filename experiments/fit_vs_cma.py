@@ -27,8 +27,9 @@ import argparse
 import json
 import time
 
+import twin
 from common import ROOT, keep, reached
-from twin import RE, SCENE, SPAN, START, TIMES, TRUE, twin_heights
+from twin import START, TRUE
 
 from sphjax import fit
 
@@ -68,18 +69,7 @@ def main() -> None:
         "--cost", type=int, metavar="REPEAT", default=None, help="only time the two, REPEAT x"
     )
     args = ap.parse_args()
-    draft = fit.Targets.from_dict(
-        {
-            "scene": SCENE,
-            "series": [{"re": RE, "times": TIMES, "heights": TIMES}],
-            "fit": START,
-            "span": SPAN,
-        }
-    )
-    _, _, _, heights, _ = twin_heights(draft)
-    targets = fit.Targets.from_dict(
-        {**draft.to_dict(), "series": [{"re": RE, "times": TIMES, "heights": heights.tolist()}]}
-    )
+    targets = twin.targets()[0]
     objective = fit.Objective(targets)
     if args.cost:
         cost(objective, args.cost)

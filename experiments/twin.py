@@ -50,3 +50,20 @@ def twin_heights(targets: fit.Targets):
     assert not bool(aux.overflow)
     hard = observables.thrombus(aux.final, sim.layout, p, sim.scene.platelets.persist)
     return sim, p, extra, np.asarray(aux.values), hard
+
+
+def targets() -> tuple[fit.Targets, tuple]:
+    """The twin fit's targets (its scene, one series at ``RE`` holding the true model's
+    heights at ``TIMES``, the fit's start and span) and ``twin_heights``'s (sim, p, extra,
+    heights, hard) that made them."""
+    draft = fit.Targets.from_dict(
+        {
+            "scene": SCENE,
+            "series": [{"re": RE, "times": TIMES, "heights": TIMES}],  # placeholders
+            "fit": START,
+            "span": SPAN,
+        }
+    )
+    twin = twin_heights(draft)
+    series = [{"re": RE, "times": TIMES, "heights": twin[3].tolist()}]
+    return fit.Targets.from_dict({**draft.to_dict(), "series": series}), twin
