@@ -32,20 +32,19 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, keep, stored
 
-from sphjax import io, observables, scenes
+from sphjax import config, diagnostics, io, observables, scenes
 from sphjax.lumen import to_segment
 from sphjax.simulation import build
 from sphjax.state import FLUID, RESERVE
 
-OUT = Path(__file__).resolve().parents[1] / "results" / "platelet_model.json"
+OUT = RESULTS / "platelet_model.json"
 UM = 1e-6
 
 
 def save(key: str, value) -> None:
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    data[key] = value
-    OUT.write_text(json.dumps(data, indent=1))
+    keep(OUT, {key: value})
     print(json.dumps({key: value}, indent=1))
 
 
@@ -93,8 +92,7 @@ def inlet_flux(dx: float, t_end: float, paper: bool) -> dict:
 def flux(t_end: float, dxs, supplies=("open", "closed")) -> None:
     """The inlet's platelet share for the open supply at each dx of ``dxs`` and the paper's
     closed one at dx = 2 um (if among them), as ``supplies`` says."""
-    data = json.loads(OUT.read_text()) if OUT.exists() else {}
-    out = data.get("inlet_flux", {})
+    out = stored(OUT).get("inlet_flux", {})
     cases = [(dx, False) for dx in dxs] * ("open" in supplies)
     cases += [(2e-6, True)] * (2e-6 in dxs and "closed" in supplies)
     for dx, paper in cases:
@@ -144,22 +142,19 @@ def vessel(t_end: float) -> None:
     for re in (0.01, 0.02, 0.03):
         scene = scenes.vessel(re=re, dx=2e-6, dt=None)
         sim = build(scene)
-        params, lay = sim.params(), sim.layout
+        params = sim.params()
         carry = sim.init(params)
         every = max(round(1e-3 / scene.dt), 1)
         worst, gap = 0.0, np.inf
         while float(carry.state.t) < t_end - 0.5 * scene.dt:
             carry = sim.refresh(sim.drain(sim.advance(carry, params, every))[0])
             s = carry.state
-            fluid = np.asarray(s.kind) == FLUID
-            rho = np.asarray(s.rho)[fluid] / scene.fluid.rho0
-            y = np.asarray(s.x)[fluid, 1]
-            worst = max(worst, float(np.abs(rho - 1).max()))
-            gap = min(gap, float(np.minimum(y - lay.y_lo, lay.y_hi - y).min()))
+            worst = max(worst, float(np.abs(diagnostics.density_error(scene, s)[1]).max()))
+            gap = min(gap, float(diagnostics.wall_gap(scene, s)[1].min()))
         out[f"re{re}"] = {
             "t_end": float(carry.state.t),
             "max_density_deviation": worst,
-            "min_wall_gap_dx": gap / scene.numerics.dx,
+            "min_wall_gap_dx": gap,
             "c0": scene.c0,
             "dt": scene.dt,
         }
@@ -200,26 +195,22 @@ def snapshots(root: Path, until: float = np.inf) -> None:
     time ``until``, and where that void was."""
     out = {}
     for run in sorted(root.glob("re*")):
-        scene = json.loads((run / "scene.json").read_text())
-        dx, rho0 = scene["numerics"]["dx"], scene["fluid"]["rho0"]
-        y_lo = scene["geometry"]["wall_layers"] * dx
-        y_hi = y_lo + scene["geometry"]["width"]
+        scene = config.from_dict(json.loads((run / "scene.json").read_text()))
+        dx, (_, y_lo, y_hi) = scene.numerics.dx, diagnostics.frame(scene)
         worst, gap, t, largest = {"plasma": 0.0, "platelets": 0.0}, np.inf, 0.0, None
         away, near_thrombus = 0.0, []
         for f in io.snapshot_files(run):
             s = io.read_state(f)
             if float(s.t) > until * (1 + 1e-9):
                 break
-            fluid = np.asarray(s.kind) == FLUID
-            deviation = np.abs(np.asarray(s.rho) / rho0 - 1)
-            plate = np.asarray(s.platelet)
-            for name, which in (("plasma", fluid & ~plate), ("platelets", fluid & plate)):
+            fluid, deviation = diagnostics.density_error(scene, s)
+            plate = np.asarray(s.platelet)[fluid]
+            for name, which in (("plasma", ~plate), ("platelets", plate)):
                 if which.any():
-                    worst[name] = max(worst[name], float(deviation[which].max()))
-            y = np.asarray(s.x)[fluid, 1]
-            gap = min(gap, float(np.minimum(y - y_lo, y_hi - y).min()) / dx)
+                    worst[name] = max(worst[name], float(np.abs(deviation[which]).max()))
+            gap = min(gap, float(diagnostics.wall_gap(scene, s)[1].min()))
             t = float(s.t)
-            v = void(s, dx, y_lo, y_hi, scene["geometry"]["length"])
+            v = void(s, dx, y_lo, y_hi, scene.geometry.length)
             away = max(away, v["away_radius_dx"])
             near_thrombus.append(v["from_thrombus_um"] < 6.0)
             if largest is None or v["radius_dx"] > largest["radius_dx"]:

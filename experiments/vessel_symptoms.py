@@ -41,12 +41,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, keep
 
-from sphjax import scenes
+from sphjax import diagnostics, scenes
 from sphjax.simulation import build
 from sphjax.state import FLUID
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
 OUT = RESULTS / "vessel_symptoms.json"
 
 
@@ -60,18 +60,15 @@ def revision() -> str:
 def wall_distance(sim, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(distance of each fluid particle to the nearer wall surface in dx, platelet flags,
     x from the inlet in um)."""
-    lay, dx = sim.layout, sim.scene.numerics.dx
-    fl = np.asarray(state.kind) == FLUID
+    fl, d = diagnostics.wall_gap(sim.scene, state)
     x = np.asarray(state.x)[fl]
-    d = np.minimum(x[:, 1] - lay.y_lo, lay.y_hi - x[:, 1]) / dx
-    return d, np.asarray(state.platelet)[fl], (x[:, 0] - lay.x_in) * 1e6
+    return d, np.asarray(state.platelet)[fl], (x[:, 0] - sim.layout.x_in) * 1e6
 
 
 def density_error(sim, state) -> dict:
     """max |rho / rho0 - 1| over the fluid particles, and where it is (um from the inlet
     and the lower wall surface; platelet or not)."""
-    fl = np.flatnonzero(np.asarray(state.kind) == FLUID)
-    err = np.asarray(state.rho)[fl] / sim.scene.fluid.rho0 - 1.0
+    fl, err = diagnostics.density_error(sim.scene, state)
     k = int(np.argmax(np.abs(err)))
     x, lay = np.asarray(state.x)[fl[k]], sim.layout
     return {
@@ -182,11 +179,9 @@ def save(key: str, block: dict, rev: str) -> None:
     """Add one block to the results file (locked: several runs may finish together)."""
     with open(Path(tempfile.gettempdir()) / "vessel_symptoms.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        data = json.loads(OUT.read_text()) if OUT.exists() else {}
         if "series" in block:
             block = {**block, "series": thinned(block["series"])}
-        data[key] = {"revision": rev, **block}
-        OUT.write_text(json.dumps(data, indent=1))
+        keep(OUT, {key: {"revision": rev, **block}})
 
 
 def report() -> None:
