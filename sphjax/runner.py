@@ -54,7 +54,7 @@ def observe(sim: Simulation, state, params) -> dict:
     return row
 
 
-def reobserve(out) -> list[dict]:
+def reobserve(out: str | os.PathLike) -> list[dict]:
     """Measure every snapshot of the run directory ``out`` again (``observe``) and write its
     ``observables.json`` with the measures it lacked: a run made before a measure was added
     gains it without being re-run (a row whose snapshot is gone stays as it was). A measure
