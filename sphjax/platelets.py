@@ -77,7 +77,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import neighbors
+from sphjax import neighbors, steric
 from sphjax.backend import XLA, PairBackend
 from sphjax.kernels import safe_sqrt
 from sphjax.lattice import Layout
@@ -167,6 +167,8 @@ class Subset(NamedTuple):
     radius: float  # the list radius, cutoff + skin
     half_skin: float
     spreads: bool  # an activated platelet activates its partners (``"contact"`` activation)
+    steric: float  # the steric contact's stiffness over max(K_ad, K_ag) (``Platelets.steric``)
+    contact: Callable | None  # its accelerations (``steric.contact_fn``), None without it
 
 
 def _subset(scene, lay: Layout) -> Subset:
@@ -175,6 +177,9 @@ def _subset(scene, lay: Layout) -> Subset:
     injured = np.zeros(0, np.int32) if surface else np.flatnonzero(lay.injured).astype(np.int32)
     periodic = scene.geometry.periodic
     skin = scene.numerics.skin * scene.numerics.dx
+    period = jnp.asarray(np.where(periodic, lay.extent, 1e30))
+    c = scene.platelets.steric
+    walled = scene.geometry.wall_layers > 0
     return Subset(
         n=len(lay.x),
         injured=injured,
@@ -182,10 +187,12 @@ def _subset(scene, lay: Layout) -> Subset:
         span=lay.injury,
         lumen=lay.lumen,
         periodic=periodic,
-        period=jnp.asarray(np.where(periodic, lay.extent, 1e30)),
+        period=period,
         radius=list_cutoff(scene.sizing) + skin,
         half_skin=0.5 * skin,
         spreads=scene.platelets.activation == "contact",
+        steric=c,
+        contact=steric.contact_fn(lay.lumen, period, periodic, walled) if c > 0 else None,
     )
 
 
@@ -263,6 +270,11 @@ def _forces(sub: Subset, run: Callable, state: State, pairs: PlateletPairs, para
     )
     if not sub.spreads:  # the agonist rule: the bonds stay, the partners' activation goes
         act = state.activation
+    if sub.contact is not None:  # the platelets' steric contact (``sphjax.steric``)
+        live = state.platelet & (state.kind == FLUID)
+        k_c = sub.steric * jnp.maximum(params.K_ad, params.K_ag)
+        a, b = particle_of[pairs.i], particle_of[pairs.j]
+        acc = acc + sub.contact(state.x, live, a, b, k_c, params.r0)
     if sub.surface and sub.span is not None:
         a_ad, s_ad = _surface_springs(sub, state, params)
         held = jnp.where(params.tau_act > 0, state.activation, 1.0)  # no pull while delayed

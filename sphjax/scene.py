@@ -180,6 +180,14 @@ class Platelets:
     - ``depth`` (m): the depth of the slab that the 2D section stands for, over which a
       released amount spreads: a particle holds the agonist of dx^2 depth. The default is
       the vessel's width, a lumen as deep as it is wide.
+    - ``steric``: c > 0 gives the platelets a steric contact of their own
+      (``sphjax.steric``): two platelets whose centres are closer than r0, or a platelet
+      whose centre is closer than r0 / 2 to a wall surface, are pushed apart by a linear repulsion of stiffness
+      c max(K_ad, K_ag) per unit mass, so that a bonded cluster's pull is carried by its
+      platelets and the sound speed need not hold the springs' tension (``spring_scale``
+      is then 0). Needs platelets at least r0 across (a body's side k dx, or dx for one
+      particle), so that none overlap on the lattice at t = 0. 0 (the default): no
+      contact; the fluid's pressure holds the cluster.
     """
 
     density: float = 8.8e10
@@ -192,6 +200,7 @@ class Platelets:
     agonist: bool = False
     activation: str = "contact"
     depth: float = 20e-6
+    steric: float = 0.0
 
     def fraction(self, dx: float) -> float:
         """The probability that a particle of spacing dx is a platelet (a body's anchor)."""
@@ -273,7 +282,8 @@ def sound_speed(scene: Scene) -> float:
     """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho, K s d) / delta.
 
     The first four are Morris's: the flow's speed, viscous, body-force and pressure scales.
-    The last is the tension of the platelet springs (``spring_scale``).
+    The last is the tension of the platelet springs (``spring_scale``), which the fluid
+    holds only where the platelets have no contact of their own (``Platelets.steric``).
     """
     f, s = scene.fluid, scene.scales
     if f.c0 is not None:
@@ -304,14 +314,27 @@ def spring_scale(scene: Scene, params: Params | None = None) -> float:
     (c0 = 0.95 m/s) the densest fluid particle, a platelet pulled into the thrombus,
     reached |rho / rho0 - 1| = 4.1, 6.3 and 5.8 % at Re 0.01, 0.02, 0.03, plasma 2.0-3.4 %;
     with K s d (3 seeds per Re) 1.9, 2.4 and 2.6 %, plasma 1.0-1.6 % (``docs/stability.md``).
+
+    0 where the platelets hold their own size (``Platelets.steric`` > 0): the cluster's
+    pull is then balanced by the contacts between its platelets, not by the pressure.
     """
-    if scene.platelets is None:
+    if scene.platelets is None or scene.platelets.steric > 0:
         return 0.0
     p = scene.sizing if params is None else params
     return max(
         float(k) * abs(float(d) - float(p.r0)) * float(d)
         for k, d in ((p.K_ad, p.d_ad), (p.K_ag, p.d_ag))
     )
+
+
+def steric_stiffness(scene: Scene, params: Params | None = None) -> float:
+    """K_c = c max(K_ad, K_ag) (1/s^2, per unit mass) of the platelets' steric contact
+    (``Platelets.steric`` = c; ``sphjax.steric``) at the scene's springs or ``params``'
+    (a Python float: the time-step rule's), 0 without it."""
+    if scene.platelets is None or not scene.platelets.steric > 0:
+        return 0.0
+    p = scene.sizing if params is None else params
+    return scene.platelets.steric * max(float(p.K_ad), float(p.K_ag))
 
 
 def list_cutoff(params: Params) -> float:
@@ -342,7 +365,10 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     springs that vanish abruptly at d, ran 1,000 steps stably up to omega dt = 0.35 and went
     unstable at 0.5 (experiments/stability.py); at dx = 2 um, omega dt = 0.15 ran 125,000
     steps (0.2 s) stably at Re 0.01 and 0.03. The limit keeps a factor 2 below the short
-    sweep's boundary.
+    sweep's boundary. With the platelets' steric contact (``Platelets.steric`` = c),
+    steric 0.16 / sqrt(K_c), K_c = c max(K_ad, K_ag) (``steric_stiffness``): the springs'
+    rule for a force that has no jump (c <= 1 sets no tighter dt than the springs), and
+    the contact's largest force K_c r0 joins f_max.
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
@@ -355,6 +381,10 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
         if k > 0:
             out["spring"] = SPRING_OMEGA_DT / math.sqrt(k)
+        k_c = steric_stiffness(scene, p)
+        if k_c > 0:
+            out["steric"] = SPRING_OMEGA_DT / math.sqrt(k_c)
+            f_max = max(f_max, k_c * float(p.r0))
     if f_max > 0:
         out["force"] = 0.25 * math.sqrt(h / f_max)
     return out
@@ -396,6 +426,28 @@ def _platelets(pl: Platelets, dx: float) -> None:
         raise SceneError(f"platelet seed must be a whole number in [0, 2^32), got {pl.seed!r}")
     _platelet_body(pl, dx)
     _agonist_rule(pl)
+    if isinstance(pl.steric, bool) or not (math.isfinite(pl.steric) and pl.steric >= 0):
+        raise SceneError(
+            f"platelet steric must be a number >= 0, the contact's stiffness as a multiple "
+            f"of max(K_ad, K_ag) (0: none), got {pl.steric!r}"
+        )
+
+
+def _contact_room(scene: Scene, p: Params, where: str) -> None:
+    """With the platelets' steric contact, platelets at least r0 across: on the lattice at
+    t = 0 no two platelet centres are then closer than r0, nor a centre closer than r0 / 2
+    to a wall (``Platelets.steric``)."""
+    pl, dx = scene.platelets, scene.numerics.dx
+    if pl is None or not pl.steric > 0:
+        return
+    side = pl.side(dx) * dx
+    if side < float(p.r0) * (1 - 1e-9):
+        raise SceneError(
+            f"{where}: the platelets' steric contact holds platelet centres r0 = {float(p.r0):g} m "
+            f"apart, but a platelet is {side:g} m across at dx = {dx:g} m, so neighbours on "
+            f"the lattice would overlap at t = 0: use platelets at least r0 across "
+            f"(Platelets.area = r0^2, or dx >= r0 for one-particle platelets), or steric=0"
+        )
 
 
 def _agonist_rule(pl: Platelets) -> None:
@@ -575,6 +627,7 @@ def validate(scene: Scene) -> None:
         )
     if scene.platelets is not None and max(float(p.d_ad), float(p.d_ag)) <= 0:
         raise SceneError("platelet cutoffs d_ad, d_ag must be positive")
+    _contact_room(scene, p, "params" if scene.bounds is None else "bounds")
     try:
         _stable(scene)
         covers(scene, scene.params)
@@ -840,6 +893,7 @@ def covers(scene: Scene, p: Params, where: str = "params") -> None:
     if scene.platelets is None:
         return
     _threshold(scene, p, where)
+    _contact_room(scene, p, where)
     if list_cutoff(p) > list_cutoff(size) * (1 + 1e-12):
         raise SceneError(
             f"{where}: d_ad, d_ag and smoothing need a platelet pair list of radius "

@@ -53,6 +53,7 @@ def vessel(
     paper_rules: bool = False,
     agonist: bool = False,
     activation: str = "contact",
+    steric: float = 0.0,
     seed: int | None = None,
     persist: float = 3e-3,
     K_ad: float = 9.0e9,
@@ -86,6 +87,9 @@ def vessel(
     ``agonist``: the plasma carries the agonist that activated platelets release
     (``Platelets.agonist``, ``sphjax.agonist``); ``activation``: ``"contact"`` (the
     paper's; always under ``paper_rules``) or ``"agonist"`` (``Platelets.activation``).
+    ``steric`` c > 0: the platelets' steric contact, of stiffness c max(K_ad, K_ag)
+    (``Platelets.steric``, ``sphjax.steric``); the sound speed then leaves out the
+    springs' tension. 0 (the default): none.
     ``reserve_columns``: columns of parked particles beyond the outlet, the slack for a
     vessel that holds more particles than at the start (a growing thrombus packs them).
     ``inlet_profile``: the developed profile of mean U (default) or the paper's plug
@@ -107,14 +111,14 @@ def vessel(
     alike, 1 the lower (injured) wall alone, a plaque under the injury (``lumen``).
     """
     given = dict(locals())
-    _platelet_options(platelet_density, platelet_fraction, paper_rules, seed, tau_act)
+    _platelet_options(platelet_density, platelet_fraction, paper_rules, seed, tau_act, steric)
     u = re * nu / width
     platelets = _platelets(
         platelet_density, platelet_fraction, platelet_area, dx, paper_rules, seed, persist
     )
     if platelets is not None:
         rule = {} if paper_rules else {"activation": activation}
-        platelets = dataclasses.replace(platelets, agonist=agonist, **rule)
+        platelets = dataclasses.replace(platelets, agonist=agonist, steric=steric, **rule)
     constriction = _constriction(stenosis, stenosis_centre, stenosis_length, stenosis_eccentricity)
     walls = lumen.Lumen(0.0, width, *(constriction or (0.0, 0.0, 1.0)))
     scales = _scales(u, drive.peak(pulse_amplitude, pulse_period), walls, length, rho0, nu)
@@ -137,15 +141,15 @@ def vessel(
     )
 
 
-def _platelet_options(density, fraction, paper_rules: bool, seed, tau_act: float) -> None:
+def _platelet_options(
+    density, fraction, paper_rules: bool, seed, tau_act: float, steric: float
+) -> None:
     """Refuse the platelet options of a vessel without platelets (they would do nothing)."""
     if density is not None or fraction is not None:
         return
-    given = [
-        name
-        for name, value in (("paper_rules", paper_rules), ("seed", seed), ("tau_act", tau_act))
-        if value not in (None, False, 0)
-    ]
+    options = (("paper_rules", paper_rules), ("seed", seed), ("tau_act", tau_act))
+    options += (("steric", steric),)
+    given = [name for name, value in options if value not in (None, False, 0)]
     if given:
         verb = "acts" if len(given) == 1 else "act"
         raise SceneError(
