@@ -27,6 +27,7 @@ import fcntl
 import json
 import os
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -143,7 +144,7 @@ def run(dx: float, re: float, scheme: str, c: float, t_end: float, every: float)
 def save(key: str, block: dict, rev: str) -> None:
     """The block under ``key`` in ``OUT``, locked against runs that finish beside it."""
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    with open(OUT.with_suffix(".lock"), "w") as lock:
+    with open(Path(tempfile.gettempdir()) / "sphjax-steric.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         data = json.loads(OUT.read_text()) if OUT.exists() else {}
         data[key] = {"revision": rev, **block}
