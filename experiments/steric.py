@@ -12,6 +12,9 @@ Schemes (``scenes.vessel`` at its defaults, seed 0, dt from the limits):
   c0 from the flow alone;
 - ``flow``: the control, c0 from the flow alone and no contact: what the contact changes.
 
+``--dt`` forces a step past the limits (``force=True``): a probe of a stiffer contact at
+the step the springs allow (key suffix ``_dt...``).
+
 Each run records c0, dt, every ``--every`` s the densest fluid particle's |rho / rho0 - 1|
 (platelets, a body's members included, and plasma apart), at the end the thrombus
 (``observables.thrombus``) and the distances between the centres of touching activated
@@ -35,6 +38,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sphjax import bodies, build, observables, scenes
+from sphjax.scene import limits
 from sphjax.simulation import NonFiniteError
 from sphjax.state import FLUID
 
@@ -48,14 +52,15 @@ def revision() -> str:
     return subprocess.run(cmd, cwd=root, capture_output=True, text=True).stdout.strip()
 
 
-def scene_of(dx: float, re: float, scheme: str, c: float):
-    """The vessel of a scheme (module docstring)."""
+def scene_of(dx: float, re: float, scheme: str, c: float, dt: float | None = None):
+    """The vessel of a scheme (module docstring); ``dt`` forces a step past the limits."""
+    forced = {} if dt is None else {"dt": dt, "force": True}
     if scheme == "tension":
-        return scenes.vessel(re=re, dx=dx)
+        return scenes.vessel(re=re, dx=dx, **forced)
     if scheme == "steric":
-        return scenes.vessel(re=re, dx=dx, steric=c)
+        return scenes.vessel(re=re, dx=dx, steric=c, **forced)
     flow = scenes.vessel(re=re, dx=dx, platelet_density=None).c0  # the flow's own sound speed
-    return scenes.vessel(re=re, dx=dx, c0=flow)
+    return scenes.vessel(re=re, dx=dx, c0=flow, **forced)
 
 
 def density(sim, state) -> dict:
@@ -91,8 +96,8 @@ def contacts(state, r0: float) -> dict:
     }
 
 
-def run(dx: float, re: float, scheme: str, c: float, t_end: float, every: float) -> dict:
-    scene = scene_of(dx, re, scheme, c)
+def run(dx, re, scheme: str, c: float, t_end: float, every: float, dt=None) -> dict:
+    scene = scene_of(dx, re, scheme, c, dt)
     sim = build(scene)
     params = sim.params()
     carry = sim.init(params)
@@ -123,7 +128,15 @@ def run(dx: float, re: float, scheme: str, c: float, t_end: float, every: float)
     simulated = timed_steps * scene.dt
     hard = observables.thrombus(state, sim.layout, params, scene.platelets.persist)
     return {
-        "settings": {"dx": dx, "re": re, "scheme": scheme, "steric": c, "t_end": t_end},
+        "settings": {
+            "dx": dx,
+            "re": re,
+            "scheme": scheme,
+            "steric": c,
+            "t_end": t_end,
+            "forced_dt": dt,
+        },
+        "limits": limits(scene),
         "c0": scene.c0,
         "dt": scene.dt,
         "steps": int(state.step),
@@ -179,15 +192,18 @@ def main(argv=None):
     ap.add_argument("--steric", type=float, default=1.0, help="Platelets.steric of 'steric'")
     ap.add_argument("--t-end", type=float, default=0.05)
     ap.add_argument("--every", type=float, default=2.5e-4)
+    ap.add_argument("--dt", type=float, default=None, help="force this dt past the limits")
     a = ap.parse_args(argv)
     if a.mode == "report":
         report()
         return
     rev = revision()  # of the code imported now, not of the tree when the run ends
-    block = run(a.dx, a.re, a.scheme, a.steric, a.t_end, a.every)
+    block = run(a.dx, a.re, a.scheme, a.steric, a.t_end, a.every, a.dt)
     key = f"dx{a.dx * 1e6:g}um_re{a.re:g}_{a.scheme}"
     if a.scheme == "steric" and a.steric != 1.0:
         key += f"{a.steric:g}"
+    if a.dt is not None:
+        key += f"_dt{a.dt:.3g}"
     save(key, block, rev)
     print(key, json.dumps({k: v for k, v in block.items() if k != "series"}, indent=1))
 
