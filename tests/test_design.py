@@ -120,3 +120,38 @@ def test_a_posterior_on_a_synthetic_likelihood_covers_the_truth_and_resumes(tmp_
     posterior.corner(post, tmp_path / "corner.png", {"d_ad": truth})
     assert (tmp_path / "corner.png").stat().st_size > 0
     print(post.intervals, post.acceptance)
+
+
+@pytest.mark.slow  # a compile and about 40 runs of 200 steps: half a minute or more
+def test_the_command_line_writes_a_posterior_and_resumes_its_chain(tmp_path, capsys):
+    import json
+
+    from sphjax import cli
+
+    emcee = pytest.importorskip("emcee")
+    targets = tmp_path / "t.json"
+    series = [{"re": 0.05, "times": [1e-4], "heights": [6.0]}]
+    body = {"scene": TINY, "series": series, "fit": {"d_ad": 3.3e-6}, "span": 1.4}
+    targets.write_text(json.dumps({**body, "observable": "count", "seeds": 4}))
+    out = tmp_path / "post.json"
+    chain, figure = tmp_path / "post.chain.h5", tmp_path / "post.corner.png"
+    args = ["fit", "--targets", str(targets), "--posterior", "--out", str(out), "--quiet"]
+    small = ["--walkers", "2", "--seeds-per-evaluation", "2"]
+    assert cli.main([*args, *small, "--steps", "2", "--check"]) == 0
+    assert json.loads(capsys.readouterr().out)["check"] == "ok"
+    assert not out.exists() and not chain.exists()
+    assert cli.main([*args, *small, "--steps", "2"]) == 0
+    first = json.loads(out.read_text())
+    lo, mid, hi = first["intervals_90"]["d_ad"]
+    # inside the prior's box (3.3 um / 1.4 to 3.3 um x 1.4), in order
+    assert 3.3e-6 / 1.4 <= lo <= mid <= hi <= 3.3e-6 * 1.4
+    assert first["evaluations"] == 2 * 3 and first["target_seeds"] == [0, 1, 2, 3]
+    assert figure.stat().st_size > 0
+    assert emcee.backends.HDFBackend(str(chain), read_only=True).iteration == 2
+    # --resume goes on with the chain to --steps in all: its first steps kept, not rerun
+    kept = emcee.backends.HDFBackend(str(chain), read_only=True).get_chain()
+    assert cli.main([*args, *small, "--steps", "4", "--resume"]) == 0
+    resumed = emcee.backends.HDFBackend(str(chain), read_only=True)
+    assert resumed.iteration == 4
+    assert np.array_equal(resumed.get_chain()[:2], kept)
+    assert json.loads(out.read_text())["evaluations"] == 2 * 5
