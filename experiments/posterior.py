@@ -1,6 +1,7 @@
 """Are the posterior's 90 % intervals calibrated? Simulation-based calibration on twins.
 
-    PYTHONPATH=. python experiments/posterior.py [--datasets 10] [--walkers 4] [--steps 14]
+    PYTHONPATH=. python experiments/posterior.py [--datasets 10] [--walkers 4] [--steps 20]
+        [--seeds-per-evaluation 6]
 
 Case "tiny": the vessel of tests/test_design.py (20 x 10 um, dx = 2 um, 249 particles,
 30 % platelets placed on the injury from t = 0, Re 0.05), the thrombus's count at 100 us
@@ -53,8 +54,8 @@ def main() -> None:
     ap.add_argument("--datasets", type=int, default=10)
     ap.add_argument("--target-seeds", type=int, default=16)
     ap.add_argument("--walkers", type=int, default=4)
-    ap.add_argument("--steps", type=int, default=14)
-    ap.add_argument("--seeds-per-evaluation", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--seeds-per-evaluation", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0, help="the draws of the true values")
     args = ap.parse_args()
     targets = fit.Targets.from_dict(
