@@ -43,7 +43,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from bench_step import per_iteration
+from common import per_iteration
 
 from sphjax import build, scenes
 from sphjax.validate import validate

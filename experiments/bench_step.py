@@ -26,34 +26,15 @@ import argparse
 import json
 import os
 import platform
-import time
 from pathlib import Path
 
 import jax
 import numpy as np
+from common import per_iteration
 
 import sphjax
 from sphjax import backend, config, io, scenes
 from sphjax.neighbors import pair_arrays
-
-
-def _timed(fn, *args):
-    """(wall s, cpu s, result) of one blocking call."""
-    w, c = time.perf_counter(), time.process_time()
-    out = jax.block_until_ready(fn(*args))
-    return time.perf_counter() - w, time.process_time() - c, out
-
-
-def per_iteration(fn, n_short: int, n_long: int, repeats: int):
-    """Seconds per iteration of ``fn(n)`` (a loop of n iterations): the fastest repeat of
-    the long run minus the fastest of the short one, over the difference in iterations."""
-    jax.block_until_ready(fn(n_short))  # compile
-    short = [_timed(fn, n_short)[:2] for _ in range(repeats)]
-    long_ = [_timed(fn, n_long)[:2] for _ in range(repeats)]
-    dn = n_long - n_short
-    wall = (min(w for w, _ in long_) - min(w for w, _ in short)) / dn
-    cpu = (min(c for _, c in long_) - min(c for _, c in short)) / dn
-    return wall, cpu
 
 
 def loop(body, init):

@@ -1,11 +1,14 @@
 """What the experiment scripts share: where the results go, the JSON blocks they keep
-there, a parameter scaled, a loss history's first row at a level, and the paper's Re."""
+there, a parameter scaled, a loss history's first row at a level, the paper's Re, and the
+seconds per iteration of a loop."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,3 +42,22 @@ def reached(rows: list, level: float) -> dict | None:
         if r["loss"] <= level:
             return {"runs": k + 1, "wall_s": r["wall_s"]}
     return None
+
+
+def _timed(fn, *args):
+    """(wall s, cpu s, result) of one blocking call."""
+    w, c = time.perf_counter(), time.process_time()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - w, time.process_time() - c, out
+
+
+def per_iteration(fn, n_short: int, n_long: int, repeats: int):
+    """Seconds per iteration of ``fn(n)`` (a loop of n iterations): the fastest repeat of
+    the long run minus the fastest of the short one, over the difference in iterations."""
+    jax.block_until_ready(fn(n_short))  # compile
+    short = [_timed(fn, n_short)[:2] for _ in range(repeats)]
+    long_ = [_timed(fn, n_long)[:2] for _ in range(repeats)]
+    dn = n_long - n_short
+    wall = (min(w for w, _ in long_) - min(w for w, _ in short)) / dn
+    cpu = (min(c for _, c in long_) - min(c for _, c in short)) / dn
+    return wall, cpu

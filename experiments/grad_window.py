@@ -28,8 +28,7 @@ import time
 
 import numpy as np
 from common import ROOT
-from grad_ensemble import height_fn, pathwise
-from twin import NAMES, PAPER, RE, SCENE
+from twin import NAMES, PAPER, RE, SCENE, height_fn, pathwise
 
 from sphjax import build, ensemble, fit, gradients, scenes
 

@@ -67,3 +67,30 @@ def targets() -> tuple[fit.Targets, tuple]:
     twin = twin_heights(draft)
     series = [{"re": RE, "times": TIMES, "heights": twin[3].tolist()}]
     return fit.Targets.from_dict({**draft.to_dict(), "series": series}), twin
+
+
+def height_fn(sim, n: int, window: int | None = None):
+    """``height(params, *inputs) -> (h(T), bad)``: the robust height after ``n`` steps from
+    a seed's inputs, and whether its run overflowed or went non-finite."""
+    observed = gradients.observed_fn(
+        sim, observables.measure(sim), [n * sim.scene.dt], window=window
+    )
+
+    def height(params, drawn, pairs, platelet_pairs):
+        out = observed(params, drawn, pairs, platelet_pairs)
+        return out.values[-1], out.overflow | ~out.finite
+
+    return height
+
+
+def pathwise(height, p, inputs) -> tuple[list, list, int]:
+    """Each seed's height (um) and gradient theta dh/dtheta (um) by reverse mode, and how
+    many of the runs were bad."""
+    value_and_grad = jax.jit(jax.value_and_grad(height, has_aux=True))
+    h, g, bad = [], [], 0
+    for args in inputs:
+        (value, flag), grad = value_and_grad(p, *args)
+        bad += int(flag)
+        h.append(float(value) * 1e6)
+        g.append({k: float(getattr(grad, k)) * float(getattr(p, k)) * 1e6 for k in NAMES})
+    return h, g, bad
