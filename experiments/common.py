@@ -1,11 +1,12 @@
 """What the experiment scripts share: where the results go, the JSON blocks they keep
 there, a parameter scaled, a loss history's first row at a level, the paper's Re, and the
-seconds per iteration of a loop."""
+seconds per iteration of a loop, and a figure of panels saved on leaving."""
 
 from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import jax
@@ -61,3 +62,19 @@ def per_iteration(fn, n_short: int, n_long: int, repeats: int):
     wall = (min(w for w, _ in long_) - min(w for w, _ in short)) / dn
     cpu = (min(c for _, c in long_) - min(c for _, c in short)) / dn
     return wall, cpu
+
+
+@contextmanager
+def figure(path, *grid, dpi: int = 110, **kw):
+    """``(fig, axes)`` of ``plt.subplots(*grid, **kw)`` (Agg); on leaving, laid out tight,
+    saved to ``path`` at ``dpi`` and closed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(*grid, **kw)
+    yield fig, axes
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)

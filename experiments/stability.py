@@ -23,7 +23,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import RESULTS
+from common import RESULTS, figure
 
 import sphjax  # noqa: F401  (float64)
 from sphjax import analytic, diagnostics, scenes
@@ -470,110 +470,78 @@ def long_summary(runs: dict) -> dict:
     return out
 
 
+def _probe(ax, x, y, stable: bool) -> None:
+    """One probe: a green o where it held, a red x where it did not."""
+    ax.plot(x, y, "o" if stable else "x", color="tab:green" if stable else "tab:red")
+
+
 def report() -> None:
     """Gather the parts into results/stability.json and draw the figures."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     parts = {k: load(k) for k in PARTS if k not in ("report", "spring_fine")}
     data = {"summary": summary(parts), **{k: v for k, v in parts.items() if v}}
     (RESULTS / "stability.json").write_text(json.dumps(data, indent=1))
     print(json.dumps(data["summary"], indent=1))
 
     if parts.get("dt") or parts.get("h"):
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for case, r in (parts.get("dt") or {}).items():
-            for p in r["probes"]:
-                ax.plot(
-                    p["factor"],
-                    case,
-                    "o" if p["stable"] else "x",
-                    color="tab:green" if p["stable"] else "tab:red",
-                )
-        if parts.get("h"):
-            for p in parts["h"]["probes"]:
-                ax.plot(
-                    p["factor"],
-                    "vessel, dt=5e-7\nh = 2dx/sqrt(F)",
-                    "o" if p["stable"] else "x",
-                    color="tab:green" if p["stable"] else "tab:red",
-                )
-        ax.axvline(1.0, color="k", lw=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("dt / theoretical limit (o stable, x unstable)")
-        ax.set_title("stability boundary against the explicit limits")
-        fig.tight_layout()
-        fig.savefig(RESULTS / "stability_dt.png", dpi=110)
-        plt.close(fig)
+        with figure(RESULTS / "stability_dt.png", figsize=(5.5, 4)) as (_, ax):
+            for case, r in (parts.get("dt") or {}).items():
+                for p in r["probes"]:
+                    _probe(ax, p["factor"], case, p["stable"])
+            for p in (parts.get("h") or {}).get("probes", []):
+                _probe(ax, p["factor"], "vessel, dt=5e-7\nh = 2dx/sqrt(F)", p["stable"])
+            ax.axvline(1.0, color="k", lw=0.8)
+            ax.set_xscale("log")
+            ax.set_xlabel("dt / theoretical limit (o stable, x unstable)")
+            ax.set_title("stability boundary against the explicit limits")
     if parts.get("spring"):
         rows = parts["spring"]["rows"]
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        k = [r["K_ad"] for r in rows]
-        ax.loglog(k, [max(r["mach_max"], 1e-6) for r in rows], "-", color="0.6")
-        for r in rows:
-            ax.plot(
-                r["K_ad"],
-                max(r["mach_max"], 1e-6),
-                "o" if r["status"] == "stable" else "x",
-                color="tab:green" if r["status"] == "stable" else "tab:red",
+        with figure(RESULTS / "stability_spring.png", figsize=(5.5, 4)) as (_, ax):
+            k = [r["K_ad"] for r in rows]
+            ax.loglog(k, [max(r["mach_max"], 1e-6) for r in rows], "-", color="0.6")
+            for r in rows:
+                _probe(ax, r["K_ad"], max(r["mach_max"], 1e-6), r["status"] == "stable")
+            ax.axhline(1.0, color="k", lw=0.8, ls=":")
+            ax.axvline(
+                (SPRING_OMEGA_DT / PAPER_DT) ** 2, color="tab:blue", lw=0.8, label="spring limit"
             )
-        ax.axhline(1.0, color="k", lw=0.8, ls=":")
-        ax.axvline(
-            (SPRING_OMEGA_DT / PAPER_DT) ** 2, color="tab:blue", lw=0.8, label="spring limit"
-        )
-        ax.axvline((2 / PAPER_DT) ** 2, color="tab:purple", lw=0.8, label="omega dt = 2")
-        ax.set_xlabel("K_ad (1/s^2), K_ag = K_ad / 2, dt = 5e-7 s")
-        ax.set_ylabel("max platelet speed / c0")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(RESULTS / "stability_spring.png", dpi=110)
-        plt.close(fig)
-    if parts.get("long"):
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-        for dtype, r in parts["long"].items():
-            t = [row["t"] for row in r["rows"]]
-            axes[0].plot(t, [row["drho_max"] for row in r["rows"]], label=dtype)
-            axes[1].plot(t, [row["ke"] for row in r["rows"]], label=dtype)
-            axes[2].plot(t[1:], [row["l2"] for row in r["rows"][1:]], label=dtype)
-        for ax, name in zip(
-            axes, ["max |rho/rho0 - 1|", "kinetic energy (J/m)", "L2 vs Poiseuille"], strict=True
-        ):
-            ax.set_xlabel("t (s)")
-            ax.set_title(name)
+            ax.axvline((2 / PAPER_DT) ** 2, color="tab:purple", lw=0.8, label="omega dt = 2")
+            ax.set_xlabel("K_ad (1/s^2), K_ag = K_ad / 2, dt = 5e-7 s")
+            ax.set_ylabel("max platelet speed / c0")
             ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(RESULTS / "stability_long.png", dpi=110)
-        plt.close(fig)
+    if parts.get("long"):
+        with figure(RESULTS / "stability_long.png", 1, 3, figsize=(12, 3.5)) as (_, axes):
+            for dtype, r in parts["long"].items():
+                t = [row["t"] for row in r["rows"]]
+                axes[0].plot(t, [row["drho_max"] for row in r["rows"]], label=dtype)
+                axes[1].plot(t, [row["ke"] for row in r["rows"]], label=dtype)
+                axes[2].plot(t[1:], [row["l2"] for row in r["rows"][1:]], label=dtype)
+            names = ["max |rho/rho0 - 1|", "kinetic energy (J/m)", "L2 vs Poiseuille"]
+            for ax, name in zip(axes, names, strict=True):
+                ax.set_xlabel("t (s)")
+                ax.set_title(name)
+                ax.legend(fontsize=7)
     if parts.get("disorder"):
         d = parts["disorder"]
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        for a, r in d["levels"].items():
-            ax.semilogy(d["times"], r["l2"], label=f"+-{float(a) * 100:.0f} % dx")
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("relative L2 error of u(y)")
-        ax.set_title("Poiseuille from disordered positions")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(RESULTS / "stability_disorder.png", dpi=110)
-        plt.close(fig)
+        with figure(RESULTS / "stability_disorder.png", figsize=(5.5, 4)) as (_, ax):
+            for a, r in d["levels"].items():
+                ax.semilogy(d["times"], r["l2"], label=f"+-{float(a) * 100:.0f} % dx")
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel("relative L2 error of u(y)")
+            ax.set_title("Poiseuille from disordered positions")
+            ax.legend(fontsize=7)
     if parts.get("sound"):
         snd = parts["sound"]
-        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-        for case in ("poiseuille", "vessel"):
-            rows = [r for r in snd.get(case, {}).get("rows", []) if "drho_max" in r]
-            f = [r["factor"] for r in rows]
-            axes[0].loglog(f, [r["drho_max"] for r in rows], "o-", label=case)
-            axes[1].loglog(f, [r["l2"] for r in rows], "o-", label=case)
-        axes[0].set_ylabel("max |rho/rho0 - 1|")
-        axes[1].set_ylabel("relative L2 error of u(y)")
-        for ax in axes:
-            ax.set_xlabel("c0 / Morris criterion")
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(RESULTS / "stability_sound.png", dpi=110)
-        plt.close(fig)
+        with figure(RESULTS / "stability_sound.png", 1, 2, figsize=(9, 3.5)) as (_, axes):
+            for case in ("poiseuille", "vessel"):
+                rows = [r for r in snd.get(case, {}).get("rows", []) if "drho_max" in r]
+                f = [r["factor"] for r in rows]
+                axes[0].loglog(f, [r["drho_max"] for r in rows], "o-", label=case)
+                axes[1].loglog(f, [r["l2"] for r in rows], "o-", label=case)
+            axes[0].set_ylabel("max |rho/rho0 - 1|")
+            axes[1].set_ylabel("relative L2 error of u(y)")
+            for ax in axes:
+                ax.set_xlabel("c0 / Morris criterion")
+                ax.legend(fontsize=7)
 
 
 PARTS = {
