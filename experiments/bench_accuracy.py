@@ -43,7 +43,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from common import per_iteration
+from common import figure, per_iteration
 
 from sphjax import build, scenes
 from sphjax.validate import validate
@@ -205,43 +205,35 @@ def comparison(rows) -> dict:
 
 
 def plot(rows, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
-    for ax, case in zip(axes, ("poiseuille", "couette"), strict=True):
-        groups = {}
-        for r in rows:
-            if r["case"] != case:
-                continue
-            if r["code"] == "sphjax":
-                plain = "" if r.get("correction", True) else " uncorrected"
-                key = f"sphjax {r['kernel']}{plain} {r['integrator']} {r['dtype']}"
-            else:
-                key = r["code"]
-            groups.setdefault(key, []).append(r)
-        for key, rs in sorted(groups.items()):
-            rs = sorted(rs, key=lambda r: r["resolution"])
-            style = dict(marker="o", ms=4)
-            if not key.startswith("sphjax"):
-                style = dict(marker="s", ms=5, color="k", lw=2)
-            elif "float32" in key:
-                style["ls"] = ":"
-            elif "uncorrected" in key:
-                style["ls"] = "--"
-            ax.loglog([r["wall_s"] for r in rs], [r["l2_rel"] for r in rs], label=key, **style)
-            for r in rs:
-                ax.annotate(str(r["resolution"]), (r["wall_s"], r["l2_rel"]), fontsize=6)
-        ax.set_title(f"{case}, t = {rows[0]['t']:.4g} s (labels: particles across)")
-        ax.set_xlabel("wall time to t (s), compile excluded")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    axes[0].set_ylabel("relative L2 error of u(y)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    with figure(path, 1, 2, figsize=(11, 4.5), sharey=True, dpi=120) as (_, axes):
+        for ax, case in zip(axes, ("poiseuille", "couette"), strict=True):
+            groups = {}
+            for r in rows:
+                if r["case"] != case:
+                    continue
+                if r["code"] == "sphjax":
+                    plain = "" if r.get("correction", True) else " uncorrected"
+                    key = f"sphjax {r['kernel']}{plain} {r['integrator']} {r['dtype']}"
+                else:
+                    key = r["code"]
+                groups.setdefault(key, []).append(r)
+            for key, rs in sorted(groups.items()):
+                rs = sorted(rs, key=lambda r: r["resolution"])
+                style = dict(marker="o", ms=4)
+                if not key.startswith("sphjax"):
+                    style = dict(marker="s", ms=5, color="k", lw=2)
+                elif "float32" in key:
+                    style["ls"] = ":"
+                elif "uncorrected" in key:
+                    style["ls"] = "--"
+                ax.loglog([r["wall_s"] for r in rs], [r["l2_rel"] for r in rs], label=key, **style)
+                for r in rs:
+                    ax.annotate(str(r["resolution"]), (r["wall_s"], r["l2_rel"]), fontsize=6)
+            ax.set_title(f"{case}, t = {rows[0]['t']:.4g} s (labels: particles across)")
+            ax.set_xlabel("wall time to t (s), compile excluded")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+        axes[0].set_ylabel("relative L2 error of u(y)")
 
 
 def main():

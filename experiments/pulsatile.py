@@ -24,6 +24,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from common import figure
 
 from sphjax import analytic
 from sphjax.validate import exact_profile, validate
@@ -88,39 +89,34 @@ def plot(shown: dict, path: Path) -> None:
     """u(y) and its oscillating part at four phases: SPH points, analytic lines. The
     oscillating part is u less its mean over the 16 phases (for the analytic solution, the
     steady Poiseuille flow), as ``l2_rel_oscillation`` compares it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, len(shown), figsize=(4.2 * len(shown), 7), squeeze=False)
-    for col, (alpha, result) in enumerate(shown.items()):
-        exact = exact_profile(result)
-        width, period = result["width"], result["period"]
-        yy = np.linspace(0, width, 200)
-        steady = analytic.womersley(yy, 0.0, width, result["scale"], result["nu"], 0.0, 0.0)
-        profiles = result["profiles"]
-        mean = np.mean([p["u"] for p in profiles], axis=0)
-        t0 = profiles[0]["t"]
-        for prof in profiles[::4]:
-            y, u, t = np.asarray(prof["y"]), np.asarray(prof["u"]), prof["t"]
-            label = f"t = t0 + {(t - t0) / period:.2f} T"
-            for row, (line, dots) in enumerate(
-                ((exact(yy, t), u), (exact(yy, t) - steady, u - mean))
-            ):
-                drawn = axes[row, col].plot(line * 1e6, yy * 1e3, lw=1)
-                axes[row, col].plot(
-                    dots * 1e6, y * 1e3, ".", ms=2.5, color=drawn[0].get_color(), label=label
-                )
-        axes[0, col].set_title(f"alpha = {float(alpha):g}, 20 across, t0 = {t0 / period:.0f} T")
-        axes[1, col].set_title("u less its mean over the period")
-        for ax in axes[:, col]:
-            ax.set_xlabel("u (µm/s)")
-            ax.set_ylabel("y (mm)")
-        axes[0, col].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    with figure(path, 2, len(shown), figsize=(4.2 * len(shown), 7), squeeze=False, dpi=120) as (
+        _,
+        axes,
+    ):
+        for col, (alpha, result) in enumerate(shown.items()):
+            exact = exact_profile(result)
+            width, period = result["width"], result["period"]
+            yy = np.linspace(0, width, 200)
+            steady = analytic.womersley(yy, 0.0, width, result["scale"], result["nu"], 0.0, 0.0)
+            profiles = result["profiles"]
+            mean = np.mean([p["u"] for p in profiles], axis=0)
+            t0 = profiles[0]["t"]
+            for prof in profiles[::4]:
+                y, u, t = np.asarray(prof["y"]), np.asarray(prof["u"]), prof["t"]
+                label = f"t = t0 + {(t - t0) / period:.2f} T"
+                for row, (line, dots) in enumerate(
+                    ((exact(yy, t), u), (exact(yy, t) - steady, u - mean))
+                ):
+                    drawn = axes[row, col].plot(line * 1e6, yy * 1e3, lw=1)
+                    axes[row, col].plot(
+                        dots * 1e6, y * 1e3, ".", ms=2.5, color=drawn[0].get_color(), label=label
+                    )
+            axes[0, col].set_title(f"alpha = {float(alpha):g}, 20 across, t0 = {t0 / period:.0f} T")
+            axes[1, col].set_title("u less its mean over the period")
+            for ax in axes[:, col]:
+                ax.set_xlabel("u (µm/s)")
+                ax.set_ylabel("y (mm)")
+            axes[0, col].legend(fontsize=7)
 
 
 def main():
