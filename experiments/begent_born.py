@@ -37,7 +37,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import RESULTS, TOL
+from common import RESULTS, TOL, panels
 
 from sphjax import cluster, ensemble, scenes
 
@@ -157,28 +157,23 @@ def interior(rows: list[dict]) -> dict:
 
 
 def figure(out: dict, path: Path) -> None:
-    from sphjax.plot import plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for tau, curve in out["curves"].items():
-        pts = [p for p in curve["points"] if p["mean"] is not None]
-        top = max(p["mean"] for p in pts) or 1.0
-        u = [p["U_um_s"] for p in pts]
-        mean = np.array([p["mean"] for p in pts]) / top
-        lo = np.array([p["mean"] if p["lo"] is None else p["lo"] for p in pts]) / top
-        hi = np.array([p["mean"] if p["hi"] is None else p["hi"] for p in pts]) / top
-        label = "no delay" if float(tau) == 0 else f"tau_act = {1e3 * float(tau):g} ms"
-        ax.errorbar(u, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3, label=label)
-    ax.set(xscale="log", xlabel="mean velocity U (µm/s)", ylabel="growth rate / its maximum")
-    t0, t1 = out["window_s"]
-    ax.set_title(
-        f"thrombus growth rate over {t0:g}-{t1:.3g} s against flow, 95 % intervals over seeds",
-        fontsize=8,
-    )
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    with panels(path, figsize=(5.5, 3.8), dpi=120) as (_, ax):
+        for tau, curve in out["curves"].items():
+            pts = [p for p in curve["points"] if p["mean"] is not None]
+            top = max(p["mean"] for p in pts) or 1.0
+            u = [p["U_um_s"] for p in pts]
+            mean = np.array([p["mean"] for p in pts]) / top
+            lo = np.array([p["mean"] if p["lo"] is None else p["lo"] for p in pts]) / top
+            hi = np.array([p["mean"] if p["hi"] is None else p["hi"] for p in pts]) / top
+            label = "no delay" if float(tau) == 0 else f"tau_act = {1e3 * float(tau):g} ms"
+            ax.errorbar(u, mean, yerr=[mean - lo, hi - mean], marker="o", capsize=3, label=label)
+        ax.set(xscale="log", xlabel="mean velocity U (µm/s)", ylabel="growth rate / its maximum")
+        t0, t1 = out["window_s"]
+        ax.set_title(
+            f"thrombus growth rate over {t0:g}-{t1:.3g} s against flow, 95 % intervals over seeds",
+            fontsize=8,
+        )
+        ax.legend(fontsize=8)
 
 
 def main() -> None:

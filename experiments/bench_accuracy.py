@@ -43,7 +43,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from common import figure, per_iteration
+from common import panels, per_iteration
 
 from sphjax import build, scenes
 from sphjax.validate import validate
@@ -205,7 +205,7 @@ def comparison(rows) -> dict:
 
 
 def plot(rows, path):
-    with figure(path, 1, 2, figsize=(11, 4.5), sharey=True, dpi=120) as (_, axes):
+    with panels(path, 1, 2, figsize=(11, 4.5), sharey=True, dpi=120) as (_, axes):
         for ax, case in zip(axes, ("poiseuille", "couette"), strict=True):
             groups = {}
             for r in rows:

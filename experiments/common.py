@@ -65,7 +65,7 @@ def per_iteration(fn, n_short: int, n_long: int, repeats: int):
 
 
 @contextmanager
-def figure(path, *grid, dpi: int = 110, **kw):
+def panels(path, *grid, dpi: int = 110, **kw):
     """``(fig, axes)`` of ``plt.subplots(*grid, **kw)`` (Agg); on leaving, laid out tight,
     saved to ``path`` at ``dpi`` and closed."""
     import matplotlib

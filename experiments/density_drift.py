@@ -33,16 +33,12 @@ import time
 from pathlib import Path
 
 import jax.numpy as jnp
-import matplotlib
 import numpy as np
-from common import RESULTS
+from common import RESULTS, panels
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from sphjax import diagnostics, kernels, scenes  # noqa: E402
-from sphjax.simulation import build  # noqa: E402
-from sphjax.state import FLUID, RESERVE  # noqa: E402
+from sphjax import diagnostics, kernels, scenes
+from sphjax.simulation import build
+from sphjax.state import FLUID, RESERVE
 
 CASES = {
     "plug": (dict(platelet_density=None, inlet_profile="uniform"), 0.03),
@@ -94,23 +90,23 @@ def run(name: str, interval: float) -> dict:
 
 
 def figure(runs: list[dict], path: Path) -> None:
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-    for r in runs:
-        t = [s["t"] for s in r["series"]]
-        (line,) = axes[0].plot(t, [s["packing"][1] for s in r["series"]], label=r["case"])
-        axes[0].plot(t, [s["packing"][0] for s in r["series"]], color=line.get_color(), ls=":")
-        axes[1].plot(t, [s["rows"][1] - s["rows"][0] for s in r["series"]], label=r["case"])
-        axes[2].plot(t, [s["plasma_wall_gap"] for s in r["series"]], label=r["case"])
-    axes[0].set(
-        xlabel="t (s)", ylabel="summation / continuity density", title="packing, max and min"
-    )
-    axes[1].set(xlabel="t (s)", ylabel="most - fewest per row", title="particles per lattice row")
-    axes[2].axhline(0.0, color="k", lw=0.5)
-    axes[2].set(xlabel="t (s)", ylabel="dx", title="closest plasma particle to a wall surface")
-    for a in axes:
-        a.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with panels(path, 1, 3, figsize=(14, 3.8), dpi=120) as (_, axes):
+        for r in runs:
+            t = [s["t"] for s in r["series"]]
+            (line,) = axes[0].plot(t, [s["packing"][1] for s in r["series"]], label=r["case"])
+            axes[0].plot(t, [s["packing"][0] for s in r["series"]], color=line.get_color(), ls=":")
+            axes[1].plot(t, [s["rows"][1] - s["rows"][0] for s in r["series"]], label=r["case"])
+            axes[2].plot(t, [s["plasma_wall_gap"] for s in r["series"]], label=r["case"])
+        axes[0].set(
+            xlabel="t (s)", ylabel="summation / continuity density", title="packing, max and min"
+        )
+        axes[1].set(
+            xlabel="t (s)", ylabel="most - fewest per row", title="particles per lattice row"
+        )
+        axes[2].axhline(0.0, color="k", lw=0.5)
+        axes[2].set(xlabel="t (s)", ylabel="dx", title="closest plasma particle to a wall surface")
+        for a in axes:
+            a.legend(fontsize=8)
 
 
 def main():

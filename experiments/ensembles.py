@@ -40,7 +40,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from common import PAPER_RE, RESULTS, TOL
+from common import PAPER_RE, RESULTS, TOL, panels
 
 from sphjax import ensemble, runner, scenes
 from sphjax.state import FLUID
@@ -191,21 +191,18 @@ def representative(stats: dict, path: Path) -> list[str]:
     from sphjax.lattice import layout
 
     groups, chosen = stats["groups"], []
-    fig, axes = plot.plt.subplots(len(groups), 1, figsize=(10, 2.6 * len(groups)))
-    for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
-        d, k, rank = _median_member(g)
-        final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
-        state = io.last_state(d)
-        scene = config.load(d / "scene.toml")
-        title = (
-            f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
-            f"{rank + 1} of {len(final)} members by count: {final[k]:g} platelets in the thrombus)"
-        )
-        plot.snapshot(state, layout(scene), ax=ax, title=title)
-        chosen.append(d.name)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plot.plt.close(fig)
+    with panels(path, len(groups), 1, figsize=(10, 2.6 * len(groups))) as (_, axes):
+        for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
+            d, k, rank = _median_member(g)
+            final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
+            state = io.last_state(d)
+            scene = config.load(d / "scene.toml")
+            title = (
+                f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
+                f"{rank + 1} of {len(final)} members by count: {final[k]:g} platelets in the thrombus)"
+            )
+            plot.snapshot(state, layout(scene), ax=ax, title=title)
+            chosen.append(d.name)
     return chosen
 
 

@@ -69,7 +69,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from common import PAPER_RE, ROOT, reached
+from common import PAPER_RE, ROOT, panels, reached
 
 from sphjax import fit
 
@@ -134,29 +134,24 @@ class Against:
 
 
 def figure(history: list, noise: float, path: Path, seeds: int) -> None:
-    from sphjax.plot import plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    k = np.arange(len(history))
-    loss = np.array([r["loss"] for r in history])
-    a.semilogy(k, loss, ".", ms=4, label="evaluation")
-    a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
-    a.axhline(noise, color="k", ls="--", lw=1, label=f"truth on {seeds} other seeds")
-    a.set(xlabel=f"forward evaluation ({3 * seeds} runs each)", ylabel="loss (dx²)")
-    a.legend(fontsize=8)
-    for name in TRUE:
-        ratio = np.array([r["params"][name] / TRUE[name] for r in history])
-        b.plot(k, ratio, ".", ms=3, label=name)
-    b.axhline(1.0, color="k", lw=1)
-    b.set(xlabel="forward evaluation", ylabel="parameter / truth")
-    b.legend(fontsize=8)
-    fig.suptitle(
-        f"Twin at the paper's scale: CMA-ES on {seeds}-seed mean robust heights at Re 0.01-0.03",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with panels(path, 1, 2, figsize=(10, 3.6)) as (fig, (a, b)):
+        k = np.arange(len(history))
+        loss = np.array([r["loss"] for r in history])
+        a.semilogy(k, loss, ".", ms=4, label="evaluation")
+        a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
+        a.axhline(noise, color="k", ls="--", lw=1, label=f"truth on {seeds} other seeds")
+        a.set(xlabel=f"forward evaluation ({3 * seeds} runs each)", ylabel="loss (dx²)")
+        a.legend(fontsize=8)
+        for name in TRUE:
+            ratio = np.array([r["params"][name] / TRUE[name] for r in history])
+            b.plot(k, ratio, ".", ms=3, label=name)
+        b.axhline(1.0, color="k", lw=1)
+        b.set(xlabel="forward evaluation", ylabel="parameter / truth")
+        b.legend(fontsize=8)
+        fig.suptitle(
+            f"Twin at the paper's scale: CMA-ES on {seeds}-seed mean robust heights at Re 0.01-0.03",
+            fontsize=9,
+        )
 
 
 class Files(NamedTuple):

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import twin
-from common import ROOT
+from common import ROOT, panels
 from twin import START, TIMES, TRUE
 
 from sphjax import fit
@@ -51,23 +51,16 @@ def gauss_newton(sim, p, extra, heights, tau):
 
 
 def plot(history, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5))
-    a.semilogy([r["loss"] for r in history])
-    a.set_xlabel("iteration")
-    a.set_ylabel("loss (dx$^2$)")
-    for n in TRUE:
-        b.plot([r["params"][n] / TRUE[n] for r in history], label=n)
-    b.axhline(1.0, color="k", lw=0.5)
-    b.set_xlabel("iteration")
-    b.set_ylabel("value / true value")
-    b.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with panels(path, 1, 2, figsize=(9, 3.5), dpi=120) as (_, (a, b)):
+        a.semilogy([r["loss"] for r in history])
+        a.set_xlabel("iteration")
+        a.set_ylabel("loss (dx$^2$)")
+        for n in TRUE:
+            b.plot([r["params"][n] / TRUE[n] for r in history], label=n)
+        b.axhline(1.0, color="k", lw=0.5)
+        b.set_xlabel("iteration")
+        b.set_ylabel("value / true value")
+        b.legend()
 
 
 def main():

@@ -34,7 +34,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import ROOT, scaled
+from common import ROOT, panels, scaled
 from twin import NAMES, PAPER, RE, SCENE
 
 from sphjax import backend, fit, native, platelets, scenes
@@ -192,30 +192,23 @@ def table(summary: list) -> str:
 
 
 def plot(rows: list, path: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(NAMES), figsize=(11, 3.4), sharey=True)
-    keys = sorted({(r["step"], r["smoothing"]) for r in rows})
-    for ax, name in zip(axes, NAMES, strict=True):
-        for k, (kind, w) in enumerate(keys):
-            mine = [r for r in rows if (r["step"], r["smoothing"]) == (kind, w)]
-            ns = sorted({r["steps"] for r in mine})
-            err = [[relative_error(r, name, 1e-4) for r in mine if r["steps"] == n] for n in ns]
-            label = f"{kind}, w = {w * 1e6:g} um"
-            (line,) = ax.loglog(ns, [np.median(e) for e in err], "-o", label=label)
-            shift = 1.0 + 0.06 * (k - (len(keys) - 1) / 2)  # seeds side by side
-            for n, e in zip(ns, err, strict=True):
-                ax.scatter([n * shift] * len(e), e, s=8, color=line.get_color(), alpha=0.5)
-        ax.axhline(1.0, color="k", lw=0.5)
-        ax.set_title(name)
-        ax.set_xlabel("horizon (steps)")
-    axes[0].set_ylabel("|reverse - FD(1e-4)| / |FD(1e-4)|")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with panels(path, 1, len(NAMES), figsize=(11, 3.4), sharey=True) as (_, axes):
+        keys = sorted({(r["step"], r["smoothing"]) for r in rows})
+        for ax, name in zip(axes, NAMES, strict=True):
+            for k, (kind, w) in enumerate(keys):
+                mine = [r for r in rows if (r["step"], r["smoothing"]) == (kind, w)]
+                ns = sorted({r["steps"] for r in mine})
+                err = [[relative_error(r, name, 1e-4) for r in mine if r["steps"] == n] for n in ns]
+                label = f"{kind}, w = {w * 1e6:g} um"
+                (line,) = ax.loglog(ns, [np.median(e) for e in err], "-o", label=label)
+                shift = 1.0 + 0.06 * (k - (len(keys) - 1) / 2)  # seeds side by side
+                for n, e in zip(ns, err, strict=True):
+                    ax.scatter([n * shift] * len(e), e, s=8, color=line.get_color(), alpha=0.5)
+            ax.axhline(1.0, color="k", lw=0.5)
+            ax.set_title(name)
+            ax.set_xlabel("horizon (steps)")
+        axes[0].set_ylabel("|reverse - FD(1e-4)| / |FD(1e-4)|")
+        axes[0].legend(fontsize=7)
 
 
 def main():

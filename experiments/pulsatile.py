@@ -24,7 +24,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from common import figure
+from common import panels
 
 from sphjax import analytic
 from sphjax.validate import exact_profile, validate
@@ -89,7 +89,7 @@ def plot(shown: dict, path: Path) -> None:
     """u(y) and its oscillating part at four phases: SPH points, analytic lines. The
     oscillating part is u less its mean over the 16 phases (for the analytic solution, the
     steady Poiseuille flow), as ``l2_rel_oscillation`` compares it."""
-    with figure(path, 2, len(shown), figsize=(4.2 * len(shown), 7), squeeze=False, dpi=120) as (
+    with panels(path, 2, len(shown), figsize=(4.2 * len(shown), 7), squeeze=False, dpi=120) as (
         _,
         axes,
     ):

@@ -23,7 +23,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from common import RESULTS, figure
+from common import RESULTS, panels
 
 import sphjax  # noqa: F401  (float64)
 from sphjax import analytic, diagnostics, scenes
@@ -483,7 +483,7 @@ def report() -> None:
     print(json.dumps(data["summary"], indent=1))
 
     if parts.get("dt") or parts.get("h"):
-        with figure(RESULTS / "stability_dt.png", figsize=(5.5, 4)) as (_, ax):
+        with panels(RESULTS / "stability_dt.png", figsize=(5.5, 4)) as (_, ax):
             for case, r in (parts.get("dt") or {}).items():
                 for p in r["probes"]:
                     _probe(ax, p["factor"], case, p["stable"])
@@ -495,7 +495,7 @@ def report() -> None:
             ax.set_title("stability boundary against the explicit limits")
     if parts.get("spring"):
         rows = parts["spring"]["rows"]
-        with figure(RESULTS / "stability_spring.png", figsize=(5.5, 4)) as (_, ax):
+        with panels(RESULTS / "stability_spring.png", figsize=(5.5, 4)) as (_, ax):
             k = [r["K_ad"] for r in rows]
             ax.loglog(k, [max(r["mach_max"], 1e-6) for r in rows], "-", color="0.6")
             for r in rows:
@@ -509,7 +509,7 @@ def report() -> None:
             ax.set_ylabel("max platelet speed / c0")
             ax.legend(fontsize=7)
     if parts.get("long"):
-        with figure(RESULTS / "stability_long.png", 1, 3, figsize=(12, 3.5)) as (_, axes):
+        with panels(RESULTS / "stability_long.png", 1, 3, figsize=(12, 3.5)) as (_, axes):
             for dtype, r in parts["long"].items():
                 t = [row["t"] for row in r["rows"]]
                 axes[0].plot(t, [row["drho_max"] for row in r["rows"]], label=dtype)
@@ -522,7 +522,7 @@ def report() -> None:
                 ax.legend(fontsize=7)
     if parts.get("disorder"):
         d = parts["disorder"]
-        with figure(RESULTS / "stability_disorder.png", figsize=(5.5, 4)) as (_, ax):
+        with panels(RESULTS / "stability_disorder.png", figsize=(5.5, 4)) as (_, ax):
             for a, r in d["levels"].items():
                 ax.semilogy(d["times"], r["l2"], label=f"+-{float(a) * 100:.0f} % dx")
             ax.set_xlabel("t (s)")
@@ -531,7 +531,7 @@ def report() -> None:
             ax.legend(fontsize=7)
     if parts.get("sound"):
         snd = parts["sound"]
-        with figure(RESULTS / "stability_sound.png", 1, 2, figsize=(9, 3.5)) as (_, axes):
+        with panels(RESULTS / "stability_sound.png", 1, 2, figsize=(9, 3.5)) as (_, axes):
             for case in ("poiseuille", "vessel"):
                 rows = [r for r in snd.get(case, {}).get("rows", []) if "drho_max" in r]
                 f = [r["factor"] for r in rows]

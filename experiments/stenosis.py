@@ -41,7 +41,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, keep
+from common import ROOT, keep, panels
 
 RESULT = ROOT / "results" / "stenosis.json"
 OUT = ROOT / "runs" / "stenosis"
@@ -253,31 +253,26 @@ def cmd_report(args) -> None:
 
 
 def _figure(series: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(MEASURES), figsize=(12, 3.4))
-    scale = {"thrombus": 1.0, "thickness": 1e6, "robust_height": 1e6}
-    label = {
-        "thrombus": "platelets",
-        "thickness": "thickness (µm)",
-        "robust_height": "robust height (µm)",
-    }
-    for ax, name in zip(axes, MEASURES, strict=True):
-        for case, (t, mean, lo, hi) in series[name].items():
-            k = scale[name]
-            severity, eccentricity = CASES[case]
-            side = ", lower wall" if eccentricity == 1 else ""
-            ax.plot(np.asarray(t) * 1e3, np.asarray(mean) * k, label=f"{severity:.0%}{side}")
-            ax.fill_between(np.asarray(t) * 1e3, np.asarray(lo) * k, np.asarray(hi) * k, alpha=0.2)
-        ax.set_xlabel("t (ms)")
-        ax.set_ylabel(label[name])
-    axes[0].legend()
-    fig.suptitle(f"Thrombus on the throat, Re {RE}, dx = 2 µm: ensemble mean and 95 % interval")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with panels(path, 1, len(MEASURES), figsize=(12, 3.4)) as (fig, axes):
+        scale = {"thrombus": 1.0, "thickness": 1e6, "robust_height": 1e6}
+        label = {
+            "thrombus": "platelets",
+            "thickness": "thickness (µm)",
+            "robust_height": "robust height (µm)",
+        }
+        for ax, name in zip(axes, MEASURES, strict=True):
+            for case, (t, mean, lo, hi) in series[name].items():
+                k = scale[name]
+                severity, eccentricity = CASES[case]
+                side = ", lower wall" if eccentricity == 1 else ""
+                ax.plot(np.asarray(t) * 1e3, np.asarray(mean) * k, label=f"{severity:.0%}{side}")
+                ax.fill_between(
+                    np.asarray(t) * 1e3, np.asarray(lo) * k, np.asarray(hi) * k, alpha=0.2
+                )
+            ax.set_xlabel("t (ms)")
+            ax.set_ylabel(label[name])
+        axes[0].legend()
+        fig.suptitle(f"Thrombus on the throat, Re {RE}, dx = 2 µm: ensemble mean and 95 % interval")
 
 
 def _write(key: str, part: dict) -> None:
