@@ -53,6 +53,13 @@ def _targets(**series) -> dict:
 
 
 OUT = ("--out", "{dir}/run")
+
+
+def _edited(name: str, words: str, old: str, new: str | None) -> Case:
+    """A run of the scene file with its line ``old`` made ``new`` (None: its table dropped)."""
+    return Case(name, ("run", "--config", "{toml}", *OUT), words=words, toml=((old, new),))
+
+
 CASES = (
     Case("re zero", ("run", "vessel", "--re", "0"), words="--re"),
     Case("re nan", ("run", "vessel", "--re", "nan"), words="--re"),
@@ -104,60 +111,20 @@ CASES = (
         ("run", "--config", "{toml}", "--re", "0.02", *OUT),
         words="--re",
     ),
-    Case(
-        "toml dx a string",
-        ("run", "--config", "{toml}", *OUT),
-        words="dx",
-        toml=(("dx = 2e-06", 'dx = "2e-06"'),),
-    ),
-    Case(
-        "toml K_ad a word",
-        ("run", "--config", "{toml}", *OUT),
-        words="K_ad",
-        toml=(("K_ad = 9000000000.0", 'K_ad = "high"'),),
-    ),
-    Case(
-        "toml seed not whole",
-        ("run", "--config", "{toml}", *OUT),
-        words="seed",
-        toml=(("seed = 0", "seed = 1.5"),),
-    ),
-    Case(
+    _edited("toml dx a string", "dx", "dx = 2e-06", 'dx = "2e-06"'),
+    _edited("toml K_ad a word", "K_ad", "K_ad = 9000000000.0", 'K_ad = "high"'),
+    _edited("toml seed not whole", "seed", "seed = 0", "seed = 1.5"),
+    _edited(
         "toml injury of three",
-        ("run", "--config", "{toml}", *OUT),
-        words="injury",
-        toml=(("injury = [4e-05, 3e-05]", "injury = [4e-05, 3e-05, 1e-05]"),),
+        "injury",
+        "injury = [4e-05, 3e-05]",
+        "injury = [4e-05, 3e-05, 1e-05]",
     ),
-    Case(
-        "toml wall layers 4.5",
-        ("run", "--config", "{toml}", *OUT),
-        words="wall_layers",
-        toml=(("wall_layers = 4", "wall_layers = 4.5"),),
-    ),
-    Case(
-        "toml correction no",
-        ("run", "--config", "{toml}", *OUT),
-        words="correction",
-        toml=(("correction = true", 'correction = "no"'),),
-    ),
-    Case(
-        "toml reserve columns -2",
-        ("run", "--config", "{toml}", *OUT),
-        words="reserve",
-        toml=(("reserve_columns = 3", "reserve_columns = -2"),),
-    ),
-    Case(
-        "toml without params",
-        ("run", "--config", "{toml}", *OUT),
-        words="params",
-        toml=(("[params]", None),),
-    ),
-    Case(
-        "toml t_end zero",
-        ("run", "--config", "{toml}", *OUT),
-        words="t_end",
-        toml=(("t_end = 0.001", "t_end = 0.0"),),
-    ),
+    _edited("toml wall layers 4.5", "wall_layers", "wall_layers = 4", "wall_layers = 4.5"),
+    _edited("toml correction no", "correction", "correction = true", 'correction = "no"'),
+    _edited("toml reserve columns -2", "reserve", "reserve_columns = 3", "reserve_columns = -2"),
+    _edited("toml without params", "params", "[params]", None),
+    _edited("toml t_end zero", "t_end", "t_end = 0.001", "t_end = 0.0"),
     Case(
         "validate json not writable",
         ("validate", "poiseuille", "--json", "/proc/v.json"),
