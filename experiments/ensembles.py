@@ -40,7 +40,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from common import PAPER_RE, RESULTS, TOL, panels
+from common import PAPER_RE, RESULTS, TOL, panels, stored
 
 from sphjax import ensemble, runner, scenes
 from sphjax.state import FLUID
@@ -314,7 +314,7 @@ def cmd_report(args) -> None:
     if pooled:  # members whose run directories are gone, from the statistics kept of them
         stats = ensemble.merge(*pooled, stats, windows=WINDOWS, block=4)
     path = RESULTS / "reproduce_paper.json"
-    blocks = json.loads(path.read_text()) if path.exists() else {}
+    blocks = stored(path)
     worst = density(dirs)
     if pooled:  # with the densities the pooled members' report measured
         earlier = blocks.get("ensemble", {}).get(tag, {}).get("max_density_deviation", {})

@@ -69,7 +69,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from common import PAPER_RE, ROOT, panels, reached
+from common import PAPER_RE, ROOT, keep, panels, reached, stored
 
 from sphjax import fit
 
@@ -263,11 +263,10 @@ def report(stopped: str, seeds: int) -> None:
         "wall_s": history[-1]["wall_s"],
     }
     path = ROOT / "results" / "fit_parameters.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
+    data = stored(path)
     if "gauss_newton" in data.get(where.block, {}):  # made apart (``gauss_newton``)
         out["gauss_newton"] = data[where.block]["gauss_newton"]
-    data[where.block] = out
-    path.write_text(json.dumps(data, indent=1) + "\n")
+    keep(path, {where.block: out})
     (ROOT / "results" / where.history.name).write_text(json.dumps(history, indent=1) + "\n")
     figure(history, noise, where.figure, seeds)
     shown = ("best", "best_relative_error", "interval_below_noise", "determined")

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-from common import ROOT
+from common import ROOT, stored
 from twin import NAMES
 
 import sphjax
@@ -360,7 +360,7 @@ def main():
     path = Path(args.out)
     path.parent.mkdir(exist_ok=True)
     if args.vessel:  # the horizons run now replace theirs; the others' rows are kept
-        out = json.loads(path.read_text()) if path.exists() else {}
+        out = stored(path)
         earlier = out.get(args.block, {}).get("runs", [])
         kept = [r for r in earlier if r["steps"] not in args.horizons]
         runs = sorted(kept + runs, key=lambda r: (r["steps"], r["mode"] != "forward"))
@@ -375,7 +375,7 @@ def main():
         return
     ratios = ratios_of(runs)
     sweep = smoothing_sweep([4e-7, 2e-7, 1e-7, 5e-8, 2.5e-8])
-    out = json.loads(path.read_text()) if path.exists() else {}  # keeps block "vessel"
+    out = stored(path)  # keeps block "vessel"
     out |= {
         "scene": "vessel 20 x 10 um, dx 2 um, 249 particles, dt 5e-7 s",
         "runs": runs,

@@ -18,13 +18,13 @@ Writes the ``coverage`` block of results/posterior.json (the chains are scratch)
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from common import keep
 
 from sphjax import fit, posterior
 from sphjax.simulator import Simulator
@@ -126,8 +126,7 @@ def main() -> None:
         }
     }
     path = ROOT / "results" / "posterior.json"
-    kept = json.loads(path.read_text()) if path.exists() else {}
-    path.write_text(json.dumps({**kept, **out}, indent=1) + "\n")
+    keep(path, out)
     print(f"case {CASE}: d_ad covered in {covered} of {len(rows)} at {LEVEL:.0%}; wrote {path}")
 
 

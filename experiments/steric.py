@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import stored
 from scipy.spatial import cKDTree
 
 from sphjax import bodies, build, observables, scenes
@@ -159,7 +160,7 @@ def save(key: str, block: dict, rev: str) -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     with open(Path(tempfile.gettempdir()) / "sphjax-steric.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        data = json.loads(OUT.read_text()) if OUT.exists() else {}
+        data = stored(OUT)
         data[key] = {"revision": rev, **block}
         tmp = OUT.with_suffix(".tmp")
         tmp.write_text(json.dumps(dict(sorted(data.items())), indent=1))
