@@ -151,7 +151,7 @@ def cmd_eccentric(args) -> None:
         "lubrication": lub,
         "vessel": {"re": RE, "dx": 2e-6, "t_s": [0.01, 0.04], "s0.5": _vessel_flux(0.5, 1.0)},
     }
-    _write("eccentric", part)
+    keep(RESULT, {"eccentric": part})
     for r in lub:
         print(
             f"s {r['severity']} e 1 aspect {r['aspect']:g}: Q/Q_lub - 1 = "
@@ -179,7 +179,7 @@ def cmd_flow(args) -> None:
         "vessel": {"re": RE, "dx": 2e-6, "t_s": [0.01, 0.04]}
         | {f"s{sv:g}": _vessel_flux(sv) for sv in (0.0, 0.5)},
     }
-    _write("flow", part)
+    keep(RESULT, {"flow": part})
     for r in lub + [straight] + conv:
         print(
             f"s {r['severity']} aspect {r['aspect']:g} n {r['resolution']}: Q/Q_lub - 1 = "
@@ -246,7 +246,7 @@ def cmd_report(args) -> None:
                 entry[name]["minus_straight"] = ensemble.difference(ref, last)
             series.setdefault(name, {})[case] = (g["t"], obs["mean"], obs["lo"], obs["hi"])
         table[case] = entry | {"severity": CASES[case][0], "eccentricity": CASES[case][1]}
-    _write("thrombus", {"re": RE, "dx": 2e-6, "t_end": args.t_end, "severities": table})
+    keep(RESULT, {"thrombus": {"re": RE, "dx": 2e-6, "t_end": args.t_end, "severities": table}})
     _figure(series, Path(args.figure))
     for case in rows:
         print(case, {k: round(table[case][k]["at_end"]["mean"], 8) for k in MEASURES})
@@ -273,10 +273,6 @@ def _figure(series: dict, path: Path) -> None:
             ax.set_ylabel(label[name])
         axes[0].legend()
         fig.suptitle(f"Thrombus on the throat, Re {RE}, dx = 2 µm: ensemble mean and 95 % interval")
-
-
-def _write(key: str, part: dict) -> None:
-    keep(RESULT, {key: part})
 
 
 def main() -> None:
