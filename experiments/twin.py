@@ -1,5 +1,7 @@
 """The twin experiment's vessel: the small scene, the known parameters and the observation
-times that the fitting and gradient experiments share (``fit_parameters.py`` fits them).
+times that the fitting and gradient experiments share (``fit_parameters.py`` fits them),
+and the robust height at a horizon with its per-seed pathwise gradients (``height_fn``,
+``pathwise``) that ``grad_ensemble.py`` and ``grad_window.py`` both measure.
 
 A 20 um x 10 um vessel, dx = 2 um (249 particles, 30 % platelets), injury 5-15 um,
 Re = 0.05, dt = 5e-7 s, platelets on the injury from t = 0, heights observed every
