@@ -40,7 +40,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from common import PAPER_RE, RESULTS, TOL
+from common import PAPER_RE, RESULTS, TOL, panels, stored
 
 from sphjax import ensemble, runner, scenes
 from sphjax.state import FLUID
@@ -191,21 +191,18 @@ def representative(stats: dict, path: Path) -> list[str]:
     from sphjax.lattice import layout
 
     groups, chosen = stats["groups"], []
-    fig, axes = plot.plt.subplots(len(groups), 1, figsize=(10, 2.6 * len(groups)))
-    for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
-        d, k, rank = _median_member(g)
-        final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
-        state = io.last_state(d)
-        scene = config.load(d / "scene.toml")
-        title = (
-            f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
-            f"{rank + 1} of {len(final)} members by count: {final[k]:g} platelets in the thrombus)"
-        )
-        plot.snapshot(state, layout(scene), ax=ax, title=title)
-        chosen.append(d.name)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plot.plt.close(fig)
+    with panels(path, len(groups), 1, figsize=(10, 2.6 * len(groups))) as (_, axes):
+        for ax, g in zip(np.atleast_1d(axes), groups, strict=True):
+            d, k, rank = _median_member(g)
+            final = [m[-1] for m in g["observables"]["thrombus"]["members"]]
+            state = io.last_state(d)
+            scene = config.load(d / "scene.toml")
+            title = (
+                f"Re = {g['key']:g}, t = {float(state.t):.3g} s: {d.name} (seed {g['members'][k]['seed']}, "
+                f"{rank + 1} of {len(final)} members by count: {final[k]:g} platelets in the thrombus)"
+            )
+            plot.snapshot(state, layout(scene), ax=ax, title=title)
+            chosen.append(d.name)
     return chosen
 
 
@@ -317,7 +314,7 @@ def cmd_report(args) -> None:
     if pooled:  # members whose run directories are gone, from the statistics kept of them
         stats = ensemble.merge(*pooled, stats, windows=WINDOWS, block=4)
     path = RESULTS / "reproduce_paper.json"
-    blocks = json.loads(path.read_text()) if path.exists() else {}
+    blocks = stored(path)
     worst = density(dirs)
     if pooled:  # with the densities the pooled members' report measured
         earlier = blocks.get("ensemble", {}).get(tag, {}).get("max_density_deviation", {})

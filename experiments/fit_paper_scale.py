@@ -69,7 +69,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from common import PAPER_RE, ROOT, reached
+from common import PAPER_RE, ROOT, keep, panels, reached, stored
 
 from sphjax import fit
 
@@ -134,29 +134,24 @@ class Against:
 
 
 def figure(history: list, noise: float, path: Path, seeds: int) -> None:
-    from sphjax.plot import plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    k = np.arange(len(history))
-    loss = np.array([r["loss"] for r in history])
-    a.semilogy(k, loss, ".", ms=4, label="evaluation")
-    a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
-    a.axhline(noise, color="k", ls="--", lw=1, label=f"truth on {seeds} other seeds")
-    a.set(xlabel=f"forward evaluation ({3 * seeds} runs each)", ylabel="loss (dx²)")
-    a.legend(fontsize=8)
-    for name in TRUE:
-        ratio = np.array([r["params"][name] / TRUE[name] for r in history])
-        b.plot(k, ratio, ".", ms=3, label=name)
-    b.axhline(1.0, color="k", lw=1)
-    b.set(xlabel="forward evaluation", ylabel="parameter / truth")
-    b.legend(fontsize=8)
-    fig.suptitle(
-        f"Twin at the paper's scale: CMA-ES on {seeds}-seed mean robust heights at Re 0.01-0.03",
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with panels(path, 1, 2, figsize=(10, 3.6)) as (fig, (a, b)):
+        k = np.arange(len(history))
+        loss = np.array([r["loss"] for r in history])
+        a.semilogy(k, loss, ".", ms=4, label="evaluation")
+        a.semilogy(k, np.minimum.accumulate(loss), "-", label="best so far")
+        a.axhline(noise, color="k", ls="--", lw=1, label=f"truth on {seeds} other seeds")
+        a.set(xlabel=f"forward evaluation ({3 * seeds} runs each)", ylabel="loss (dx²)")
+        a.legend(fontsize=8)
+        for name in TRUE:
+            ratio = np.array([r["params"][name] / TRUE[name] for r in history])
+            b.plot(k, ratio, ".", ms=3, label=name)
+        b.axhline(1.0, color="k", lw=1)
+        b.set(xlabel="forward evaluation", ylabel="parameter / truth")
+        b.legend(fontsize=8)
+        fig.suptitle(
+            f"Twin at the paper's scale: CMA-ES on {seeds}-seed mean robust heights at Re 0.01-0.03",
+            fontsize=9,
+        )
 
 
 class Files(NamedTuple):
@@ -268,11 +263,10 @@ def report(stopped: str, seeds: int) -> None:
         "wall_s": history[-1]["wall_s"],
     }
     path = ROOT / "results" / "fit_parameters.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
+    data = stored(path)
     if "gauss_newton" in data.get(where.block, {}):  # made apart (``gauss_newton``)
         out["gauss_newton"] = data[where.block]["gauss_newton"]
-    data[where.block] = out
-    path.write_text(json.dumps(data, indent=1) + "\n")
+    keep(path, {where.block: out})
     (ROOT / "results" / where.history.name).write_text(json.dumps(history, indent=1) + "\n")
     figure(history, noise, where.figure, seeds)
     shown = ("best", "best_relative_error", "interval_below_noise", "determined")
