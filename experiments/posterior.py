@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import twin
 from common import keep
 
 from sphjax import fit, posterior
@@ -32,20 +33,7 @@ from sphjax.simulator import Simulator
 ROOT = Path(__file__).resolve().parents[1]
 LEVEL = 0.9
 CASE = "tiny"
-SCENE = {  # the vessel of tests/test_design.py
-    "length": 20e-6,
-    "width": 10e-6,
-    "injury_start": 5e-6,
-    "injury_length": 10e-6,
-    "K_ad": 9e8,
-    "K_ag": 4.5e8,
-    "paper_rules": True,
-    "persist": 0.0,
-    "dx": 2e-6,
-    "dt": 5e-7,
-    "platelet_fraction": 0.3,
-    "smoothing": 2e-7,
-}
+SCENE = {**twin.SCENE, "K_ad": twin.TRUE["K_ad"], "K_ag": twin.TRUE["K_ag"]}  # the twin vessel
 CENTRE, SPAN = 3.3e-6, 1.4
 
 

@@ -15,9 +15,9 @@ horizons (stated per part) are 10-50x that. Scenes are kept small (short vessel 
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
-import sys
 import time
 
 import jax
@@ -556,6 +556,15 @@ PARTS = {
 }
 
 if __name__ == "__main__":
-    names = sys.argv[1:] or ["all"]
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "parts",
+        nargs="*",
+        choices=[*PARTS, "all"],
+        default=["all"],
+        metavar="PART",
+        help=f"one of {', '.join(PARTS)} or all (default), run in the order given",
+    )
+    names = ap.parse_args().parts
     for name in list(PARTS) if names == ["all"] else names:  # "report" comes last
         PARTS[name]()
