@@ -1,7 +1,7 @@
 """Members per hour of one study on Dask with 1 and with 2 worker processes, whether every
 member is the same bit for bit either way, and a worker killed in the middle of a member.
 
-    python experiments/dask_ensemble.py --root runs/dask_ensemble --seeds 4 --t-end 0.005
+    python experiments/dask_ensemble.py --root runs/dask_ensemble --seeds 8 --t-end 0.02
 
 The study: the quick vessel (dx = 2 um, Re 0.03, stable dt) with platelet seeds
 0..N-1 to ``--t-end``, outputs every fifth of it, run by ``sphjax.ensemble.run`` on a
@@ -101,8 +101,8 @@ def killed_once(run, root: Path, member: str, after: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", default="runs/dask_ensemble", help="a new directory for the studies")
-    ap.add_argument("--seeds", type=int, default=4, help="members: seeds 0..N-1")
-    ap.add_argument("--t-end", type=float, default=0.005, help="simulated time per member, s")
+    ap.add_argument("--seeds", type=int, default=8, help="members: seeds 0..N-1")
+    ap.add_argument("--t-end", type=float, default=0.02, help="simulated time per member, s")
     ap.add_argument("--kill-after", type=int, default=3, help="snapshots before the kill")
     ap.add_argument("--out", default=str(RESULTS / "distributed.json"))
     args = ap.parse_args()
