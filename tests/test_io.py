@@ -212,10 +212,10 @@ def test_vessel_restart_with_a_thrombus_is_bit_exact(tmp_path):
 def test_reobserve_gives_a_run_the_measures_it_lacked_and_refuses_foreign_snapshots(tmp_path):
     """A run's rows with one measure taken away get it back from the snapshots, the same as
     the run measured it; a row that disagrees with its snapshot stops it, writing nothing."""
-    scene = clotting_vessel()  # counted at once (persist 0), so that 1,000 steps hold a thrombus
+    scene = clotting_vessel()  # counted at once (persist 0), so that 400 steps hold a thrombus
     scene = scene.replace(platelets=dataclasses.replace(scene.platelets, persist=0.0))
     out = tmp_path / "run"
-    full = runner.simulate(scene, 1000 * scene.dt, out=out, every=250 * scene.dt, progress=False)
+    full = runner.simulate(scene, 400 * scene.dt, out=out, every=100 * scene.dt, progress=False)
     assert full.observables[-1]["thrombus"] > 0 and full.observables[-1]["packing"] is not None
     series = out / "observables.json"
     lacking = [{k: v for k, v in r.items() if k != "packing"} for r in full.observables]
@@ -224,7 +224,7 @@ def test_reobserve_gives_a_run_the_measures_it_lacked_and_refuses_foreign_snapsh
     assert json.loads(series.read_text()) == full.observables
     lacking[2]["thrombus"] += 1
     series.write_text(json.dumps(lacking))
-    with pytest.raises(ValueError, match="thrombus = .* step 500"):
+    with pytest.raises(ValueError, match="thrombus = .* step 200"):
         runner.reobserve(out)
     assert json.loads(series.read_text()) == lacking
 
