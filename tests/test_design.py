@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+import test_fit
 
 from sphjax import fit
 from sphjax.design import design
@@ -13,20 +14,7 @@ from sphjax.simulator import Simulator
 # the twin vessel of tests/test_fit.py (20 x 10 um, dx = 2 um, 249 particles, 30 %
 # platelets placed on the injury from t = 0), 200 steps: the thrombus's count at 50 and
 # 100 us, which d_ad sets by how many placed platelets lie within reach of the wall
-TINY = {
-    "length": 20e-6,
-    "width": 10e-6,
-    "injury_start": 5e-6,
-    "injury_length": 10e-6,
-    "K_ad": 9e8,
-    "K_ag": 4.5e8,
-    "paper_rules": True,
-    "persist": 0.0,
-    "dx": 2e-6,
-    "dt": 5e-7,
-    "platelet_fraction": 0.3,
-    "smoothing": 2e-7,
-}
+TINY = {**test_fit.TINY, "dx": 2e-6, "dt": 5e-7, "platelet_fraction": 0.3, "smoothing": 2e-7}
 
 
 def tiny_targets(start: float = 3.3e-6, span: float = 1.4) -> fit.Targets:
