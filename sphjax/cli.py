@@ -1012,6 +1012,13 @@ def _fit_verb(sub, fmt) -> None:
     f.set_defaults(func=cmd_fit)
 
 
+def _add_several_re(p, what: str) -> None:
+    """``--re`` of a verb that runs several Reynolds numbers (required)."""
+    p.add_argument(
+        "--re", type=POSITIVE, nargs="+", required=True, help=f"{what} (required, no default)"
+    )
+
+
 def _sweep_verb(sub, fmt) -> None:
     """The ``sweep`` verb: the vessel at several Re (and seeds) as one batched program."""
     w = sub.add_parser(
@@ -1020,18 +1027,13 @@ def _sweep_verb(sub, fmt) -> None:
         formatter_class=fmt,
         description="One compiled program advances every member (jax.vmap), the batch laid "
         "over all devices; on a CPU, where that is slower, the members run in turn on one "
-        "compiled program (--batched: batch them there too). Writes DIR/member_KKK/ (one run directory and trajectory.h5 per "
-        "member, as `run` writes), DIR/observables.json (every member side by side) and "
+        "compiled program (--batched: batch them there too). Writes DIR/member_KKK/ (one "
+        "run directory and trajectory.h5 per member, as `run` writes), DIR/observables.json "
+        "(every member side by side) and "
         "DIR/thrombus_height.png.",
     )
     w.add_argument("scene", choices=["vessel"], help="the scene (Re sweeps: the vessel)")
-    w.add_argument(
-        "--re",
-        type=POSITIVE,
-        nargs="+",
-        required=True,
-        help="Reynolds numbers, one per member (required, no default)",
-    )
+    _add_several_re(w, "Reynolds numbers, one per member")
     _add_time_and_out(w, "sweep")
     _add_overwrite(w, "sweep")
     _add_every(w)
@@ -1161,13 +1163,7 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
         "work: a member stopped part way resumes from its newest snapshot.",
     )
     e.add_argument("scene", choices=["vessel"], help="the scene (ensembles: the vessel)")
-    e.add_argument(
-        "--re",
-        type=POSITIVE,
-        nargs="+",
-        required=True,
-        help="Reynolds numbers (required, no default)",
-    )
+    _add_several_re(e, "Reynolds numbers")
     e.add_argument(
         "--seeds",
         type=COUNT,
