@@ -354,16 +354,20 @@ def _compared(re: float, name: str, a: list, b: list) -> dict:
     (an equivalence test: an interval that merely holds 0 says nothing about how large a
     difference it hides), "differs" where it excludes 0 with enough members
     (``ensemble.MIN_MEMBERS``) on each side, "no data" without two members a side, else
-    "undecided" (``bound``: the margin, in the measure's units)."""
+    "undecided" (``bound``: the margin, in the measure's units); ``members_needed``, the
+    members a side that would decide it at the measured difference and spreads
+    (``ensemble.members_needed``)."""
     d = ensemble.difference(a, b)
     coarse = ensemble.interval(a)
     bound = None if coarse["mean"] is None else MARGIN * abs(coarse["mean"])
     within = d["lo"] is not None and bound is not None and -bound <= d["lo"] <= d["hi"] <= bound
     verdict = "equivalent" if within else ("differs" if d["sign"] else "undecided")
     verdict = "no data" if d["diff"] is None else verdict
+    plan = None if bound is None else ensemble.members_needed(a, b, bound)
     return {"re": re, "measure": name, "verdict": verdict, "bound": bound, **d} | {
         "coarse": coarse,
         "fine": ensemble.interval(b),
+        "members_needed": plan,
     }
 
 
@@ -444,7 +448,8 @@ def cmd_resolution(args) -> None:
         print(
             f"t {r['t']} Re {r['re']:g} {r['measure']:16s} coarse {g(r['coarse']['mean'])} "
             f"(n {r['coarse']['n']}) fine {g(r['fine']['mean'])} (n {r['fine']['n']}) "
-            f"diff {g(r['diff'])} ({g(r['lo'])}, {g(r['hi'])}) {r['verdict']}"
+            f"diff {g(r['diff'])} ({g(r['lo'])}, {g(r['hi'])}) {r['verdict']} "
+            f"(decided at {g(r['members_needed'])} a side)"
         )
 
 

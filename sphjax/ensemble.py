@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -155,9 +156,14 @@ def _same_scene(members: list[Member]) -> None:
             )
 
 
+def _finite(values) -> np.ndarray:
+    """The values that are numbers (None and NaN dropped)."""
+    return np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+
+
 def interval(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> dict:
     """Mean of ``values`` (NaN dropped) and the percentile bootstrap interval of the mean."""
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    v = _finite(values)
     out = {"n": len(v), "mean": float(v.mean()) if len(v) else None, "lo": None, "hi": None}
     if len(v) >= 2:
         rng = np.random.default_rng(seed)
@@ -173,7 +179,7 @@ def difference(a, b, level: float = LEVEL, resamples: int = RESAMPLES, seed: int
     than ``MIN_MEMBERS``: the interval of a few members is too narrow (for two normal
     ensembles of n members each, the 95 % interval held the true difference in 77 % of 300
     trials at n = 3, 84 % at 4, 89 % at 5, 90-92 % at 6-12)."""
-    a, b = (np.asarray([x for x in v if x is not None and math.isfinite(x)], float) for v in (a, b))
+    a, b = _finite(a), _finite(b)
     out = {"diff": None, "lo": None, "hi": None, "sign": 0, "n": [len(a), len(b)]}
     if len(a) < 2 or len(b) < 2:
         return out
@@ -184,6 +190,26 @@ def difference(a, b, level: float = LEVEL, resamples: int = RESAMPLES, seed: int
     if min(len(a), len(b)) >= MIN_MEMBERS:
         out["sign"] = -1 if hi < 0 else (1 if lo > 0 else 0)
     return out
+
+
+def members_needed(a, b, margin: float, level: float = LEVEL) -> int | None:
+    """Members a side at which the interval of ``difference(a, b)`` would decide an
+    equivalence test of bound ``margin``, were the measured difference D and per-member
+    spreads s_a, s_b the true ones: n = ceil((z (s_a^2 + s_b^2)^(1/2) / |margin - |D||)^2),
+    z the normal quantile of ``level``. Where |D| < margin the interval would then lie
+    within +-margin (equivalent), where |D| > margin outside it (a difference larger than
+    the margin). A projection, for planning an ensemble: an estimate of s from a few
+    members is itself uncertain by about 1 / sqrt(2 (n - 1)). None without two members a
+    side or where |D| = margin."""
+    a, b = _finite(a), _finite(b)
+    if len(a) < 2 or len(b) < 2:
+        return None
+    gap = abs(abs(margin) - abs(b.mean() - a.mean()))
+    if gap == 0.0:
+        return None
+    z = statistics.NormalDist().inv_cdf(0.5 + 0.5 * level)
+    spread = math.sqrt(a.var(ddof=1) + b.var(ddof=1))
+    return max(2, math.ceil((z * spread / gap) ** 2))
 
 
 def window_interval(

@@ -136,3 +136,19 @@ def test_difference_resolves_a_clear_order_and_not_noise():
     assert few["lo"] > 0 and few["sign"] == 0
     enough = ensemble.difference([1.0, 1.1, 0.9, 1.05, 0.95], [5.0, 5.1, 4.9, 5.05, 4.95])
     assert enough["sign"] == 1
+
+
+def test_members_needed_gives_the_ensemble_whose_interval_reaches_the_margin():
+    """Two normal ensembles of spread 1 whose means differ by 0.2, margin 0.7: at the
+    projected n a side the bootstrap interval's half-width, averaged over draws, is the
+    gap 0.5 between the difference and the margin (within 10 %: the percentile interval
+    of n members is narrower by sqrt((n - 1) / n), and 40 draws leave ~3 % of noise)."""
+    rng = np.random.default_rng(3)
+    plan = ensemble.members_needed(rng.normal(0, 1, 400), rng.normal(0.2, 1, 400), 0.7)
+    assert 28 <= plan <= 36  # (1.96 sqrt 2 / 0.5)^2 = 30.7, with the spreads' sampling
+    widths = []
+    for _ in range(40):
+        d = ensemble.difference(rng.normal(0, 1, plan), rng.normal(0.2, 1, plan), resamples=500)
+        widths.append(0.5 * (d["hi"] - d["lo"]))
+    assert abs(np.mean(widths) / 0.5 - 1) < 0.1
+    assert ensemble.members_needed([1.0], [1.0, 2.0], 0.5) is None
