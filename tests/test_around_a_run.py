@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sphjax import cli, plot, runner, scenes
+from sphjax.cli import scene_args
 from sphjax.simulation import build
 
 QUICK_VESSEL = ["run", "vessel", "--quick", "--t-end", "1e-5", "--quiet"]
@@ -18,7 +19,7 @@ def test_set_reaches_the_vessel_before_its_dt():
     """K_ad is a vessel keyword: the run's scene has it, and the dt its spring limit gives
     (the scene ``sphjax run`` builds from its flags; writing it is the plain run's path)."""
     args = cli.parser().parse_args([*QUICK_VESSEL, "--set", "K_ad=5e9"])
-    scene = cli._vessel_scene(args)
+    scene = scene_args._vessel_scene(args)
     assert scene.params.K_ad == 5e9
     made = scenes.vessel(re=cli.QUICK["re"], dx=cli.QUICK["dx"], K_ad=5e9)
     assert scene.dt == made.dt != scenes.vessel(re=cli.QUICK["re"], dx=cli.QUICK["dx"]).dt
@@ -44,7 +45,7 @@ def test_set_refuses_a_value_given_twice(tmp_path, capsys):
 
 def test_set_replaces_a_params_field_the_scene_takes_no_keyword_for():
     args = cli.parser().parse_args(["run", "couette", "--set", "wall_velocity=1e-5"])
-    assert cli._other_scene(args).params.wall_velocity == 1e-5
+    assert scene_args._other_scene(args).params.wall_velocity == 1e-5
 
 
 class Terminal(io.StringIO):

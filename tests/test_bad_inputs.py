@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from sphjax import cli
+from sphjax.cli import scene_args
 from sphjax.scene import SceneError
 
 SPEC = importlib.util.spec_from_file_location(
@@ -58,13 +59,13 @@ def test_the_scene_options_reach_the_scene():
     args = cli.parser().parse_args(
         ["run", "vessel", "--quick", "--tau-act", "0.002", "--seed", "3"]
     )
-    scene = cli._vessel_scene(args)
+    scene = scene_args._vessel_scene(args)
     assert float(scene.params.tau_act) == 0.002 and scene.platelets.seed == 3
     assert scene.numerics.dx == cli.QUICK["dx"]
     args = cli.parser().parse_args(
         ["run", "vessel", "--quick", "--stenosis", "0.5", "--eccentricity", "1"]
     )
-    assert cli._vessel_scene(args).geometry.constriction == (0.5, 55e-6, 30e-6, 1.0)
+    assert scene_args._vessel_scene(args).geometry.constriction == (0.5, 55e-6, 30e-6, 1.0)
 
 
 @pytest.mark.parametrize(

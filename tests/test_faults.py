@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sphjax import cli, io
+from sphjax.cli import exits
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["run", "poiseuille", "--resolution", "10", "--t-end", "0.03", "--every", "0.005"]
@@ -95,7 +96,7 @@ def test_a_sigterm_that_lands_in_a_finaliser_is_not_lost():
 
     stopped = False
     try:
-        with cli._terminable():
+        with exits._terminable():
             Finaliser()  # dropped at once: __del__ runs here
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline:  # the work of the command
@@ -103,4 +104,4 @@ def test_a_sigterm_that_lands_in_a_finaliser_is_not_lost():
     except cli.Terminated:
         stopped = True
     assert stopped
-    assert signal.getsignal(signal.SIGTERM) is not cli._terminate
+    assert signal.getsignal(signal.SIGTERM) is not exits._terminate
