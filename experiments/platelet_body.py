@@ -116,19 +116,18 @@ def stepper(sim, held=None):
 
 
 def advance(sim, run, carry, params, n, x0):
-    """n steps on lists large enough (grown and re-run on overflow); stops on an unhealthy
-    state."""
-    extra = [0, 0]
-    while True:
-        new = run(carry, params, n, x0)
-        ok, *over, _ = simulation.health(new, sim.guard)
-        if not ok:
-            raise FloatingPointError(f"unhealthy at t = {float(new.state.t):g} s")
-        if not any(over):
-            return sim.refresh(new)
-        extra = [sim.grow(e) if o else e for e, o in zip(extra, over, strict=True)]
-        pairs, plate = sim.allocate(carry.state, *extra)
-        carry = carry._replace(pairs=pairs, platelet_pairs=plate)
+    """n steps on lists large enough (``simulation.fitted``); stops on an unhealthy state."""
+
+    def check(new):
+        ok, *over, starved = simulation.health(new, sim.guard)
+        return ok, over, False, starved
+
+    new, ok, *_ = simulation.fitted(
+        lambda c: run(c, params, n, x0), carry, check, sim.allocate, sim.grow
+    )
+    if not ok:
+        raise FloatingPointError(f"unhealthy at t = {float(new.state.t):g} s")
+    return sim.refresh(new)
 
 
 def _kinematics(state, m):

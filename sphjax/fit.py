@@ -37,7 +37,7 @@ import optax
 from sphjax import gradients, observables, owned, scenes, work
 from sphjax.integrate import Carry
 from sphjax.scene import Scene, SceneError, brief
-from sphjax.simulation import Simulation, build
+from sphjax.simulation import Simulation, build, fitted
 from sphjax.state import Params, State
 from sphjax.work import Limits
 
@@ -57,21 +57,28 @@ class Aux(NamedTuple):
 
 
 def capacity(sim: Simulation, params: Params, n_steps: int, max_extra: int = 64) -> int:
-    """The smallest extra pair-list capacity (per particle) with which a forward run of
-    ``n_steps`` from the initial state at ``params`` overflows no list (the dry run)."""
+    """The smallest extra pair-list capacity (per particle, a multiple of 4) with which a
+    forward run of ``n_steps`` from the initial state at ``params`` overflows no list (the
+    dry run; ``simulation.fitted``, each list grown by 4 at a time)."""
     run = jax.jit(gradients.plain(sim.parts.step, n_steps))
     state = sim.initial_state(params)
-    for extra in range(0, max_extra + 1, 4):
-        pairs, platelet_pairs = sim.allocate(state, extra)
-        carry = Carry(
-            sim.parts.prime(state, pairs, platelet_pairs, params),
-            pairs,
-            platelet_pairs,
-            jnp.asarray(False),
-        )
-        if not gradients.overflowed(run(carry, params)):
-            return extra
-    raise PairOverflowError(f"pair lists still overflow with {max_extra} extra slots per particle")
+    pairs, platelet_pairs = sim.allocate(state)
+    primed = sim.parts.prime(state, pairs, platelet_pairs, params)
+    carry = Carry(primed, pairs, platelet_pairs, jnp.asarray(False))
+
+    def check(new):
+        plate = new.platelet_pairs is not None and bool(new.platelet_pairs.overflow)
+        return True, [bool(new.pairs.overflow), plate], False, False
+
+    def grow(extra: int) -> int:
+        if extra + 4 > max_extra:
+            raise PairOverflowError(
+                f"pair lists still overflow with {max_extra} extra slots per particle"
+            )
+        return extra + 4
+
+    *_, extra = fitted(lambda c: run(c, params), carry, check, sim.allocate, grow)
+    return max(extra)
 
 
 def make_loss(

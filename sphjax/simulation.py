@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -317,25 +318,19 @@ class Simulation:
         return new
 
     def _chunk(self, carry: Carry, params: Params, n: int) -> tuple[Carry, bool, bool]:
-        """n steps with lists large enough, whether the result is healthy and whether the park
-        ran dry; an unhealthy result is returned as it is. A list that overflowed is grown
-        alone, so that a growing thrombus does not widen the fluid list; an event buffer
-        that overflowed is doubled."""
-        run, extra = self.loop(), [0, 0]  # fluid, platelet
-        while True:
-            new = run(carry, params, n)
-            ok, *over, starved = health(new, self.guard)
-            if ok and new.events is not None and events.overflowed(new.events):
-                carry = carry._replace(events=events.grown(carry.events))
-                continue
-            if not ok or not any(over):
-                return new, ok, starved
-            extra = [self.grow(e) if o else e for e, o in zip(extra, over, strict=True)]
-            pairs, platelet_pairs = self.allocate(carry.state, *extra)
-            carry = carry._replace(
-                pairs=pairs if over[0] else carry.pairs,
-                platelet_pairs=platelet_pairs if over[1] else carry.platelet_pairs,
-            )
+        """n steps with lists large enough (``fitted``), whether the result is healthy and
+        whether the park ran dry; an unhealthy result is returned as it is."""
+        limits = self.guard
+
+        def check(new):
+            ok, *over, starved = health(new, limits)
+            return ok, over, new.events is not None and events.overflowed(new.events), starved
+
+        loop = self.loop()
+        new, ok, starved, _ = fitted(
+            lambda c: loop(c, params, n), carry, check, self.allocate, self.grow
+        )
+        return new, ok, starved
 
     def grow(self, extra: int) -> int:
         """The next extra pair capacity per particle after an overflow (doubled, at least
@@ -347,6 +342,42 @@ class Simulation:
                 f"{self.n_particles} particles): particles are piling up; reduce dt"
             )
         return extra
+
+
+def fitted(
+    run: Callable,
+    carry: Carry,
+    check: Callable,
+    allocate: Callable,
+    grow: Callable,
+    grown_events: Callable = events.grown,
+):
+    """The overflow rule of every runner: ``run(carry)`` again with larger pair lists until
+    no list overflows, or the result is unhealthy.
+
+    ``check(new) -> (healthy, (fluid, platelet) list overflowed, event buffer full,
+    starved)``, each a bool (over a batch: any member); ``allocate(state, extra,
+    platelet_extra) -> (pairs, platelet_pairs)``; ``grow(extra) -> extra`` the next room per
+    particle (``Simulation.grow``); ``grown_events(log)`` a larger event buffer. A list
+    that overflowed is grown alone, so that a growing thrombus does not widen the fluid
+    list; an event buffer that filled is doubled (before the lists: a chunk whose events
+    were lost is run again). Returns (new, healthy,
+    starved, [fluid, platelet] extra room)."""
+    extra = [0, 0]
+    while True:
+        new = run(carry)
+        ok, over, full, starved = check(new)
+        if ok and full:
+            carry = carry._replace(events=grown_events(carry.events))
+            continue
+        if not ok or not any(over):
+            return new, ok, starved, extra
+        extra = [grow(e) if o else e for e, o in zip(extra, over, strict=True)]
+        pairs, platelet_pairs = allocate(carry.state, *extra)
+        carry = carry._replace(
+            pairs=pairs if over[0] else carry.pairs,
+            platelet_pairs=platelet_pairs if over[1] else carry.platelet_pairs,
+        )
 
 
 @functools.partial(jax.jit, static_argnums=6)

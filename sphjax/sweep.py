@@ -83,6 +83,7 @@ from sphjax.simulation import (
     StarvedError,
     build,
     failure,
+    fitted,
     healthy,
 )
 from sphjax.state import Params, State
@@ -214,10 +215,12 @@ class Batched:
 
         return self._jitted("rebuild", make)
 
-    def allocate(self, states, extra: int = 0):
+    def allocate(self, states, extra: int = 0, platelet_extra: int | None = None):
         """Pair lists (and platelet pair lists) for a batch of states, one capacity for all:
-        allocated on the member with the most pairs, then rebuilt for every member."""
+        allocated on the member with the most pairs, then rebuilt for every member;
+        ``extra`` more slots per particle (the platelet list ``platelet_extra``, if given)."""
         fns, platelet_fns = self.parts.pair_fns, self.parts.platelet_fns
+        more = extra if platelet_extra is None else platelet_extra
         xs, flags = host(states.x), host(states.platelet)
         keys = [x.tobytes() + f.tobytes() for x, f in zip(xs, flags, strict=True)]
         distinct = list({key: k for k, key in enumerate(keys)}.values())
@@ -234,7 +237,7 @@ class Batched:
             platelet_pairs = None
             if platelet_fns is not None:
                 plists = {
-                    k: platelet_fns.allocate(self.parts.points(one(k)), extra, one(k).platelet)
+                    k: platelet_fns.allocate(self.parts.points(one(k)), more, one(k).platelet)
                     for k in distinct
                 }
                 platelet_pairs = _broadcast(
@@ -248,7 +251,7 @@ class Batched:
             )
             if not over.any():
                 return self.place(pairs), self.place(platelet_pairs)
-            extra = self.sim.grow(extra)
+            extra, more = self.sim.grow(extra), self.sim.grow(more)
 
     def init(self, params_b: Params, seeds: Sequence[int] | None = None) -> Carry:
         """Batched carry ready to step: initial states, lists allocated, first pass taken.
@@ -309,24 +312,30 @@ class Batched:
         density and occupancy guards: ``simulation.healthy``, the check of a run alone) is
         replayed alone from the chunk start to name the step, the particle and the fix.
         """
-        advance, extra, limits = self.loop(), 0, self.sim.guard
+        advance, limits = self.loop(), self.sim.guard
         checked = self._jitted("healthy", lambda: jax.vmap(lambda s: healthy(s, limits)))
-        while True:
-            new = advance(carry, params_b, n)
-            ok = host(checked(new.state))
-            if not ok.all():
-                raise self._failure(carry, new, params_b, n, int(np.flatnonzero(~ok)[0]))
-            if new.events is not None and host(new.events.n).max() > new.events.rows.shape[1]:
-                carry = carry._replace(events=self.place(jax.vmap(events.grown)(carry.events)))
-                continue
-            over = host(new.pairs.overflow)
+
+        def check(new):
+            over = [host(new.pairs.overflow).any(), False]
             if new.platelet_pairs is not None:
-                over = over | host(new.platelet_pairs.overflow)
-            if not over.any():
-                break
-            extra = self.sim.grow(extra)
-            pairs, platelet_pairs = self.allocate(carry.state, extra)
-            carry = carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
+                over[1] = host(new.platelet_pairs.overflow).any()
+            full = new.events is not None and host(new.events.n).max() > new.events.rows.shape[1]
+            return host(checked(new.state)).all(), over, full, False
+
+        def grown_events(log):
+            return self.place(jax.vmap(events.grown)(log))
+
+        new, ok, _, _ = fitted(
+            lambda c: advance(c, params_b, n),
+            carry,
+            check,
+            self.allocate,
+            self.sim.grow,
+            grown_events,
+        )
+        if not ok:
+            bad = int(np.flatnonzero(~host(checked(new.state)))[0])
+            raise self._failure(carry, new, params_b, n, bad)
         starved = host(new.starved)
         if starved.any():
             k = int(np.flatnonzero(starved)[0])
