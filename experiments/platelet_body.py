@@ -3,6 +3,7 @@
     python experiments/platelet_body.py shear --dx 2e-6 1e-6 5e-7
     python experiments/platelet_body.py hold --dx 2e-6 1e-6 5e-7
     python experiments/platelet_body.py doublet --dx 2e-6 1e-6 5e-7
+    python experiments/platelet_body.py ramp --dx 2e-6 1e-6 --ramp 16e-3
     python experiments/platelet_body.py stokes --dx 4e-7 2e-7 1e-7
 
 A plane Couette flow 20 um wide and 20 um long (periodic), nu = 1e-6 m^2/s, holds platelet
@@ -18,8 +19,15 @@ bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 
   depth), averaged over the second half of 2 ms, and the drag coefficient F / (tau_w a).
 - ``doublet``: two activated bodies side by side on the wall, 2 um apart (the bond's rest
   length r0), bonded by the aggregation spring (K_ag = 4.5e9 /s^2, d_ag = 3 um); the upstream
-  one held (adhered), the wall shear raised linearly from 0 to 10 Pa over 4 ms: the wall
-  shear at which the bond breaks (the centres d_ag apart);
+  one held (adhered), a wall shear of 0.5 Pa: the bond's mean stretch s over the second half
+  of 2 ms, the load it carries, K_ag rho0 A_p s (N per m of depth), and the wall shear that
+  breaks it, tau_w (d_ag - r0) / s (Stokes flow: the load is linear in tau_w, and the
+  sheltered body is at rest, so no sliding on the wall enters);
+- ``ramp``: the same doublet with the wall shear raised from 0 to 10 Pa over ``--ramp`` s:
+  the wall shear at which the centres are d_ag apart. It depends on the ramp (4.48 Pa over
+  4 ms, 2.66 Pa over 16 ms at 2 um; 4.86 and 3.05 Pa at 1 um): the body separates at a
+  speed its sliding along the wall limits, so a ramp measures that speed, not the bond's
+  threshold, which ``doublet`` measures;
 - ``stokes``: the resolved reference of ``hold``, the drag coefficient of the same square
   in the same channel from a Stokes solve on a grid of spacing ``--dx``
   (``experiments/stokes_reference.py``).
@@ -50,11 +58,13 @@ OUT = RESULTS / "platelet_body.json"
 WIDTH = LENGTH = 20e-6
 NU, RHO0 = 1e-6, 1000.0
 K_AG, D_AG, R0 = 4.5e9, 3e-6, 2e-6
+AREA = R0**2  # the default platelet area (``Platelets.area``)
 
 
-def save(block: str, dx: float, value: dict) -> None:
-    keep(OUT, {block: stored(OUT).get(block, {}) | {f"{dx:g}": value}})
-    print(json.dumps({block: {f"{dx:g}": value}}, indent=1))
+def save(block: str, dx: float, value: dict, key: str | None = None) -> None:
+    key = f"{dx:g}" if key is None else key
+    keep(OUT, {block: stored(OUT).get(block, {}) | {key: value}})
+    print(json.dumps({block: {key: value}}, indent=1))
 
 
 def channel(dx: float, wall_speed: float):
@@ -201,10 +211,42 @@ def hold(dx: float, rate: float = 500.0, t_end: float = 2e-3) -> dict:
     }
 
 
-def doublet(dx: float, tau_max: float = 10.0, ramp: float = 4e-3) -> dict:
-    top = tau_max / (RHO0 * NU) * WIDTH
-    sim = simulation.build(channel(dx, top))
-    state, (a, b) = placed(sim, [(0.0, 1e-6), (R0, 1e-6)], activated=True)
+def _doublet(sim):
+    """The doublet's initial state: two activated bodies on the wall, r0 apart."""
+    return placed(sim, [(0.0, 1e-6), (R0, 1e-6)], activated=True)
+
+
+def doublet(dx: float, tau: float = 0.5, t_end: float = 2e-3) -> dict:
+    sim = simulation.build(channel(dx, tau / (RHO0 * NU) * WIDTH))
+    state, (a, b) = _doublet(sim)
+    held = jnp.asarray(a)
+    x0 = state.x[held]
+    carry, params = sim.init(state=state), sim.params()
+    run, chunk = stepper(sim, held), max(1, round(2e-5 / sim.scene.dt))
+    rows, wall = [], time.perf_counter()
+    while float(carry.state.t) < t_end:
+        carry = advance(sim, run, carry, params, chunk, x0)
+        ca, cb = (_kinematics(carry.state, m)[0] for m in (a, b))
+        rows.append((float(carry.state.t), float(np.linalg.norm(cb - ca))))
+    t, gap = map(np.array, zip(*rows, strict=True))
+    late = t > 0.5 * t_end
+    stretch = float(gap[late].mean() - R0)
+    load = K_AG * RHO0 * AREA * stretch
+    return {
+        "particles_per_body": len(a),
+        "wall_shear": tau,
+        "stretch": stretch,
+        "stretch_spread": float(gap[late].std()),
+        "load": load,
+        "drag_coefficient": load / (tau * np.sqrt(AREA)),
+        "break_wall_shear": tau * (D_AG - R0) / stretch,
+        "wall_s": round(time.perf_counter() - wall, 1),
+    }
+
+
+def ramp(dx: float, tau_max: float = 10.0, ramp: float = 4e-3) -> dict:
+    sim = simulation.build(channel(dx, tau_max / (RHO0 * NU) * WIDTH))
+    state, (a, b) = _doublet(sim)
     held = jnp.asarray(a)
     x0 = state.x[held]
     params = sim.params(wall_velocity=0.0)
@@ -222,6 +264,7 @@ def doublet(dx: float, tau_max: float = 10.0, ramp: float = 4e-3) -> dict:
             break
     return {
         "particles_per_body": len(a),
+        "ramp_s": ramp,
         "broken": gap > D_AG,
         "break_wall_shear": tau if gap > D_AG else None,
         "gap_at_end": gap,
@@ -237,14 +280,18 @@ def stokes(h: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("check", choices=("shear", "hold", "doublet", "stokes"))
+    ap.add_argument("check", choices=("shear", "hold", "doublet", "ramp", "stokes"))
     ap.add_argument(
         "--dx", type=float, nargs="+", default=[2e-6, 1e-6, 5e-7], help="spacings (stokes: grid)"
     )
+    ap.add_argument("--ramp", type=float, default=4e-3, help="ramp: seconds from 0 to 10 Pa")
     args = ap.parse_args()
-    check = {"shear": shear, "hold": hold, "doublet": doublet, "stokes": stokes}[args.check]
     for dx in args.dx:
-        save(args.check, dx, check(dx))
+        if args.check == "ramp":
+            save("ramp", dx, ramp(dx, ramp=args.ramp), key=f"{dx:g}@{args.ramp:g}s")
+        else:
+            check = {"shear": shear, "hold": hold, "doublet": doublet, "stokes": stokes}
+            save(args.check, dx, check[args.check](dx))
 
 
 if __name__ == "__main__":
