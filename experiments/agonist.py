@@ -36,7 +36,8 @@ import jax.numpy as jnp
 from common import RESULTS, keep
 
 import sphjax
-from sphjax import agonist, analytic
+from sphjax.analysis import analytic
+from sphjax.physics import agonist
 from sphjax.state import FLUID
 
 OUT = RESULTS / "agonist.json"

@@ -13,7 +13,7 @@ at dx = 2 um (the model's rules) runs at mean velocities U from 100 to 3,000 um/
 0.04 s at U = 1,000 um/s, 0.4 s at 100, 0.013 s at 3,000, so the delay decides at which
 flows a triggered platelet is still over the injury when it becomes adhesive).
 
-``run`` runs every member as one task of a study per delay (``sphjax.ensemble.run``, the
+``run`` runs every member as one task of a study per delay (``sphjax.analysis.ensemble.run``, the
 root ``tau<delay>/``: a member per core here, ``--workers N`` for fewer, or on a Dask
 cluster with ``--scheduler ADDRESS``); the same command continues an interrupted study
 from each member's newest snapshot and runs nothing already done, and a root made before
@@ -39,7 +39,9 @@ from pathlib import Path
 import numpy as np
 from common import RESULTS, TOL, panels
 
-from sphjax import cluster, ensemble, scenes
+from sphjax import scenes
+from sphjax.analysis import ensemble
+from sphjax.running import cluster
 
 VELOCITIES = (100e-6, 250e-6, 500e-6, 1000e-6, 1500e-6, 3000e-6)  # m/s, mean inlet velocity
 WIDTH, NU = 20e-6, 1e-6
@@ -55,7 +57,7 @@ def members(args):
 
 
 def cmd_run(args) -> None:
-    """Per delay, every (U, seed) member a task of one study (``sphjax.ensemble.run``) on
+    """Per delay, every (U, seed) member a task of one study (``sphjax.analysis.ensemble.run``) on
     one cluster; each member's line of its ``ensemble.json`` printed at the end."""
     taus = (args.tau_act,) if args.delay_only else (0.0, args.tau_act)
     res = [u * WIDTH / NU for u in args.velocities]

@@ -46,7 +46,7 @@ from pathlib import Path
 from common import panels, per_iteration
 
 from sphjax import build, scenes
-from sphjax.validate import validate
+from sphjax.analysis.validate import validate
 
 KERNELS = {"cubic": 1.3, "wendland": 2.0}
 REPEATS = 3  # each code's wall time is the fastest of three runs from rest to t

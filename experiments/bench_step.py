@@ -13,7 +13,7 @@ alone: the fluid pair pass (with its boundary values), the platelet spring pass,
 per-step neighbour check (no rebuild) and one rebuild of each list. ``other`` is what the
 step costs beyond those (the kicks, the drift, inflow recycling), amortising rebuilds at
 the measured rate. The ``xla`` cases repeat the vessel and Poiseuille with the pair pass in
-XLA (``pair_backend="xla"``) instead of the compiled kernel (``sphjax.native``, the
+XLA (``pair_backend="xla"``) instead of the compiled kernel (``sphjax.numerics.native``, the
 default). The ``developed`` case (with ``--developed``) starts instead from a snapshot of a run (``--developed``;
 the scene is the run's ``scene.json``): a flow that has run for a while, with a grown
 thrombus, rebuilds its lists at its own rate, not at the rate of the first steps from rest.
@@ -33,8 +33,10 @@ import numpy as np
 from common import per_iteration
 
 import sphjax
-from sphjax import backend, config, io, scenes
-from sphjax.neighbors import pair_arrays
+from sphjax import scenes
+from sphjax.numerics import backend
+from sphjax.numerics.neighbors import pair_arrays
+from sphjax.running import config, io
 
 
 def loop(body, init):
@@ -179,7 +181,9 @@ def cases(which: set[str], snapshot: str | None = None):
         out += [(f"poiseuille {r} across", scenes.poiseuille(r), 50, 400) for r in (20, 40, 80)]
     if "taylor-green" in which:
         out += [(f"taylor-green {r}x{r}", scenes.taylor_green(r), 30, 200) for r in (32, 64, 128)]
-    if "xla" in which:  # the same scenes with the pair pass in XLA (sphjax.native is the default)
+    if (
+        "xla" in which
+    ):  # the same scenes with the pair pass in XLA (sphjax.numerics.native is the default)
         out += [
             (
                 "vessel dx=1um, platelets, xla pass",

@@ -4,8 +4,8 @@ member is the same bit for bit either way, and a worker killed in the middle of 
     python experiments/dask_ensemble.py --root runs/dask_ensemble --seeds 8 --t-end 0.02
 
 The study: the quick vessel (dx = 2 um, Re 0.03, stable dt) with platelet seeds
-0..N-1 to ``--t-end``, outputs every fifth of it, run by ``sphjax.ensemble.run`` on a
-``LocalCluster`` of 1 and then of 2 single-threaded workers (``sphjax.cluster``), each
+0..N-1 to ``--t-end``, outputs every fifth of it, run by ``sphjax.analysis.ensemble.run`` on a
+``LocalCluster`` of 1 and then of 2 single-threaded workers (``sphjax.running.cluster``), each
 into a new root; the wall time of each includes starting the cluster and every member's
 compilation. ``identical``: every member of the 2-worker study holds the same snapshots
 (every field, bit for bit), observables and events as the same member of the 1-worker
@@ -31,7 +31,9 @@ from pathlib import Path
 import numpy as np
 from common import RESULTS
 
-from sphjax import cluster, ensemble, io, scenes
+from sphjax import scenes
+from sphjax.analysis import ensemble
+from sphjax.running import cluster, io
 
 QUICK = {"dx": 2e-6, "dt": None}
 RE = 0.03

@@ -36,8 +36,10 @@ import jax.numpy as jnp
 import numpy as np
 from common import RESULTS, panels
 
-from sphjax import diagnostics, kernels, scenes
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.analysis import diagnostics
+from sphjax.physics import kernels
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, RESERVE
 
 CASES = {

@@ -22,7 +22,9 @@ import jax
 import jax.numpy as jnp
 from common import ROOT
 
-from sphjax import build, gradients, observables, scenes
+from sphjax import build, scenes
+from sphjax.analysis import observables
+from sphjax.numerics import gradients
 
 
 def timed(fn, *args) -> tuple[float, list]:

@@ -8,12 +8,12 @@
     python experiments/ensembles.py reobserve --root runs/ensembles/dx1 --seeds 4
 
 ``run`` runs every (Re, seed) of Re 0.01, 0.02, 0.03 as one task of a study
-(``sphjax.ensemble.run``: a member per core of this machine, ``--workers N`` for fewer, or
+(``sphjax.analysis.ensemble.run``: a member per core of this machine, ``--workers N`` for fewer, or
 on a Dask cluster with ``--scheduler ADDRESS``); the same command continues an interrupted
 study from each member's newest snapshot and runs nothing already done, and more
 ``--seeds`` or a later ``--t-end`` extend it. A root of member runs made before run
 directories had manifests, or a copy ``keep`` made, is adopted (``study.adopt``).
-``report`` pools the member directories with ``sphjax.ensemble`` (and,
+``report`` pools the member directories with ``sphjax.analysis.ensemble`` (and,
 with ``--pool``, the members of statistics an earlier report saved, ``ensemble.merge``) and
 writes the block ``ensemble.<tag>`` (default the root's name) of
 ``results/reproduce_paper.json`` (the verdicts, the density, the members drawn), the
@@ -27,7 +27,7 @@ two spacings (``resolution``) and writes results/ensemble_resolution.json; eithe
 be the statistics file a ``report`` wrote, so that an ensemble whose run directories are
 gone still serves (``--coarse results/ensemble_dx2_tension.json``). ``keep`` copies the
 members' records and newest snapshots (``run`` continues from a copy, ``report`` pools it).
-``reobserve`` measures the members' snapshots again (``sphjax.runner.reobserve``), so that
+``reobserve`` measures the members' snapshots again (``sphjax.running.runner.reobserve``), so that
 members run before a measure was added (``packing``) gain it where their snapshots are.
 """
 
@@ -42,7 +42,9 @@ from pathlib import Path
 import numpy as np
 from common import PAPER_RE, RESULTS, TOL, panels, stored
 
-from sphjax import ensemble, runner, scenes
+from sphjax import scenes
+from sphjax.analysis import ensemble
+from sphjax.running import runner
 from sphjax.state import FLUID
 
 MEASURES = ("height", "robust_height", "thickness", "thrombus")  # each height measure, count
@@ -53,7 +55,7 @@ WINDOWS = ((0.1, 0.2), (0.5, 0.6))
 
 
 def cmd_run(args) -> None:
-    """Every member a task of one study (``sphjax.ensemble.run``), each member's line of
+    """Every member a task of one study (``sphjax.analysis.ensemble.run``), each member's line of
     ``ROOT/ensemble.json`` printed at the end."""
     scene = functools.partial(
         scenes.vessel, dx=args.dx, reserve_columns=args.reserve_columns, c0=args.c0
@@ -144,7 +146,7 @@ def claims(stats: dict, reached: float) -> dict:
 def density(dirs: list[Path]) -> dict:
     """The largest |rho / rho0 - 1| over every snapshot after t = 0, of plasma and of
     platelet particles apart (a platelet in the thrombus is pressed by its springs), per Re."""
-    from sphjax import config, io
+    from sphjax.running import config, io
 
     out: dict = {}
     for d in dirs:
@@ -187,8 +189,9 @@ def representative(stats: dict, path: Path) -> list[str]:
     """The analogue of the paper's Figs. 1-2: per Re, the member whose thrombus count at
     the last common output is the median of its group (``_median_member``), at that output
     (named)."""
-    from sphjax import config, io, plot
-    from sphjax.lattice import layout
+    from sphjax.analysis import plot
+    from sphjax.numerics.lattice import layout
+    from sphjax.running import config, io
 
     groups, chosen = stats["groups"], []
     with panels(path, len(groups), 1, figsize=(10, 2.6 * len(groups))) as (_, axes):
@@ -211,8 +214,9 @@ def resolution_figure(sides: dict, path: Path, names=RESOLVED) -> Path:
     of ``names``, each side's mean and 95 % band against time up to the time they share;
     and per side its median member at Re ``SNAPSHOT_RE`` (``_median_member``, where its run
     directory is here), at its snapshot nearest that time."""
-    from sphjax import config, io, owned, plot
-    from sphjax.lattice import layout
+    from sphjax.analysis import plot
+    from sphjax.numerics.lattice import layout
+    from sphjax.running import config, io, owned
 
     res = sorted(set.intersection(*({g["key"] for g in st["groups"]} for st in sides.values())))
     shown = [
@@ -267,7 +271,7 @@ def resolution_figure(sides: dict, path: Path, names=RESOLVED) -> Path:
 
 def _snapshot_at(d: Path, t: float) -> Path:
     """A member's snapshot nearest to time ``t`` (its newest where only that is kept)."""
-    from sphjax import io
+    from sphjax.running import io
 
     files = io.snapshot_files(d)
     return min(files, key=lambda f: abs(float(io.read_state(f).t) - t))

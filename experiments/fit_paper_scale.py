@@ -71,7 +71,7 @@ from typing import NamedTuple
 import numpy as np
 from common import PAPER_RE, ROOT, keep, panels, reached, stored
 
-from sphjax import fit
+from sphjax.analysis import fit
 
 TRUE = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}
 START = {"K_ad": 6e9, "K_ag": 3e9, "d_ad": 3.3e-6}  # the prior's centre: the box's centre

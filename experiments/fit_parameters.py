@@ -25,7 +25,7 @@ import twin
 from common import ROOT, panels
 from twin import START, TIMES, TRUE
 
-from sphjax import fit
+from sphjax.analysis import fit
 
 
 def gauss_newton(sim, p, extra, heights, tau):

@@ -31,7 +31,7 @@ import twin
 from common import ROOT, keep, reached
 from twin import START, TRUE
 
-from sphjax import fit
+from sphjax.analysis import fit
 
 
 def cost(objective: fit.Objective, repeat: int) -> None:

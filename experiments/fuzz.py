@@ -80,7 +80,9 @@ class Fixtures:
 
 
 def _make_fixtures(root: Path) -> None:
-    from sphjax import config, fit, io, runner, scenes
+    from sphjax import scenes
+    from sphjax.analysis import fit
+    from sphjax.running import config, io, runner
 
     scene = scenes.poiseuille(10)
     with contextlib.redirect_stdout(text_io.StringIO()):
@@ -375,7 +377,7 @@ def scene_files(draw) -> Input:
     """A scene file: the fixture vessel's, mutated, written as TOML (or cut short)."""
     import tomllib
 
-    from sphjax import config
+    from sphjax.running import config
 
     base = tomllib.loads((Fixtures.directory() / "scene.toml").read_text())
     base["run"] = {"t_end": 3e-3, "every": 1e-3}
@@ -461,7 +463,7 @@ def _refused_name(name) -> bool:
 def manifests(draw) -> Input:
     """The manifest of the fixture run ``run_p``, its fields and file list replaced, then
     the run replaced (``--overwrite``) or continued (``--restart``), or ``io.claim``."""
-    from sphjax import io
+    from sphjax.running import io
 
     base = {"sphjax": io.version(), "kind": "run", "scene": "x", "files": ["scene.json"]}
     data, _ = draw(mutated(base, (("sphjax",), ("kind",), ("scene",), ("files",))))
@@ -540,8 +542,9 @@ def _called(name: str, kwargs: dict) -> int:
     when it refuses with a SceneError."""
     import sys
 
-    from sphjax import io, runner, scenes
+    from sphjax import scenes
     from sphjax.cli import one_line
+    from sphjax.running import io, runner
     from sphjax.scene import SceneError
 
     try:

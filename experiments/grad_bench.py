@@ -52,8 +52,9 @@ from common import ROOT, stored
 from twin import NAMES
 
 import sphjax
-from sphjax import fit, gradients, native
-from sphjax.neighbors import pair_arrays
+from sphjax.analysis import fit
+from sphjax.numerics import gradients, native
+from sphjax.numerics.neighbors import pair_arrays
 
 MODES = ("forward", "gradient")
 

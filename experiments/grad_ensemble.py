@@ -37,7 +37,9 @@ import numpy as np
 from common import ROOT, scaled
 from twin import NAMES, PAPER, RE, SCENE, height_fn, pathwise
 
-from sphjax import build, ensemble, fit, gradients, scenes
+from sphjax import build, scenes
+from sphjax.analysis import ensemble, fit
+from sphjax.numerics import gradients
 
 
 def horizon(sim, n: int, seeds, fd_steps) -> dict:

@@ -37,10 +37,13 @@ import numpy as np
 from common import ROOT, panels, scaled
 from twin import NAMES, PAPER, RE, SCENE
 
-from sphjax import backend, fit, native, platelets, scenes
-from sphjax.integrate import make_step
-from sphjax.lattice import layout
-from sphjax.simulation import Simulation
+from sphjax import scenes
+from sphjax.analysis import fit
+from sphjax.numerics import backend, native
+from sphjax.numerics.integrate import make_step
+from sphjax.numerics.lattice import layout
+from sphjax.physics import platelets
+from sphjax.running.simulation import Simulation
 
 STEPS_FD = (1e-3, 1e-4)
 

@@ -30,7 +30,9 @@ import numpy as np
 from common import ROOT
 from twin import NAMES, PAPER, RE, SCENE, height_fn, pathwise
 
-from sphjax import build, ensemble, fit, gradients, scenes
+from sphjax import build, scenes
+from sphjax.analysis import ensemble, fit
+from sphjax.numerics import gradients
 
 
 def windowed(sim, row: dict, windows, seeds) -> list[dict]:

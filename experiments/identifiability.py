@@ -27,9 +27,9 @@ import numpy as np
 from common import ROOT
 from twin import SCENE, TIMES, TRUE
 
-from sphjax import fit
-from sphjax.design import design
-from sphjax.simulator import Simulator
+from sphjax.analysis import fit
+from sphjax.analysis.design import design
+from sphjax.analysis.simulator import Simulator
 
 MEASURES = ("robust_height", "thickness", "count")
 DETERMINED = 0.1  # a standard error of a log parameter below 10 %

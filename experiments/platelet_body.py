@@ -7,7 +7,7 @@
     python experiments/platelet_body.py stokes --dx 4e-7 2e-7 1e-7
 
 A plane Couette flow 20 um wide and 20 um long (periodic), nu = 1e-6 m^2/s, holds platelet
-bodies of the default area (2 um)^2 (``sphjax.bodies``: 1 particle at 2 um, 2 x 2 at 1 um,
+bodies of the default area (2 um)^2 (``sphjax.physics.bodies``: 1 particle at 2 um, 2 x 2 at 1 um,
 4 x 4 at 0.5 um), placed on the lattice's k x k blocks:
 
 - ``shear``: one free body at mid-channel in a shear rate of 500 /s. Its speed against the
@@ -50,7 +50,8 @@ import numpy as np
 import stokes_reference
 from common import RESULTS, keep, stored
 
-from sphjax import bodies, simulation
+from sphjax.physics import bodies
+from sphjax.running import simulation
 from sphjax.scene import Platelets
 from sphjax.scenes import channels
 

@@ -20,7 +20,7 @@ import numpy as np
 from common import RESULTS
 
 from sphjax import scenes
-from sphjax.lattice import layout
+from sphjax.numerics.lattice import layout
 from sphjax.state import FLUID
 
 

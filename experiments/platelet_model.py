@@ -34,9 +34,11 @@ from pathlib import Path
 import numpy as np
 from common import RESULTS, keep, stored
 
-from sphjax import config, diagnostics, io, observables, scenes
-from sphjax.lumen import to_segment
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.analysis import diagnostics, observables
+from sphjax.physics.lumen import to_segment
+from sphjax.running import config, io
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, RESERVE
 
 OUT = RESULTS / "platelet_model.json"

@@ -27,8 +27,8 @@ import numpy as np
 import twin
 from common import keep
 
-from sphjax import fit, posterior
-from sphjax.simulator import Simulator
+from sphjax.analysis import fit, posterior
+from sphjax.analysis.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 LEVEL = 0.9

@@ -3,7 +3,7 @@
     python experiments/pulsatile.py                # alpha 1, 3, 10 at 10, 20, 40 across
     python experiments/pulsatile.py --plot-only    # re-draw from the JSON
 
-Each case is ``sphjax.validate.womersley``: the periodic channel of ``scenes.womersley``
+Each case is ``sphjax.analysis.validate.womersley``: the periodic channel of ``scenes.womersley``
 (W = 1 mm, nu = 1e-6 m^2/s, F = 1e-4 m/s^2, amplitude a = 1) from rest, run until the
 start-up transient is below 1e-4 of the oscillation's amplitude, then sampled at 16
 phases of one period. Per case: the relative L2 error of u(y, t) over all samples
@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from common import panels
 
-from sphjax import analytic
-from sphjax.validate import exact_profile, validate
+from sphjax.analysis import analytic
+from sphjax.analysis.validate import exact_profile, validate
 
 SHOWN = (1.0, 10.0)  # the alphas of the figure, at 20 particles across
 KEYS = (

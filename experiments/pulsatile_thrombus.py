@@ -7,9 +7,9 @@ The vessel at dx = 2 um, mean Re 0.02, the model's rules; two drives, steady (a 
 pulsed, U (1 + a sin(2 pi t / T)) with T = 10 ms (Womersley number 0.25: each cycle is
 quasi-steady, the shear at the injury swinging between 1 - a and 1 + a times the steady
 one), a = 0.5 (modest) or 0.9 (strong: the flow nearly stops once a cycle), each with the
-same seeds, all in one compiled program per amplitude (``sphjax.sweep``; the scene is
+same seeds, all in one compiled program per amplitude (``sphjax.running.sweep``; the scene is
 built for the pulse's peak, its runs in ``--out``/a<amplitude>). ``report`` pools the members with
-``sphjax.ensemble``: per drive, the thrombus count, thickness and robust height at the
+``sphjax.analysis.ensemble``: per drive, the thrombus count, thickness and robust height at the
 last output with 95 % intervals, pulsed minus steady with its interval
 (``ensemble.difference``, called only with ``ensemble.MIN_MEMBERS`` members a side), the
 same difference paired by seed (the mean of each seed's pulsed minus steady, with its
@@ -31,7 +31,7 @@ MEASURES = ("thrombus", "thickness", "robust_height")
 
 def cmd_run(args) -> None:
     from sphjax import sweep
-    from sphjax.sweep import re_sweep, stack
+    from sphjax.running.sweep import re_sweep, stack
 
     a = args.amplitude
     scene, params = re_sweep([RE], dx=2e-6, dt=None, pulse_amplitude=a, pulse_period=PERIOD)
@@ -42,7 +42,7 @@ def cmd_run(args) -> None:
 
 
 def cmd_report(args) -> None:
-    from sphjax import ensemble
+    from sphjax.analysis import ensemble
 
     amp = args.amplitude
     dirs = sorted((Path(args.out) / f"a{amp:g}").glob("member_*"))

@@ -272,7 +272,8 @@ def files(d: Path) -> set[str]:
 
 def prepare(d: Path, case: Case) -> dict:
     """The case directory: foreign files, a scene file edited for the case, targets."""
-    from sphjax import config, scenes
+    from sphjax import scenes
+    from sphjax.running import config
 
     for name in FOREIGN:
         (d / name).parent.mkdir(parents=True, exist_ok=True)

@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 from common import PAPER_RE, RESULTS, keep
 
-from sphjax import config, events, io, plot, runner, scenes
-from sphjax.lattice import layout
-from sphjax.simulation import NonFiniteError, StarvedError, build
+from sphjax import scenes
+from sphjax.analysis import events, plot
+from sphjax.numerics.lattice import layout
+from sphjax.running import config, io, runner
+from sphjax.running.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
 
 TIMES = (0.2, 0.6)

@@ -26,9 +26,10 @@ import numpy as np
 from common import RESULTS, panels
 
 import sphjax  # noqa: F401  (float64)
-from sphjax import analytic, diagnostics, scenes
+from sphjax import scenes
+from sphjax.analysis import analytic, diagnostics
+from sphjax.running.simulation import NonFiniteError, build
 from sphjax.scene import SPRING_OMEGA_DT, Fluid, limits
-from sphjax.simulation import NonFiniteError, build
 from sphjax.state import FLUID, RESERVE, WALL
 
 PAPER_DT = 5e-7

@@ -24,7 +24,7 @@ flux.
 ``thrombus``: the vessel at dx = 2 um, Re 0.02, the model's rules, the injury on the
 throat, for each case of ``--cases`` (``CASES``: severity 0 / 0.3 / 0.5 narrowing both
 walls, and 0.5 on the injured wall alone), ``--seeds`` members each, every member one task
-of the case's study (``sphjax.ensemble.run``, ``--out``/s<case>/re0.02_seed<K>/; a member
+of the case's study (``sphjax.analysis.ensemble.run``, ``--out``/s<case>/re0.02_seed<K>/; a member
 per core, or ``--workers N``; the same command continues an interrupted study). ``report``: per case the thrombus count, thickness and robust height at
 the last output and over its second half, with 95 % intervals, each case against the
 straight vessel (``ensemble.difference``; its runs must be among the cases), and the first
@@ -55,8 +55,9 @@ def _steady_channel(
     resolution: int, severity: float, aspect: float, eccentricity: float = 0.0
 ) -> dict:
     """The constricted channel at t = W^2 / nu: flow rate and pressure against lubrication."""
-    from sphjax import fluid, lumen, scenes
-    from sphjax.simulation import build
+    from sphjax import scenes
+    from sphjax.physics import fluid, lumen
+    from sphjax.running.simulation import build
     from sphjax.state import FLUID
 
     scene = scenes.constriction(
@@ -108,7 +109,7 @@ def _vessel_flux(severity: float, eccentricity: float = 0.0) -> dict:
     """The vessel's flux through sections 10 dx wide upstream, at the throat and downstream,
     sampled every ms over 10-40 ms, as a fraction of the inflow's (mean and spread)."""
     from sphjax import scenes
-    from sphjax.simulation import build
+    from sphjax.running.simulation import build
     from sphjax.state import FLUID
 
     scene = scenes.vessel(
@@ -193,7 +194,9 @@ def cmd_thrombus(args) -> None:
     """Per case a study of ``--seeds`` members at Re ``RE``, all on one cluster."""
     import functools
 
-    from sphjax import cluster, ensemble, scenes
+    from sphjax import scenes
+    from sphjax.analysis import ensemble
+    from sphjax.running import cluster
 
     with cluster.connect(args.workers) as client:
         for case in args.cases:
@@ -221,7 +224,7 @@ def member_dirs(root: Path) -> list[Path]:
 
 
 def cmd_report(args) -> None:
-    from sphjax import ensemble
+    from sphjax.analysis import ensemble
 
     if "0" not in args.cases:
         raise SystemExit("report compares each case with the straight vessel: add 0 to --cases")

@@ -38,9 +38,11 @@ import numpy as np
 from common import stored
 from scipy.spatial import cKDTree
 
-from sphjax import bodies, build, observables, scenes
+from sphjax import build, scenes
+from sphjax.analysis import observables
+from sphjax.physics import bodies
+from sphjax.running.simulation import NonFiniteError
 from sphjax.scene import limits
-from sphjax.simulation import NonFiniteError
 from sphjax.state import FLUID
 
 OUT = Path("results/steric.json")

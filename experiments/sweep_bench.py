@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 import sphjax  # noqa: F401  (float64)
-from sphjax.sweep import batched, member, re_sweep, stack
+from sphjax.running.sweep import batched, member, re_sweep, stack
 
 
 def nbytes(tree) -> int:

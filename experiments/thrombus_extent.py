@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from common import RESULTS, keep
 
-from sphjax import diagnostics, ensemble
+from sphjax.analysis import diagnostics, ensemble
 
 MEASURES = (
     "count",

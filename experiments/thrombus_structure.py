@@ -9,7 +9,7 @@ Reads every snapshot of each member (``io.snapshot_files``) in the window and me
 per member (mean over its snapshots), then per side (mean and 95 % interval over members,
 ``ensemble.interval``), and fine minus coarse (``ensemble.difference``):
 
-- ``packing``: ``sphjax.observables.packing`` around each thrombus platelet
+- ``packing``: ``sphjax.analysis.observables.packing`` around each thrombus platelet
   (``diagnostics.thrombus_members``; a body's members count with it);
 - ``neighbour_um``: each thrombus platelet's distance to its nearest thrombus platelet
   (their centres);
@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 from common import ROOT
 
-from sphjax import bodies, diagnostics, ensemble, observables
-from sphjax.platelets import ACTIVE
+from sphjax.analysis import diagnostics, ensemble, observables
+from sphjax.physics import bodies
+from sphjax.physics.platelets import ACTIVE
 from sphjax.state import FLUID
 
 REACH = 6e-6  # m, d_ad + d_ag above the wall

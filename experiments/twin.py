@@ -14,7 +14,9 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from sphjax import build, fit, gradients, observables
+from sphjax import build
+from sphjax.analysis import fit, observables
+from sphjax.numerics import gradients
 
 NAMES = ("K_ad", "K_ag", "d_ad")  # the parameters fitted
 PAPER = {"K_ad": 9e9, "K_ag": 4.5e9, "d_ad": 3e-6}  # the paper's values of them

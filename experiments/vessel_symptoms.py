@@ -43,8 +43,9 @@ from pathlib import Path
 import numpy as np
 from common import RESULTS, keep
 
-from sphjax import diagnostics, scenes
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.analysis import diagnostics
+from sphjax.running.simulation import build
 from sphjax.state import FLUID
 
 OUT = RESULTS / "vessel_symptoms.json"

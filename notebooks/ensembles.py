@@ -15,7 +15,7 @@
 # one sample of the thrombus, and a claim about it (say, "thinner at higher flow") needs
 # an ensemble and an interval. The platelet placement and the inflow's draws are keyed on
 # a seed that is data, so `sphjax.sweep(..., seeds=...)` runs every member once per seed
-# in one compiled program, and `sphjax.ensemble` turns run directories into means with
+# in one compiled program, and `sphjax.analysis.ensemble` turns run directories into means with
 # 95 % bootstrap intervals.
 #
 # Small settings (2 µm spacing, 20 ms of flow, 4 seeds) so that it runs in a few minutes on
@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import sphjax
-from sphjax.sweep import re_sweep
+from sphjax.running.sweep import re_sweep
 
 RE = (0.02, 0.03)
 SEEDS = range(4)
@@ -47,7 +47,7 @@ print(f"{result.size} members (Re x seed) in {result.wall_s:.1f} s; seeds {resul
 
 # %%
 dirs = sorted(Path("runs/ensemble").glob("member_*"))
-stats = sphjax.ensemble.summary(dirs)
+stats = sphjax.analysis.ensemble.summary(dirs)
 for g in stats["groups"]:
     count = g["observables"]["thrombus"]
     print(
@@ -78,4 +78,4 @@ plt.show()
 # %%
 low, high = stats["groups"]
 final = [[m[-1] for m in g["observables"]["thrombus"]["members"]] for g in (low, high)]
-sphjax.ensemble.difference(*final)
+sphjax.analysis.ensemble.difference(*final)

@@ -36,10 +36,10 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from sphjax import fit, posterior
-from sphjax.design import design
-from sphjax.fit import Objective, Targets
-from sphjax.simulator import Simulator
+from sphjax.analysis import fit, posterior
+from sphjax.analysis.design import design
+from sphjax.analysis.fit import Objective, Targets
+from sphjax.analysis.simulator import Simulator
 
 SCENE = {
     "length": 20e-6,

@@ -63,11 +63,11 @@ result.observables[-1]
 # red. Each snapshot file reads back as a `State`.
 
 # %%
-files = sphjax.io.snapshot_files(RUN)
+files = sphjax.running.io.snapshot_files(RUN)
 shown = [files[0], files[len(files) // 2], files[-1]]
 fig, axes = plt.subplots(len(shown), 1, figsize=(10, 3.2 * len(shown)))
 for ax, path in zip(axes, shown, strict=True):
-    sphjax.plot.snapshot(sphjax.io.read_state(path), result.sim.layout, ax=ax)
+    sphjax.analysis.plot.snapshot(sphjax.running.io.read_state(path), result.sim.layout, ax=ax)
 fig.tight_layout()
 
 # %% [markdown]
@@ -81,7 +81,9 @@ fig.tight_layout()
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.5))
-sphjax.plot.series(result.observables, "height", None, "thrombus height (µm)", scale=1e6, ax=ax)
+sphjax.analysis.plot.series(
+    result.observables, "height", None, "thrombus height (µm)", scale=1e6, ax=ax
+)
 for row in result.observables:
     print(
         f"t = {row['t']:.4f} s  height {row['height'] * 1e6:5.2f} µm  "
@@ -95,17 +97,17 @@ assert thrombus >= 10, f"no thrombus formed by {T_END} s ({thrombus} platelets)"
 # ## Everything needed to re-make a figure is in the run directory
 #
 # `scene.toml` holds the fully resolved scene; `sphjax run --config runs/quickstart/scene.toml`
-# repeats the run, and `sphjax.config.load` gives the same scene back.
+# repeats the run, and `sphjax.running.config.load` gives the same scene back.
 
 # %%
 print((RUN / "scene.toml").read_text()[:600])
-assert sphjax.config.load(RUN / "scene.toml") == scene
+assert sphjax.running.config.load(RUN / "scene.toml") == scene
 
 # %% [markdown]
 # The trajectory as plain numpy arrays, and an animation of the run:
 
 # %%
-traj = sphjax.io.load(RUN)
+traj = sphjax.running.io.load(RUN)
 print(traj["t"], sorted(traj["snapshots"][0]))
-gif = sphjax.animate.animate(RUN, RUN / "animation.gif", dpi=60, progress=False)
+gif = sphjax.analysis.animate.animate(RUN, RUN / "animation.gif", dpi=60, progress=False)
 Image(filename=str(gif))

@@ -11,7 +11,7 @@
 # %% [markdown]
 # # A Reynolds-number sweep in one compiled program
 #
-# `sphjax.sweep` runs a batch of simulations of one scene that differ only in their
+# `sphjax.running.sweep` runs a batch of simulations of one scene that differ only in their
 # `Params` (here the inlet velocity, i.e. Re) under `jax.vmap` of the same step: one
 # compilation, one program for the whole batch, sharded over the devices there are. The
 # scene fixes what the batch shares (the particle layout, dt, the sound speed), so it is
@@ -29,7 +29,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import sphjax
-from sphjax.sweep import member_params, re_sweep
+from sphjax.running.sweep import member_params, re_sweep
 
 RE = (0.01, 0.02, 0.03)
 T_END = 0.001  # s
@@ -51,7 +51,7 @@ print(f"{result.size} members, {result.path}, in {result.wall_s:.1f} s")
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.5))
 for re, rows in zip(RE, result.observables, strict=True):
-    sphjax.plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re}", ax)
+    sphjax.analysis.plot.series(rows, "height", None, "thrombus height (µm)", 1e6, f"Re = {re}", ax)
 fig.tight_layout()
 for re, rows in zip(RE, result.observables, strict=True):
     print(f"Re = {re}: height {rows[-1]['height'] * 1e6:.2f} µm, adhered {rows[-1]['adhered']}")

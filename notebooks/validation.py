@@ -13,7 +13,7 @@
 #
 # The start-up of plane Poiseuille flow (driven by a body force) and of plane Couette flow
 # (the upper plate set moving at t = 0) have series solutions (Morris, Fox & Zhu 1997).
-# `sphjax.validate.validate` runs a case from rest and compares the velocity profile
+# `sphjax.analysis.validate.validate` runs a case from rest and compares the velocity profile
 # u(y) of every fluid particle with the exact one at the benchmark's times, t = 0.0225,
 # 0.045, 0.1125 s and at steady state (1 s), as a relative L2 error. Re = 0.0125, plates
 # 1 mm apart, nu = 1e-6 m^2/s, 20 particles across (the paper's resolution).
@@ -26,13 +26,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import sphjax
-from sphjax import analytic
+from sphjax.analysis import analytic
 
 RESOLUTION = 20
 EXACT = {"poiseuille": analytic.poiseuille, "couette": analytic.couette}
 
 # %%
-results = {case: sphjax.validate.validate(case, RESOLUTION) for case in EXACT}
+results = {case: sphjax.analysis.validate.validate(case, RESOLUTION) for case in EXACT}
 for case, result in results.items():
     errors = ", ".join(f"{e['t']:.4g} s: {100 * e['l2_rel']:.2f} %" for e in result["errors"])
     print(f"{case:10s} {result['particles']} particles, {result['steps']} steps; L2 {errors}")
@@ -69,7 +69,7 @@ fig.tight_layout()
 # results/validate_poiseuille_N.json`): the error at steady state falls with the spacing.
 
 # %%
-coarse = sphjax.validate.validate("poiseuille", RESOLUTION // 2)
+coarse = sphjax.analysis.validate.validate("poiseuille", RESOLUTION // 2)
 rows = {RESOLUTION // 2: coarse, RESOLUTION: results["poiseuille"]}
 committed = Path(sphjax.__file__).resolve().parents[1] / "results"
 for n in (40, 80):

@@ -21,7 +21,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 
-from sphjax import drive, kernels
+from sphjax.physics import drive, kernels
 from sphjax.state import Params
 
 
@@ -84,7 +84,9 @@ class Numerics:
     skin: float = 0.5  # neighbour-list skin, in units of dx
     density_diffusion: float = 0.0  # delta of delta-SPH (Antuono et al. 2010); 0 = none
     pair_block: int = 32768  # most pairs per block of the XLA pair pass (fluid.pair_pass); 0 = all
-    pair_backend: str = "auto"  # "native" (sphjax.native), "xla", or "auto": native where it runs
+    pair_backend: str = (
+        "auto"  # "native" (sphjax.numerics.native), "xla", or "auto": native where it runs
+    )
     dtype: str = "float64"
     force: bool = False  # run even if dt exceeds a stability limit
     max_density_deviation: float = 0.1  # most |rho / rho0 - 1| of a fluid particle
@@ -170,7 +172,7 @@ class Platelets:
       sqrt(area) gives one-particle platelets; below it, sqrt(area) must be a whole
       number of spacings. 0: one particle per platelet at every dx (the paper's).
     - ``agonist``: the plasma carries a soluble agonist that activated platelets release
-      (``sphjax.agonist``; its constants are ``Params``' ``diffusivity``, ``release_rate``,
+      (``sphjax.physics.agonist``; its constants are ``Params``' ``diffusivity``, ``release_rate``,
       ``release_dose``, ``decay`` and ``c_act``); False (the default) compiles none of it.
     - ``activation``: what activates a resting platelet. ``"contact"`` (the paper's): the
       injury within d_ad or an activated platelet within d_ag. ``"agonist"``: the injury
@@ -181,7 +183,7 @@ class Platelets:
       released amount spreads: a particle holds the agonist of dx^2 depth. The default is
       the vessel's width, a lumen as deep as it is wide.
     - ``steric``: c > 0 gives the platelets a steric contact of their own
-      (``sphjax.steric``): two platelets whose centres are closer than r0, or a platelet
+      (``sphjax.physics.steric``): two platelets whose centres are closer than r0, or a platelet
       whose centre is closer than r0 / 2 to a wall surface, are pushed apart by a linear repulsion of stiffness
       c max(K_ad, K_ag) per unit mass, so that a bonded cluster's pull is carried by its
       platelets and the sound speed need not hold the springs' tension (``spring_scale``
@@ -329,7 +331,7 @@ def spring_scale(scene: Scene, params: Params | None = None) -> float:
 
 def steric_stiffness(scene: Scene, params: Params | None = None) -> float:
     """K_c = c max(K_ad, K_ag) (1/s^2, per unit mass) of the platelets' steric contact
-    (``Platelets.steric`` = c; ``sphjax.steric``) at the scene's springs or ``params``'
+    (``Platelets.steric`` = c; ``sphjax.physics.steric``) at the scene's springs or ``params``'
     (a Python float: the time-step rule's), 0 without it."""
     if scene.platelets is None or not scene.platelets.steric > 0:
         return 0.0

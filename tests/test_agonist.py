@@ -1,4 +1,4 @@
-"""The agonist the plasma carries (``sphjax.agonist``): its diffusion against the analytic
+"""The agonist the plasma carries (``sphjax.physics.agonist``): its diffusion against the analytic
 Gaussian, its budget in the vessel, a passive field that changes no trajectory, the
 agonist rule of activation, and the refusals."""
 
@@ -12,8 +12,10 @@ import pytest
 from test_bodies import tiny
 
 import sphjax
-from sphjax import agonist, analytic, gradients
-from sphjax.platelets import ACTIVE
+from sphjax.analysis import analytic
+from sphjax.numerics import gradients
+from sphjax.physics import agonist
+from sphjax.physics.platelets import ACTIVE
 from sphjax.scene import SceneError
 from sphjax.state import FLUID, OUTLET
 
@@ -46,7 +48,7 @@ def test_a_gaussian_diffuses_as_the_analytic_solution_at_second_order():
 
 def test_the_lattice_norm_removes_the_discrete_second_moment():
     # the cubic spline at h = 1.3 dx overshoots the continuous second moment by 1.05 %
-    kernel = sphjax.kernels.get("cubic")
+    kernel = sphjax.physics.kernels.get("cubic")
     norm = agonist.lattice_norm(kernel, 1.3, 1.0)
     assert 0.985 < norm < 0.995
     assert abs(agonist.lattice_norm(kernel, 1.3e-6, 1e-6) - norm) < 1e-12

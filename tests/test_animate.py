@@ -3,10 +3,11 @@
 import pytest
 from PIL import Image
 
-from sphjax import cli, io, scenes
-from sphjax.animate import AnimationError, animate
-from sphjax.runner import pressure
-from sphjax.simulation import build
+from sphjax import cli, scenes
+from sphjax.analysis.animate import AnimationError, animate
+from sphjax.running import io
+from sphjax.running.runner import pressure
+from sphjax.running.simulation import build
 
 
 def _run_dir(directory, frames=3):

@@ -8,9 +8,11 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from sphjax import cli, plot, runner, scenes
+from sphjax import cli, scenes
+from sphjax.analysis import plot
 from sphjax.cli import scene_args
-from sphjax.simulation import build
+from sphjax.running import runner
+from sphjax.running.simulation import build
 
 QUICK_VESSEL = ["run", "vessel", "--quick", "--t-end", "1e-5", "--quiet"]
 

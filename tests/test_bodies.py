@@ -1,4 +1,4 @@
-"""Platelets as rigid bodies of k x k particles (``sphjax.bodies``): the projection keeps
+"""Platelets as rigid bodies of k x k particles (``sphjax.physics.bodies``): the projection keeps
 each body's momenta, the members stay rigid and whole through the inlet and the outlet, a
 one-particle platelet is what it was, and gradients through the bodies are exact."""
 
@@ -11,7 +11,8 @@ import pytest
 from test_fit import TINY as FIT_TINY
 
 import sphjax
-from sphjax import bodies, fit, observables
+from sphjax.analysis import fit, observables
+from sphjax.physics import bodies
 from sphjax.scene import Platelets, SceneError
 from sphjax.state import FLUID
 

@@ -13,8 +13,9 @@ import jax.extend
 import jax.numpy as jnp
 import pytest
 
-from sphjax import build, native, scenes
-from sphjax.integrate import Carry
+from sphjax import build, scenes
+from sphjax.numerics import native
+from sphjax.numerics.integrate import Carry
 
 
 def primitives_and_scopes(scene):

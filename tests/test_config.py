@@ -6,8 +6,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sphjax import cli, config, io, runner, scenes
-from sphjax.runner import simulate
+from sphjax import cli, scenes
+from sphjax.running import config, io, runner
+from sphjax.running.runner import simulate
 from sphjax.scene import SceneError
 
 SCENES = [

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import fluid, kernels
-from sphjax.neighbors import pair_list
+from sphjax.numerics.neighbors import pair_list
+from sphjax.physics import fluid, kernels
 
 
 @pytest.mark.parametrize(

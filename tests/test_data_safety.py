@@ -8,10 +8,11 @@ import h5py
 import numpy as np
 import pytest
 
-from sphjax import io, runner, scenes
+from sphjax import scenes
+from sphjax.running import io, runner
+from sphjax.running.simulation import build
+from sphjax.running.sweep import stack, sweep
 from sphjax.scene import SceneError
-from sphjax.simulation import build
-from sphjax.sweep import stack, sweep
 
 SCENE = scenes.poiseuille(10)
 FOREIGN = {

@@ -1,4 +1,4 @@
-"""The design report (``sphjax.design``) against brute force: the scatter of estimates over
+"""The design report (``sphjax.analysis.design``) against brute force: the scatter of estimates over
 independent sets of fresh seeds, and the mean shift of a change counted directly."""
 
 import math
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import test_fit
 
-from sphjax import fit
-from sphjax.design import design
-from sphjax.simulator import Simulator
+from sphjax.analysis import fit
+from sphjax.analysis.design import design
+from sphjax.analysis.simulator import Simulator
 
 # the twin vessel of tests/test_fit.py (20 x 10 um, dx = 2 um, 249 particles, 30 %
 # platelets placed on the injury from t = 0), 200 steps: the thrombus's count at 50 and
@@ -75,7 +75,7 @@ def test_the_design_predicts_the_scatter_of_estimates_over_fresh_seed_sets():
 
 @pytest.mark.slow  # about 400 runs of 200 steps: a minute or two
 def test_a_posterior_on_a_synthetic_likelihood_covers_the_truth_and_resumes(tmp_path):
-    from sphjax import posterior
+    from sphjax.analysis import posterior
 
     pytest.importorskip("emcee")
     # the count at 100 us of 32 target seeds made by d_ad = 3 um; the prior log-uniform

@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from sphjax import config, diagnostics, io, scenes
-from sphjax.platelets import LINK_CAP
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.analysis import diagnostics
+from sphjax.physics.platelets import LINK_CAP
+from sphjax.running import config, io
+from sphjax.running.simulation import build
 from sphjax.state import FLUID
 
 DX = 2e-6

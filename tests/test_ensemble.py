@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from sphjax import config, ensemble, scenes
+from sphjax import scenes
+from sphjax.analysis import ensemble
+from sphjax.running import config
 
 
 def _member(root, name, re, seed, heights, separations=()):

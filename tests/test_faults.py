@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax import cli, io
+from sphjax import cli
 from sphjax.cli import exits
+from sphjax.running import io
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["run", "poiseuille", "--resolution", "10", "--t-end", "0.03", "--every", "0.005"]

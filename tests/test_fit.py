@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import sphjax
-from sphjax import fit, gradients, observables
+from sphjax.analysis import fit, observables
+from sphjax.numerics import gradients
 from sphjax.scene import SceneError
 
 STEPS = 1000

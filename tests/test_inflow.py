@@ -11,8 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import inflow, scenes
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.physics import inflow
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE
 
 DX = 1.0

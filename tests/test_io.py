@@ -17,13 +17,14 @@ import h5py
 import numpy as np
 import pytest
 
-from sphjax import io, runner, scenes
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.running import io, runner
+from sphjax.running.simulation import build
 from sphjax.state import KIND_NAMES, State
 
 ROOT = Path(__file__).resolve().parents[1]
 EVERY = 20  # steps between outputs
-# what chooses the backend (``sphjax.backend``), passed on to a run in another process
+# what chooses the backend (``sphjax.numerics.backend``), passed on to a run in another process
 BACKEND = {k: os.environ[k] for k in ("CXX", "SPHJAX_CACHE", "HOME") if k in os.environ}
 
 
@@ -128,7 +129,8 @@ def test_unreadable_newest_snapshot_falls_back(tmp_path):
 
 KILLED_RUN = """
 import sys
-from sphjax import runner, scenes
+from sphjax import scenes
+from sphjax.running import runner
 scene = scenes.poiseuille(10)
 runner.simulate(scene, 1e6 * scene.dt, out=sys.argv[1], every={every} * scene.dt, progress=False)
 """
@@ -174,7 +176,7 @@ def clotting_vessel():
     within 500 steps. Its fluid pair count falls from the lattice's 11,864 to ~10,300 by
     step 2,500 and rises to ~10,900 by 5,000, so lists sized afresh at step 2,500 overflow
     where the uninterrupted run's did not, and the grown list is summed in two thread
-    chunks instead of one (``sphjax.native``): x 8e-20 m, v 1e-15 m/s, rho 1.5e-11 kg/m^3
+    chunks instead of one (``sphjax.numerics.native``): x 8e-20 m, v 1e-15 m/s, rho 1.5e-11 kg/m^3
     apart at step 6,000 before the sizes were stored with the snapshots."""
     return scenes.vessel(re=0.03, dx=2e-6, dt=None, platelet_fraction=1.0, paper_rules=True)
 

@@ -1,4 +1,4 @@
-"""The private JAX surface (``sphjax.jax_private``) is there and does what ``native`` needs.
+"""The private JAX surface (``sphjax.numerics.jax_private``) is there and does what ``native`` needs.
 
 A jax upgrade that moves or changes one of its names fails here, before it fails as a
 confusing error deep inside a batched gradient."""
@@ -7,12 +7,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sphjax import jax_private, native  # noqa: F401  (native registers the batching rule)
+from sphjax.numerics import jax_private, native  # noqa: F401  (native registers the batching rule)
 
 
 def test_the_installed_jax_is_the_one_the_private_surface_was_checked_against():
     assert jax.__version__ == jax_private.CHECKED, (
-        f"jax {jax.__version__} is installed, sphjax/jax_private.py was checked against "
+        f"jax {jax.__version__} is installed, sphjax/numerics/jax_private.py was checked against "
         f"jax {jax_private.CHECKED}: check its three private names against the new jax, run "
         "tests/test_jax_private.py and tests/test_native.py, then set CHECKED"
     )

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import kernels
+from sphjax.physics import kernels
 
 
 @pytest.mark.parametrize("name", ["cubic", "wendland"])

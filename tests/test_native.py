@@ -1,4 +1,4 @@
-"""The compiled pair pass (``sphjax.native``) computes what the XLA pass computes.
+"""The compiled pair pass (``sphjax.numerics.native``) computes what the XLA pass computes.
 
 Both backends step the same state once; the rates they give (accelerations, density rates,
 boundary sums, moment matrices, density gradients) agree to round-off: each is a sum of a
@@ -21,8 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import build, gradients, integrate, native, scenes
-from sphjax.runner import pressure
+from sphjax import build, scenes
+from sphjax.numerics import gradients, integrate, native
+from sphjax.running.runner import pressure
 from sphjax.scene import SceneError
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler here")

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sphjax import build, scenes
-from sphjax.neighbors import OUTER, Pairs, pair_arrays, wrap
+from sphjax.numerics.neighbors import OUTER, Pairs, pair_arrays, wrap
 from sphjax.state import FLUID, RESERVE, WALL
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from test_platelets import SCENE, UM, P, configuration
 
-from sphjax import observables, platelets
+from sphjax.analysis import observables
+from sphjax.physics import platelets
 from sphjax.state import FLUID, OUTLET, WALL
 
 

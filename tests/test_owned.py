@@ -1,4 +1,4 @@
-"""One ownership rule for every path sphjax writes (``sphjax.owned``, ``io.claim``).
+"""One ownership rule for every path sphjax writes (``sphjax.running.owned``, ``io.claim``).
 
 A single file or side file is sphjax's when it carries the mark (a JSON key, a PNG text
 chunk, a GIF comment): one without it is refused with what to do, one with it replaced
@@ -16,7 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
-from sphjax import cli, io, owned, scenes  # noqa: E402
+from sphjax import cli, scenes  # noqa: E402
+from sphjax.running import io, owned
 from sphjax.scene import SceneError  # noqa: E402
 
 SCENE = scenes.poiseuille(10)

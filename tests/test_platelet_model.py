@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 from test_platelets import SCENE, UM, configuration, springs
 
-from sphjax import draws, events, inflow, observables, platelets, scenes
-from sphjax.lumen import to_segment
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.analysis import events, observables
+from sphjax.numerics import draws
+from sphjax.physics import inflow, platelets
+from sphjax.physics.lumen import to_segment
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE
 
 P = SCENE.params._replace(inlet_velocity=0.0).asarrays()

@@ -1,6 +1,6 @@
 """Platelet springs and activation (paper Eqs. 6-7) on small hand-built configurations.
 
-Each test calls the spring pass of ``sphjax.platelets`` once on a few particles placed by
+Each test calls the spring pass of ``sphjax.physics.platelets`` once on a few particles placed by
 hand, so the expected forces follow from Eqs. 6-7 directly: a = K (|r| - r0) n for
 |r| <= d, zero beyond; with ``Params.smoothing`` w, a = K (|r| - r0) phi(|r|) n with the
 taper phi of ``platelets.taper``.
@@ -11,9 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import backend, native, platelets, scenes
-from sphjax.lattice import Layout
-from sphjax.lumen import Lumen
+from sphjax import scenes
+from sphjax.numerics import backend, native
+from sphjax.numerics.lattice import Layout
+from sphjax.physics import platelets
+from sphjax.physics.lumen import Lumen
 from sphjax.state import FLUID, INLET, WALL, State
 
 UM = 1e-6

@@ -15,8 +15,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sphjax import kernels, scenes
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.physics import kernels
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, INLET, OUTLET, RESERVE, WALL
 
 FEW = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -8,7 +8,9 @@ import shutil
 import h5py
 import pytest
 
-from sphjax import cli, fit, simulation
+from sphjax import cli
+from sphjax.analysis import fit
+from sphjax.running import simulation
 
 RUN = ["run", "poiseuille", "--resolution", "10", "--t-end", "0.01", "--every", "0.005"]
 

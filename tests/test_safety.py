@@ -18,11 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import config, runner, scenes
+from sphjax import scenes
+from sphjax.running import config, runner
+from sphjax.running.simulation import NonFiniteError, UnphysicalError, build, failure, healthy
+from sphjax.running.sweep import batched, re_sweep
 from sphjax.scene import SceneError, limits
-from sphjax.simulation import NonFiniteError, UnphysicalError, build, failure, healthy
 from sphjax.state import FLUID, WALL
-from sphjax.sweep import batched, re_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import sphjax
-from sphjax import observables
+from sphjax.analysis import observables
 
 
 def _with_thrombus(sim, height: float):

@@ -29,7 +29,7 @@ def test_first_use_switches_jax_to_float64_whatever_was_imported_first():
 
 def test_sweep_stays_the_function_when_its_module_is_imported():
     code = (
-        "import sphjax; from sphjax.sweep import stack; import sphjax.sweep\n"
+        "import sphjax; from sphjax.running.sweep import stack; import sphjax.running.sweep\n"
         "print(callable(sphjax.sweep), sphjax.sweep.__module__, sphjax.state.FLUID)"
     )
-    assert _python(code) == "True sphjax.sweep 0"
+    assert _python(code) == "True sphjax.running.sweep 0"

@@ -6,11 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import scenes, walls
-from sphjax.fluid import equation_of_state
-from sphjax.lumen import Lumen, lubrication_flux, periodic_pressure
+from sphjax import scenes
+from sphjax.physics import walls
+from sphjax.physics.fluid import equation_of_state
+from sphjax.physics.lumen import Lumen, lubrication_flux, periodic_pressure
+from sphjax.running.simulation import build
 from sphjax.scene import SceneError
-from sphjax.simulation import build
 from sphjax.state import FLUID, WALL
 
 UM = 1e-6

@@ -1,4 +1,4 @@
-"""The platelets' steric contact (``sphjax.steric``, ``Platelets.steric``): the force follows
+"""The platelets' steric contact (``sphjax.physics.steric``, ``Platelets.steric``): the force follows
 its law, off it leaves the model as it was, on it the sound speed leaves out the springs'
 tension, and it holds a bonded cluster near the rest distance r0."""
 
@@ -12,7 +12,8 @@ from scipy.spatial import cKDTree
 from test_platelets import P, configuration, springs
 
 import sphjax
-from sphjax import platelets, scenes
+from sphjax import scenes
+from sphjax.physics import platelets
 from sphjax.scene import (
     Fluid,
     Geometry,
@@ -128,7 +129,7 @@ def cluster(sim, state):
     dx = sim.scene.numerics.dx
     k = sim.scene.platelets.side(dx)
     x, n = np.asarray(state.x), len(state.x)
-    members, centres = sphjax.bodies.tile(x, np.asarray(state.kind), k, dx)
+    members, centres = sphjax.physics.bodies.tile(x, np.asarray(state.kind), k, dx)
     d = np.abs(centres - x.mean(0))
     block = np.argsort(np.max(d, 1) + 1e-3 * np.sum(d, 1))[:9]
     anchors = members[block, 0]
@@ -147,7 +148,7 @@ def cluster(sim, state):
 def closest(sim, state, anchors) -> float:
     """The smallest centre distance between the platelets of ``anchors``, in r0 (the
     cluster lies well inside the periodic box)."""
-    x = np.asarray(sphjax.bodies.points(state))[anchors]
+    x = np.asarray(sphjax.physics.bodies.points(state))[anchors]
     d, _ = cKDTree(x).query(x, 2)
     return float(d[:, 1].min() / 2e-6)
 
@@ -184,7 +185,7 @@ def test_a_bonded_cluster_is_held_near_r0(dx):
 
 def test_the_contact_is_written_with_its_scene():
     scene = scenes.vessel(dx=2e-6, steric=1.0)
-    text = sphjax.config.dumps(scene)
+    text = sphjax.running.config.dumps(scene)
     assert "steric = 1.0" in text
-    assert sphjax.config.loads(text) == scene
+    assert sphjax.running.config.loads(text) == scene
     assert dataclasses.replace(scene.platelets, steric=0.0) == scenes.vessel(dx=2e-6).platelets

@@ -16,9 +16,11 @@ import types
 import numpy as np
 import pytest
 
-from sphjax import cli, cluster, ensemble, io, runner, scenes, study
+from sphjax import cli, scenes
+from sphjax.analysis import ensemble
+from sphjax.running import cluster, io, runner, study
+from sphjax.running.simulation import NonFiniteError
 from sphjax.scene import SceneError
-from sphjax.simulation import NonFiniteError
 
 # 20 um x 10 um vessel at dx = 1 um, platelets of one particle each: compiled in seconds
 TINY = {

@@ -25,12 +25,12 @@ import numpy as np
 import pytest
 
 import sphjax
-from sphjax import cli, io
-from sphjax.observables import differentiable
-from sphjax.runner import observe
-from sphjax.scene import SceneError
-from sphjax.study import seeded as sweep_seeded
-from sphjax.sweep import (
+from sphjax import cli
+from sphjax.analysis.observables import differentiable
+from sphjax.running import io
+from sphjax.running.runner import observe
+from sphjax.running.study import seeded as sweep_seeded
+from sphjax.running.sweep import (
     batched,
     batching,
     check,
@@ -40,6 +40,7 @@ from sphjax.sweep import (
     rollout,
     sweep,
 )
+from sphjax.scene import SceneError
 
 RE = (0.01, 0.02, 0.03)
 TINY = dict(
@@ -161,7 +162,7 @@ SHARDED = textwrap.dedent(
     """
     import json, sys
     import jax, numpy as np
-    from sphjax.sweep import re_sweep, sweep
+    from sphjax.running.sweep import re_sweep, sweep
     assert len(jax.devices()) == 2, jax.devices()
     scene, params = re_sweep((0.01, 0.02, 0.03), **json.loads(sys.argv[1]))
     t_end = int(sys.argv[2]) * scene.dt
@@ -250,11 +251,11 @@ def test_seeds_are_a_batch_axis(tmp_path):
             diff = np.max(np.abs(np.asarray(getattr(alone, name)) - getattr(state, name)))
             assert diff <= limit, (seed, name, diff, limit)
         assert np.array_equal(np.asarray(alone.platelet), np.asarray(state.platelet))
-        stored = sphjax.config.load(tmp_path / f"member_{k:03d}" / "scene.toml")
+        stored = sphjax.running.config.load(tmp_path / f"member_{k:03d}" / "scene.toml")
         assert stored.platelets.seed == seed  # the member's directory can be rerun alone
     # the same density, different particles
     assert placed[0].sum() > 0 and placed[1].sum() > 0 and not np.array_equal(*placed)
-    stats = sphjax.ensemble.summary([tmp_path / f"member_{k:03d}" for k in range(2)])
+    stats = sphjax.analysis.ensemble.summary([tmp_path / f"member_{k:03d}" for k in range(2)])
     assert len(stats["groups"]) == 1 and len(stats["groups"][0]["members"]) == 2
     assert "first_separation" in stats["groups"][0]  # every member wrote its event log
 

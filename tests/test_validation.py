@@ -8,7 +8,7 @@ factor gives > 5 %).
 
 import pytest
 
-from sphjax.validate import validate
+from sphjax.analysis.validate import validate
 
 
 @pytest.mark.parametrize("case", ["poiseuille", "couette"])

@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import kernels, scenes, walls
-from sphjax.lumen import Lumen
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.physics import kernels, walls
+from sphjax.physics.lumen import Lumen
+from sphjax.running.simulation import build
 from sphjax.state import FLUID, RESERVE
 
 

@@ -14,11 +14,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sphjax import analytic, cli, drive, inflow, scenes
+from sphjax import cli, scenes
+from sphjax.analysis import analytic
+from sphjax.analysis.validate import validate
+from sphjax.physics import drive, inflow
+from sphjax.running.simulation import build
 from sphjax.scene import SceneError
-from sphjax.simulation import build
 from sphjax.state import FLUID, INLET, Params
-from sphjax.validate import validate
 
 W, F, NU = 1e-3, 1e-4, 1e-6
 

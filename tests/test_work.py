@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from sphjax import cli, runner, scenes, work
+from sphjax import cli, scenes
+from sphjax.running import runner, work
 from sphjax.scene import SceneError
 
 SCENE = scenes.poiseuille(10)
@@ -46,7 +47,7 @@ def test_each_limit_is_told_with_its_option(name, limits, words):
 
 
 def test_the_estimate_counts_the_layout_it_will_build_from_above():
-    from sphjax.simulation import build
+    from sphjax.running.simulation import build
 
     assert work.particles(SCENE) == len(build(SCENE).layout.x)
     vessel = scenes.vessel(dx=2e-6, dt=None, stenosis=0.3)

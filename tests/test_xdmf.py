@@ -5,9 +5,10 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
-from sphjax import io, scenes, xdmf
-from sphjax.runner import pressure
-from sphjax.simulation import build
+from sphjax import scenes
+from sphjax.running import io, xdmf
+from sphjax.running.runner import pressure
+from sphjax.running.simulation import build
 
 
 def _trajectory(directory, times=(0.0, 1e-4, 2e-4)):

@@ -82,9 +82,9 @@ def main(argv=None) -> int:
     study = argv[:2] == ["ensemble", "run"]  # a run directory named run: write ./run
     # parsed before JAX is imported: --help answers at once
     args = ensemble_run_parser().parse_args(argv[2:]) if study else parser().parse_args(argv)
-    from sphjax.fit import PairOverflowError
+    from sphjax.analysis.fit import PairOverflowError
+    from sphjax.running.simulation import StarvedError
     from sphjax.scene import SceneError
-    from sphjax.simulation import StarvedError
 
     try:
         with _terminable():

@@ -31,7 +31,7 @@ def _animate_verb(sub, fmt) -> None:
 
 
 def cmd_animate(args) -> int:
-    from sphjax.animate import AnimationError, animate
+    from sphjax.analysis.animate import AnimationError, animate
 
     source = Path(args.source)
     out = Path(args.out or (source if source.is_dir() else source.parent) / "animation.gif")

@@ -38,7 +38,7 @@ def _ensemble_verb(sub, fmt) -> None:
         help="mean and 95 %% interval of the thrombus observables over run directories",
         formatter_class=fmt,
         description="Pools any run directories (sweep members, runs of other days), groups "
-        "them by Re and writes the statistics of sphjax.ensemble as JSON and a figure. "
+        "them by Re and writes the statistics of sphjax.analysis.ensemble as JSON and a figure. "
         "`sphjax ensemble run vessel ...` runs a study instead, each member a task on Dask "
         "(see sphjax ensemble run --help; a run directory named run: write ./run).",
     )
@@ -72,7 +72,7 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
         "your cluster with --scheduler. Writes ROOT/re<Re>_seed<K>/ (a run directory per "
         "member, as `run` writes), ROOT/ensemble.json (every member's state: running, "
         "done, failed and why, stopped), ROOT/statistics.json and ROOT/ensemble.png (the "
-        "statistics of sphjax.ensemble). The same command again does only the missing "
+        "statistics of sphjax.analysis.ensemble). The same command again does only the missing "
         "work: a member stopped part way resumes from its newest snapshot.",
     )
     e.add_argument("scene", choices=["vessel"], help="the scene (ensembles: the vessel)")
@@ -131,8 +131,9 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
 
 
 def cmd_ensemble(args) -> int:
-    """Statistics over run directories (sphjax.ensemble), grouped by Re."""
-    from sphjax import ensemble, owned
+    """Statistics over run directories (sphjax.analysis.ensemble), grouped by Re."""
+    from sphjax.analysis import ensemble
+    from sphjax.running import owned
 
     dirs = ensemble.run_directories(args.runs)
     windows = ensemble.windows(args.window or [])
@@ -156,10 +157,12 @@ def cmd_ensemble(args) -> int:
 
 
 def cmd_ensemble_run(args) -> int:
-    """Every (Re, seed) member of the vessel as one Dask task (``sphjax.ensemble.run``)."""
+    """Every (Re, seed) member of the vessel as one Dask task (``sphjax.analysis.ensemble.run``)."""
     import functools
 
-    from sphjax import ensemble, io, owned, scenes, study, work
+    from sphjax import scenes
+    from sphjax.analysis import ensemble
+    from sphjax.running import io, owned, study, work
 
     if args.workers is not None and args.scheduler is not None:
         raise UsageError(

@@ -76,7 +76,8 @@ def _fit_verb(sub, fmt) -> None:
 
 
 def cmd_fit(args) -> int:
-    from sphjax import fit, owned
+    from sphjax.analysis import fit
+    from sphjax.running import owned
     from sphjax.scene import SceneError
 
     try:
@@ -156,11 +157,12 @@ def _fit_options(args) -> None:
 
 
 def _fit_posterior(args, targets) -> int:
-    """``sphjax fit --posterior``: MCMC on a synthetic likelihood (``sphjax.posterior``);
+    """``sphjax fit --posterior``: MCMC on a synthetic likelihood (``sphjax.analysis.posterior``);
     the samples and 90 % intervals to --out, the chain beside it (.chain.h5, which
     --resume continues), the corner figure (.corner.png)."""
-    from sphjax import owned, posterior
-    from sphjax.simulator import Simulator
+    from sphjax.analysis import posterior
+    from sphjax.analysis.simulator import Simulator
+    from sphjax.running import owned
 
     if args.resume and args.out is None:
         raise UsageError("--resume --posterior goes on with the chain of --out: give --out")

@@ -22,7 +22,7 @@ INLET_PROFILE = (
 )
 STENOSIS_HELP = (
     "narrow the vessel by a smooth stenosis to (1 - S) of its width, its throat at the "
-    "injury's middle and 30 um long (sphjax.lumen), vessel (default 0, straight)"
+    "injury's middle and 30 um long (sphjax.physics.lumen), vessel (default 0, straight)"
 )
 ECCENTRICITY_HELP = (
     "share the stenosis between the walls: 0 both alike (default), 1 the lower (injured) "
@@ -107,8 +107,8 @@ def _checked(args, size: dict, **given) -> int:
 
 
 def _limits(args):
-    """The ``Limits`` of the ``--max-*`` options (``sphjax.work``; --max-memory in GB)."""
-    from sphjax.work import Limits
+    """The ``Limits`` of the ``--max-*`` options (``sphjax.running.work``; --max-memory in GB)."""
+    from sphjax.running.work import Limits
 
     given = {
         name: getattr(args, f"max_{name}") * (1e9 if name == "memory" else 1)
@@ -129,7 +129,7 @@ def _add_check(p: argparse.ArgumentParser) -> None:
 
 
 def _add_limits(p: argparse.ArgumentParser) -> None:
-    """The ``--max-*`` options of ``sphjax.work.Limits``: the largest run accepted."""
+    """The ``--max-*`` options of ``sphjax.running.work.Limits``: the largest run accepted."""
     for name, default, what in (
         ("steps", "1e8", "time steps of a run"),
         ("outputs", "1e5", "snapshots a run writes"),

@@ -11,7 +11,7 @@ from sphjax.cli.exits import UsageError
 
 def _directory(path: Path, option: str = "--out") -> Path:
     """A directory that can be created or written, else SceneError (before any work)."""
-    from sphjax import owned
+    from sphjax.running import owned
 
     if path.exists() and not path.is_dir():
         raise UsageError(f"{option} {path} is a file: name a directory")
@@ -22,7 +22,7 @@ def _directory(path: Path, option: str = "--out") -> Path:
 def _outputs(args, *named: tuple[str, Path]) -> list[Path]:
     """The files a verb writes, each (what names it, path) checked by the ownership rule
     (``owned.check``, with the verb's ``--overwrite``) before any work."""
-    from sphjax import owned
+    from sphjax.running import owned
 
     return [owned.check(path, option, args.overwrite) for option, path in named]
 

@@ -115,7 +115,8 @@ def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
 
 
 def cmd_run(args) -> int:
-    from sphjax import io, plot, runner
+    from sphjax.analysis import plot
+    from sphjax.running import io, runner
 
     run = {}
     if args.config:

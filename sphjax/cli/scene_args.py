@@ -91,7 +91,7 @@ def _other_scene(args):
 
 def _config_scene(args):
     """The scene and [run] settings of ``--config FILE``; scene options would be ambiguous."""
-    from sphjax import config
+    from sphjax.running import config
 
     given = [f"--{k.replace('_', '-')}" for k in SHAPING if getattr(args, k) not in (None, False)]
     if args.scene is not None or given:

@@ -100,9 +100,10 @@ def _add_sweep_processes(w: argparse.ArgumentParser) -> None:
 
 def cmd_sweep(args) -> int:
     """Members that differ in Re, run as one batched program, or in turn on a CPU
-    (sphjax.sweep)."""
-    from sphjax import ensemble, io, owned, plot, runner, work
-    from sphjax.sweep import re_sweep, sweep
+    (sphjax.running.sweep)."""
+    from sphjax.analysis import ensemble, plot
+    from sphjax.running import io, owned, runner, work
+    from sphjax.running.sweep import re_sweep, sweep
 
     _processes(args)
     limits = _limits(args)

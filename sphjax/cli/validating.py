@@ -16,7 +16,7 @@ def _validate_verb(sub, fmt) -> None:
     v.add_argument(
         "case",
         choices=["poiseuille", "couette", "taylor-green", "womersley"],
-        help="the analytic case (womersley: alpha 3, amplitude 1, sphjax.validate.womersley)",
+        help="the analytic case (womersley: alpha 3, amplitude 1, sphjax.analysis.validate.womersley)",
     )
     v.add_argument(
         "--resolution",
@@ -42,8 +42,8 @@ def _validate_verb(sub, fmt) -> None:
 
 
 def cmd_validate(args) -> int:
-    from sphjax import owned
-    from sphjax.validate import plan, plot_profiles, validate
+    from sphjax.analysis.validate import plan, plot_profiles, validate
+    from sphjax.running import owned
 
     json_out = None if args.json is None else Path(args.json)
     png = Path(args.png) if args.png else json_out and owned.beside(json_out, ".png", "--json")

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from sphjax import drive, kernels, lumen
+from sphjax.physics import drive, kernels, lumen
 from sphjax.scene import (
     Fluid,
     Geometry,
@@ -212,7 +212,7 @@ def diffusion_box(
     resolution: int = 40, side: float = 40e-6, diffusivity: float = 1e-6, **numerics
 ) -> Scene:
     """Plasma at rest in a periodic square that carries an agonist of diffusivity D and no
-    platelets, nor springs (``sphjax.agonist``; ``analytic.gaussian``). The default D = nu makes the
+    platelets, nor springs (``sphjax.physics.agonist``; ``analytic.gaussian``). The default D = nu makes the
     diffusion's time-step limit 0.125 h^2 / D the viscous one: a Gaussian of width side / 10
     doubles its variance in about 40 steps at 40 particles across."""
     _positive("diffusion_box", resolution=resolution, side=side, diffusivity=diffusivity)

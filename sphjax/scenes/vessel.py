@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from sphjax import drive, lumen
+from sphjax.physics import drive, lumen
 from sphjax.scene import (
     PAPER_RULES,
     Fluid,
@@ -102,11 +102,11 @@ def vessel(
         paper_rules: the paper's model as published (one particle per platelet, contact
             activation, ``Platelets``).
         agonist: the plasma carries the agonist that activated platelets release
-            (``Platelets.agonist``, ``sphjax.agonist``).
+            (``Platelets.agonist``, ``sphjax.physics.agonist``).
         activation: ``"contact"`` (the paper's; always under ``paper_rules``) or
             ``"agonist"`` (``Platelets.activation``).
         steric: c > 0, the platelets' steric contact of stiffness c max(K_ad, K_ag)
-            (``Platelets.steric``, ``sphjax.steric``), with which the sound speed leaves
+            (``Platelets.steric``, ``sphjax.physics.steric``), with which the sound speed leaves
             out the springs' tension; 0 (the default): none.
         seed: the platelets' draw (None: ``Platelets``' default).
         persist: how long a platelet stays linked before it counts as thrombus.
