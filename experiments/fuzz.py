@@ -6,7 +6,7 @@ Five families of input (hypothesis strategies): command lines of every verb (opt
 from pools of good and bad values), TOML scene files and fit target files (a valid one
 mutated: keys dropped, values replaced by others of any type, files cut short),
 manifests of a run directory (their file lists naming paths in and out of it) and the
-Python entry points (scene functions, ``runner.plan``, ``io.claim``). Nothing generated
+Python entry points (scene functions, ``runner.plan``, ``rundir.claim``). Nothing generated
 compiles: ``run``, ``sweep``, ``fit`` and ``validate`` get ``--check``; ``ensemble`` and
 ``animate`` work on tiny run directories made once (``Fixtures``).
 
@@ -82,7 +82,7 @@ class Fixtures:
 def _make_fixtures(root: Path) -> None:
     from sphjax import scenes
     from sphjax.analysis import fit
-    from sphjax.running import config, io, runner
+    from sphjax.running import config, rundir, runner
 
     scene = scenes.poiseuille(10)
     with contextlib.redirect_stdout(text_io.StringIO()):
@@ -98,9 +98,9 @@ def _make_fixtures(root: Path) -> None:
         (d / "observables.json").write_text(json.dumps(rows))
         (d / "events.json").write_text(json.dumps({"events": [], "rows": []}))
         config.save(d / "scene.toml", vessel, run={"t_end": 3e-3})
-        record = {"sphjax": io.version(), "kind": "run", "scene": io.scene_hash(vessel)}
+        record = {"sphjax": rundir.version(), "kind": "run", "scene": rundir.scene_hash(vessel)}
         files = ["observables.json", "events.json", "scene.toml"]
-        (d / io.MANIFEST).write_text(json.dumps({**record, "files": files}))
+        (d / rundir.MANIFEST).write_text(json.dumps({**record, "files": files}))
     (root / "scene.toml").write_text(config.dumps(scenes.vessel(dx=2e-6, dt=None)))
     targets = {"series": [{"re": 0.01, "times": [1e-3], "heights": [1e-6]}]}
     targets.update(fit={"K_ad": 9e9}, scene={"dx": 2e-6})
@@ -462,10 +462,10 @@ def _refused_name(name) -> bool:
 @st.composite
 def manifests(draw) -> Input:
     """The manifest of the fixture run ``run_p``, its fields and file list replaced, then
-    the run replaced (``--overwrite``) or continued (``--restart``), or ``io.claim``."""
-    from sphjax.running import io
+    the run replaced (``--overwrite``) or continued (``--restart``), or ``rundir.claim``."""
+    from sphjax.running import rundir
 
-    base = {"sphjax": io.version(), "kind": "run", "scene": "x", "files": ["scene.json"]}
+    base = {"sphjax": rundir.version(), "kind": "run", "scene": "x", "files": ["scene.json"]}
     data, _ = draw(mutated(base, (("sphjax",), ("kind",), ("scene",), ("files",))))
     names = draw(st.lists(MANIFEST_NAMES, max_size=4))
     outside = any(_refused_name(n) for n in names)
@@ -475,7 +475,7 @@ def manifests(draw) -> Input:
     if draw(st.booleans()):
         text, outside = text[: draw(st.integers(0, len(text) - 1))], True  # never parses
     how = draw(st.sampled_from(("--overwrite", "--restart", "claim", "clear")))
-    files = ((f"run_p/{io.MANIFEST}", text),)
+    files = ((f"run_p/{rundir.MANIFEST}", text),)
     if how in ("claim", "clear"):
         return Input("manifest", call=(how, {"directory": "run_p"}), files=files, bad=outside)
     argv = ("run", "poiseuille", "--resolution", "10", "--out", "run_p", how, "--check")
@@ -544,16 +544,16 @@ def _called(name: str, kwargs: dict) -> int:
 
     from sphjax import scenes
     from sphjax.cli import one_line
-    from sphjax.running import io, runner
+    from sphjax.running import rundir, runner
     from sphjax.scene import SceneError
 
     try:
         if name in ("claim", "clear"):
             directory = kwargs["directory"]
             if name == "claim":
-                io.claim(directory, scenes.poiseuille(10), "run", overwrite=True)
+                rundir.claim(directory, scenes.poiseuille(10), "run", overwrite=True)
             else:
-                io.clear_run(directory)
+                rundir.clear_run(directory)
         elif name == "plan":
             runner.plan(scenes.poiseuille(10), **{"t_end": 0.01, **kwargs})
         else:

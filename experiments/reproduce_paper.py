@@ -31,7 +31,7 @@ from common import PAPER_RE, RESULTS, keep
 from sphjax import scenes
 from sphjax.analysis import events, plot
 from sphjax.numerics.lattice import layout
-from sphjax.running import config, io, runner
+from sphjax.running import config, io, rundir, runner
 from sphjax.running.simulation import NonFiniteError, StarvedError, build
 from sphjax.state import FLUID, RESERVE
 
@@ -93,8 +93,8 @@ class Run:
 
     def check_setup(self, resuming: bool, setup: list) -> None:
         """Refuse to resume a run directory written with another scene."""
-        path, text = self.out / "scene.json", io.scene_json(self.scene)
-        if resuming and path.exists() and not io.same_scene(path, self.scene):
+        path, text = self.out / "scene.json", rundir.scene_json(self.scene)
+        if resuming and path.exists() and not rundir.same_scene(path, self.scene):
             raise SystemExit(
                 f"{self.out} holds a run of another scene ({path}): resume it with the "
                 f"options it was started with, or give another --root"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sphjax import cli, scenes
-from sphjax.running import config, io, runner
+from sphjax.running import config, io, rundir, runner
 from sphjax.running.runner import simulate
 from sphjax.scene import SceneError
 
@@ -27,7 +27,7 @@ def test_round_trip_is_exact(scene, tmp_path):
     path = config.save(tmp_path / "scene.toml", scene)
     assert config.load(path) == scene
     # the JSON stored in every snapshot reads back through the same path
-    assert config.from_dict(io.json.loads(io.scene_json(scene))) == scene
+    assert config.from_dict(io.json.loads(rundir.scene_json(scene))) == scene
 
 
 def test_resolved_table_and_units():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sphjax import scenes
-from sphjax.running import io, runner
+from sphjax.running import io, rundir, runner
 from sphjax.running.simulation import build
 from sphjax.running.sweep import stack, sweep
 from sphjax.scene import SceneError
@@ -50,10 +50,10 @@ def steps_of(directory: Path) -> list[int]:
 
 def test_a_run_owns_every_file_it_writes(tmp_path):
     run(tmp_path)
-    record = io.manifest(tmp_path)
-    assert record["kind"] == "run" and record["scene"] == io.scene_hash(SCENE)
+    record = rundir.manifest(tmp_path)
+    assert record["kind"] == "run" and record["scene"] == rundir.scene_hash(SCENE)
     assert record["sphjax"] and record["skipped"] == []
-    assert sorted(record["files"]) == sorted(set(tree(tmp_path)) - {io.MANIFEST})
+    assert sorted(record["files"]) == sorted(set(tree(tmp_path)) - {rundir.MANIFEST})
 
 
 @pytest.mark.parametrize("flags", [{}, {"restart": True}, {"overwrite": True}])
@@ -83,7 +83,7 @@ def test_overwrite_replaces_the_run_and_keeps_foreign_files(tmp_path):
     assert sorted(p.name for p in io.snapshot_files(tmp_path)) == [f"{s:09d}.h5" for s in (0, 1, 2)]
     assert "snapshots/000000004.h5.tmp" not in files
     assert steps_of(tmp_path) == [0, 1, 2]
-    assert not set(FOREIGN) & set(io.manifest(tmp_path)["files"])
+    assert not set(FOREIGN) & set(rundir.manifest(tmp_path)["files"])
 
 
 def test_restart_removes_only_its_own_temporary_files(tmp_path):
@@ -103,7 +103,7 @@ def test_a_corrupt_snapshot_is_skipped_and_reported(tmp_path):
     with pytest.warns(UserWarning, match="skipping unreadable snapshot .*000000005.h5"):
         run(tmp_path, steps=8, restart=True)
     assert steps_of(tmp_path) == [0, 1, 2, 3, 4, 6, 7, 8]
-    assert io.manifest(tmp_path)["skipped"] == ["snapshots/000000005.h5"]
+    assert rundir.manifest(tmp_path)["skipped"] == ["snapshots/000000005.h5"]
     assert (tmp_path / "trajectory.xdmf").exists()
 
 
@@ -115,7 +115,7 @@ def test_sweep_into_an_earlier_sweep_needs_overwrite_and_leaves_nothing_stale(tm
     params = build(SCENE).params()
     dt = SCENE.dt
     sweep(SCENE, stack([params] * 3), 4 * dt, every=dt, out=tmp_path, progress=False)
-    assert io.manifest(tmp_path)["files"] == [
+    assert rundir.manifest(tmp_path)["files"] == [
         "member_000",
         "member_001",
         "member_002",
@@ -134,6 +134,6 @@ def test_sweep_into_an_earlier_sweep_needs_overwrite_and_leaves_nothing_stale(tm
     for d in members(tmp_path):
         t = io.load(d)["t"]
         assert t[0] == 0 and np.all(np.diff(t) > 0) and len(t) == 3, d
-        assert io.manifest(d)["kind"] == "run"
+        assert rundir.manifest(d)["kind"] == "run"
     summary = json.loads((tmp_path / "observables.json").read_text())
     assert len(summary["members"]) == 2

@@ -18,7 +18,7 @@ import numpy as np
 
 from sphjax import cli
 from sphjax.cli import exits
-from sphjax.running import io
+from sphjax.running import atomic, io, rundir
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN = ["run", "poiseuille", "--resolution", "10", "--t-end", "0.03", "--every", "0.005"]
@@ -34,7 +34,7 @@ def test_a_full_disk_stops_with_the_path_and_the_run_resumes_to_the_same_end(
     whole = tmp_path / "whole"
     assert cli.main([*RUN, "--out", str(whole), "--quiet"]) == 0
     out = tmp_path / "run"
-    real, replaced = io._durable_replace, []
+    real, replaced = atomic.durable_replace, []
 
     def fills_the_disk(tmp, path):
         replaced.append(path)
@@ -42,7 +42,7 @@ def test_a_full_disk_stops_with_the_path_and_the_run_resumes_to_the_same_end(
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
         real(tmp, path)
 
-    monkeypatch.setattr(io, "_durable_replace", fills_the_disk)
+    monkeypatch.setattr(atomic, "durable_replace", fills_the_disk)
     capsys.readouterr()
     assert cli.main([*RUN, "--out", str(out), "--quiet"]) == 3
     lines = capsys.readouterr().err.strip().splitlines()
@@ -50,11 +50,11 @@ def test_a_full_disk_stops_with_the_path_and_the_run_resumes_to_the_same_end(
     assert "No space left on device" in lines[0] and "free some space" in lines[0]
     assert str(replaced[8]) in lines[0] and "--restart" in lines[0]
     assert not list(out.rglob("*.tmp"))
-    record = io.manifest(out)  # whole and followable
+    record = rundir.manifest(out)  # whole and followable
     assert record["kind"] == "run" and "scene.json" in record["files"]
     assert io.last_state(out) is not None
 
-    monkeypatch.setattr(io, "_durable_replace", real)
+    monkeypatch.setattr(atomic, "durable_replace", real)
     assert cli.main([*RUN, "--out", str(out), "--quiet", "--restart"]) == 0
     assert np.array_equal(_final(out), _final(whole))
 
@@ -77,7 +77,7 @@ def test_sigterm_says_what_was_kept_exits_143_and_the_run_goes_on(tmp_path):
     last = err.strip().splitlines()[-1]
     assert "terminated (SIGTERM)" in last and str(out) in last and "--restart" in last
     assert "Traceback" not in err
-    assert not list(out.rglob("*.tmp")) and io.manifest(out)["kind"] == "run"
+    assert not list(out.rglob("*.tmp")) and rundir.manifest(out)["kind"] == "run"
     state = io.last_state(out)
     t_end = float(state.t) + 0.01
     rerun = [*argv[:-4], "--t-end", str(t_end), "--every", "0.005", "--out", str(out)]

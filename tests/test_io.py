@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from sphjax import scenes
-from sphjax.running import io, runner
+from sphjax.running import io, rundir, runner
 from sphjax.running.simulation import build
 from sphjax.state import KIND_NAMES, State
 
@@ -89,12 +89,12 @@ def test_restart_refuses_a_run_made_with_another_sound_speed(tmp_path):
     scene = poiseuille()
     runner.simulate(scene, 2 * scene.dt, out=tmp_path, every=scene.dt, progress=False)
     stored = tmp_path / "scene.json"
-    assert io.same_scene(stored, scene)
+    assert rundir.same_scene(stored, scene)
     data = io.json.loads(stored.read_text())
     made = 0.9 * scene.c0  # as if the rule of the time had given less
     data["resolved"]["c0"] = made
     stored.write_text(io.json.dumps(data))
-    assert not io.same_scene(stored, scene)
+    assert not rundir.same_scene(stored, scene)
     with pytest.raises(ValueError, match="another sound speed"):
         runner.simulate(scene, 4 * scene.dt, out=tmp_path, progress=False, restart=True)
     fluid = dataclasses.replace(scene.fluid, c0=made)
@@ -102,10 +102,10 @@ def test_restart_refuses_a_run_made_with_another_sound_speed(tmp_path):
     old = dataclasses.replace(scene, fluid=fluid, numerics=numerics)
     data["resolved"]["dt"] = old.dt
     stored.write_text(io.json.dumps(data))
-    assert io.same_scene(stored, old)
+    assert rundir.same_scene(stored, old)
     del data["resolved"]  # written before scene.json held it: scene.toml's [resolved]
     stored.write_text(io.json.dumps(data))
-    assert io.same_scene(stored, scene) and not io.same_scene(stored, old)
+    assert rundir.same_scene(stored, scene) and not rundir.same_scene(stored, old)
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])

@@ -1,4 +1,4 @@
-"""One ownership rule for every path sphjax writes (``sphjax.running.owned``, ``io.claim``).
+"""One ownership rule for every path sphjax writes (``sphjax.running.owned``, ``rundir.claim``).
 
 A single file or side file is sphjax's when it carries the mark (a JSON key, a PNG text
 chunk, a GIF comment): one without it is refused with what to do, one with it replaced
@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
 from sphjax import cli, scenes  # noqa: E402
-from sphjax.running import io, owned
+from sphjax.running import owned, rundir
 from sphjax.scene import SceneError  # noqa: E402
 
 SCENE = scenes.poiseuille(10)
@@ -33,7 +33,7 @@ def _refusal(capsys, argv) -> str:
 
 def test_marks_travel_inside_json_png_and_gif(tmp_path):
     owned.write_json(tmp_path / "a.json", {"x": 1})
-    assert json.loads((tmp_path / "a.json").read_text())["sphjax"] == io.version()
+    assert json.loads((tmp_path / "a.json").read_text())["sphjax"] == rundir.version()
     fig = plt.figure()
     owned.save_figure(fig, tmp_path / "a.png")
     plt.close(fig)
@@ -91,8 +91,8 @@ def test_a_file_sphjax_wrote_is_replaced_only_with_overwrite(tmp_path):
 
 def _claimed(directory: Path, files) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
-    record = {"sphjax": io.version(), "kind": "run", "scene": "x", "files": files}
-    (directory / io.MANIFEST).write_text(json.dumps(record))
+    record = {"sphjax": rundir.version(), "kind": "run", "scene": "x", "files": files}
+    (directory / rundir.MANIFEST).write_text(json.dumps(record))
     return directory
 
 
@@ -107,7 +107,7 @@ def test_a_manifest_naming_paths_outside_is_refused_and_nothing_deleted(tmp_path
     run = _claimed(tmp_path / "run", files)
     (run / "mine.txt").write_bytes(USER)
     with pytest.raises(SceneError, match="not a sphjax manifest sphjax can follow"):
-        io.claim(run, SCENE, "run", overwrite=True)
+        rundir.claim(run, SCENE, "run", overwrite=True)
     assert outside.read_bytes() == USER and (run / "mine.txt").read_bytes() == USER
 
 
@@ -120,7 +120,7 @@ def test_a_link_out_of_the_directory_is_not_followed(tmp_path):
     for listed in (["link.txt"], ["loop"]):
         _claimed(run, listed)
         with pytest.raises(SceneError, match="strictly inside"):
-            io.clear_run(run)
+            rundir.clear_run(run)
     assert outside.read_bytes() == USER
 
 
@@ -128,21 +128,21 @@ def test_a_link_out_of_the_directory_is_not_followed(tmp_path):
 def test_a_manifest_that_does_not_parse_or_is_no_object_is_refused(tmp_path, capsys, text):
     run = tmp_path / "run"
     run.mkdir()
-    (run / io.MANIFEST).write_text(text)
+    (run / rundir.MANIFEST).write_text(text)
     message = _refusal(capsys, ["run", "poiseuille", "--out", str(run), "--overwrite", "--check"])
-    assert io.MANIFEST in message and "move the directory away" in message
-    assert (run / io.MANIFEST).read_text() == text
+    assert rundir.MANIFEST in message and "move the directory away" in message
+    assert (run / rundir.MANIFEST).read_text() == text
 
 
 def test_a_bad_member_manifest_stops_a_sweep_before_anything_is_deleted(tmp_path):
     sweep = tmp_path / "sweep"
     sweep.mkdir()
-    record = {"sphjax": io.version(), "kind": "sweep", "scene": "x"}
-    (sweep / io.MANIFEST).write_text(json.dumps({**record, "files": ["a.json", "member_000"]}))
+    record = {"sphjax": rundir.version(), "kind": "sweep", "scene": "x"}
+    (sweep / rundir.MANIFEST).write_text(json.dumps({**record, "files": ["a.json", "member_000"]}))
     owned.write_json(sweep / "a.json", {})
     _claimed(sweep / "member_000", ["../../outside.txt"])
     with pytest.raises(SceneError, match="strictly inside"):
-        io.clear_run(sweep)
+        rundir.clear_run(sweep)
     assert (sweep / "a.json").exists()
 
 
@@ -150,5 +150,5 @@ def test_a_file_in_a_run_directory_that_its_manifest_does_not_list_is_not_taken(
     run = _claimed(tmp_path / "run", [])
     (run / "observables.json").write_bytes(USER)
     with pytest.raises(SceneError, match="did not write it"):
-        io.own(run, run / "observables.json")
+        rundir.own(run, run / "observables.json")
     assert (run / "observables.json").read_bytes() == USER

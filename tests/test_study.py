@@ -18,7 +18,7 @@ import pytest
 
 from sphjax import cli, scenes
 from sphjax.analysis import ensemble
-from sphjax.running import cluster, io, runner, study
+from sphjax.running import atomic, cluster, io, rundir, runner, study
 from sphjax.running.simulation import NonFiniteError
 from sphjax.scene import SceneError
 
@@ -82,8 +82,8 @@ def test_a_root_sphjax_did_not_write_is_refused_and_left_alone(tmp_path):
 def test_a_member_of_another_scene_is_refused_before_any_work(tmp_path):
     found = study.members(tiny, [0.01], 1)
     root = study.claim(tmp_path / "study", found)
-    member = io.claim(root / found[0].name, found[0].scene)
-    io.write_text(io.own(member, member / "scene.json"), io.scene_json(found[0].scene))
+    member = rundir.claim(root / found[0].name, found[0].scene)
+    atomic.write_text(rundir.own(member, member / "scene.json"), rundir.scene_json(found[0].scene))
     assert study.plan(found, 1e-4, root)  # the same scene: continued
     other = study.members(functools.partial(tiny, K_ad=1e9), [0.01], 1)
     with pytest.raises(SceneError, match="another scene"):
@@ -156,7 +156,7 @@ def test_a_member_a_guard_stops_is_recorded_and_not_run_again(tmp_path, monkeypa
     study.write(root, {found[0].name: study.entry(found[0], **outcome)}, 1e-4)
     assert [m.name for m in study.pending(found, root, 1e-4, None)] == [found[1].name]
     assert study.read(root)[found[0].name]["state"] == "failed"
-    assert io.manifest(root)["kind"] == "ensemble"
+    assert rundir.manifest(root)["kind"] == "ensemble"
 
 
 def test_one_process_at_a_time_runs_a_member(tmp_path, monkeypatch):
@@ -283,7 +283,7 @@ def _legacy(member_dir, keep_only_newest=False):
     """A member run as sphjax wrote one before manifests: the run's files and no
     ``sphjax-run.json`` or trajectory; with ``keep_only_newest``, as ``ensembles.py keep``
     copies one (the records and the newest snapshot)."""
-    (member_dir / io.MANIFEST).unlink()
+    (member_dir / rundir.MANIFEST).unlink()
     for name in ("trajectory.h5", "trajectory.xdmf"):
         (member_dir / name).unlink()
     if keep_only_newest:
@@ -311,7 +311,7 @@ def test_a_root_of_runs_made_before_manifests_is_adopted_and_continued(tmp_path,
     assert cli.main(argv) == 2
     assert "pass --adopt" in capsys.readouterr().err
     assert cli.main([*argv, "--adopt", "--check"]) == 0  # checked, nothing written
-    assert io.manifest(old) is None and io.manifest(old / found[0].name) is None
+    assert rundir.manifest(old) is None and rundir.manifest(old / found[0].name) is None
     done = ensemble.run(
         tiny, re=[0.03], seeds=2, t_end=t_end, every=every, root=old, workers=1, adopt=True
     )
@@ -319,11 +319,11 @@ def test_a_root_of_runs_made_before_manifests_is_adopted_and_continued(tmp_path,
     assert line["re0.03_seed0"]["state"] == "done"
     assert line["re0.03_seed0"]["from_step"] == 300  # continued, not started again
     assert line["re0.03_seed1"]["from_step"] == 600  # already at the end: assembled
-    assert io.manifest(old)["kind"] == "ensemble"
+    assert rundir.manifest(old)["kind"] == "ensemble"
     for m in found:
         d = old / m.name
-        assert io.manifest(d)["kind"] == "run" and (d / "trajectory.h5").is_file()
-        assert "wall.json" not in io.manifest(d)["files"]  # its own record stays its own
+        assert rundir.manifest(d)["kind"] == "run" and (d / "trajectory.h5").is_file()
+        assert "wall.json" not in rundir.manifest(d)["files"]  # its own record stays its own
         assert (d / "wall.json").read_text() == "12.5"
     whole = runner.simulate(found[0].scene, t_end, tmp_path / "whole", every, progress=False)
     _same_run(whole.out, old / found[0].name)
@@ -336,7 +336,7 @@ def test_adoption_lists_a_members_run_files_and_nothing_else(tmp_path):
     found = study.members(tiny, [0.03], 2)
     d = tmp_path / found[0].name
     (d / "snapshots").mkdir(parents=True)
-    io.write_text(d / "scene.json", io.scene_json(found[0].scene))
+    atomic.write_text(d / "scene.json", rundir.scene_json(found[0].scene))
     (d / "observables.json").write_text("[]")
     (d / "snapshots" / "000000150.h5").write_bytes(b"")
     (d / "snapshots" / "mine.h5").write_bytes(b"")
@@ -344,11 +344,11 @@ def test_adoption_lists_a_members_run_files_and_nothing_else(tmp_path):
     with pytest.raises(SceneError, match="pass --adopt"):
         study.plan(found, 1e-4, tmp_path)
     study.plan(found, 1e-4, tmp_path, adopt=True)
-    assert io.manifest(tmp_path) is None  # checked, nothing written
+    assert rundir.manifest(tmp_path) is None  # checked, nothing written
     assert [m.name for m in study.adopt(tmp_path, found)] == [found[0].name]
     listed = ["observables.json", "scene.json", "snapshots/000000150.h5"]
-    assert io.manifest(d)["files"] == listed
-    assert io.manifest(tmp_path)["files"] == [found[0].name]
+    assert rundir.manifest(d)["files"] == listed
+    assert rundir.manifest(tmp_path)["files"] == [found[0].name]
     assert study.adopt(tmp_path, found) == []  # adopted once: nothing more to adopt
     study.plan(found, 1e-4, tmp_path)  # continued as a study's own
 
@@ -359,4 +359,4 @@ def test_adoption_refuses_a_member_directory_that_holds_no_run(tmp_path):
     (tmp_path / found[0].name / "notes.txt").write_text("mine")
     with pytest.raises(SceneError, match="holds files but no run"):
         study.plan(found, 1e-4, tmp_path, adopt=True)
-    assert io.manifest(tmp_path) is None
+    assert rundir.manifest(tmp_path) is None

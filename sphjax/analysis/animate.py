@@ -14,7 +14,7 @@ import numpy as np
 
 from sphjax.analysis import plot
 from sphjax.numerics.lattice import layout
-from sphjax.running import config, io, owned
+from sphjax.running import atomic, config, io, owned
 from sphjax.state import RESERVE
 
 FRAME = ("x", "kind", "platelet", "activation")  # what a frame draws of a snapshot
@@ -106,7 +106,7 @@ def animate(source, out, fps: float = 8.0, dpi: int = 100, progress: bool = True
 
     try:  # under a temporary name, renamed when whole: a full disk leaves no half file
         out.parent.mkdir(parents=True, exist_ok=True)
-        io.replace_with(out, write)
+        atomic.replace_with(out, write)
     finally:
         plt.close(fig)
     return out

@@ -162,7 +162,7 @@ def cmd_ensemble_run(args) -> int:
 
     from sphjax import scenes
     from sphjax.analysis import ensemble
-    from sphjax.running import io, owned, study, work
+    from sphjax.running import owned, rundir, study, work
 
     if args.workers is not None and args.scheduler is not None:
         raise UsageError(
@@ -197,8 +197,8 @@ def cmd_ensemble_run(args) -> int:
     failed = [m for m in done.members if m["state"] != "done"]
     brief = {"root": str(root), "done": len(done.members) - len(failed), "failed": len(failed)}
     if done.statistics is not None:
-        owned.write_json(io.own(root, root / "statistics.json"), done.statistics)
-        ensemble.figure(done.statistics, io.own(root, root / "ensemble.png"))
+        owned.write_json(rundir.own(root, root / "statistics.json"), done.statistics)
+        ensemble.figure(done.statistics, rundir.own(root, root / "ensemble.png"))
         brief["groups"] = [
             {"key": g["key"], "members": len(g["members"]), "t": g["t"][-1]}
             for g in done.statistics["groups"]

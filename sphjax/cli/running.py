@@ -116,7 +116,7 @@ def _add_run_vessel_model(r: argparse.ArgumentParser) -> None:
 
 def cmd_run(args) -> int:
     from sphjax.analysis import plot
-    from sphjax.running import io, runner
+    from sphjax.running import rundir, runner
 
     run = {}
     if args.config:
@@ -140,14 +140,14 @@ def cmd_run(args) -> int:
     plot.snapshot(
         result.state,
         result.sim.layout,
-        io.own(out, out / "snapshot_final.png"),
+        rundir.own(out, out / "snapshot_final.png"),
         title=f"{scene.name}, t = {float(result.state.t):.4g} s",
     )
     if scene.platelets is not None:
         plot.series(
             result.observables,
             "height",
-            io.own(out, out / "thrombus_height.png"),
+            rundir.own(out, out / "thrombus_height.png"),
             "thrombus height (µm)",
             scale=1e6,
         )

@@ -102,7 +102,7 @@ def cmd_sweep(args) -> int:
     """Members that differ in Re, run as one batched program, or in turn on a CPU
     (sphjax.running.sweep)."""
     from sphjax.analysis import ensemble, plot
-    from sphjax.running import io, owned, runner, work
+    from sphjax.running import atomic, owned, rundir, runner, work
     from sphjax.running.sweep import re_sweep, sweep
 
     _processes(args)
@@ -146,14 +146,14 @@ def cmd_sweep(args) -> int:
         entry["re"] = re
     stats = ensemble.summary([out / f"member_{k:03d}" for k in range(len(res))])
     summary["ensemble"] = stats
-    io.write_text(out / "observables.json", json.dumps(summary, indent=1))
-    ensemble.figure(stats, io.own(out, out / "ensemble.png"))
+    atomic.write_text(out / "observables.json", json.dumps(summary, indent=1))
+    ensemble.figure(stats, rundir.own(out, out / "ensemble.png"))
     fig, ax = plot.plt.subplots(figsize=(6, 4))
     for rows, re, seed in zip(result.observables, res, result.seeds, strict=True):
         label = f"Re = {re:g}" + (f", seed {seed}" if seeds else "")
         plot.series(rows, "height", None, "thrombus height (µm)", 1e6, label, ax)
     fig.tight_layout()
-    owned.save_figure(fig, io.own(out, out / "thrombus_height.png"), dpi=120)
+    owned.save_figure(fig, rundir.own(out, out / "thrombus_height.png"), dpi=120)
     plot.plt.close(fig)
     last = [
         {"re": re, "seed": seed, **rows[-1]}

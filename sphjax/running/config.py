@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sphjax.running import io
+from sphjax.running import atomic
 from sphjax.scene import PARTS, Scene, SceneError, brief, limits
 from sphjax.state import Params
 
@@ -208,7 +208,7 @@ def _parsed(text: str) -> dict:
 def save(path, scene: Scene, params: Params | None = None, run: dict | None = None) -> Path:
     """Write ``scene`` (and optional ``params`` and ``run`` settings) as TOML to ``path``
     (atomically: a reader sees the old file or the new one)."""
-    return io.write_text(path, dumps(scene, params, run))
+    return atomic.write_text(path, dumps(scene, params, run))
 
 
 def load(path) -> Scene:

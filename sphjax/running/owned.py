@@ -1,6 +1,6 @@
 """Ownership of the single files sphjax writes: nothing it did not write is ever replaced.
 
-A run directory is owned through its manifest (``io.claim``). A single file outside one,
+A run directory is owned through its manifest (``rundir.claim``). A single file outside one,
 such as ``validate --json``, ``fit --out`` and its ``.history.json``, ``ensemble --out``
 and its figure or ``animate --out``, carries its own mark, which travels with the file
 when it is copied or moved:
@@ -28,10 +28,10 @@ KEY = "sphjax"  # the JSON key and PNG text chunk of the mark
 
 
 def version() -> str:
-    """The version the mark records (``io.version``: the installed distribution's)."""
-    from sphjax.running import io
+    """The version the mark records (``rundir.version``: the installed distribution's)."""
+    from sphjax.running import rundir
 
-    return io.version()
+    return rundir.version()
 
 
 def comment() -> str:
@@ -110,22 +110,22 @@ def writable(path: Path, option: str, start: Path | None = None) -> None:
 
 
 def write_json(path, record: dict) -> Path:
-    """Write ``record`` with the mark as JSON to ``path`` (atomically, ``io.write_text``)."""
-    from sphjax.running import io
+    """Write ``record`` with the mark as JSON to ``path`` (atomically, ``atomic.write_text``)."""
+    from sphjax.running import atomic
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    return io.write_text(path, json.dumps({KEY: version(), **record}, indent=1))
+    return atomic.write_text(path, json.dumps({KEY: version(), **record}, indent=1))
 
 
 def save_figure(fig, path, **options) -> Path:
     """``fig.savefig(path)`` with the mark in a PNG (a text chunk), atomically (written under
     a temporary name, then renamed: a full disk leaves no half figure)."""
-    from sphjax.running import io
+    from sphjax.running import atomic
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     kind = path.suffix.lower().lstrip(".") or "png"
     meta = {KEY: version()} if kind == "png" else None
-    return io.replace_with(
+    return atomic.replace_with(
         path, lambda tmp: fig.savefig(tmp, format=kind, metadata=meta, **options)
     )

@@ -17,7 +17,7 @@ import numpy as np
 from sphjax.analysis import events, observables
 from sphjax.numerics.integrate import Carry
 from sphjax.physics import fluid
-from sphjax.running import config, io, reads, work, xdmf
+from sphjax.running import atomic, config, io, reads, rundir, work, xdmf
 from sphjax.running.simulation import NonFiniteError, Simulation, build
 from sphjax.running.work import Limits
 from sphjax.scene import Scene, SceneError, typed_arguments
@@ -94,7 +94,7 @@ def reobserve(out: str | os.PathLike) -> list[dict]:
                 )
         rows[new["step"]] = new | old
     rows = [rows[k] for k in sorted(rows)]
-    io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
+    atomic.write_text(rundir.own(out, out / "observables.json"), json.dumps(rows, indent=1))
     return rows
 
 
@@ -114,7 +114,7 @@ def simulate(
 
     Everything is checked first (``plan``: the arguments, the work's size against
     ``limits``, the output directory), before anything is built or compiled.
-    ``out`` is claimed as a run directory (``io.claim``): a new or empty directory, else
+    ``out`` is claimed as a run directory (``rundir.claim``): a new or empty directory, else
     refused with a ``SceneError``, unless it holds an earlier run and ``restart`` or
     ``overwrite`` is given; every file written there is owned (listed in its manifest).
     With ``overwrite``, the earlier run's files are deleted first (no other file). With
@@ -157,7 +157,7 @@ def simulate(
     n_total, n_every = work.steps(t_end, every, scene.dt)
     out = Path(out) if out is not None else None
     if out is not None:
-        io.claim(out, scene, "run", restart=restart, overwrite=overwrite)
+        rundir.claim(out, scene, "run", restart=restart, overwrite=overwrite)
     state, capacities = _restart_state(out, scene) if (restart and out is not None) else (None,) * 2
     carry = sim.init(params, state, capacities)  # a restart's lists: the sizes it had there
     rows, log = [], []
@@ -207,13 +207,13 @@ def plan(
     """Check a run before anything is built, compiled or written, and return its size
     (``work.check``: steps, outputs, particles, members, memory): the scene, the times,
     the flags, the work against ``limits`` and, with ``out``, that the directory can be
-    claimed (``io.claimable``). What ``simulate`` checks first, and what ``sphjax run
+    claimed (``rundir.claimable``). What ``simulate`` checks first, and what ``sphjax run
     --check`` reports."""
     _scene(scene)
     _times(t_end, every)
     found = work.check(scene, t_end, every, members, limits)
     if out is not None:
-        io.claimable(Path(out), "run" if members == 1 else "sweep", restart, overwrite)
+        rundir.claimable(Path(out), "run" if members == 1 else "sweep", restart, overwrite)
     elif restart or overwrite:
         raise SceneError("restart and overwrite act on an output directory: give out")
     return found
@@ -253,10 +253,10 @@ def _open_run(
     """Write the run's scene files to ``out`` and the first snapshot, or, ``resumed``, keep
     the earlier run's; the observables and event rows before ``carry``'s step."""
     if not resumed:  # a fresh start, or a restart with no snapshot to continue from
-        io.clear_run(out)
-    io.discard(out, out / "error.json")
-    io.write_text(io.own(out, out / "scene.json"), io.scene_json(scene))
-    config.save(io.own(out, out / "scene.toml"), scene, params, run)
+        rundir.clear_run(out)
+    rundir.discard(out, out / "error.json")
+    atomic.write_text(rundir.own(out, out / "scene.json"), rundir.scene_json(scene))
+    config.save(rundir.own(out, out / "scene.toml"), scene, params, run)
     if not resumed:
         _write_snapshot(out, scene, sim, carry)
         return [], []
@@ -290,24 +290,24 @@ def _write_output(
 
 def _write_records(out: Path, carry: Carry, rows: list[dict], log: list[dict]) -> None:
     """The observables so far and, with platelets, the event log so far, to ``out``."""
-    io.write_text(io.own(out, out / "observables.json"), json.dumps(rows, indent=1))
+    atomic.write_text(rundir.own(out, out / "observables.json"), json.dumps(rows, indent=1))
     if carry.events is not None:
         record = {"events": events.merged(log), "rows": log}
-        io.write_text(io.own(out, out / "events.json"), json.dumps(record, indent=1))
+        atomic.write_text(rundir.own(out, out / "events.json"), json.dumps(record, indent=1))
 
 
 def _write_error(out: Path, err: NonFiniteError) -> None:
     """``out/error.json``: the error's message, step, time, particle, kind and quantity."""
     record = {"error": str(err), "step": err.step, "t": err.t, "particle": err.particle}
     record.update(kind=err.kind, quantity=err.quantity)
-    io.write_text(io.own(out, out / "error.json"), json.dumps(record, indent=1))
+    atomic.write_text(rundir.own(out, out / "error.json"), json.dumps(record, indent=1))
 
 
 def assemble(out: Path) -> None:
     """``trajectory.h5`` and ``trajectory.xdmf`` of a run directory's snapshots (owned)."""
     if io.snapshot_files(out):
         trajectory = io.write_trajectory(out)
-        xdmf.write(trajectory, io.own(out, trajectory.with_suffix(".xdmf")))
+        xdmf.write(trajectory, rundir.own(out, trajectory.with_suffix(".xdmf")))
 
 
 def _scene(scene) -> Scene:
@@ -334,9 +334,9 @@ def _restart_state(out: Path, scene: Scene):
     the lists are then sized afresh, and the continued run may differ by round-off)."""
     if not out.exists():
         return None, None
-    io.remove_partial(out)
+    rundir.remove_partial(out)
     stored = out / "scene.json"
-    if stored.exists() and not io.same_scene(stored, scene):
+    if stored.exists() and not rundir.same_scene(stored, scene):
         raise SceneError(
             f"{out} holds a run of a different scene, or one made with another sound speed "
             f"or dt (its scene.toml's [resolved]): restart with the same scene (give "

@@ -11,7 +11,7 @@ file ``locks/<name>.lock`` in the root, ``exclusive``), so a task an interrupted
 submission left running on a worker and the same member of the next submission do not
 write together.
 
-The root is claimed as an ``ensemble`` (``io.claim``): a directory of member runs that a
+The root is claimed as an ``ensemble`` (``rundir.claim``): a directory of member runs that a
 later submission continues. Its ``ensemble.json`` (``RECORD``) lists every member with its
 state: ``running`` (submitted and not finished: on a worker or waiting for one), ``done``,
 ``failed`` with ``why`` (``guard``: stopped by a guard, ``NonFiniteError`` or
@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from sphjax.analysis import ensemble
-from sphjax.running import io, reads, runner, work
+from sphjax.running import atomic, io, reads, rundir, runner, work
 from sphjax.running.simulation import NonFiniteError, StarvedError
 from sphjax.running.work import Limits
 from sphjax.scene import Scene, SceneError
@@ -155,9 +155,9 @@ def plan(
     work.members_limit(len(found), limits)
     root = Path(root)
     held = runs(root, found)
-    legacy = [m for m in held if io.manifest(root / m.name) is None]
+    legacy = [m for m in held if rundir.manifest(root / m.name) is None]
     bare = {m.name for m in legacy}
-    if not (adopt and held and io.manifest(root) is None):
+    if not (adopt and held and rundir.manifest(root) is None):
         if legacy and not adopt:
             names = ", ".join(m.name for m in legacy[:3]) + (", ..." if len(legacy) > 3 else "")
             raise SceneError(
@@ -165,7 +165,7 @@ def plan(
                 f"({names}): pass --adopt (adopt=True) to claim them and continue them, or "
                 f"choose another --root"
             )
-        io.claimable(root, KIND, restart=True)
+        rundir.claimable(root, KIND, restart=True)
     sizes = [  # a run to adopt has no manifest yet: its directory is checked by ``runs``
         runner.plan(m.scene, t_end, None, every, limits=limits)
         if m.name in bare
@@ -174,7 +174,7 @@ def plan(
     ]
     for m in found:
         stored = root / m.name / "scene.json"
-        if stored.is_file() and not io.same_scene(stored, m.scene):
+        if stored.is_file() and not rundir.same_scene(stored, m.scene):
             raise SceneError(
                 f"{root / m.name} holds a run of another scene than this study's member: "
                 f"give the options the study was made with, or another root"
@@ -204,7 +204,7 @@ def runs(root, found: list[Member]) -> list[Member]:
         d = Path(root) / m.name
         if (d / "scene.json").is_file():
             out.append(m)
-        elif d.is_dir() and any(d.iterdir()) and io.manifest(d) is None:
+        elif d.is_dir() and any(d.iterdir()) and rundir.manifest(d) is None:
             raise SceneError(
                 f"{d} holds files but no run (no scene.json, no sphjax manifest): move it "
                 f"away or choose another root"
@@ -221,13 +221,13 @@ def adopt(root, found: list[Member]) -> list[Member]:
     ``plan(..., adopt=True)`` first: its scene must be each member's."""
     root = Path(root)
     held = runs(root, found)
-    legacy = [m for m in held if io.manifest(root / m.name) is None]
+    legacy = [m for m in held if rundir.manifest(root / m.name) is None]
     for m in legacy:
         d = root / m.name
         files = [d / n for n in RUN_FILES if (d / n).is_file()] + io.snapshot_files(d)
-        io.adopt(d, m.scene, "run", files)
-    if held and io.manifest(root) is None:
-        io.adopt(root, found[0].scene, KIND, [root / m.name for m in held])
+        rundir.adopt(d, m.scene, "run", files)
+    if held and rundir.manifest(root) is None:
+        rundir.adopt(root, found[0].scene, KIND, [root / m.name for m in held])
     return legacy
 
 
@@ -235,11 +235,11 @@ def claim(root, found: list[Member]) -> Path:
     """Claim ``root`` as an ensemble (or continue the earlier one) and list in its manifest
     every member's directory (each claimed as a run by the task that runs it) and lock
     file (``exclusive``), before any task runs: the tasks never write the root's manifest."""
-    root = io.claim(root, found[0].scene, KIND, restart=True)
+    root = rundir.claim(root, found[0].scene, KIND, restart=True)
     (root / "locks").mkdir(exist_ok=True)
     for m in found:
-        io.own(root, root / m.name)
-        io.own(root, lock(root, m))
+        rundir.own(root, root / m.name)
+        rundir.own(root, lock(root, m))
     return root
 
 
@@ -331,7 +331,7 @@ def write(root, entries: dict[str, dict], t_end: float) -> Path:
     those of earlier submissions kept, sorted by name."""
     root = Path(root)
     record = {"t_end": t_end, "members": [entries[k] for k in sorted(entries)]}
-    return io.write_text(io.own(root, root / RECORD), json.dumps(record, indent=1))
+    return atomic.write_text(rundir.own(root, root / RECORD), json.dumps(record, indent=1))
 
 
 def entry(member: Member, state: str, **more) -> dict:

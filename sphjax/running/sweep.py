@@ -65,7 +65,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from sphjax.analysis import events
 from sphjax.numerics.integrate import Carry, Parts, make_step
 from sphjax.numerics.neighbors import pair_arrays
-from sphjax.running import config, io
+from sphjax.running import atomic, config, io, rundir
 from sphjax.running.runner import (
     assemble,
     chunks,
@@ -454,7 +454,7 @@ def sweep(
     directory per member, ``out/member_KKK/`` (scene.toml with the member's parameters,
     snapshots/, trajectory.h5, as ``sphjax run`` writes them), and ``out/observables.json`` with every
     member's parameters and observables side by side. ``out`` is claimed as a sweep and each
-    member directory as a run (``io.claim``): an earlier sweep there is refused unless
+    member directory as a run (``rundir.claim``): an earlier sweep there is refused unless
     ``overwrite``, which first deletes what it wrote (its members' files included), so no
     snapshot of another run mixes into a member's trajectory. The times, the work's size
     (steps, particles and memory of all members) against ``limits`` and the output
@@ -604,15 +604,15 @@ class _Outputs:
         overwrite: bool,
         run: dict,
     ) -> _Outputs:
-        """The members' outputs, their run directories in ``out`` claimed (``io.claim``)
+        """The members' outputs, their run directories in ``out`` claimed (``rundir.claim``)
         with each member's scene files written; none without ``out``."""
         b = size(params_batch)
         plain = [member_params(params_batch, k) for k in range(b)]
         scenes = [seeded(scene, s) for s in seeds]
         dirs = _claim_members(out, scene, scenes, overwrite) if out is not None else []
         for d, p, one in zip(dirs, plain, scenes, strict=False):
-            io.write_text(io.own(d, d / "scene.json"), io.scene_json(one))
-            config.save(io.own(d, d / "scene.toml"), one, p, run)
+            atomic.write_text(rundir.own(d, d / "scene.json"), rundir.scene_json(one))
+            config.save(rundir.own(d, d / "scene.toml"), one, p, run)
         return cls(sim, scene, scenes, plain, seeds, out, dirs)
 
     def record(self, carry: Carry) -> None:
@@ -634,18 +634,18 @@ class _Outputs:
         """With ``out``, every member's observables so far side by side (``_summary``)."""
         if self.out is not None:
             summary = self._summary()
-            io.write_text(
-                io.own(self.out, self.out / "observables.json"), json.dumps(summary, indent=1)
+            atomic.write_text(
+                rundir.own(self.out, self.out / "observables.json"), json.dumps(summary, indent=1)
             )
 
     def _write_member(self, k: int, s: State, with_events: bool) -> None:
         """Member k's snapshot of state ``s``, its observables and (``with_events``) events."""
         d = self.dirs[k]
         io.write_snapshot(d, s, self.scenes[k], pressure(self.sim, s))
-        io.write_text(io.own(d, d / "observables.json"), json.dumps(self.rows[k], indent=1))
+        atomic.write_text(rundir.own(d, d / "observables.json"), json.dumps(self.rows[k], indent=1))
         if with_events:
             log = {"events": events.merged(self.logs[k]), "rows": self.logs[k]}
-            io.write_text(io.own(d, d / "events.json"), json.dumps(log))
+            atomic.write_text(rundir.own(d, d / "events.json"), json.dumps(log))
 
     def _summary(self) -> dict:
         """Every member's seed, parameters and observables side by side."""
@@ -673,8 +673,8 @@ def _ensemble(scene: Scene, params_b: Params, seeds) -> tuple[Params, list[int]]
 
 def _claim_members(out: Path, scene: Scene, scenes: list[Scene], overwrite: bool) -> list[Path]:
     """Claim ``out`` as a sweep, and in it ``member_KKK/`` as a run per member (listed)."""
-    io.claim(out, scene, "sweep", overwrite=overwrite)
+    rundir.claim(out, scene, "sweep", overwrite=overwrite)
     dirs = [out / f"member_{k:03d}" for k in range(len(scenes))]
     for d, one in zip(dirs, scenes, strict=True):
-        io.claim(io.own(out, d), one, "run", overwrite=overwrite)
+        rundir.claim(rundir.own(out, d), one, "run", overwrite=overwrite)
     return dirs

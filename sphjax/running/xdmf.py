@@ -16,7 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sphjax.running import io
+from sphjax.running import atomic
 
 INTERNAL = ("x", "bsum", "moment", "grad_rho")  # x is the geometry; the others are lagged pass sums
 
@@ -87,6 +87,6 @@ def write(trajectory, path=None) -> Path:
                 )
                 _data_item(attr, h5_name, ds)
     ET.indent(root)
-    return io.write_text(
+    return atomic.write_text(
         path, '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
     )
