@@ -130,7 +130,7 @@ def advance(sim, run, carry, params, n, x0):
     """n steps on lists large enough (``simulation.fitted``); stops on an unhealthy state."""
 
     def check(new):
-        ok, *over, starved = simulation.health(new, sim.guard)
+        ok, *over, starved = simulation.chunk_flags(new, sim.guard)
         return ok, over, False, starved
 
     new, ok, *_ = simulation.fitted(

@@ -246,7 +246,7 @@ class Scene:
     bounds: Params | None = None  # the largest Params the program covers (None: ``params``)
 
     def __post_init__(self):
-        validate(self)
+        check_scene(self)
 
     def replace(self, **changes) -> Scene:
         """A copy with top-level fields changed (validated again)."""
@@ -610,7 +610,7 @@ def _typed(part, where: str) -> None:
             )
 
 
-def validate(scene: Scene) -> None:
+def check_scene(scene: Scene) -> None:
     """Raise SceneError for anything that cannot be simulated as given."""
     _typed_parts(scene)
     _numbers(scene)

@@ -32,12 +32,12 @@ from sphjax.running.runner import observe
 from sphjax.running.study import seeded as sweep_seeded
 from sphjax.running.sweep import (
     batched,
+    batched_rollout,
     batching,
     check,
     member,
     member_params,
     re_sweep,
-    rollout,
     sweep,
 )
 from sphjax.scene import SceneError
@@ -204,7 +204,7 @@ def test_grad_of_summed_batch_loss_is_sum_of_member_grads(smooth_batch):
     steps, tau = 30, 0.5e-6  # the thrombus from a platelet's first link (persist 0)
     bat, params_b, carry_b = smooth_batch
     sim, scene = bat.sim, bat.sim.scene
-    run_b = rollout(bat, steps)
+    run_b = batched_rollout(bat, steps)
 
     def batch_loss(k_ad):
         pb = params_b._replace(K_ad=jnp.broadcast_to(k_ad, params_b.K_ad.shape))

@@ -230,7 +230,7 @@ def pair_rates(
     """``rates(f, i, j, i_in, j_in) -> (acc, drho, bsum, moment, grad_rho)``: the pass's
     sums over the outer pairs (i, j) and the inner pairs (i_in, j_in) from the per-particle
     fields ``f`` (``FIELDS``, absent ones None) of ``fluid.pair_pass``; the sums a scene
-    does not use come back empty. ``columns`` is the pass's row layout (``fluid.layout``:
+    does not use come back empty. ``columns`` is the pass's row layout (``fluid.column_map``:
     name -> (first column, width)); the loop keeps its sums in such rows. ``xla_rates``
     (same signature and results) gives the derivatives."""
     if any(columns.get(name, at) != at for name, at in HEAD):

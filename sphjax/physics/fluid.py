@@ -427,7 +427,7 @@ def _both(cfg: PassConfig, t: dict[str, Array], i, j, i_in, j_in, cols: dict) ->
 COLUMNS = (("acc", 2), ("drho", 1), ("bsum", 6), ("moment", 3), ("grad_rho", 2))
 
 
-def layout(cfg: PassConfig, corr: bool) -> dict[str, tuple[int, int]]:
+def column_map(cfg: PassConfig, corr: bool) -> dict[str, tuple[int, int]]:
     """(first column, width) of each sum the pass computes, in the order of ``COLUMNS``."""
     used = {"bsum": cfg.boundaries, "moment": corr, "grad_rho": bool(cfg.diffusion)}
     out, at = {}, 0
@@ -457,7 +457,7 @@ def _columns(cols: dict[str, tuple[int, int]], out: Array, n: int) -> tuple:
 
 def _xla_rates(cfg: PassConfig, f: dict, i: Array, j: Array, i_in: Array, j_in: Array) -> tuple:
     """The sums of ``_columns`` from the fields ``f``, in XLA."""
-    cols = layout(cfg, f["L"] is not None)
+    cols = column_map(cfg, f["L"] is not None)
     out = _both(cfg, _table(cfg, f), i, j, i_in, j_in, cols)
     return _columns(cols, out, f["x"].shape[0])
 
@@ -476,7 +476,7 @@ def _on_backend(cfg: PassConfig, corr: bool) -> Callable:
         beta_max=cfg.beta_max,
         corrected_continuity=cfg.corrected_continuity,
         diffusion=cfg.diffusion,
-        columns=layout(cfg, corr),
+        columns=column_map(cfg, corr),
     )
     return cfg.backend.rates(settings, functools.partial(_xla_rates, cfg))
 

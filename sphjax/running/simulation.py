@@ -97,7 +97,7 @@ class StarvedError(RuntimeError):
 
 
 class Guard(NamedTuple):
-    """What every step's state must keep to (``healthy``); static, one per scene (``guard``).
+    """What every step's state must keep to (``healthy``); static, one per scene (``guard_of``).
 
     Every position, velocity and density finite and every speed below ``c_max``; every
     fluid particle's |rho / rho0 - 1| at most ``max_deviation``; with a ``region`` (x_in,
@@ -113,7 +113,7 @@ class Guard(NamedTuple):
     max_change: float = math.inf
 
 
-def guard(scene: Scene, lay: Layout) -> Guard:
+def guard_of(scene: Scene, lay: Layout) -> Guard:
     """The scene's ``Guard``: the sound speed c0, ``Numerics.max_density_deviation`` and,
     with inflow, ``Numerics.max_occupancy_change`` of the vessel's lattice count."""
     num = scene.numerics
@@ -185,7 +185,7 @@ class Simulation:
     @property
     def guard(self) -> Guard:
         """What every step's state must keep to (``Guard``)."""
-        return guard(self.scene, self.layout)
+        return guard_of(self.scene, self.layout)
 
     def capacities(self, carry: Carry) -> Capacities:
         """The sizes of the carry's pair lists (what a snapshot stores for a restart)."""
@@ -324,7 +324,7 @@ class Simulation:
         limits = self.guard
 
         def check(new):
-            ok, *over, starved = health(new, limits)
+            ok, *over, starved = chunk_flags(new, limits)
             return ok, over, new.events is not None and events.overflowed(new.events), starved
 
         loop = self.loop()
@@ -382,16 +382,16 @@ def fitted(
 
 
 @functools.partial(jax.jit, static_argnums=6)
-def _health(x, v, rho, kind, over, over_platelets, limits, starved):
-    return jnp.stack([_healthy(x, v, rho, kind, limits), over, over_platelets, starved])
+def _flags(x, v, rho, kind, over, over_platelets, limits, starved):
+    return jnp.stack([_within(x, v, rho, kind, limits), over, over_platelets, starved])
 
 
-def health(carry: Carry, limits: Guard) -> tuple[bool, bool, bool, bool]:
+def chunk_flags(carry: Carry, limits: Guard) -> tuple[bool, bool, bool, bool]:
     """(healthy, fluid list overflowed, platelet list overflowed, park ran dry) of a chunk's
     result, in one call and one transfer (a run's check between chunks)."""
     s, platelet_pairs = carry.state, carry.platelet_pairs
     over_pl = jnp.asarray(False) if platelet_pairs is None else platelet_pairs.overflow
-    flags = _health(s.x, s.v, s.rho, s.kind, carry.pairs.overflow, over_pl, limits, carry.starved)
+    flags = _flags(s.x, s.v, s.rho, s.kind, carry.pairs.overflow, over_pl, limits, carry.starved)
     return tuple(bool(f) for f in np.asarray(flags))
 
 
@@ -399,14 +399,14 @@ def healthy(state: State, limits: Guard | float) -> jax.Array:
     """Whether the state keeps to ``limits`` (a ``Guard``; a number: a speed limit alone):
     every position, velocity and density finite, every speed below c_max, every fluid
     density within max_deviation of rho0 and the vessel's fluid count within max_change."""
-    return _healthy(state.x, state.v, state.rho, state.kind, _guard(limits))
+    return _within(state.x, state.v, state.rho, state.kind, _as_guard(limits))
 
 
-def _guard(limits: Guard | float) -> Guard:
+def _as_guard(limits: Guard | float) -> Guard:
     return limits if isinstance(limits, Guard) else Guard(float(limits))
 
 
-def _healthy(x, v, rho, kind, g: Guard):
+def _within(x, v, rho, kind, g: Guard):
     # one reduction over the particles: it runs at every step, so it should cost one kernel
     fluid = kind == FLUID
     ok = (
@@ -429,7 +429,7 @@ def failure(
     """The error naming the first particle that fails ``healthy`` (non-finite values
     first, then speed, density and occupancy); with ``scene`` (and the run's ``params``),
     what to change for a density or occupancy failure (``unphysical_fix``)."""
-    g = _guard(limits)
+    g = _as_guard(limits)
     where = (int(state.step), float(state.t))
     kind = np.asarray(state.kind)
     name_of = lambda k: KIND_NAMES[int(kind[k])]  # noqa: E731

@@ -372,7 +372,7 @@ def batched(scene: Scene, devices: Sequence | None = None) -> Batched:
     return Batched(sim, make_step(scene, sim.layout, pair_update=batch_update), mesh)
 
 
-def rollout(bat: Batched, n_steps: int, checkpoint: bool = True):
+def batched_rollout(bat: Batched, n_steps: int, checkpoint: bool = True):
     """``run(carry_b, params_b) -> carry_b``: n_steps batched steps as one ``lax.scan``, for
     ``jax.grad`` over params_b (e.g. a fitting loss summed over several Re).
 
