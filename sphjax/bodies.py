@@ -11,10 +11,18 @@ With X the members' centroid, r_i = x_i - X and equal masses m,
 after each kick, so that the body's linear and angular momentum change by exactly the sum
 of its members' forces and torques (Newton-Euler for the body), and after each drift
 
-    x_i <- X + R(theta) q_i,    theta = atan2(sum_i q_i x r_i, sum_i q_i . r_i)
+    x_i <- X + R(theta) q_i,    (cos theta, sin theta) = (C, S) / sqrt(C^2 + S^2),
+    C = sum_i q_i . r_i,    S = sum_i q_i x r_i
 
 (``rigidify``: the members' best-fit rotation of their body-frame offsets q_i,
-``State.offset``), so that no drift of a rotating body stretches it. The springs act
+``State.offset``), so that no drift of a rotating body stretches it. Each is one segment
+sum over ``State.body`` and one gather back to the members: the sums hold with offsets s_i
+from any point the body's members share in place of r_i (with <s_i> = X - that point,
+sum_i r_i x v_i = sum_i s_i x v_i - <s_i> x sum_i v_i, sum_i |r_i|^2 = sum_i |s_i|^2 -
+k^2 |<s_i>|^2, and sum_i q_i x r_i = sum_i q_i x s_i as sum_i q_i = 0), so that a kick's
+centroid and momenta come from one sum (``kick``), a drift's centroid and rotation from
+one, which also gives the frame (X, R(theta) q_i) of the positions it places for the rest
+of the step (``rigidify``, kept through ``dissolve`` and ``nucleate``). The springs act
 between the bodies' centres (``centres``) with the body's acceleration: K keeps its
 meaning per unit mass and a bond's force, K (r - r0) rho0 A_p, is the same at every dx.
 
@@ -37,6 +45,7 @@ the outlet buffer) is ``dissolve``\\d into plasma. With k = 1 none of this is co
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -63,9 +72,10 @@ class BodyFns(NamedTuple):
     k: int
     frame: Callable  # (x, body) -> Frame
     project: Callable  # (frame, v, body) -> v
-    rigidify: Callable  # (x, body, offset) -> x
-    nucleate: Callable  # (state) -> state
-    dissolve: Callable  # (state) -> state
+    kick: Callable  # (x, v, body) -> (frame, v): ``frame`` and ``project`` in one sum
+    rigidify: Callable  # (x, body, offset, frame) -> (x, frame of the new x)
+    nucleate: Callable  # (state, frame) -> (state, frame)
+    dissolve: Callable  # (state, frame) -> (state, frame)
     spread: Callable  # (acc, body) -> acc
 
 
@@ -76,6 +86,15 @@ def _sum(values: Array, body: Array, n: int) -> Array:
 def _at(values: Array, body: Array) -> Array:
     """Each particle's row of a per-anchor array (zeros for plasma)."""
     return values.at[body].get(mode="fill", fill_value=0.0)
+
+
+def _anchored(x: Array, body: Array, period: Array, periodic) -> tuple[Array, Array, Array]:
+    """(member, each member's anchor's position, its offset from it by the minimum image;
+    zero for plasma)."""
+    member = body < x.shape[0]
+    anchor_x = _at(x, body)
+    rel = jnp.where(member[:, None], neighbors.wrap(x - anchor_x, period, periodic), 0.0)
+    return member, anchor_x, rel
 
 
 def _cross(a: Array, b: Array) -> Array:
@@ -92,9 +111,7 @@ def frame(x: Array, body: Array, period: Array, periodic, size: int | None = Non
     ``size``: the members of every body (k^2: ``tile``, ``nucleate`` and ``dissolve`` keep
     bodies whole), counted from ``body`` when not given."""
     n = x.shape[0]
-    member = body < n
-    anchor_x = _at(x, body)
-    rel = jnp.where(member[:, None], neighbors.wrap(x - anchor_x, period, periodic), 0.0)
+    member, anchor_x, rel = _anchored(x, body, period, periodic)
     if size is None:
         size = jnp.maximum(_sum(member.astype(x.dtype), body, n), 1.0)[:, None]
     shift = _at(_sum(rel, body, n) / size, body)
@@ -146,21 +163,81 @@ def project(f: Frame, v: Array, body: Array, size: int) -> Array:
     return jnp.where(f.member[:, None], rigid, v)
 
 
-def rigidify(x: Array, body: Array, offset: Array, period: Array, periodic, size: int) -> Array:
-    """Members placed at X + R(theta) q_i, theta their best-fit rotation (module docstring);
-    positions wrapped into the periodic box."""
+def kick(
+    x: Array, v: Array, body: Array, period: Array, periodic, size: int
+) -> tuple[Frame, Array]:
+    """(``frame(x)``, ``project`` of ``v`` in it) from one sum over the members: with
+    s_i = x_i - x_anchor, S = <s_i> and r_i = s_i - S, sum_i r_i x v_i = sum_i s_i x v_i -
+    S x sum_i v_i and sum_i |r_i|^2 = sum_i |s_i|^2 - k^2 |S|^2."""
     n = x.shape[0]
-    f = frame(x, body, period, periodic, size)
-    fit = _sum(jnp.stack([_cross(offset, f.r), jnp.sum(offset * f.r, -1)], -1), body, n)
-    theta = _at(jnp.arctan2(fit[:, 0], fit[:, 1]), body)
-    c, s = jnp.cos(theta), jnp.sin(theta)
-    turned = jnp.stack(
-        [c * offset[:, 0] - s * offset[:, 1], s * offset[:, 0] + c * offset[:, 1]], -1
+    member, anchor_x, rel = _anchored(x, body, period, periodic)
+    moments = jnp.concatenate(
+        [
+            rel,
+            jnp.where(member[:, None], v, 0.0),
+            _cross(rel, v)[:, None],
+            jnp.sum(rel**2, -1)[:, None],
+        ],
+        -1,
     )
-    placed = f.centre + turned
-    wrapped = placed - period * jnp.floor(placed / jnp.where(period > 0, period, 1.0))
-    placed = jnp.where(jnp.asarray(periodic), wrapped, placed)
-    return jnp.where(f.member[:, None], placed, x)
+    total = _sum(moments, body, n)[:n]
+    shift = total[:, :2] / size
+    spin = total[:, 4] - _cross(shift, total[:, 2:4])
+    inertia = total[:, 5] - size * jnp.sum(shift**2, -1)
+    omega = spin / jnp.where(inertia > 0, inertia, 1.0)
+    motion = _at(jnp.concatenate([shift, total[:, 2:4] / size, omega[:, None]], -1), body)
+    r = jnp.where(member[:, None], rel - motion[:, :2], 0.0)
+    f = Frame(member, jnp.where(member[:, None], anchor_x + motion[:, :2], x), r)
+    rigid = motion[:, 2:4] + motion[:, 4:] * _perp(r)
+    return f, jnp.where(member[:, None], rigid, v)
+
+
+def _wrap(x: Array, period: Array, periodic) -> Array:
+    """Positions wrapped into the periodic box (along the periodic axes)."""
+    wrapped = x - period * jnp.floor(x / jnp.where(period > 0, period, 1.0))
+    return jnp.where(jnp.asarray(periodic), wrapped, x)
+
+
+def _turn(c: Array, s: Array, q: Array) -> Array:
+    """R(theta) q for (cos theta, sin theta) = (c, s)."""
+    return jnp.stack([c * q[..., 0] - s * q[..., 1], s * q[..., 0] + c * q[..., 1]], -1)
+
+
+def rigidify(
+    x: Array, body: Array, offset: Array, ref: Frame, period: Array, periodic, size: int
+) -> tuple[Array, Frame]:
+    """Members placed at X + R(theta) q_i, theta their best-fit rotation (module docstring),
+    positions wrapped into the periodic box, and the frame of the placed positions
+    (X, R(theta) q_i; X moved by a period where the anchor was wrapped, as ``frame`` of
+    them measures it). ``ref``: a frame of the bodies near ``x`` (the drift's start), whose
+    centres the members are measured from."""
+    n = x.shape[0]
+    member = body < n
+    rel = jnp.where(member[:, None], neighbors.wrap(x - ref.centre, period, periodic), 0.0)
+    fit = _sum(
+        jnp.concatenate(
+            [rel, _cross(offset, rel)[:, None], jnp.sum(offset * rel, -1)[:, None]], -1
+        ),
+        body,
+        n,
+    )[:n]
+    # row a: the body of anchor a (its own centre and offset are its body's and its own)
+    centre = ref.centre + fit[:, :2] / size
+    norm2 = fit[:, 2] ** 2 + fit[:, 3] ** 2
+    turns = norm2 > 0
+    inv = jax.lax.rsqrt(jnp.where(turns, norm2, 1.0))
+    c, s = jnp.where(turns, fit[:, 3] * inv, 1.0), jnp.where(turns, fit[:, 2] * inv, 0.0)
+    anchor = centre + _turn(c, s, offset)
+    centre = centre - (anchor - _wrap(anchor, period, periodic))
+    motion = _at(jnp.concatenate([centre, c[:, None], s[:, None]], -1), body)
+    turned = _turn(motion[:, 2], motion[:, 3], offset)
+    placed = jnp.where(member[:, None], _wrap(motion[:, :2] + turned, period, periodic), x)
+    f = Frame(
+        member,
+        jnp.where(member[:, None], motion[:, :2], placed),
+        jnp.where(member[:, None], turned, 0.0),
+    )
+    return placed, f
 
 
 def spread(acc: Array, body: Array) -> Array:
@@ -170,17 +247,21 @@ def spread(acc: Array, body: Array) -> Array:
     return jnp.where(member[:, None], acc.at[body].get(mode="fill", fill_value=0.0), acc)
 
 
-def nucleate(state: State, k: int, dx: float, period: Array, periodic) -> State:
+def nucleate(
+    state: State, f: Frame, k: int, dx: float, period: Array, periodic
+) -> tuple[State, Frame]:
     """One pending anchor (a fluid platelet without a body) takes the k^2 - 1 fluid plasma
     particles nearest to it, within 2 k dx, as its members with their present offsets;
-    where too few are there it stays pending for a later step."""
+    where too few are there it stays pending for a later step. ``f``: the bodies' frame of
+    the state, returned with the new body in it."""
     n = state.x.shape[0]
     body = state.body
     fluid = state.kind == FLUID
     pending = state.platelet & fluid & (body == n)
     a = jnp.argmax(pending).astype(body.dtype)
 
-    def take(s: State) -> State:
+    def take(sf: tuple[State, Frame]) -> tuple[State, Frame]:
+        s, f = sf
         d = neighbors.wrap(s.x - s.x[a], period, periodic)
         d2 = jnp.sum(d**2, -1)
         free = fluid & ~s.platelet & (s.body == n) & (d2 <= (2 * k * dx) ** 2)
@@ -188,30 +269,47 @@ def nucleate(state: State, k: int, dx: float, period: Array, periodic) -> State:
         ok = jnp.all(jnp.isfinite(score))
         picked = jnp.concatenate([near, a[None]])
         shift = jnp.mean(d[picked], 0)
-        new_body = s.body.at[picked].set(a)
-        new_offset = s.offset.at[picked].set(d[picked] - shift)
-        return s._replace(
-            body=jnp.where(ok, new_body, s.body), offset=jnp.where(ok, new_offset, s.offset)
+        q = d[picked] - shift
+        formed = (
+            s.body.at[picked].set(a),
+            s.offset.at[picked].set(q),
+            Frame(
+                f.member.at[picked].set(True),
+                f.centre.at[picked].set(s.x[a] + shift),
+                f.r.at[picked].set(q),
+            ),
         )
+        kept = (s.body, s.offset, f)
+        new_body, new_offset, f = jax.tree.map(partial(jnp.where, ok), formed, kept)
+        return s._replace(body=new_body, offset=new_offset), f
 
-    return jax.lax.cond(jnp.any(pending), take, lambda s: s, state)
+    return jax.lax.cond(jnp.any(pending), take, lambda sf: sf, (state, f))
 
 
-def dissolve(state: State) -> State:
+def dissolve(state: State, f: Frame) -> tuple[State, Frame]:
     """Bodies with a member that left the fluid become plasma: the anchor loses its
-    platelet identity and state, the members their body."""
+    platelet identity and state, the members their body. ``f``: the bodies' frame of the
+    members' positions, returned without those bodies and with plasma at the state's own
+    positions (the inflow's transitions move some)."""
     n = state.x.shape[0]
     body = state.body
     member = body < n
     gone = _sum((member & (state.kind != FLUID)).astype(jnp.int32), body, n)[:n] > 0
     lost = member & gone.at[body].get(mode="fill", fill_value=False)
     was_anchor = gone & (body == jnp.arange(n))
-    return state._replace(
+    state = state._replace(
         body=jnp.where(lost, n, body),
         offset=jnp.where(lost[:, None], 0.0, state.offset),
         platelet=state.platelet & ~was_anchor,
         activation=jnp.where(was_anchor, 0.0, state.activation),
     )
+    member = member & ~lost
+    kept = Frame(
+        member,
+        jnp.where(member[:, None], f.centre, state.x),
+        jnp.where(member[:, None], f.r, 0.0),
+    )
+    return state, kept
 
 
 def tile(x: np.ndarray, kind: np.ndarray, k: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
@@ -237,8 +335,9 @@ def body_fns(k: int, dx: float, period: Array, periodic) -> BodyFns | None:
         k,
         lambda x, body: frame(x, body, period, periodic, size),
         lambda f, v, body: project(f, v, body, size),
-        lambda x, body, offset: rigidify(x, body, offset, period, periodic, size),
-        lambda state: nucleate(state, k, dx, period, periodic),
+        lambda x, v, body: kick(x, v, body, period, periodic, size),
+        lambda x, body, offset, ref: rigidify(x, body, offset, ref, period, periodic, size),
+        lambda state, f: nucleate(state, f, k, dx, period, periodic),
         dissolve,
         spread,
     )

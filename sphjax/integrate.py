@@ -223,6 +223,14 @@ def _rigid(ctx: Context, state: State, frame: bodies.Frame | None, v: Array) -> 
     return v if ctx.bodies is None else ctx.bodies.project(frame, v, state.body)
 
 
+def _kick(ctx: Context, state: State, v: Array) -> tuple[bodies.Frame | None, Array]:
+    """(the bodies' frame of the state's positions, ``_rigid`` of ``v`` in it) from one
+    sum (``bodies.kick``); (None, v) without bodies."""
+    if ctx.bodies is None:
+        return None, v
+    return ctx.bodies.kick(state.x, v, state.body)
+
+
 def _waveform(ctx: Context, params: Params, t) -> Array:
     """The drive's waveform g(t) (``drive.pulse``) in the scene's dtype."""
     return drive.pulse(params, t).astype(ctx.dtype)
@@ -353,16 +361,19 @@ def _fluid_pass(
     )
 
 
-def _drift(ctx: Context, s: State, v: Array, is_fluid: Array) -> tuple[Array, Array]:
+def _drift(
+    ctx: Context, s: State, v: Array, is_fluid: Array, frame: bodies.Frame | None
+) -> tuple[Array, Array, bodies.Frame | None]:
     """x + dt v, wrapped into periodic boxes and kept out of the walls; the bodies'
-    members placed rigidly again (``bodies.rigidify``)."""
+    members placed rigidly again (``bodies.rigidify``; ``frame`` that of ``s``), with the
+    bodies' frame of the new positions (None without bodies)."""
     x = s.x + ctx.dt * v
     x = x - ctx.period * jnp.floor(x * ctx.inv_period)
     if ctx.has_walls:
         x, v = walls.reflect(x, v, is_fluid, ctx.lay.lumen)
     if ctx.bodies is not None:
-        x = ctx.bodies.rigidify(x, s.body, s.offset)
-    return x, v
+        x, frame = ctx.bodies.rigidify(x, s.body, s.offset, frame)
+    return x, v, frame
 
 
 def _supply(ctx: Context, state: State) -> Array | None:
@@ -372,10 +383,11 @@ def _supply(ctx: Context, state: State) -> Array | None:
     return draws.uniform(state.seed, ctx.index, state.step) < ctx.share
 
 
-def _transitions(ctx: Context, state: State, params: Params, starved, t):
-    """The inflow's kind transitions after a drift to time ``t``."""
+def _transitions(ctx: Context, state: State, params: Params, starved, t, frame):
+    """The inflow's kind transitions after a drift to time ``t``; ``frame``, the bodies'
+    frame of the state, is returned with the bodies dissolved and formed in them."""
     if not ctx.inflow:
-        return state, starved
+        return state, starved, frame
     with jax.named_scope("inflow"):
         u_in = ctx.inlet_speed(state.x[:, 1], _inlet_mean(ctx, params, _waveform(ctx, params, t)))
         rc = inflow.recycle(
@@ -404,8 +416,8 @@ def _transitions(ctx: Context, state: State, params: Params, starved, t):
     )
     if ctx.bodies is not None:
         with jax.named_scope("bodies"):
-            state = ctx.bodies.nucleate(ctx.bodies.dissolve(state))
-    return state, starved | rc.starved
+            state, frame = ctx.bodies.nucleate(*ctx.bodies.dissolve(state, frame))
+    return state, starved | rc.starved, frame
 
 
 def _roles(ctx: Context, state: State) -> Array | None:
@@ -456,13 +468,11 @@ def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
     s, dt = carry.state, ctx.dt
     t = s.t + dt
     is_fluid = s.kind == FLUID
-    first = _frame(ctx, s)
-    v_half = _rigid(ctx, s, first, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
-    x, v_half = _drift(ctx, s, v_half, is_fluid)
+    first, v_half = _kick(ctx, s, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
+    x, v_half, new = _drift(ctx, s, v_half, is_fluid, first)
     rho = s.rho + 0.5 * dt * s.drho
     s = s._replace(x=x, v=v_half, rho=rho)
-    s, starved = _transitions(ctx, s, params, carry.starved, t)
-    new = _frame(ctx, s)
+    s, starved, new = _transitions(ctx, s, params, carry.starved, t, new)
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, new)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params, t, new)
     s = s._replace(
@@ -481,11 +491,10 @@ def _step_euler(ctx: Context, carry: Carry, params: Params) -> Carry:
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, first)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params, frame=first)
     v = _rigid(ctx, s, first, s.v + dt * s.acc)
-    x, v = _drift(ctx, s, v, s.kind == FLUID)
+    x, v, new = _drift(ctx, s, v, s.kind == FLUID, first)
     s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
-    s, starved = _transitions(ctx, s, params, carry.starved, s.t)
-    frames = (first, _frame(ctx, s))
-    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params, frames)
+    s, starved, new = _transitions(ctx, s, params, carry.starved, s.t, new)
+    return _finish(ctx, carry, s, pairs, platelet_pairs, starved, params, (first, new))
 
 
 def _prime(ctx: Context, state: State, pairs, platelet_pairs, params: Params) -> State:
