@@ -45,7 +45,6 @@ the outlet buffer) is ``dissolve``\\d into plasma. With k = 1 none of this is co
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -80,12 +79,22 @@ class BodyFns(NamedTuple):
 
 
 def _sum(values: Array, body: Array, n: int) -> Array:
-    return jax.ops.segment_sum(values, body, num_segments=n + 1)
+    """Per-anchor sums over the members (row a: the body of anchor a); plasma (``body`` =
+    n) falls outside the n rows and is dropped, which the scatter does faster than adding
+    it all into one more row."""
+    return jax.ops.segment_sum(values, body, num_segments=n)
 
 
 def _at(values: Array, body: Array) -> Array:
-    """Each particle's row of a per-anchor array (zeros for plasma)."""
-    return values.at[body].get(mode="fill", fill_value=0.0)
+    """Each member's row of a per-anchor array; plasma (``body`` = n) gets the last row,
+    which every caller masks out (cheaper than a gather that fills)."""
+    return values.at[body].get(mode="clip")
+
+
+def _image(d: Array, period: Array, periodic) -> Array:
+    """Minimum-image displacement (``neighbors.wrap``; nothing to do without a periodic
+    axis)."""
+    return neighbors.wrap(d, period, periodic) if any(periodic) else d
 
 
 def _anchored(x: Array, body: Array, period: Array, periodic) -> tuple[Array, Array, Array]:
@@ -93,7 +102,7 @@ def _anchored(x: Array, body: Array, period: Array, periodic) -> tuple[Array, Ar
     zero for plasma)."""
     member = body < x.shape[0]
     anchor_x = _at(x, body)
-    rel = jnp.where(member[:, None], neighbors.wrap(x - anchor_x, period, periodic), 0.0)
+    rel = jnp.where(member[:, None], _image(x - anchor_x, period, periodic), 0.0)
     return member, anchor_x, rel
 
 
@@ -147,14 +156,7 @@ def project(f: Frame, v: Array, body: Array, size: int) -> Array:
     docstring; ``f`` the frame of the positions, ``size`` = k^2): linear and angular
     momentum of each body are kept."""
     n = v.shape[0]
-    moments = jnp.concatenate(
-        [
-            jnp.where(f.member[:, None], v, 0.0),
-            _cross(f.r, v)[:, None],
-            jnp.sum(f.r**2, -1)[:, None],
-        ],
-        -1,
-    )
+    moments = jnp.concatenate([v, _cross(f.r, v)[:, None], jnp.sum(f.r**2, -1)[:, None]], -1)
     total = _sum(moments, body, n)
     inertia = total[:, 3]
     omega = total[:, 2] / jnp.where(inertia > 0, inertia, 1.0)
@@ -170,30 +172,26 @@ def kick(
     s_i = x_i - x_anchor, S = <s_i> and r_i = s_i - S, sum_i r_i x v_i = sum_i s_i x v_i -
     S x sum_i v_i and sum_i |r_i|^2 = sum_i |s_i|^2 - k^2 |S|^2."""
     n = x.shape[0]
-    member, anchor_x, rel = _anchored(x, body, period, periodic)
-    moments = jnp.concatenate(
-        [
-            rel,
-            jnp.where(member[:, None], v, 0.0),
-            _cross(rel, v)[:, None],
-            jnp.sum(rel**2, -1)[:, None],
-        ],
-        -1,
-    )
-    total = _sum(moments, body, n)[:n]
+    member = body < n
+    rel = _image(x - _at(x, body), period, periodic)  # plasma's rows fall out of the sum
+    moments = jnp.concatenate([rel, v, _cross(rel, v)[:, None], jnp.sum(rel**2, -1)[:, None]], -1)
+    total = _sum(moments, body, n)
+    # row a: the body of anchor a, whose own position is row a of x
     shift = total[:, :2] / size
     spin = total[:, 4] - _cross(shift, total[:, 2:4])
     inertia = total[:, 5] - size * jnp.sum(shift**2, -1)
     omega = spin / jnp.where(inertia > 0, inertia, 1.0)
-    motion = _at(jnp.concatenate([shift, total[:, 2:4] / size, omega[:, None]], -1), body)
-    r = jnp.where(member[:, None], rel - motion[:, :2], 0.0)
-    f = Frame(member, jnp.where(member[:, None], anchor_x + motion[:, :2], x), r)
+    motion = _at(jnp.concatenate([x + shift, total[:, 2:4] / size, omega[:, None]], -1), body)
+    r = jnp.where(member[:, None], _image(x - motion[:, :2], period, periodic), 0.0)
+    f = Frame(member, jnp.where(member[:, None], motion[:, :2], x), r)
     rigid = motion[:, 2:4] + motion[:, 4:] * _perp(r)
     return f, jnp.where(member[:, None], rigid, v)
 
 
 def _wrap(x: Array, period: Array, periodic) -> Array:
     """Positions wrapped into the periodic box (along the periodic axes)."""
+    if not any(periodic):
+        return x
     wrapped = x - period * jnp.floor(x / jnp.where(period > 0, period, 1.0))
     return jnp.where(jnp.asarray(periodic), wrapped, x)
 
@@ -213,22 +211,23 @@ def rigidify(
     centres the members are measured from."""
     n = x.shape[0]
     member = body < n
-    rel = jnp.where(member[:, None], neighbors.wrap(x - ref.centre, period, periodic), 0.0)
+    rel = _image(x - ref.centre, period, periodic)  # plasma's rows fall out of the sum
     fit = _sum(
         jnp.concatenate(
             [rel, _cross(offset, rel)[:, None], jnp.sum(offset * rel, -1)[:, None]], -1
         ),
         body,
         n,
-    )[:n]
+    )
     # row a: the body of anchor a (its own centre and offset are its body's and its own)
     centre = ref.centre + fit[:, :2] / size
     norm2 = fit[:, 2] ** 2 + fit[:, 3] ** 2
     turns = norm2 > 0
     inv = jax.lax.rsqrt(jnp.where(turns, norm2, 1.0))
     c, s = jnp.where(turns, fit[:, 3] * inv, 1.0), jnp.where(turns, fit[:, 2] * inv, 0.0)
-    anchor = centre + _turn(c, s, offset)
-    centre = centre - (anchor - _wrap(anchor, period, periodic))
+    if any(periodic):
+        anchor = centre + _turn(c, s, offset)
+        centre = centre - (anchor - _wrap(anchor, period, periodic))
     motion = _at(jnp.concatenate([centre, c[:, None], s[:, None]], -1), body)
     turned = _turn(motion[:, 2], motion[:, 3], offset)
     placed = jnp.where(member[:, None], _wrap(motion[:, :2] + turned, period, periodic), x)
@@ -242,9 +241,7 @@ def rigidify(
 
 def spread(acc: Array, body: Array) -> Array:
     """The anchors' accelerations (the springs, per unit mass) given to all their members."""
-    n = acc.shape[0]
-    member = body < n
-    return jnp.where(member[:, None], acc.at[body].get(mode="fill", fill_value=0.0), acc)
+    return jnp.where((body < acc.shape[0])[:, None], _at(acc, body), acc)
 
 
 def nucleate(
@@ -260,30 +257,30 @@ def nucleate(
     pending = state.platelet & fluid & (body == n)
     a = jnp.argmax(pending).astype(body.dtype)
 
-    def take(sf: tuple[State, Frame]) -> tuple[State, Frame]:
-        s, f = sf
-        d = neighbors.wrap(s.x - s.x[a], period, periodic)
-        d2 = jnp.sum(d**2, -1)
-        free = fluid & ~s.platelet & (s.body == n) & (d2 <= (2 * k * dx) ** 2)
-        score, near = jax.lax.top_k(jnp.where(free, -d2, -jnp.inf), k * k - 1)
-        ok = jnp.all(jnp.isfinite(score))
-        picked = jnp.concatenate([near, a[None]])
-        shift = jnp.mean(d[picked], 0)
-        q = d[picked] - shift
-        formed = (
-            s.body.at[picked].set(a),
-            s.offset.at[picked].set(q),
-            Frame(
-                f.member.at[picked].set(True),
-                f.centre.at[picked].set(s.x[a] + shift),
-                f.r.at[picked].set(q),
-            ),
-        )
-        kept = (s.body, s.offset, f)
-        new_body, new_offset, f = jax.tree.map(partial(jnp.where, ok), formed, kept)
-        return s._replace(body=new_body, offset=new_offset), f
+    dtype = state.x.dtype
 
-    return jax.lax.cond(jnp.any(pending), take, lambda sf: sf, (state, f))
+    def nearest(_) -> tuple[Array, Array, Array]:
+        """(the new members, all N where too few are free; their offsets q; their centroid)."""
+        d = neighbors.wrap(state.x - state.x[a], period, periodic)
+        d2 = jnp.sum(d**2, -1)
+        free = fluid & ~state.platelet & (body == n) & (d2 <= (2 * k * dx) ** 2)
+        score, near = jax.lax.top_k(jnp.where(free, -d2, -jnp.inf), k * k - 1)
+        picked = jnp.concatenate([near.astype(body.dtype), a[None]])
+        shift = jnp.mean(d[picked], 0)
+        ok = jnp.all(jnp.isfinite(score))
+        return jnp.where(ok, picked, n), d[picked] - shift, state.x[a] + shift
+
+    def none(_) -> tuple[Array, Array, Array]:
+        return jnp.full(k * k, n, body.dtype), jnp.zeros((k * k, 2), dtype), jnp.zeros(2, dtype)
+
+    # only the k^2 rows travel through the branch; they are written outside it
+    picked, q, centre = jax.lax.cond(jnp.any(pending), nearest, none, None)
+
+    def put(values: Array, new) -> Array:
+        return values.at[picked].set(new, mode="drop")
+
+    state = state._replace(body=put(body, a), offset=put(state.offset, q))
+    return state, Frame(put(f.member, True), put(f.centre, centre), put(f.r, q))
 
 
 def dissolve(state: State, f: Frame) -> tuple[State, Frame]:
@@ -294,8 +291,16 @@ def dissolve(state: State, f: Frame) -> tuple[State, Frame]:
     n = state.x.shape[0]
     body = state.body
     member = body < n
-    gone = _sum((member & (state.kind != FLUID)).astype(jnp.int32), body, n)[:n] > 0
-    lost = member & gone.at[body].get(mode="fill", fill_value=False)
+    left = member & (state.kind != FLUID)
+
+    def find(_):
+        gone = _sum(left.astype(jnp.int32), body, n) > 0
+        return gone, member & _at(gone, body)
+
+    def none(_):
+        return jnp.zeros(n, bool), jnp.zeros(n, bool)
+
+    gone, lost = jax.lax.cond(jnp.any(left), find, none, None)
     was_anchor = gone & (body == jnp.arange(n))
     state = state._replace(
         body=jnp.where(lost, n, body),
