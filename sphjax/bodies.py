@@ -91,6 +91,13 @@ def _at(values: Array, body: Array) -> Array:
     return values.at[body].get(mode="clip")
 
 
+def _put(values: Array, member: Array, new: Array) -> Array:
+    """``values`` with the members' rows replaced by ``new``'s: a scatter, whose result XLA
+    computes once, where a select would be computed again inside each of its consumers."""
+    n = values.shape[0]
+    return values.at[jnp.where(member, jnp.arange(n), n)].set(new, mode="drop")
+
+
 def _image(d: Array, period: Array, periodic) -> Array:
     """Minimum-image displacement (``neighbors.wrap``; nothing to do without a periodic
     axis)."""
@@ -185,7 +192,7 @@ def kick(
     r = jnp.where(member[:, None], _image(x - motion[:, :2], period, periodic), 0.0)
     f = Frame(member, jnp.where(member[:, None], motion[:, :2], x), r)
     rigid = motion[:, 2:4] + motion[:, 4:] * _perp(r)
-    return f, jnp.where(member[:, None], rigid, v)
+    return f, _put(v, member, rigid)
 
 
 def _wrap(x: Array, period: Array, periodic) -> Array:
