@@ -13,7 +13,7 @@ from test_fit import TINY as FIT_TINY
 import sphjax
 from sphjax import bodies, fit, observables
 from sphjax.scene import Platelets, SceneError
-from sphjax.state import FLUID
+from sphjax.state import FLUID, OUTLET
 
 # the small vessel of the gradient tests (20 um x 10 um, injury 5-15 um, springs 10x softer
 # than the paper's, ``test_fit``) under the default rules with a random start, so that
@@ -60,6 +60,30 @@ def test_the_projection_keeps_each_bodys_momentum_and_angular_momentum():
             for j in range(i):
                 assert abs(np.dot(xm[i] - xm[j], wm[i] - wm[j])) <= 1e-14 * scale * 1e-5
     assert np.array_equal(np.asarray(w)[12:], np.asarray(v)[12:])  # plasma untouched
+
+
+def test_a_kick_and_a_drift_give_the_frame_of_their_positions():
+    # ``kick`` is ``frame`` and ``project`` from one sum, ``rigidify`` returns the frame of
+    # the positions it places: the same quantities regrouped, equal to round-off (positions
+    # of 1e-5 m carry 1.7e-21 m per ulp: 1e-20 m is a few ulps of a body's sums; the
+    # velocities within ten ulps of their scale)
+    x, v, body = _bodies()
+    period, periodic = jnp.zeros(2), (False, False)
+    f0 = bodies.frame(x, body, period, periodic)
+    f, w = bodies.kick(x, v, body, period, periodic, 4)
+    assert np.array_equal(f.member, f0.member)
+    assert np.allclose(f.centre, f0.centre, rtol=0, atol=1e-20)
+    assert np.allclose(f.r, f0.r, rtol=0, atol=1e-20)
+    scale = float(np.abs(np.asarray(v)).max())
+    assert np.allclose(w, bodies.project(f0, v, body, 4), rtol=0, atol=1e-15 * scale)
+    # a drift of 1 ms at the rigid velocities (~1 um) with 10 nm of strain on top
+    strain = np.random.default_rng(1).normal(0, 1e-8, x.shape)
+    drifted = x + 1e-3 * w + strain
+    placed, f1 = bodies.rigidify(drifted, body, f0.r, f, period, periodic, 4)
+    again = bodies.frame(placed, body, period, periodic)
+    assert np.allclose(f1.centre, again.centre, rtol=0, atol=1e-20)
+    assert np.allclose(f1.r, again.r, rtol=0, atol=1e-20)
+    assert np.array_equal(np.asarray(placed)[12:], np.asarray(drifted)[12:])  # plasma moved freely
 
 
 def test_a_platelet_area_that_does_not_tile_is_refused_with_the_spacings_that_do():
@@ -125,6 +149,40 @@ def test_bodies_stay_rigid_and_whole(run_1um):
     n = len(plate)
     lone = plate & (np.asarray(state.body) == n)
     assert np.sum(lone & (kind == FLUID)) <= 2
+
+
+def test_dissolve_and_nucleate_keep_the_frame_of_the_new_bodies(run_1um):
+    # the frame a step carries through its transitions is ``frame`` of the new bodies: a
+    # body one of whose members entered the outlet is gone from it, and a pending anchor's
+    # new body is in it (to round-off of its centroid's sum, 1e-4 m positions: 1e-20 m)
+    sim, _, state = run_1um
+    n = state.x.shape[0]
+    period, periodic = jnp.zeros(2), (False, False)
+    dx = sim.scene.numerics.dx
+    fns = bodies.body_fns(sim.scene.platelets.side(dx), dx, period, periodic)
+    body = np.asarray(state.body)
+    anchors = np.flatnonzero(body == np.arange(n))
+    leaving = np.flatnonzero(body == anchors[0])[-1]
+    free = np.flatnonzero(
+        (np.asarray(state.kind) == FLUID) & ~np.asarray(state.platelet) & (body == n)
+    )
+    x = np.asarray(state.x)
+    # a plasma particle with the most free neighbours becomes a pending anchor
+    near = np.sum(np.linalg.norm(x[free][:, None] - x[free][None], axis=-1) <= 2e-6, 1)
+    pending = free[np.argmax(near)]
+    s = state._replace(
+        kind=state.kind.at[leaving].set(OUTLET),
+        platelet=state.platelet.at[pending].set(True),
+    )
+    f = fns.frame(s.x, s.body)
+    s, f = fns.nucleate(*fns.dissolve(s, f))
+    new_body = np.asarray(s.body)
+    assert np.all(new_body[body == anchors[0]] == n)  # dissolved
+    assert np.sum(new_body == pending) == 4  # formed
+    again = fns.frame(s.x, s.body)
+    assert np.array_equal(f.member, again.member)
+    assert np.allclose(f.centre, again.centre, rtol=0, atol=1e-19)
+    assert np.allclose(f.r, again.r, rtol=0, atol=1e-19)
 
 
 def test_the_thrombus_counts_bodies(run_1um):
