@@ -2,6 +2,7 @@
 
     python experiments/bench_step.py [--quick] [--cases vessel,bodies,poiseuille,taylor-green,xla,skin,block]
     python experiments/bench_step.py --developed RUN/snapshots/000600000.h5  # adds that case
+    python experiments/bench_step.py --cases bodies --rounds 6 --out results/bench_step_bodies.json
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -220,6 +221,31 @@ def cases(which: set[str], snapshot: str | None = None):
     return out
 
 
+def interleaved(pair: list, rounds: int, repeats: int) -> dict:
+    """ms/step of two cases measured in alternation, ``rounds`` times each (``per_iteration``
+    of the runner, 10 -> 70 steps, fastest of ``repeats``): a load that changes while one
+    case runs slows both alike, which two cases run one after the other do not share. The
+    ratio is that of the fastest rounds, and the median of the per-round ratios."""
+    runs = []
+    for _, scene, *_ in pair:
+        sim = sphjax.build(scene)
+        params = sim.params()
+        carry = sim.advance(sim.init(params), params, 2)
+        runs.append(lambda k, sim=sim, carry=carry, params=params: sim.advance(carry, params, k))
+    ms = [[], []]
+    for _ in range(rounds):
+        for k, run in enumerate(runs):
+            ms[k].append(1e3 * per_iteration(lambda n, run=run: run(n).state.x, 10, 70, repeats)[0])
+    a, b = np.array(ms)
+    return {
+        "cases": [label for label, *_ in pair],
+        "ms_per_step": [a.round(4).tolist(), b.round(4).tolist()],
+        "ratio_fastest": float(a.min() / b.min()),
+        "ratio_median": float(np.median(a / b)),
+        "load_average_1min": os.getloadavg()[0],
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default="vessel,poiseuille,taylor-green,xla,skin,block")
@@ -227,6 +253,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--developed", help="a run's snapshot: add the case that starts from it")
     ap.add_argument("--out", default="results/bench_step.json")
+    ap.add_argument(
+        "--rounds", type=int, default=0, help="bodies: also time the pair in alternation (rounds)"
+    )
     a = ap.parse_args()
     rows = []
     meta = {
@@ -246,6 +275,11 @@ def main():
         rows.append(bench_scene(label, scene, n_short, n_long, repeats, split, *state))
         rows[-1]["load_average_1min"] = os.getloadavg()[0]
         Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    if a.rounds and "bodies" in a.cases.split(","):
+        pair = cases({"bodies"})
+        meta["interleaved"] = interleaved(pair, a.rounds, 1 if a.quick else 12)
+        Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        print(json.dumps(meta["interleaved"], indent=1))
     print(f"wrote {a.out}")
 
 

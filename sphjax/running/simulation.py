@@ -362,8 +362,8 @@ def fitted(
     particle (``Simulation.grow``); ``grown_events(log)`` a larger event buffer. A list
     that overflowed is grown alone, so that a growing thrombus does not widen the fluid
     list; an event buffer that filled is doubled (before the lists: a chunk whose events
-    were lost is run again). Returns (new, healthy,
-    starved, [fluid, platelet] extra room)."""
+    were lost is run again). Returns (new, healthy, starved, [fluid, platelet] extra
+    room)."""
     extra = [0, 0]
     while True:
         new = run(carry)
