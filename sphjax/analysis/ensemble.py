@@ -55,12 +55,29 @@ MIN_MEMBERS = 5  # members per ensemble before a difference is called (``differe
 RESAMPLES = 2000
 
 
+def _outputs(rows: list[dict]) -> list[dict]:
+    """The rows at distinct output times. A run made under the older schedule (the nearest
+    step to each k every) and resumed under today's (every round(every / dt) steps) wrote
+    its next output a few steps after the one it resumed from: that row, less than half an
+    interval after the row before it, repeats an output time and is left out (the last row,
+    a run's end, is kept)."""
+    if len(rows) < 3:
+        return rows
+    t = np.array([r["t"] for r in rows])
+    half = 0.5 * float(np.median(np.diff(t)))
+    kept = [rows[0]]
+    for k in range(1, len(rows)):
+        if k == len(rows) - 1 or t[k] - kept[-1]["t"] >= half:
+            kept.append(rows[k])
+    return kept
+
+
 class Member:
     """One run directory: its outputs (t and observables), events and parameters."""
 
     def __init__(self, directory):
         self.dir = Path(directory)
-        self.rows = reads.observables(self.dir / "observables.json", OBSERVABLES)
+        self.rows = _outputs(reads.observables(self.dir / "observables.json", OBSERVABLES))
         stored = self.dir / "events.json"
         self.events = reads.events(stored)["events"] if stored.exists() else None
         self.scene = _scene(self.dir / "scene.toml")
