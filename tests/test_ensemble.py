@@ -154,3 +154,16 @@ def test_members_needed_gives_the_ensemble_whose_interval_reaches_the_margin():
         widths.append(0.5 * (d["hi"] - d["lo"]))
     assert abs(np.mean(widths) / 0.5 - 1) < 0.1
     assert ensemble.members_needed([1.0], [1.0, 2.0], 0.5) is None
+
+
+def test_rows_a_resume_of_the_older_schedule_repeated_pool_as_one_output():
+    """An output of the older schedule (the nearest step to each k every) lies a few steps
+    before a multiple of the interval: resumed from it, the run wrote its next output at
+    that multiple, 2 steps on. The statistics read such a row as the output it repeats."""
+    rows = [{"t": 0.005 * k, "step": 16432 * k} for k in range(6)]
+    rows.insert(6, {"t": rows[5]["t"] + 6e-7, "step": rows[5]["step"] + 2})
+    rows += [{"t": 0.005 * k + 6e-7, "step": 16432 * k + 2} for k in range(6, 9)]
+    kept = ensemble._outputs(rows)
+    assert [r["step"] for r in kept] == [r["step"] for i, r in enumerate(rows) if i != 6]
+    end = rows[:5] + [{"t": 0.0201, "step": 66000}]  # a run's end, however close, is kept
+    assert ensemble._outputs(end) == end

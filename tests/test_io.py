@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from sphjax import scenes
-from sphjax.analysis import ensemble
 from sphjax.running import io, rundir, runner
 from sphjax.running.simulation import build
 from sphjax.state import KIND_NAMES, State
@@ -131,7 +130,6 @@ def test_unreadable_newest_snapshot_falls_back(tmp_path):
 KILLED_RUN = """
 import sys
 from sphjax import scenes
-from sphjax.analysis import ensemble
 from sphjax.running import runner
 scene = scenes.poiseuille(10)
 runner.simulate(scene, 1e6 * scene.dt, out=sys.argv[1], every={every} * scene.dt, progress=False)
@@ -298,17 +296,3 @@ def test_a_run_killed_after_its_last_snapshot_gets_its_last_row_on_restart(tmp_p
     series.write_text(json.dumps(rows[:-1]))  # as the kill left it
     runner.simulate(scene, 4 * scene.dt, restart=True, **kw)
     assert json.loads(series.read_text()) == rows
-
-
-def test_a_run_resumed_from_an_older_schedule_does_not_repeat_an_output():
-    """An output of the older schedule lies a few steps before a multiple of the interval:
-    resumed from it, the run's next output is the multiple after that one, and the rows
-    such a resume once wrote (two outputs 2 steps apart) pool as one output time."""
-    assert list(runner.chunks(82158, 82160 + 3 * 16432, 16432)) == [16434, 16432, 16432]
-    assert list(runner.chunks(82160, 82160 + 2 * 16432, 16432)) == [16432, 16432]  # on it
-    assert list(runner.chunks(82158, 82161, 16432)) == [3]  # the end comes first
-    rows = [{"t": 0.005 * k, "step": 16432 * k} for k in range(6)]
-    rows.insert(6, {"t": rows[5]["t"] + 6e-7, "step": rows[5]["step"] + 2})
-    rows += [{"t": 0.005 * k + 6e-7, "step": 16432 * k + 2} for k in range(6, 9)]
-    kept = ensemble._outputs(rows)
-    assert [r["step"] for r in kept] == [r["step"] for i, r in enumerate(rows) if i != 6]

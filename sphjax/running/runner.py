@@ -224,13 +224,9 @@ output_steps = work.steps  # the steps to t_end and between outputs (``work.step
 
 def chunks(done: int, n_total: int, n_every: int) -> Iterator[int]:
     """The steps of each chunk from step ``done`` to ``n_total``, each ending at the next
-    output (a multiple of ``n_every``, or ``n_total``). A run resumed from an output of the
-    older schedule (the nearest step to each k every) skips a multiple less than half an
-    interval on, which would repeat that output's time."""
-    skip = done % n_every > 0 and n_every - done % n_every < n_every // 2
+    output (a multiple of ``n_every``, or ``n_total``)."""
     while done < n_total:
-        n = n_every - done % n_every + (n_every if skip else 0)
-        n, skip = min(n, n_total - done), False
+        n = min(n_every - done % n_every, n_total - done)
         yield n
         done += n
 
