@@ -287,12 +287,9 @@ class Simulation:
 
     def refresh(self, carry: Carry) -> Carry:
         """Rebuild the pair lists at the current positions (done at every output)."""
-        parts, s = self.parts, carry.state
-        pairs = jax.jit(parts.pair_fns.rebuild)(s.x, carry.pairs, parts.roles(s))
-        platelet_pairs = carry.platelet_pairs
-        if parts.platelet_fns is not None:
-            x = parts.points(s)
-            platelet_pairs = jax.jit(parts.platelet_fns.rebuild)(x, platelet_pairs, s.platelet)
+        if "rebuild" not in self._jit:
+            self._jit["rebuild"] = jax.jit(rebuilt(self.parts))
+        pairs, platelet_pairs = self._jit["rebuild"](carry.state, carry.pairs, carry.platelet_pairs)
         return carry._replace(pairs=pairs, platelet_pairs=platelet_pairs)
 
     def advance(self, carry: Carry, params: Params, n: int) -> Carry:
@@ -343,6 +340,22 @@ class Simulation:
                 f"{self.n_particles} particles): particles are piling up; reduce dt"
             )
         return extra
+
+
+def rebuilt(parts: Parts) -> Callable:
+    """``(state, pairs, platelet_pairs) -> (pairs, platelet_pairs)``: both lists rebuilt at
+    the state's positions (the platelet list at the points its rules see); a batch maps
+    it over its members."""
+
+    def rebuild(state, pairs, platelet_pairs):
+        pairs = parts.pair_fns.rebuild(state.x, pairs, parts.roles(state))
+        if parts.platelet_fns is not None:
+            platelet_pairs = parts.platelet_fns.rebuild(
+                parts.points(state), platelet_pairs, state.platelet
+            )
+        return pairs, platelet_pairs
+
+    return rebuild
 
 
 def fitted(

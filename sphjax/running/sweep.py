@@ -85,6 +85,7 @@ from sphjax.running.simulation import (
     failure,
     fitted,
     healthy,
+    rebuilt,
 )
 from sphjax.running.study import seeded
 from sphjax.running.work import Limits
@@ -199,22 +200,9 @@ class Batched:
         return self._jit[name]
 
     def _rebuild_all(self):
-        """``(x_b, pairs_b, pp_b) -> (pairs_b, pp_b)``: every member's lists rebuilt at x_b."""
-        parts = self.parts
-
-        def make():
-            def rebuild(states, pairs, platelet_pairs):
-                roles = jax.vmap(parts.roles)(states)
-                pairs = jax.vmap(parts.pair_fns.rebuild)(states.x, pairs, roles)
-                if parts.platelet_fns is not None:
-                    platelet_pairs = jax.vmap(parts.platelet_fns.rebuild)(
-                        jax.vmap(parts.points)(states), platelet_pairs, states.platelet
-                    )
-                return pairs, platelet_pairs
-
-            return rebuild
-
-        return self._jitted("rebuild", make)
+        """``(states, pairs_b, pp_b) -> (pairs_b, pp_b)``: every member's lists rebuilt at its
+        positions (``simulation.rebuilt`` over the batch)."""
+        return self._jitted("rebuild", lambda: jax.vmap(rebuilt(self.parts)))
 
     def allocate(self, states, extra: int = 0, platelet_extra: int | None = None):
         """Pair lists (and platelet pair lists) for a batch of states, one capacity for all:
