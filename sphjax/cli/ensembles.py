@@ -17,13 +17,12 @@ from sphjax.cli.options import (
     TIME,
     HelpFormatter,
     Parser,
-    _add_check,
     _add_every,
-    _add_limits,
     _add_scene_overrides,
     _add_several_re,
     _add_stenosis,
     _add_sweep_vessel,
+    _add_work,
     _checked,
     _first,
     _limits,
@@ -123,9 +122,7 @@ def ensemble_run_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="coarse preset: dx = 2 um, stable dt, t_end = 0.03 s"
     )
     _add_scene_overrides(e)
-    _add_check(e)
-    _add_limits(e)
-    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_work(e)
     e.set_defaults(func=cmd_ensemble_run, verb="ensemble run")
     return e
 

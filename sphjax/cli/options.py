@@ -118,6 +118,13 @@ def _limits(args):
     return Limits(**given)
 
 
+def _add_work(p: argparse.ArgumentParser) -> None:
+    """The options of a verb that runs work: ``--check``, the limits and ``--quiet``."""
+    _add_check(p)
+    _add_limits(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_check(p: argparse.ArgumentParser) -> None:
     """``--check``: validate everything, report the work's size, stop before compiling."""
     p.add_argument(

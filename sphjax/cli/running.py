@@ -15,13 +15,12 @@ from sphjax.cli.options import (
     SEED,
     TAU_ACT_HELP,
     TIME,
-    _add_check,
     _add_every,
-    _add_limits,
     _add_overwrite,
     _add_scene_overrides,
     _add_stenosis,
     _add_time_and_out,
+    _add_work,
     _checked,
     _first,
     _limits,
@@ -68,9 +67,7 @@ def _run_verb(sub, fmt) -> None:
         "--restart", action="store_true", help="continue from the newest snapshot in --out"
     )
     _add_overwrite(r, "run")
-    _add_check(r)
-    _add_limits(r)
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_work(r)
     r.set_defaults(func=cmd_run)
 
 

@@ -13,15 +13,14 @@ from sphjax.cli.options import (
     SEED,
     TAU_ACT_HELP,
     TIME,
-    _add_check,
     _add_every,
-    _add_limits,
     _add_overwrite,
     _add_scene_overrides,
     _add_several_re,
     _add_stenosis,
     _add_sweep_vessel,
     _add_time_and_out,
+    _add_work,
     _checked,
     _first,
     _flags,
@@ -71,9 +70,7 @@ def _sweep_verb(sub, fmt) -> None:
         help="one vmapped program for all members on a CPU too (default: batched on a GPU "
         "or TPU, in turn on a CPU, where it is faster)",
     )
-    _add_check(w)
-    _add_limits(w)
-    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_work(w)
     w.set_defaults(func=cmd_sweep)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from sphjax.cli.options import COUNT, _add_check, _add_limits, _checked, _limits
+from sphjax.cli.options import COUNT, _add_work, _checked, _limits
 from sphjax.cli.outputs import _outputs
 
 
@@ -35,9 +35,7 @@ def _validate_verb(sub, fmt) -> None:
     v.add_argument(
         "--overwrite", action="store_true", help="replace the --json and --png sphjax wrote"
     )
-    _add_check(v)
-    _add_limits(v)
-    v.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_work(v)
     v.set_defaults(func=cmd_validate)
 
 
