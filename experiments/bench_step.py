@@ -3,6 +3,7 @@
     python experiments/bench_step.py [--quick] [--cases vessel,bodies,poiseuille,taylor-green,xla,skin,block]
     python experiments/bench_step.py --developed RUN/snapshots/000600000.h5  # adds that case
     python experiments/bench_step.py --cases bodies --rounds 6 --out results/bench_step_bodies.json
+    python experiments/bench_step.py --per-simulated-second --rounds 4
 
 ms/step is the difference of a long and a short run divided by the difference in steps, so
 compilation and the per-call overhead cancel; each run is repeated and the fastest kept
@@ -18,7 +19,11 @@ XLA (``pair_backend="xla"``) instead of the compiled kernel (``sphjax.numerics.n
 default). The ``developed`` case (with ``--developed``) starts instead from a snapshot of a run (``--developed``;
 the scene is the run's ``scene.json``): a flow that has run for a while, with a grown
 thrombus, rebuilds its lists at its own rate, not at the rate of the first steps from rest.
-Writes results/bench_step.json.
+Writes results/bench_step.json. ``--per-simulated-second`` instead times the vessel with
+platelets (Re 0.01) at dx = 2 and 1 um under each time-step scheme of ``SCHEMES`` in
+alternation (``interleaved``) and writes the block ``per_simulated_second`` of
+results/bench_step.json: per dx and scheme the step's dt, ms/step and wall seconds per
+simulated second, and on the scaled schemes' rows the ``speedup`` over the present one.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from common import per_iteration
+from common import keep, per_iteration
 
 import sphjax
 from sphjax import scenes
@@ -221,6 +226,36 @@ def cases(which: set[str], snapshot: str | None = None):
     return out
 
 
+SCHEMES = {  # the keywords of scenes.vessel that make each time-step scheme
+    "present": {},
+    "inertia 10, delta-SPH 0.1": {"inertia": 10.0, "density_diffusion": 0.1},
+}
+
+
+def per_simulated_second(rounds: int, repeats: int) -> list[dict]:
+    """Wall seconds per simulated second of each scheme at each dx (``SCHEMES``), the
+    schemes of one dx timed in alternation."""
+    rows = []
+    for dx in (2e-6, 1e-6):
+        pair = [(name, scenes.vessel(re=0.01, dx=dx, **kw)) for name, kw in SCHEMES.items()]
+        timed = interleaved(pair, rounds, repeats)
+        for (name, scene), ms in zip(pair, timed["ms_per_step"], strict=True):
+            rows.append(
+                {
+                    "dx": dx,
+                    "scheme": name,
+                    "dt": scene.dt,
+                    "ms_per_step": min(ms),
+                    "s_per_simulated_s": min(ms) * 1e-3 / scene.dt,
+                    "load_average_1min": timed["load_average_1min"],
+                }
+            )
+        base = rows[-len(pair)]["s_per_simulated_s"]
+        for r in rows[-len(pair) + 1 :]:
+            r["speedup"] = base / r["s_per_simulated_s"]
+    return rows
+
+
 def interleaved(pair: list, rounds: int, repeats: int) -> dict:
     """ms/step of two cases measured in alternation, ``rounds`` times each (``per_iteration``
     of the runner, 10 -> 70 steps, fastest of ``repeats``): a load that changes while one
@@ -256,7 +291,18 @@ def main():
     ap.add_argument(
         "--rounds", type=int, default=0, help="bodies: also time the pair in alternation (rounds)"
     )
+    ap.add_argument(
+        "--per-simulated-second",
+        action="store_true",
+        help="time the vessel's schemes per simulated second (block per_simulated_second)",
+    )
     a = ap.parse_args()
+    if a.per_simulated_second:
+        block = per_simulated_second(max(a.rounds, 1), 1 if a.quick else a.repeats)
+        keep(a.out, {"per_simulated_second": block})
+        for r in block:
+            print(json.dumps(r))
+        return
     rows = []
     meta = {
         "jax": jax.__version__,
@@ -274,11 +320,11 @@ def main():
         split = not any(k in label for k in ("skin ", "block ", "xla pass"))
         rows.append(bench_scene(label, scene, n_short, n_long, repeats, split, *state))
         rows[-1]["load_average_1min"] = os.getloadavg()[0]
-        Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        keep(a.out, {"meta": meta, "rows": rows})
     if a.rounds and "bodies" in a.cases.split(","):
         pair = cases({"bodies"})
         meta["interleaved"] = interleaved(pair, a.rounds, 1 if a.quick else 12)
-        Path(a.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        keep(a.out, {"meta": meta, "rows": rows})
         print(json.dumps(meta["interleaved"], indent=1))
     print(f"wrote {a.out}")
 

@@ -58,7 +58,12 @@ def cmd_run(args) -> None:
     """Every member a task of one study (``sphjax.analysis.ensemble.run``), each member's line of
     ``ROOT/ensemble.json`` printed at the end."""
     scene = functools.partial(
-        scenes.vessel, dx=args.dx, reserve_columns=args.reserve_columns, c0=args.c0
+        scenes.vessel,
+        dx=args.dx,
+        reserve_columns=args.reserve_columns,
+        c0=args.c0,
+        **({} if args.inertia == 1 else {"inertia": args.inertia}),
+        **({} if not args.density_diffusion else {"density_diffusion": args.density_diffusion}),
     )
     done = ensemble.run(
         scene,
@@ -525,6 +530,8 @@ def main() -> None:
     r.add_argument("--every", type=float, default=0.005)
     r.add_argument("--reserve-columns", type=int, default=3)
     r.add_argument("--c0", type=float, default=None, help="sound speed, m/s (reproduce_paper)")
+    r.add_argument("--inertia", type=float, default=1.0, help="mass scaling (Numerics.inertia)")
+    r.add_argument("--density-diffusion", type=float, default=0.0, help="delta-SPH's delta")
     r.add_argument(
         "--workers", type=int, default=None, help="processes here (default: a core each)"
     )

@@ -72,6 +72,14 @@ class Numerics:
     over 0.6 s at dx = 2 um, where 5 % is 32 particles, three columns of the inflow;
     the unstable run lost 44 %). ``inf`` turns a guard off. Neither changes what a run
     computes, so a run stopped by one may be continued with it raised (restart).
+
+    ``inertia`` = s > 1 scales the inertia of the fluid and the platelets by s (mass
+    scaling): every particle responds to its forces as if s times heavier, while the
+    forces, the pressure and the viscous stress stay those of the physical fluid. The
+    step then takes s rho Dv/Dt = F, so the Reynolds number becomes s Re, and every
+    explicit limit that inertia sets grows: acoustic and spring by sqrt(s), viscous by s
+    (``limits``). A flow whose s Re stays well below 1 keeps its Stokes balance; the
+    scaling is refused past ``MAX_SCALED_REYNOLDS`` (``inertia_scaling``).
     """
 
     dx: float  # m, initial particle spacing
@@ -91,6 +99,7 @@ class Numerics:
     force: bool = False  # run even if dt exceeds a stability limit
     max_density_deviation: float = 0.1  # most |rho / rho0 - 1| of a fluid particle
     max_occupancy_change: float = 0.05  # most |n / n0 - 1| of the fluid in the vessel (inflow)
+    inertia: float = 1.0  # mass scaling s >= 1 of a Stokes flow (``inertia_scaling``); 1 = none
 
     @property
     def h(self) -> float:
@@ -281,9 +290,10 @@ class Scene:
 
 
 def sound_speed(scene: Scene) -> float:
-    """c0 from Morris et al. (1997): c^2 >= max(U^2, nu U / L, F L, dp / rho, K s d) / delta.
+    """c0 from Morris et al. (1997): c^2 >= max(s U^2, nu U / L, F L, dp / rho, K s d) / delta.
 
-    The first four are Morris's: the flow's speed, viscous, body-force and pressure scales.
+    The first four are Morris's: the flow's speed, viscous, body-force and pressure scales
+    (the dynamic pressure s rho U^2 of the scaled inertia s, ``Numerics.inertia``).
     The last is the tension of the platelet springs (``spring_scale``), which the fluid
     holds only where the platelets have no contact of their own (``Platelets.steric``).
     """
@@ -291,7 +301,7 @@ def sound_speed(scene: Scene) -> float:
     if f.c0 is not None:
         return f.c0
     c2 = max(
-        s.velocity**2,
+        scene.numerics.inertia * s.velocity**2,
         f.nu * s.velocity / s.length,
         s.acceleration * s.length,
         s.pressure / f.rho0,
@@ -371,9 +381,16 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     steric 0.16 / sqrt(K_c), K_c = c max(K_ad, K_ag) (``steric_stiffness``): the springs'
     rule for a force that has no jump (c <= 1 sets no tighter dt than the springs), and
     the contact's largest force K_c r0 joins f_max.
+
+    With the inertia scaled by s (``Numerics.inertia``) a particle's acceleration is its
+    force per s times its mass: the waves travel at c / sqrt(s), momentum diffuses at
+    nu / s and a spring of K oscillates at sqrt(K / s), so acoustic, spring, steric and
+    force grow by sqrt(s) and viscous by s; the agonist's diffusion is not inertial and
+    keeps its limit.
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
-    out = {"acoustic": 0.25 * h / c, "viscous": 0.125 * h**2 / nu}
+    s = scene.numerics.inertia
+    out = {"acoustic": 0.25 * h * math.sqrt(s) / c, "viscous": 0.125 * h**2 * s / nu}
     p = scene.sizing if params is None else params
     f_max = scene.scales.acceleration
     if scene.platelets is not None and scene.platelets.agonist and float(p.diffusivity) > 0:
@@ -382,14 +399,52 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
         k = max(float(p.K_ad), float(p.K_ag))
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
         if k > 0:
-            out["spring"] = SPRING_OMEGA_DT / math.sqrt(k)
+            out["spring"] = SPRING_OMEGA_DT * math.sqrt(s / k)
         k_c = steric_stiffness(scene, p)
         if k_c > 0:
-            out["steric"] = SPRING_OMEGA_DT / math.sqrt(k_c)
+            out["steric"] = SPRING_OMEGA_DT * math.sqrt(s / k_c)
             f_max = max(f_max, k_c * float(p.r0))
     if f_max > 0:
-        out["force"] = 0.25 * math.sqrt(h / f_max)
+        out["force"] = 0.25 * math.sqrt(h * s / f_max)
     return out
+
+
+MAX_SCALED_REYNOLDS = 1.0  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
+MAX_CELL_REYNOLDS = (
+    6.6  # the largest sqrt(s) c0 h / nu without density diffusion (``cell_reynolds``)
+)
+
+
+def cell_reynolds(scene: Scene) -> float:
+    """sqrt(s) c0 h / nu: the Reynolds number of the sound waves on the scale of a kernel,
+    at the wave speed c0 / sqrt(s) and viscosity nu / s of a scaled inertia s.
+
+    The viscous stress damps the acoustic noise of weakly compressible SPH in proportion
+    to 1 / this number. Without density diffusion (``Numerics.density_diffusion``) a scaled
+    inertia is refused past ``MAX_CELL_REYNOLDS`` = 6.6, the value of the vessel with
+    platelets at dx = 2 um (c0 = 1.64 m/s, h = 4 um), stable over 0.6 s without scaling:
+    the vessel without platelets at Re 0.03 (c0 = 0.765 m/s) ran 0.03 s stably at s = 4
+    (6.1), and at s = 10 (9.7) its density passed 10 % within 0.01 s at dt = 0.25 h
+    sqrt(s) / c0 (stable at 0.75 of that dt, and at the full dt with density diffusion
+    0.1).
+    """
+    n = scene.numerics
+    return math.sqrt(n.inertia) * sound_speed(scene) * n.h / scene.fluid.nu
+
+
+def inertia_scaling(scene: Scene) -> float:
+    """The Reynolds number s U L / nu of the scene's scales with its inertia scaled by s
+    (``Numerics.inertia``).
+
+    Mass scaling holds a Stokes flow's balance of pressure, viscous stress and the
+    platelets' forces while the inertia it adds stays small against the viscous stress,
+    that is while s Re << 1: the relative error of the velocity is then of order s Re (a
+    straight channel's Poiseuille profile is exact at any Re; what changes is the flow
+    around the thrombus and how fast the flow and the springs settle). It is refused
+    beyond ``MAX_SCALED_REYNOLDS``.
+    """
+    sc = scene.scales
+    return scene.numerics.inertia * sc.velocity * sc.length / scene.fluid.nu
 
 
 def _positive(name: str, value) -> None:
@@ -674,6 +729,11 @@ def _numbers(scene: Scene) -> None:
     _positive("gamma", f.gamma)
     _positive("delta", f.delta)
     _positive("skin", n.skin)
+    if not (n.inertia >= 1 and math.isfinite(n.inertia)):
+        raise SceneError(
+            f"inertia must be a finite mass scaling >= 1 (1 = none; below 1 it would only "
+            f"shrink dt), got {n.inertia!r}"
+        )
     if not n.density_diffusion >= 0:
         raise SceneError(
             f"density_diffusion must be >= 0 (0 = none, the default), got {n.density_diffusion}"
@@ -785,8 +845,26 @@ def _constriction(g: Geometry, dx: float) -> None:
 
 
 def _stable(scene: Scene) -> None:
-    """A given dt within every stability limit (``limits``), unless forced."""
+    """A given dt within every stability limit (``limits``), unless forced; a scaled inertia
+    that keeps the flow a Stokes flow (``inertia_scaling``)."""
     n = scene.numerics
+    if n.inertia > 1 and inertia_scaling(scene) > MAX_SCALED_REYNOLDS * (1 + 1e-9):
+        most = MAX_SCALED_REYNOLDS * n.inertia / inertia_scaling(scene)
+        raise SceneError(
+            f"inertia = {n.inertia:g} makes the flow's Reynolds number "
+            f"{inertia_scaling(scene):.3g} (s U L / nu of the scene's scales), past the "
+            f"{MAX_SCALED_REYNOLDS:g} up to which mass scaling keeps a Stokes flow: use "
+            f"inertia <= {most:.3g}"
+        )
+    cell = cell_reynolds(scene)
+    if n.inertia > 1 and not n.density_diffusion and cell > MAX_CELL_REYNOLDS * (1 + 1e-9):
+        most = max(1.0, n.inertia * (MAX_CELL_REYNOLDS / cell) ** 2)
+        raise SceneError(
+            f"inertia = {n.inertia:g} leaves the sound waves too little viscous damping "
+            f"(sqrt(s) c0 h / nu = {cell:.3g}, past the {MAX_CELL_REYNOLDS:g} measured stable "
+            f"without density diffusion, sphjax.scene.cell_reynolds): add density_diffusion "
+            f"(delta-SPH: 0.1, --density-diffusion 0.1) or use inertia <= {most:.3g}"
+        )
     if n.dt is not None and not n.force:
         for name, limit in limits(scene).items():
             if n.dt > limit * (1 + 1e-9):

@@ -48,12 +48,22 @@ def _profile(sim, s):
     return y, np.asarray(s.v)[fluid, 0], float(s.t)
 
 
+def _scaled(scene: Scene) -> tuple[float, float]:
+    """(nu / s, 1 / s) of a scene whose inertia is scaled by s (``Numerics.inertia``): its
+    equations are the flow's with the viscosity nu / s and the body force F / s, so that
+    the exact solution it is checked against is theirs (the same steady state, a transient
+    s times slower)."""
+    s = scene.numerics.inertia
+    return scene.fluid.nu / s, 1.0 / s
+
+
 def _compare(scene, sim, state) -> dict:
     """u(y) at ``state`` and its relative L2 error against the series solution."""
     y, u, t = _profile(sim, state)
-    g, nu = scene.geometry, scene.fluid.nu
+    g, (nu, per) = scene.geometry, _scaled(scene)
     if scene.name == "poiseuille":
-        exact = analytic.poiseuille(y, t, g.width, float(scene.params.body_force[0]), nu)
+        force = float(scene.params.body_force[0]) * per
+        exact = analytic.poiseuille(y, t, g.width, force, nu)
     else:
         exact = analytic.couette(y, t, g.width, float(scene.params.wall_velocity), nu)
     return {"t": t, "l2_rel": analytic.l2_rel(u, exact), "y": y, "u": u}
@@ -84,7 +94,7 @@ def validate(
         return womersley(resolution or 20, progress=progress, limits=limits, **numerics)
     scene, times, resolution = planned["scene"], planned["times"], planned["resolution"]
     if case == "taylor-green":
-        rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
+        rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, _scaled(scene)[0])
     sim = build(scene)
     carry, params, compile_s = _first_step(sim)
     states, done, wall_s = _timed(sim, carry, params, times, repeats, progress, case)
@@ -135,10 +145,10 @@ def plan(
     resolution = resolution or (32 if case == "taylor-green" else 20)
     scene = scenes.SCENES[case](resolution, **numerics)
     if case == "taylor-green":
-        rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, scene.fluid.nu)
+        rate_exact = analytic.taylor_green_decay_rate(scene.geometry.length, _scaled(scene)[0])
         times = times or tuple(np.linspace(0.0, 2.0 / rate_exact, 11)[1:])
-    else:
-        times = times or POISEUILLE_TIMES
+    else:  # the same stages of the flow, s times later under a scaled inertia s
+        times = times or tuple(t * scene.numerics.inertia for t in POISEUILLE_TIMES)
     size = work.check(scene, max(times), limits=limits)
     return {"scene": scene, "resolution": resolution, "times": times, "size": size}
 
@@ -197,8 +207,9 @@ def _decay(first: State, states: list[State], rate_exact: float) -> dict:
 def _profiles(case: str, scene: Scene, sim: Simulation, states: list[State]) -> dict:
     """The channel's u(y) at each state, its errors, and the width, drive scale and nu."""
     out = [_compare(scene, sim, state) for state in states]
+    nu, per = _scaled(scene)
     scale = (
-        float(scene.params.body_force[0])
+        float(scene.params.body_force[0]) * per
         if case == "poiseuille"
         else float(scene.params.wall_velocity)
     )
@@ -207,7 +218,7 @@ def _profiles(case: str, scene: Scene, sim: Simulation, states: list[State]) -> 
         "profiles": [{"t": e["t"], "y": e["y"].tolist(), "u": e["u"].tolist()} for e in out],
         "width": scene.geometry.width,
         "scale": scale,
-        "nu": scene.fluid.nu,
+        "nu": nu,
     }
 
 

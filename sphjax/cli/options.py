@@ -36,6 +36,10 @@ PAPER_RULES_HELP = (
     "the paper's platelet rules, vessel: closed supply, random start, adhesion to every "
     "injured wall particle (default: open supply, quiet start, surface adhesion)"
 )
+INERTIA_HELP = (
+    "scale the particles' inertia by S (mass scaling, sphjax.scene.Numerics.inertia): dt "
+    "grows by sqrt(S) to S while s Re stays below 1 (default 1: none)"
+)
 SET_HELP = (
     "set a number field of the scene's Params (sphjax.state.Params: K_ad, K_ag, d_ad, d_ag, "
     "r0, smoothing, tau_act, ...) for this run, VALUE in SI units; repeatable, the last "
@@ -68,6 +72,7 @@ FPS = _number(float, lambda v: 0.01 <= v <= 100, "a rate in [0.01, 100] frames p
 DPI = _number(int, lambda v: 10 <= v <= 1000, "a whole number of dots per inch in [10, 1000]")
 SEVERITY = _number(float, lambda v: 0 <= v < 1, "a severity in [0, 1)")
 ECCENTRICITY = _number(float, lambda v: -1 <= v <= 1, "an eccentricity in [-1, 1]")
+SCALING = _number(float, lambda v: 1 <= v < math.inf, "a mass scaling >= 1")
 TIME = _number(float, lambda v: math.isfinite(v) and v >= 0, "a time >= 0 (s)")
 AMPLITUDE = _number(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 
@@ -184,8 +189,17 @@ def _add_overwrite(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _add_scene_overrides(p: argparse.ArgumentParser) -> None:
-    """``--inlet-profile``, ``--force`` and ``--set``: changes to the scene as built."""
+    """``--inlet-profile``, ``--inertia``, ``--density-diffusion``, ``--force`` and ``--set``:
+    changes to the scene as built."""
     p.add_argument(*INLET_PROFILE[0], **INLET_PROFILE[1])
+    p.add_argument("--inertia", type=SCALING, default=None, metavar="S", help=INERTIA_HELP)
+    p.add_argument(
+        "--density-diffusion",
+        type=AMPLITUDE,
+        default=None,
+        metavar="D",
+        help="delta of delta-SPH's density diffusion (default 0: none; 0.1 is usual)",
+    )
     p.add_argument("--force", action="store_true", help="run even if dt exceeds a stability limit")
     p.add_argument("--set", action="append", default=None, metavar="NAME=VALUE", help=SET_HELP)
 

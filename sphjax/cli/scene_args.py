@@ -27,7 +27,8 @@ VESSEL_OPTIONS = (
 )
 CHANNEL_OPTIONS = ("resolution",)
 
-SHAPING = VESSEL_OPTIONS + CHANNEL_OPTIONS + ("dt", "force")  # every scene option
+NUMERICS_OPTIONS = ("inertia", "density_diffusion")  # Numerics fields of every scene
+SHAPING = VESSEL_OPTIONS + CHANNEL_OPTIONS + NUMERICS_OPTIONS + ("dt", "force")
 
 
 def _uses_only(args, scene: str) -> None:
@@ -41,6 +42,11 @@ def _uses_only(args, scene: str) -> None:
             f"{scene} does not use {' '.join(unused)}: its scene options are "
             f"{' '.join(f'--{k.replace(chr(95), chr(45))}' for k in own)}, --dt and --force"
         )
+
+
+def _numerics(args) -> dict:
+    """The ``Numerics`` fields the command line gives (``NUMERICS_OPTIONS``)."""
+    return {k: getattr(args, k) for k in NUMERICS_OPTIONS if getattr(args, k) is not None}
 
 
 def _vessel_scene(args):
@@ -71,6 +77,7 @@ def _vessel_scene(args):
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
+    kw.update(_numerics(args))
     rest = _vessel_settings(kw, _settings(args))
     return _with_params(scenes.vessel(**kw), rest)
 
@@ -86,6 +93,7 @@ def _other_scene(args):
         kw["dt"] = args.dt
     if args.force:
         kw["force"] = True
+    kw.update(_numerics(args))
     return _with_params(scenes.SCENES[args.scene](**kw), _settings(args))
 
 
@@ -128,6 +136,7 @@ def _vessel_keywords(args, verb: str) -> dict:
         kw["inlet_profile"] = args.inlet_profile
     if args.force:
         kw["force"] = True
+    kw.update(_numerics(args))
     rest = _vessel_settings(kw, _settings(args))
     if rest:
         raise UsageError(

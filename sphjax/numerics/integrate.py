@@ -11,6 +11,9 @@ Two integrators, each with one pair pass per step:
       a^{n+1}, rho'^{n+1} from (x^{n+1}, v^{1/2}, rho^{1/2}),
       v^{n+1} = v^{1/2} + a^{n+1} dt/2,  rho^{n+1} = rho^{1/2} + rho'^{n+1} dt/2.
 
+A scaled inertia s (``Numerics.inertia``, mass scaling) kicks with a^n dt / s in place of
+a^n dt; the forces and the rates of density are those of the physical fluid.
+
 Only fluid particles are integrated; walls, buffers and parked particles follow their
 prescribed motion (``walls``, ``inflow``). The drive (body force, inlet velocity) acts with
 its waveform g (``drive.pulse``) at the time of the positions it acts on: g(t^n) in the
@@ -64,6 +67,7 @@ class Context(NamedTuple):
     step's functions below)."""
 
     dt: float
+    kick: float  # dt / s: the velocity step per unit acceleration (``Numerics.inertia`` s)
     dx: float
     c0: float
     rho0: float
@@ -133,6 +137,7 @@ def context(scene: Scene, lay: Layout, pair_update: Callable | None = None) -> C
     periodic = jnp.asarray(g.periodic)
     return Context(
         dt=scene.dt,
+        kick=scene.dt / num.inertia,
         dx=dx,
         c0=scene.c0,
         rho0=fl.rho0,
@@ -457,7 +462,7 @@ def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
     s, dt = carry.state, ctx.dt
     t = s.t + dt
     is_fluid = s.kind == FLUID
-    first, v_half = _kick(ctx, s, jnp.where(is_fluid[:, None], s.v + 0.5 * dt * s.acc, s.v))
+    first, v_half = _kick(ctx, s, jnp.where(is_fluid[:, None], s.v + 0.5 * ctx.kick * s.acc, s.v))
     x, v_half, new = _drift(ctx, s, v_half, is_fluid, first)
     rho = s.rho + 0.5 * dt * s.drho
     s = s._replace(x=x, v=v_half, rho=rho)
@@ -465,7 +470,7 @@ def _step_kdk(ctx: Context, carry: Carry, params: Params) -> Carry:
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, new)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params, t, new)
     s = s._replace(
-        v=_rigid(ctx, s, new, s.v + 0.5 * dt * s.acc),
+        v=_rigid(ctx, s, new, s.v + 0.5 * ctx.kick * s.acc),
         rho=s.rho + 0.5 * dt * s.drho,
         t=t,
         step=s.step + 1,
@@ -479,7 +484,7 @@ def _step_euler(ctx: Context, carry: Carry, params: Params) -> Carry:
     first = _frame(ctx, s)
     pairs, platelet_pairs = _update_pairs(ctx, s, carry.pairs, carry.platelet_pairs, first)
     s = _evaluate(ctx, s, pairs, platelet_pairs, params, frame=first)
-    v = _rigid(ctx, s, first, s.v + dt * s.acc)
+    v = _rigid(ctx, s, first, s.v + ctx.kick * s.acc)
     x, v, new = _drift(ctx, s, v, s.kind == FLUID, first)
     s = s._replace(x=x, v=v, rho=s.rho + dt * s.drho, t=s.t + dt, step=s.step + 1)
     s, starved, new = _transitions(ctx, s, params, carry.starved, s.t, new)

@@ -114,10 +114,12 @@ class Guard(NamedTuple):
 
 
 def guard_of(scene: Scene, lay: Layout) -> Guard:
-    """The scene's ``Guard``: the sound speed c0, ``Numerics.max_density_deviation`` and,
+    """The scene's ``Guard``: the waves' speed c0 / sqrt(s) (s the scaled inertia,
+    ``Numerics.inertia``; 1 unscaled), ``Numerics.max_density_deviation`` and,
     with inflow, ``Numerics.max_occupancy_change`` of the vessel's lattice count."""
     num = scene.numerics
-    out = Guard(float(scene.c0), float(scene.fluid.rho0), float(num.max_density_deviation))
+    speed = scene.c0 / math.sqrt(num.inertia)  # the waves' speed under a scaled inertia
+    out = Guard(float(speed), float(scene.fluid.rho0), float(num.max_density_deviation))
     if not scene.geometry.inflow:
         return out
     region = tuple(float(v) for v in (lay.x_in, lay.x_out, lay.y_lo, lay.y_hi))
