@@ -21,7 +21,7 @@ the scene is the run's ``scene.json``): a flow that has run for a while, with a 
 thrombus, rebuilds its lists at its own rate, not at the rate of the first steps from rest.
 Writes results/bench_step.json. ``--per-simulated-second`` instead times the vessel with
 platelets (Re 0.01) at dx = 2 and 1 um under each time-step scheme of ``SCHEMES`` in
-alternation (``interleaved``) and writes the block ``per_simulated_second`` of
+alternation (``interleaved``), from a developed thrombus, and writes the block ``per_simulated_second`` of
 results/bench_step.json: per dx and scheme the step's dt, ms/step and wall seconds per
 simulated second, and on the scaled schemes' rows the ``speedup`` over the present one.
 """
@@ -232,13 +232,22 @@ SCHEMES = {  # the keywords of scenes.vessel that make each time-step scheme
 }
 
 
+DEVELOPED = {  # a developed thrombus per dx (t = 0.2 s, Re 0.01, seed 0, the present scheme)
+    2e-6: "results/ensembles/dx2_rerun/re0.01_seed0/snapshots/000328634.h5",
+    1e-6: "results/ensembles/dx1_body/re0.01_seed0/snapshots/000657267.h5",
+}
+
+
 def per_simulated_second(rounds: int, repeats: int) -> list[dict]:
     """Wall seconds per simulated second of each scheme at each dx (``SCHEMES``), the
-    schemes of one dx timed in alternation."""
+    schemes of one dx timed in alternation, each from the same developed state
+    (``DEVELOPED``: from rest, a scaled inertia's flow starts s times slower and rebuilds
+    its lists less often than it will)."""
     rows = []
     for dx in (2e-6, 1e-6):
         pair = [(name, scenes.vessel(re=0.01, dx=dx, **kw)) for name, kw in SCHEMES.items()]
-        timed = interleaved(pair, rounds, repeats)
+        start = io.read_state(Path(__file__).parent.parent / DEVELOPED[dx])
+        timed = interleaved(pair, rounds, repeats, start)
         for (name, scene), ms in zip(pair, timed["ms_per_step"], strict=True):
             rows.append(
                 {
@@ -256,16 +265,17 @@ def per_simulated_second(rounds: int, repeats: int) -> list[dict]:
     return rows
 
 
-def interleaved(pair: list, rounds: int, repeats: int) -> dict:
+def interleaved(pair: list, rounds: int, repeats: int, state=None) -> dict:
     """ms/step of two cases measured in alternation, ``rounds`` times each (``per_iteration``
     of the runner, 10 -> 70 steps, fastest of ``repeats``): a load that changes while one
     case runs slows both alike, which two cases run one after the other do not share. The
-    ratio is that of the fastest rounds, and the median of the per-round ratios."""
+    ratio is that of the fastest rounds, and the median of the per-round ratios. ``state``:
+    both start from it instead of their initial states."""
     runs = []
     for _, scene, *_ in pair:
         sim = sphjax.build(scene)
         params = sim.params()
-        carry = sim.advance(sim.init(params), params, 2)
+        carry = sim.advance(sim.init(params, state=state), params, 2)
         runs.append(lambda k, sim=sim, carry=carry, params=params: sim.advance(carry, params, k))
     ms = [[], []]
     for _ in range(rounds):

@@ -5,6 +5,7 @@
     python experiments/ensembles.py report --root runs/ensembles/dx2 --pool results/ensemble_dx2.json
     python experiments/ensembles.py resolution --coarse runs/ensembles/dx2 --fine runs/ensembles/dx1 --at 0.05 0.1
     python experiments/ensembles.py keep --root runs/ensembles/dx1 --to results/ensembles/dx1
+    python experiments/ensembles.py resolution --coarse results/ensembles/dx2_rerun --fine results/ensembles/dx2_inertia10 --labels present "inertia 10" --re 0.01 --window 0.1 0.2 --out results/inertia_equivalence.json
     python experiments/ensembles.py reobserve --root runs/ensembles/dx1 --seeds 4
 
 ``run`` runs every (Re, seed) of Re 0.01, 0.02, 0.03 as one task of a study
@@ -305,12 +306,15 @@ def _rounded(tree):
     return tree
 
 
-def members(root: Path, seeds: int | None = None) -> list[Path]:
+def members(root: Path, seeds: int | None = None, re: list[float] | None = None) -> list[Path]:
     """The member directories under ``root``; with ``seeds``, those of seeds 0..seeds-1 only
-    (others may still be on their way)."""
+    (others may still be on their way); with ``re``, those of these Re only (the study's
+    names, ``re<Re>_seed<k>``)."""
     dirs = sorted(d for d in root.iterdir() if (d / "observables.json").exists())
     if seeds is not None:
         dirs = [d for d in dirs if int(d.name.rsplit("_seed", 1)[1]) < seeds]
+    if re is not None:
+        dirs = [d for d in dirs if float(d.name[2:].rsplit("_seed", 1)[0]) in re]
     return dirs
 
 
@@ -418,15 +422,26 @@ def resolution_window(coarse: dict, fine: dict, t0: float, t1: float) -> list[di
     ]
 
 
-def _side(root: Path, seeds: int | None) -> dict:
+def _side(root: Path, seeds: int | None, re: list[float] | None = None) -> dict:
     """One side of a resolution check: the statistics of the member directories under
     ``root``, or those a report saved (``results/ensemble_<tag>.json``, whose run
     directories need not be here any more)."""
     if root.suffix == ".json":
         stats = json.loads(root.read_text())
         return {"stats": stats, "members": sum(len(g["members"]) for g in stats["groups"])}
-    dirs = members(root, seeds)
-    return {"stats": ensemble.summary(dirs), "members": len(dirs)}
+    dirs = members(root, seeds, re)
+    every = members(root, seeds)  # the stops of every Re, pooled or not
+    return {"stats": ensemble.summary(dirs), "members": len(dirs), "stopped": stopped(every)}
+
+
+def stopped(dirs: list[Path]) -> list[dict]:
+    """The members a guard stopped before their end (``error.json``): where and why."""
+    out = []
+    for d in dirs:
+        if (d / "error.json").exists():
+            e = json.loads((d / "error.json").read_text())
+            out.append({"member": d.name, **{k: e.get(k) for k in ("step", "t", "quantity")}})
+    return out
 
 
 def cmd_resolution(args) -> None:
@@ -435,7 +450,7 @@ def cmd_resolution(args) -> None:
         ("coarse", args.coarse, args.coarse_seeds),
         ("fine", args.fine, args.fine_seeds),
     ):
-        sides[side] = {"root": root, **_side(Path(root), seeds)}
+        sides[side] = {"root": root, **_side(Path(root), seeds, args.re)}
     coarse, fine = sides["coarse"]["stats"], sides["fine"]["stats"]
     rows = [{"t": t, **r} for t in args.at for r in resolution(coarse, fine, t)]
     for t0, t1 in args.window or ():
@@ -443,9 +458,10 @@ def cmd_resolution(args) -> None:
     out = {
         "at_s": args.at,
         "windows_s": args.window or [],
-        "what": "fine minus coarse at fixed platelet number density (the default 8.8e10 / m^2)",
+        "what": args.what,
         **{f"{k}_root": v["root"] for k, v in sides.items()},
         **{f"{k}_members": v["members"] for k, v in sides.items()},
+        **{f"{k}_stopped": v.get("stopped", []) for k, v in sides.items()},
         "rows": rows,
     }
     Path(args.out).write_text(json.dumps(_rounded(out), indent=1) + "\n")
@@ -491,7 +507,7 @@ def cmd_keep(args) -> None:
     for d in members(root):
         kept = dest / d.name
         (kept / "snapshots").mkdir(parents=True, exist_ok=True)
-        for name in RECORDS + ("stopped.json",):
+        for name in RECORDS + ("error.json",):  # a member the guard stopped keeps why
             if (d / name).exists():
                 shutil.copy2(d / name, kept / name)
         newest = max((d / "snapshots").glob("*.h5"))
@@ -555,12 +571,18 @@ def main() -> None:
         "--window", type=float, nargs=2, action="append", help="also compare means over T0 T1, s"
     )
     v.add_argument("--coarse-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
+    v.add_argument("--re", type=float, nargs="+", default=None, help="pool these Re only")
     v.add_argument("--fine-seeds", type=int, default=None, help="pool seeds 0..N-1 only")
     v.add_argument(
         "--out", default=str(RESULTS / "ensemble_resolution.json"), help="the JSON written"
     )
     v.add_argument("--figure", help="also draw the sides' means and snapshots (PNG)")
     v.add_argument("--labels", nargs=2, default=["dx = 2 µm", "dx = 1 µm"], help="the sides' names")
+    v.add_argument(
+        "--what",
+        default="fine minus coarse at fixed platelet number density (the default 8.8e10 / m^2)",
+        help="what the comparison is, for the file",
+    )
     v.set_defaults(func=cmd_resolution)
     k = sub.add_parser("keep", help="copy the members' records and newest snapshots")
     k.add_argument("--root", required=True)

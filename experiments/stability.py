@@ -1,7 +1,7 @@
 """Where the solver breaks, against the explicit time-step limits (sphjax.scene.limits).
 
     python experiments/stability.py PART [PART ...]
-    PART: dt, h, spring, spring_fine, disorder, sound, long, report   ("all": all, in order)
+    PART: dt, h, spring, spring_fine, disorder, sound, inertia, long, report   ("all": all)
 
 Each part writes ``results/stability_PART.json``; ``report`` gathers them into
 ``results/stability.json`` and draws ``results/stability_*.png``. A run is *stable* when it
@@ -29,7 +29,7 @@ import sphjax  # noqa: F401  (float64)
 from sphjax import scenes
 from sphjax.analysis import analytic, diagnostics
 from sphjax.running.simulation import NonFiniteError, build
-from sphjax.scene import SPRING_OMEGA_DT, Fluid, limits
+from sphjax.scene import SPRING_OMEGA_DT, Fluid, cell_reynolds, limits
 from sphjax.state import FLUID, RESERVE, WALL
 
 PAPER_DT = 5e-7
@@ -545,6 +545,46 @@ def report() -> None:
                 ax.legend(fontsize=7)
 
 
+INERTIA_CASES = (  # (scaled inertia s, delta-SPH's delta, platelets) of the vessel at dx = 2 um
+    (1.0, 0.0, False),
+    (4.0, 0.0, False),
+    (10.0, 0.0, False),
+    (10.0, 0.1, False),
+    (1.0, 0.0, True),
+    (10.0, 0.1, True),
+)
+
+
+def inertia_sweep(steps: int = 6000) -> None:
+    """Largest stable dt of the vessel (dx = 2 um, Re 0.03) under a scaled inertia s, with
+    and without density diffusion, as a factor of its limits (``scene.limits``: acoustic
+    0.25 h sqrt(s) / c0 binds in every case), over ``steps`` steps (12 ms at s = 1)."""
+    out = {}
+    for s, dd, with_platelets in INERTIA_CASES:
+        kw = {} if with_platelets else {"platelet_density": None}
+        base = scenes.vessel(re=0.03, dx=2e-6, inertia=s, density_diffusion=dd, force=True, **kw)
+        lim = limits(base)
+        name = f"s{s:g}_dd{dd:g}" + ("_platelets" if with_platelets else "")
+        print(name, lim, flush=True)
+        out[name] = {
+            "inertia": s,
+            "density_diffusion": dd,
+            "platelets": with_platelets,
+            "cell_reynolds": cell_reynolds(base),
+            "limits": lim,
+            "binding": min(lim, key=lim.get),
+            **boundary(
+                lambda f, base=base, lim=lim: with_numerics(base, dt=f * min(lim.values())),
+                0.25,
+                4.0,
+                steps,
+                bisect=2,
+                grid=[0.5, 1, 1.5, 2],
+            ),
+        }
+    save("inertia", out)
+
+
 PARTS = {
     "dt": dt_sweep,
     "h": h_sweep,
@@ -552,6 +592,7 @@ PARTS = {
     "spring_fine": lambda: spring_sweep(tuple(SPRINGS_FINE)),
     "disorder": disorder,
     "sound": sound_speed,
+    "inertia": inertia_sweep,
     "long": long_run,
     "report": report,
 }

@@ -364,6 +364,7 @@ PARTS = {
     "platelets": Platelets,
 }
 SPRING_OMEGA_DT = 0.16  # the spring limit dt sqrt(K_max) (``limits``)
+SCALED_ACOUSTIC = 0.8  # the share of sqrt(s) the acoustic limit gains under inertia s
 
 
 def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
@@ -384,13 +385,20 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
 
     With the inertia scaled by s (``Numerics.inertia``) a particle's acceleration is its
     force per s times its mass: the waves travel at c / sqrt(s), momentum diffuses at
-    nu / s and a spring of K oscillates at sqrt(K / s), so acoustic, spring, steric and
-    force grow by sqrt(s) and viscous by s; the agonist's diffusion is not inertial and
-    keeps its limit.
+    nu / s and a spring of K oscillates at sqrt(K / s), so spring, steric and force grow
+    by sqrt(s) and viscous by s; the agonist's diffusion is not inertial and keeps its
+    limit. The acoustic limit grows by max(1, 0.8 sqrt(s)) (``SCALED_ACOUSTIC``): the
+    viscous stress damps the waves less the larger s (``cell_reynolds``), and the vessel
+    with platelets at s = 10 and density diffusion 0.1 (dx = 2 um, Re 0.03) was stable over
+    6,000 steps only up to 1.0-1.1 times 0.25 h sqrt(s) / c, where unscaled it is stable
+    to 1.22 times 0.25 h / c (``experiments/stability.py inertia``); one of its runs at
+    the full sqrt(s) left the vessel's occupancy after 88,665 steps (0.17 s, Re 0.01).
+    0.8 keeps the unscaled scheme's margin.
     """
     h, nu, c = scene.numerics.h, scene.fluid.nu, sound_speed(scene)
     s = scene.numerics.inertia
-    out = {"acoustic": 0.25 * h * math.sqrt(s) / c, "viscous": 0.125 * h**2 * s / nu}
+    waves = max(1.0, SCALED_ACOUSTIC * math.sqrt(s))  # sqrt(s) within the scaled margin
+    out = {"acoustic": 0.25 * h * waves / c, "viscous": 0.125 * h**2 * s / nu}
     p = scene.sizing if params is None else params
     f_max = scene.scales.acceleration
     if scene.platelets is not None and scene.platelets.agonist and float(p.diffusivity) > 0:
@@ -409,7 +417,7 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     return out
 
 
-MAX_SCALED_REYNOLDS = 1.0  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
+MAX_SCALED_REYNOLDS = 0.2  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
 MAX_CELL_REYNOLDS = (
     6.6  # the largest sqrt(s) c0 h / nu without density diffusion (``cell_reynolds``)
 )
@@ -421,7 +429,7 @@ def cell_reynolds(scene: Scene) -> float:
 
     The viscous stress damps the acoustic noise of weakly compressible SPH in proportion
     to 1 / this number. Without density diffusion (``Numerics.density_diffusion``) a scaled
-    inertia is refused past ``MAX_CELL_REYNOLDS`` = 6.6, the value of the vessel with
+    inertia is refused past ``MAX_CELL_REYNOLDS`` = 6.6 unless forced, the value of the vessel with
     platelets at dx = 2 um (c0 = 1.64 m/s, h = 4 um), stable over 0.6 s without scaling:
     the vessel without platelets at Re 0.03 (c0 = 0.765 m/s) ran 0.03 s stably at s = 4
     (6.1), and at s = 10 (9.7) its density passed 10 % within 0.01 s at dt = 0.25 h
@@ -441,7 +449,11 @@ def inertia_scaling(scene: Scene) -> float:
     that is while s Re << 1: the relative error of the velocity is then of order s Re (a
     straight channel's Poiseuille profile is exact at any Re; what changes is the flow
     around the thrombus and how fast the flow and the springs settle). It is refused
-    beyond ``MAX_SCALED_REYNOLDS``.
+    beyond ``MAX_SCALED_REYNOLDS`` = 0.2, from the vessel with platelets at dx = 2 um,
+    s = 10 and density diffusion 0.1 over 0.2 s: at Re 0.01 (0.15 on the scales, whose
+    velocity is the profile's peak) all 8 seeds ran, at Re 0.03 (0.45) 6 of 8 stopped
+    between 0.075 and 0.16 s with a fluid particle 10 % over rho0 as an embolus neared the
+    outlet (at half the dt the same state ran on; ``docs/stability.md``).
     """
     sc = scene.scales
     return scene.numerics.inertia * sc.velocity * sc.length / scene.fluid.nu
@@ -853,17 +865,19 @@ def _stable(scene: Scene) -> None:
         raise SceneError(
             f"inertia = {n.inertia:g} makes the flow's Reynolds number "
             f"{inertia_scaling(scene):.3g} (s U L / nu of the scene's scales), past the "
-            f"{MAX_SCALED_REYNOLDS:g} up to which mass scaling keeps a Stokes flow: use "
-            f"inertia <= {most:.3g}"
+            f"{MAX_SCALED_REYNOLDS:g} up to which a scaled inertia was measured to hold "
+            f"(sphjax.scene.inertia_scaling): use inertia <= {most:.3g}"
         )
     cell = cell_reynolds(scene)
-    if n.inertia > 1 and not n.density_diffusion and cell > MAX_CELL_REYNOLDS * (1 + 1e-9):
+    undamped = cell > MAX_CELL_REYNOLDS * (1 + 1e-9) and not n.density_diffusion
+    if n.inertia > 1 and undamped and not n.force:
         most = max(1.0, n.inertia * (MAX_CELL_REYNOLDS / cell) ** 2)
         raise SceneError(
             f"inertia = {n.inertia:g} leaves the sound waves too little viscous damping "
             f"(sqrt(s) c0 h / nu = {cell:.3g}, past the {MAX_CELL_REYNOLDS:g} measured stable "
             f"without density diffusion, sphjax.scene.cell_reynolds): add density_diffusion "
-            f"(delta-SPH: 0.1, --density-diffusion 0.1) or use inertia <= {most:.3g}"
+            f"(delta-SPH: 0.1, --density-diffusion 0.1), use inertia <= {most:.3g} or force the "
+            f"run (force=True / --force)"
         )
     if n.dt is not None and not n.force:
         for name, limit in limits(scene).items():

@@ -14,7 +14,7 @@ import pytest
 from sphjax import scenes
 from sphjax.analysis.validate import validate
 from sphjax.running.simulation import build, guard_of
-from sphjax.scene import SceneError, limits
+from sphjax.scene import SCALED_ACOUSTIC, SceneError, limits
 from sphjax.state import FLUID
 
 S = 10.0
@@ -44,13 +44,15 @@ def test_the_first_kick_from_rest_is_the_body_force_times_dt_over_s():
         np.testing.assert_allclose(u, expected, rtol=1e-9)
 
 
-def test_a_scaled_inertia_moves_the_inertial_limits_and_the_guard_by_its_square_root():
+def test_a_scaled_inertia_moves_the_inertial_limits_and_the_guard_with_its_square_root():
     kw = dict(re=0.01, dx=2e-6, agonist=True, activation="agonist", density_diffusion=0.1)
     one, scaled = scenes.vessel(**kw), scenes.vessel(inertia=S, **kw)
     a, b = limits(one), limits(scaled)
     assert a.keys() == b.keys() >= {"acoustic", "viscous", "spring", "force", "diffusion"}
-    for name in ("acoustic", "spring", "force"):
+    for name in ("spring", "force"):
         assert b[name] == pytest.approx(math.sqrt(S) * a[name], rel=1e-12), name
+    gain = SCALED_ACOUSTIC * math.sqrt(S)  # within the unscaled scheme's margin
+    assert b["acoustic"] == pytest.approx(gain * a["acoustic"], rel=1e-12)
     assert b["viscous"] == pytest.approx(S * a["viscous"], rel=1e-12)
     assert b["diffusion"] == a["diffusion"]  # the agonist's diffusion has no inertia
     assert scaled.c0 == one.c0  # the springs' tension, not the flow's s U^2, sets it here
@@ -64,10 +66,10 @@ def test_a_scaled_inertia_moves_the_inertial_limits_and_the_guard_by_its_square_
     [
         (dict(inertia=0.5), "inertia must be a finite mass scaling >= 1"),
         (dict(inertia=math.inf), "inertia must be a finite mass scaling >= 1"),
-        (dict(inertia=40.0, density_diffusion=0.1), "use inertia <= 22.2"),
+        (dict(re=0.03, inertia=10.0, density_diffusion=0.1), "use inertia <= 4.44"),
         (dict(inertia=10.0), "add density_diffusion"),
     ],
 )
 def test_a_scaled_inertia_outside_the_stokes_regime_or_undamped_is_refused(kw, says):
     with pytest.raises(SceneError, match=says.replace("(", r"\(")):
-        scenes.vessel(re=0.03, dx=2e-6, **kw)
+        scenes.vessel(**{"re": 0.01, "dx": 2e-6, **kw})
