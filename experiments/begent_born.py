@@ -2,6 +2,8 @@
 
     python experiments/begent_born.py run --root runs/begent_born --seeds 3 --t-end 0.2
     python experiments/begent_born.py report --root runs/begent_born --seeds 8
+    python experiments/begent_born.py run --root runs/begent_born --seeds 3 --t-end 0.2 --agonist
+    python experiments/begent_born.py report --root runs/begent_born --seeds 3 --agonist
 
 Begent & Born (Nature 227:926, 1970) found that the growth rate of a thrombus rises with
 blood velocity to a maximum and then falls; Pivkin, Richardson & Karniadakis (PNAS
@@ -26,7 +28,11 @@ bootstrap interval, the rates normalised by the largest mean, each member's firs
 thrombus and its count at --t1, and whether the curve has an interior maximum that the
 intervals resolve (the largest mean's interval lies above the intervals at both ends).
 The experimental points are not read here: the comparison is of shape only (a rise to a
-maximum, then a fall).
+maximum, then a fall). ``--agonist`` runs and reports the agonist model instead
+(``vessel(agonist=True, activation="agonist")``, no delay: a platelet is activated by the
+injury or by released ADP above c_act, not by contact), under the root ``agonist/``, into
+the block ``agonist`` of results/begent_born.json: does the maximum emerge from the
+agonist's transport alone?
 """
 
 from __future__ import annotations
@@ -37,19 +43,26 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import RESULTS, TOL, panels
+from common import RESULTS, TOL, keep, panels
 
 from sphjax import scenes
 from sphjax.analysis import ensemble
 from sphjax.running import cluster
 
 VELOCITIES = (100e-6, 250e-6, 500e-6, 1000e-6, 1500e-6, 3000e-6)  # m/s, mean inlet velocity
+AGONIST = {"agonist": True, "activation": "agonist"}  # the vessel's keywords of ``--agonist``
 WIDTH, NU = 20e-6, 1e-6
 
 
 def members(args):
     """(U, tau_act, seed, root of its delay) of every member: seeds ``--first-seed`` to
-    ``--seeds`` - 1, without the delay and with it (``--delay-only``: with it alone)."""
+    ``--seeds`` - 1, without the delay and with it (``--delay-only``: with it alone);
+    with ``--agonist``, the agonist's members alone (root ``agonist/``, no delay)."""
+    if args.agonist:
+        for u in args.velocities:
+            for seed in range(args.first_seed, args.seeds):
+                yield u, 0.0, seed, Path(args.root) / "agonist"
+        return
     for tau in (args.tau_act,) if args.delay_only else (0.0, args.tau_act):
         for u in args.velocities:
             for seed in range(args.first_seed, args.seeds):
@@ -61,21 +74,23 @@ def cmd_run(args) -> None:
     one cluster; each member's line of its ``ensemble.json`` printed at the end."""
     taus = (args.tau_act,) if args.delay_only else (0.0, args.tau_act)
     res = [u * WIDTH / NU for u in args.velocities]
+    model = AGONIST if args.agonist else {}
     with cluster.connect(args.workers, args.scheduler) as client:
-        for tau in taus:
+        for tau in (0.0,) if args.agonist else taus:
             scene = functools.partial(
                 scenes.vessel,
                 dx=args.dx,
                 reserve_columns=args.reserve_columns,
                 tau_act=tau,
                 c0=args.c0,
+                **model,
             )
             done = ensemble.run(
                 scene,
                 re=res,
                 seeds=range(args.first_seed, args.seeds),
                 t_end=args.t_end,
-                root=Path(args.root) / f"tau{tau:g}",
+                root=Path(args.root) / ("agonist" if args.agonist else f"tau{tau:g}"),
                 every=args.every,
                 client=client,
                 adopt=True,  # the roots this script made before manifests
@@ -109,38 +124,46 @@ def cmd_report(args) -> None:
             members_at.setdefault(tau, {}).setdefault(u, []).append(rows)
     reached = [rows[-1]["t"] for by_u in members_at.values() for m in by_u.values() for rows in m]
     t1 = args.t1 if args.t1 is not None else min(reached)
-    out = {
+    window = {
         "window_s": [args.t0, t1],
-        "tau_act_s": args.tau_act,
         "t_reached_s": [min(reached), max(reached)] if reached else None,
-        "curves": {},
     }
-    for tau, by_u in members_at.items():
-        points = []
-        for u in sorted(by_u):
-            runs = by_u[u]
-            rates = [r for r in (growth_rate(m, args.t0, t1) for m in runs) if r is not None]
-            onsets = [onset(m) for m in runs]
-            points.append(
-                {
-                    "U_um_s": u * 1e6,
-                    "re": u * WIDTH / NU,
-                    "rates": rates,
-                    **ensemble.interval(rates),
-                    "first_thrombus_s": onsets,
-                    "thrombus_at_t1": [
-                        next((r["thrombus"] for r in m if abs(r["t"] - t1) <= TOL), None)
-                        for m in runs
-                    ],
-                }
-            )
-        top = max((p["mean"] for p in points if p["mean"] is not None), default=None)
-        for p in points:
-            p["normalised"] = None if top in (None, 0) or p["mean"] is None else p["mean"] / top
-        out["curves"][f"{tau:g}"] = {"points": points, "interior_maximum": interior(points)}
-    (RESULTS / "begent_born.json").write_text(json.dumps(out, indent=1) + "\n")
+    curves = {f"{tau:g}": curve(by_u, args.t0, t1) for tau, by_u in members_at.items()}
+    if args.agonist:
+        keep(RESULTS / "begent_born.json", {"agonist": {**window, **curves["0"]}})
+        print(json.dumps(curves["0"]["interior_maximum"], indent=1))
+        return
+    out = {**window, "tau_act_s": args.tau_act, "curves": curves}
+    out = {k: out[k] for k in ("window_s", "tau_act_s", "t_reached_s", "curves")}
+    keep(RESULTS / "begent_born.json", out)
     figure(out, RESULTS / "begent_born.png")
     print(json.dumps({k: v["interior_maximum"] for k, v in out["curves"].items()}, indent=1))
+
+
+def curve(by_u: dict, t0: float, t1: float) -> dict:
+    """The growth-rate curve of one model: per U its members' rates over [t0, t1], their mean
+    and 95 % interval, normalised by the largest mean, each member's first thrombus and
+    count at t1; whether it has a resolved interior maximum (``interior``)."""
+    points = []
+    for u in sorted(by_u):
+        runs = by_u[u]
+        rates = [r for r in (growth_rate(m, t0, t1) for m in runs) if r is not None]
+        points.append(
+            {
+                "U_um_s": u * 1e6,
+                "re": u * WIDTH / NU,
+                "rates": rates,
+                **ensemble.interval(rates),
+                "first_thrombus_s": [onset(m) for m in runs],
+                "thrombus_at_t1": [
+                    next((r["thrombus"] for r in m if abs(r["t"] - t1) <= TOL), None) for m in runs
+                ],
+            }
+        )
+    top = max((p["mean"] for p in points if p["mean"] is not None), default=None)
+    for p in points:
+        p["normalised"] = None if top in (None, 0) or p["mean"] is None else p["mean"] / top
+    return {"points": points, "interior_maximum": interior(points)}
 
 
 def interior(rows: list[dict]) -> dict:
@@ -189,6 +212,11 @@ def main() -> None:
         p.add_argument("--velocities", type=float, nargs="+", default=list(VELOCITIES))
         p.add_argument("--first-seed", type=int, default=0, help="seeds K..seeds-1 only")
         p.add_argument("--delay-only", action="store_true", help="the members with the delay")
+        p.add_argument(
+            "--agonist",
+            action="store_true",
+            help="the agonist model (activation by released ADP, no delay): block agonist",
+        )
         p.set_defaults(func=func)
         if name == "run":
             p.add_argument("--dx", type=float, default=2e-6)
