@@ -77,9 +77,10 @@ class Numerics:
     scaling): every particle responds to its forces as if s times heavier, while the
     forces, the pressure and the viscous stress stay those of the physical fluid. The
     step then takes s rho Dv/Dt = F, so the Reynolds number becomes s Re, and every
-    explicit limit that inertia sets grows: acoustic and spring by sqrt(s), viscous by s
-    (``limits``). A flow whose s Re stays well below 1 keeps its Stokes balance; the
-    scaling is refused past ``MAX_SCALED_REYNOLDS`` (``inertia_scaling``).
+    explicit limit that inertia sets grows: spring and force by sqrt(s), acoustic by
+    0.8 sqrt(s), viscous by s (``limits``). A flow whose s Re stays small keeps its Stokes
+    balance; the scaling is refused past s Re = ``MAX_SCALED_REYNOLDS`` (``inertia_scaling``)
+    and, without density diffusion, past ``MAX_CELL_REYNOLDS`` (``cell_reynolds``).
     """
 
     dx: float  # m, initial particle spacing
@@ -418,9 +419,7 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
 
 
 MAX_SCALED_REYNOLDS = 0.2  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
-MAX_CELL_REYNOLDS = (
-    6.6  # the largest sqrt(s) c0 h / nu without density diffusion (``cell_reynolds``)
-)
+MAX_CELL_REYNOLDS = 6.6  # the largest sqrt(s) c0 h / nu undiffused (``cell_reynolds``)
 
 
 def cell_reynolds(scene: Scene) -> float:
@@ -429,8 +428,8 @@ def cell_reynolds(scene: Scene) -> float:
 
     The viscous stress damps the acoustic noise of weakly compressible SPH in proportion
     to 1 / this number. Without density diffusion (``Numerics.density_diffusion``) a scaled
-    inertia is refused past ``MAX_CELL_REYNOLDS`` = 6.6 unless forced, the value of the vessel with
-    platelets at dx = 2 um (c0 = 1.64 m/s, h = 4 um), stable over 0.6 s without scaling:
+    inertia is refused, unless forced, past ``MAX_CELL_REYNOLDS`` = 6.6, the value of the
+    vessel with platelets at dx = 2 um (c0 = 1.64 m/s, h = 4 um), stable over 0.6 s unscaled:
     the vessel without platelets at Re 0.03 (c0 = 0.765 m/s) ran 0.03 s stably at s = 4
     (6.1), and at s = 10 (9.7) its density passed 10 % within 0.01 s at dt = 0.25 h
     sqrt(s) / c0 (stable at 0.75 of that dt, and at the full dt with density diffusion
@@ -452,7 +451,7 @@ def inertia_scaling(scene: Scene) -> float:
     beyond ``MAX_SCALED_REYNOLDS`` = 0.2, from the vessel with platelets at dx = 2 um,
     s = 10 and density diffusion 0.1 over 0.2 s: at Re 0.01 (0.15 on the scales, whose
     velocity is the profile's peak) all 8 seeds ran, at Re 0.03 (0.45) 6 of 8 stopped
-    between 0.075 and 0.16 s with a fluid particle 10 % over rho0 as an embolus neared the
+    between 0.075 and 0.2 s with a fluid particle 10 % over rho0 as an embolus neared the
     outlet (at half the dt the same state ran on; ``docs/stability.md``).
     """
     sc = scene.scales
