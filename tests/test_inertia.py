@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from sphjax import scenes
-from sphjax.analysis.validate import validate
+from sphjax.analysis.validate import POISEUILLE_TIMES, validate
 from sphjax.running.simulation import build, guard_of
 from sphjax.scene import SCALED_ACOUSTIC, SceneError, limits
 from sphjax.state import FLUID
@@ -22,9 +22,10 @@ S = 10.0
 
 @pytest.mark.parametrize("case", ["poiseuille", "couette"])
 def test_channel_flows_with_a_scaled_inertia_within_one_percent_at_s_times_the_step(case):
-    plain, scaled = validate(case, 20), validate(case, 20, inertia=S)
-    assert scaled["dt"] == pytest.approx(S * plain["dt"], rel=1e-12)  # the viscous limit
-    assert scaled["steps"] == plain["steps"]
+    plain = scenes.SCENES[case](20)
+    scaled = validate(case, 20, inertia=S)
+    assert scaled["dt"] == pytest.approx(S * plain.dt, rel=1e-12)  # the viscous limit
+    assert scaled["steps"] == round(POISEUILLE_TIMES[-1] / plain.dt)  # as many as unscaled
     for row in scaled["errors"]:
         assert row["l2_rel"] < 0.01, row
 
