@@ -408,10 +408,10 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
         k = max(float(p.K_ad), float(p.K_ag))
         f_max = max(f_max, k * max(abs(float(p.d_ad) - float(p.r0)), float(p.r0)))
         if k > 0:
-            out["spring"] = SPRING_OMEGA_DT * math.sqrt(s / k)
+            out["spring"] = SPRING_OMEGA_DT * math.sqrt(s) / math.sqrt(k)
         k_c = steric_stiffness(scene, p)
         if k_c > 0:
-            out["steric"] = SPRING_OMEGA_DT * math.sqrt(s / k_c)
+            out["steric"] = SPRING_OMEGA_DT * math.sqrt(s) / math.sqrt(k_c)
             f_max = max(f_max, k_c * float(p.r0))
     if f_max > 0:
         out["force"] = 0.25 * math.sqrt(h * s / f_max)
