@@ -437,6 +437,9 @@ def summary(parts: dict) -> dict:
             }
             for a, r in d["levels"].items()
         }
+    if parts.get("inertia"):
+        keys = ("cell_reynolds", "stable_max", "unstable_min")
+        out["inertia"] = {case: {k: r[k] for k in keys} for case, r in parts["inertia"].items()}
     return out
 
 
