@@ -418,7 +418,7 @@ def limits(scene: Scene, params: Params | None = None) -> dict[str, float]:
     return out
 
 
-MAX_SCALED_REYNOLDS = 0.2  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
+MAX_SCALED_REYNOLDS = 0.15  # the largest s Re a scaled inertia may reach (``inertia_scaling``)
 MAX_CELL_REYNOLDS = 6.6  # the largest sqrt(s) c0 h / nu undiffused (``cell_reynolds``)
 
 
@@ -448,11 +448,12 @@ def inertia_scaling(scene: Scene) -> float:
     that is while s Re << 1: the relative error of the velocity is then of order s Re (a
     straight channel's Poiseuille profile is exact at any Re; what changes is the flow
     around the thrombus and how fast the flow and the springs settle). It is refused
-    beyond ``MAX_SCALED_REYNOLDS`` = 0.2, from the vessel with platelets at dx = 2 um,
-    s = 10 and density diffusion 0.1 over 0.2 s: at Re 0.01 (0.15 on the scales, whose
-    velocity is the profile's peak) all 8 seeds ran, at Re 0.03 (0.45) 6 of 8 stopped
-    between 0.075 and 0.2 s with a fluid particle 10 % over rho0 as an embolus neared the
-    outlet (at half the dt the same state ran on; ``docs/stability.md``).
+    beyond ``MAX_SCALED_REYNOLDS`` = 0.15, the largest value measured safe: the vessel with
+    platelets at dx = 2 um and density diffusion 0.1, 8 seeds to 0.2 s, ran every seed at
+    Re 0.01 with s = 10 (0.15 on the scales, whose velocity is the profile's peak), while
+    at Re 0.03 3 of 8 stopped with s = 4 (0.18) and 6 of 8 with s = 10 (0.45), each with a
+    fluid particle 10 % over rho0, as an embolus neared the outlet where it was looked at
+    (at half the dt that state ran on; ``docs/stability.md``).
     """
     sc = scene.scales
     return scene.numerics.inertia * sc.velocity * sc.length / scene.fluid.nu

@@ -67,7 +67,7 @@ def test_a_scaled_inertia_moves_the_inertial_limits_and_the_guard_with_its_squar
     [
         (dict(inertia=0.5), "inertia must be a finite mass scaling >= 1"),
         (dict(inertia=math.inf), "inertia must be a finite mass scaling >= 1"),
-        (dict(re=0.03, inertia=10.0, density_diffusion=0.1), "use inertia <= 4.44"),
+        (dict(re=0.03, inertia=10.0, density_diffusion=0.1), "use inertia <= 3.33"),
         (dict(inertia=10.0), "add density_diffusion"),
     ],
 )

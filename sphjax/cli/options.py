@@ -38,7 +38,7 @@ PAPER_RULES_HELP = (
 )
 INERTIA_HELP = (
     "scale the particles' inertia by S (mass scaling, sphjax.scene.Numerics.inertia): dt "
-    "grows by up to sqrt(S) while S Re stays below 0.2 (default 1: none)"
+    "grows by up to sqrt(S) while S Re stays below 0.15 (default 1: none)"
 )
 SET_HELP = (
     "set a number field of the scene's Params (sphjax.state.Params: K_ad, K_ag, d_ad, d_ag, "
