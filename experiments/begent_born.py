@@ -124,17 +124,15 @@ def cmd_report(args) -> None:
             members_at.setdefault(tau, {}).setdefault(u, []).append(rows)
     reached = [rows[-1]["t"] for by_u in members_at.values() for m in by_u.values() for rows in m]
     t1 = args.t1 if args.t1 is not None else min(reached)
-    window = {
-        "window_s": [args.t0, t1],
-        "t_reached_s": [min(reached), max(reached)] if reached else None,
-    }
+    reach = [min(reached), max(reached)] if reached else None
     curves = {f"{tau:g}": curve(by_u, args.t0, t1) for tau, by_u in members_at.items()}
     if args.agonist:
-        keep(RESULTS / "begent_born.json", {"agonist": {**window, **curves["0"]}})
+        block = {"window_s": [args.t0, t1], "t_reached_s": reach, **curves["0"]}
+        keep(RESULTS / "begent_born.json", {"agonist": block})
         print(json.dumps(curves["0"]["interior_maximum"], indent=1))
         return
-    out = {**window, "tau_act_s": args.tau_act, "curves": curves}
-    out = {k: out[k] for k in ("window_s", "tau_act_s", "t_reached_s", "curves")}
+    out = {"window_s": [args.t0, t1], "tau_act_s": args.tau_act, "t_reached_s": reach}
+    out["curves"] = curves
     keep(RESULTS / "begent_born.json", out)
     figure(out, RESULTS / "begent_born.png")
     print(json.dumps({k: v["interior_maximum"] for k, v in out["curves"].items()}, indent=1))

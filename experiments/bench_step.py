@@ -36,7 +36,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from common import keep, per_iteration
+from common import RESULTS, keep, per_iteration
 
 import sphjax
 from sphjax import scenes
@@ -233,8 +233,8 @@ SCHEMES = {  # the keywords of scenes.vessel that make each time-step scheme
 
 
 DEVELOPED = {  # a developed thrombus per dx (t = 0.2 s, Re 0.01, seed 0, the present scheme)
-    2e-6: "results/ensembles/dx2_rerun/re0.01_seed0/snapshots/000328634.h5",
-    1e-6: "results/ensembles/dx1_body/re0.01_seed0/snapshots/000657267.h5",
+    2e-6: "ensembles/dx2_rerun/re0.01_seed0/snapshots/000328634.h5",
+    1e-6: "ensembles/dx1_body/re0.01_seed0/snapshots/000657267.h5",
 }
 
 
@@ -246,7 +246,7 @@ def per_simulated_second(rounds: int, repeats: int) -> list[dict]:
     rows = []
     for dx in (2e-6, 1e-6):
         pair = [(name, scenes.vessel(re=0.01, dx=dx, **kw)) for name, kw in SCHEMES.items()]
-        start = io.read_state(Path(__file__).parent.parent / DEVELOPED[dx])
+        start = io.read_state(RESULTS / DEVELOPED[dx])
         timed = interleaved(pair, rounds, repeats, start)
         for (name, scene), ms in zip(pair, timed["ms_per_step"], strict=True):
             rows.append(
